@@ -1,0 +1,23 @@
+# Set-up and common jobs. Override TORCH for a CUDA build, e.g.
+#   make install TORCH="torch==2.13.0 --index-url https://download.pytorch.org/whl/cu126"
+PYTHON ?= python
+TORCH ?= torch==2.13.0
+
+.PHONY: install test test-slow train lint
+
+install:
+	$(PYTHON) -m pip install $(TORCH)
+	$(PYTHON) -m pip install -e ".[dev]"
+
+test:
+	$(PYTHON) -m pytest -q
+
+test-slow:
+	$(PYTHON) -m pytest -q -m slow
+
+train:
+	$(PYTHON) -m ail.train
+
+lint:
+	$(PYTHON) -m ruff check ail tests
+	$(PYTHON) -m ruff format --check ail tests

@@ -1,0 +1,87 @@
+"""The discriminator: one MLP on (normalized observation, action), trained as a GAN classifier
+(`gan`) or as a Wasserstein critic (`wgan`), both with a gradient penalty on interpolates.
+
+Its raw output x is what the reward shapes read: for `gan`, sigmoid(x) = P(expert).
+"""
+
+from collections.abc import Iterable
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ail.normalization import ObservationNormalizer
+
+LOSSES = ("gan", "wgan")
+
+
+class Discriminator(nn.Module):
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        obs_normalizer: ObservationNormalizer,
+        loss: str,
+        hidden_sizes: Iterable[int] = (100, 100),
+        lr: float = 3e-4,
+        gradient_penalty: float = 10.0,
+    ):
+        super().__init__()
+        if loss not in LOSSES:
+            raise ValueError(f"discriminator loss must be one of {LOSSES}, got {loss!r}")
+        self.loss = loss
+        self.gradient_penalty = gradient_penalty
+        # Shared with the policy, not owned: kept out of this module's parameters/state_dict.
+        self._obs_normalizer = [obs_normalizer]
+        layers, width = [], obs_dim + action_dim
+        for size in hidden_sizes:
+            layers += [nn.Linear(width, size), nn.Tanh()]
+            width = size
+        layers.append(nn.Linear(width, 1))
+        self.net = nn.Sequential(*layers)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr)
+
+    def inputs(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self._obs_normalizer[0](obs), action], dim=-1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The logit x for each (obs, action) pair, shape [..., 1]."""
+        return self.net(self.inputs(obs, action))
+
+    def _penalty(self, expert_in: torch.Tensor, policy_in: torch.Tensor) -> torch.Tensor:
+        """lambda * (||grad_z f(z)|| - 1)^2 at z between an expert and a policy pair."""
+        alpha = torch.rand(expert_in.shape[0], 1, device=expert_in.device)
+        mixed = (alpha * expert_in + (1 - alpha) * policy_in).requires_grad_(True)
+        (grad,) = torch.autograd.grad(self.net(mixed).sum(), mixed, create_graph=True)
+        return self.gradient_penalty * (grad.norm(2, dim=-1) - 1).square().mean()
+
+    def update(
+        self,
+        policy_batches: Iterable[tuple[torch.Tensor, torch.Tensor]],
+        expert_batches: Iterable[tuple[torch.Tensor, torch.Tensor]],
+    ) -> dict[str, float]:
+        """One gradient step per (policy batch, expert batch) pair; returns mean metrics."""
+        totals = {"loss": 0.0, "gradient_penalty": 0.0, "d_expert": 0.0, "d_policy": 0.0}
+        steps = 0
+        for (policy_obs, policy_act), (expert_obs, expert_act) in zip(
+            policy_batches, expert_batches, strict=False
+        ):
+            expert_in = self.inputs(expert_obs, expert_act)
+            policy_in = self.inputs(policy_obs, policy_act)
+            expert_x, policy_x = self.net(expert_in), self.net(policy_in)
+            if self.loss == "gan":
+                loss = F.binary_cross_entropy_with_logits(
+                    expert_x, torch.ones_like(expert_x)
+                ) + F.binary_cross_entropy_with_logits(policy_x, torch.zeros_like(policy_x))
+            else:  # Wasserstein critic: maximize E_expert[f] - E_policy[f]
+                loss = policy_x.mean() - expert_x.mean()
+            penalty = self._penalty(expert_in, policy_in)
+            self.optimizer.zero_grad(set_to_none=True)
+            (loss + penalty).backward()
+            self.optimizer.step()
+            totals["loss"] += loss.item()
+            totals["gradient_penalty"] += penalty.item()
+            totals["d_expert"] += torch.sigmoid(expert_x).mean().item()
+            totals["d_policy"] += torch.sigmoid(policy_x).mean().item()
+            steps += 1
+        return {f"discriminator/{k}": v / max(steps, 1) for k, v in totals.items()}

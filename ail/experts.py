@@ -1,0 +1,194 @@
+"""TD3 experts: train on the true reward, record demonstrations, re-evaluate the shipped actor.
+
+    python -m ail.experts train env=hopper      # TD3 on the env reward into experts/hopper/training/
+    python -m ail.experts record env=hopper     # 20 expert + 20 random episodes -> experts/hopper/
+    python -m ail.experts evaluate env=hopper episodes=5   # last line: mean_return=<value>
+
+Any other `key=value` is a config override of the training run (e.g. total_steps=300000).
+"""
+
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from ail import CONF_DIR, demonstrations
+from ail.config import register_configs
+from ail.envs import make_env
+from ail.files import atomic_torch_save
+from ail.normalization import ObservationNormalizer
+from ail.td3 import TD3
+
+EPISODES = 20  # recorded expert trajectories per task
+RANDOM_EPISODES = 20  # random-policy episodes for the normalization anchor
+ACTOR_FILE = "actor.pt"
+RECORD_SEED = 20_000  # recording episodes use seeds never used in training or evaluation
+# Per-task TD3 budget (env steps); everything else is the rl=td3 defaults.
+TRAINING_STEPS = {
+    "hopper": 1_000_000,
+    "halfcheetah": 1_000_000,
+    "walker2d": 1_000_000,
+    "ant": 1_000_000,
+    "reacher": 300_000,
+    "bipedalwalker": 1_000_000,
+}
+
+
+def expert_config(overrides: list[str]) -> DictConfig:
+    register_configs()
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        cfg = compose("config", overrides=["reward=env", "rl=td3", *overrides])
+    folder = demonstrations.folder_for(cfg.env.name, cfg.experts.root)
+    defaults = {
+        "total_steps": TRAINING_STEPS.get(cfg.env.name, 1_000_000),
+        "eval.interval": 10_000,
+        "output_dir": str(folder / "training"),
+    }
+    given = {o.split("=", 1)[0].lstrip("+") for o in overrides}
+    for key, value in defaults.items():
+        if key not in given:
+            OmegaConf.update(cfg, key, value)
+    return cfg
+
+
+def build_actor(cfg: DictConfig, env) -> TD3:
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    normalizer = ObservationNormalizer(obs_dim)
+    return TD3(cfg.rl, obs_dim, env.action_spec, normalizer, cfg.total_steps, torch.device("cpu"))
+
+
+@torch.no_grad()
+def rollout_episodes(env, policy, episodes: int, seed: int) -> list:
+    """`episodes` full episodes as TensorDicts; policy None = uniform random actions."""
+    out = []
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for i in range(episodes):
+            env.set_seed(seed + i)
+            out.append(env.rollout(10**7, policy, break_when_any_done=True))
+    return out
+
+
+def episode_return(episode) -> float:
+    return episode["next", "reward"].sum().item()
+
+
+def record(cfg: DictConfig) -> dict:
+    """Roll out the best training checkpoint for 20 episodes; write the demonstrations."""
+    folder = demonstrations.folder_for(cfg.env.name, cfg.experts.root)
+    checkpoint = Path(cfg.output_dir) / "best.pt"
+    if not checkpoint.exists():
+        raise FileNotFoundError(
+            f"no trained expert at {checkpoint}: run `python -m ail.experts train env={cfg.env.name}`"
+        )
+    state = torch.load(checkpoint, weights_only=False)
+    env = make_env(cfg.env, seed=RECORD_SEED)
+    learner = build_actor(cfg, env)
+    learner.load_state_dict(state["learner"])
+    expert = rollout_episodes(env, learner.actor, EPISODES, RECORD_SEED)
+    random = rollout_episodes(env, None, RANDOM_EPISODES, RECORD_SEED + EPISODES)
+
+    def cat(key):
+        return torch.cat([e[key] for e in expert]).numpy()
+
+    arrays = {
+        "observations": cat("observation").astype(np.float32),
+        "actions": cat("action").astype(np.float32),
+        "next_observations": cat(("next", "observation")).astype(np.float32),
+        "rewards": cat(("next", "reward")).reshape(-1).astype(np.float32),
+        "terminated": cat(("next", "terminated")).reshape(-1).astype(bool),
+        "truncated": cat(("next", "truncated")).reshape(-1).astype(bool),
+        "episode_lengths": np.array([e.shape[0] for e in expert], dtype=np.int64),
+    }
+    returns = [episode_return(e) for e in expert]
+    random_returns = [episode_return(e) for e in random]
+    metadata = {
+        "env_id": cfg.env.id,
+        "env_name": cfg.env.name,
+        "obs_dim": int(arrays["observations"].shape[1]),
+        "action_dim": int(arrays["actions"].shape[1]),
+        "episodes": EPISODES,
+        "expert_return_mean": float(np.mean(returns)),
+        "expert_return_std": float(np.std(returns)),
+        "expert_length_mean": float(arrays["episode_lengths"].mean()),
+        "episode_returns": returns,
+        "random_return_mean": float(np.mean(random_returns)),
+        "random_return_std": float(np.std(random_returns)),
+        "random_episodes": RANDOM_EPISODES,
+        "training_steps": int(state["step"]),
+        "checkpoint_eval_return": float(state["eval_return"]),
+        "seed": int(cfg.seed),
+        "record_seed": RECORD_SEED,
+        "algorithm": "td3",
+        "rl": OmegaConf.to_container(cfg.rl),
+        "versions": library_versions(),
+    }
+    metadata = demonstrations.save(folder, arrays, metadata)
+    atomic_torch_save(
+        {"actor": learner.actor.state_dict(), "rl": metadata["rl"], "env_id": cfg.env.id},
+        folder / ACTOR_FILE,
+    )
+    env.close()
+    return metadata
+
+
+def library_versions() -> dict[str, str | None]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = {}
+    for package in ("gymnasium", "mujoco", "box2d", "torch", "torchrl"):
+        try:
+            found[package] = version(package)
+        except PackageNotFoundError:
+            found[package] = None
+    return found
+
+
+def evaluate(cfg: DictConfig, episodes: int) -> float:
+    """Mean return of the shipped actor over `episodes` deterministic episodes."""
+    folder = demonstrations.folder_for(cfg.env.name, cfg.experts.root)
+    path = folder / ACTOR_FILE
+    if not path.exists():
+        raise FileNotFoundError(f"no shipped actor at {path}: record it first")
+    state = torch.load(path, weights_only=False)
+    OmegaConf.update(cfg, "rl", state["rl"], merge=True)
+    env = make_env(cfg.env, seed=RECORD_SEED)
+    learner = build_actor(cfg, env)
+    learner.actor.load_state_dict(state["actor"])
+    returns = [episode_return(e) for e in rollout_episodes(env, learner.actor, episodes, RECORD_SEED)]
+    env.close()
+    return float(np.mean(returns))
+
+
+def main(argv: list[str]) -> None:
+    commands = ("train", "record", "evaluate")
+    if not argv or argv[0] not in commands:
+        sys.exit(f"usage: python -m ail.experts {{{','.join(commands)}}} env=<name> [key=value ...]")
+    command, overrides = argv[0], argv[1:]
+    episodes = 5
+    for item in [o for o in overrides if o.startswith("episodes=")]:
+        episodes = int(item.split("=", 1)[1])
+        overrides.remove(item)
+    cfg = expert_config(overrides)
+    if command == "train":
+        from ail.train import train
+
+        summary = train(cfg, overrides)
+        print(f"final_return={summary['final_return']:.1f}")
+    elif command == "record":
+        metadata = record(cfg)
+        print(
+            f"recorded {EPISODES} episodes to {demonstrations.folder_for(cfg.env.name, cfg.experts.root)}: "
+            f"expert {metadata['expert_return_mean']:.1f} +- {metadata['expert_return_std']:.1f}, "
+            f"random {metadata['random_return_mean']:.1f}"
+        )
+    else:
+        print(f"mean_return={evaluate(cfg, episodes):.2f}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,190 @@
+"""What a run leaves in its folder: `metrics.csv` (one row per evaluation, flushed as written),
+`summary.json` (written atomically at the end), and optionally a wandb run with the same keys.
+"""
+
+import csv
+import json
+import math
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from ail.files import atomic_write_bytes
+
+# Every column of metrics.csv, in order. Training signals are means since the previous row.
+COLUMNS = (
+    "step",
+    "eval_return",
+    "eval_return_std",
+    "normalized_return",
+    "eval_length",
+    "train_return",
+    "train_length",
+    "discriminator/loss",
+    "discriminator/gradient_penalty",
+    "discriminator/d_expert",
+    "discriminator/d_policy",
+    "reward/shaped_mean",
+    "reward/normalized_mean",
+    "reward/return_std",
+    "rl/actor_loss",
+    "rl/critic_loss",
+    "rl/approx_kl",
+    "time",
+    "steps_per_s",
+)
+WALL_CLOCK_COLUMNS = ("time", "steps_per_s")
+FINAL_WINDOW = 5  # the final normalized return is the mean of the last 5 evaluations
+
+
+def algo_name(cfg: DictConfig) -> str:
+    """gail_ppo, wgail_td3, ...; `td3`/`ppo` alone for the environment's reward."""
+    if cfg.reward.shape is None:
+        return cfg.rl.name
+    prefix = "wgail" if cfg.discriminator.name == "wgan" else "gail"
+    return f"{prefix}_{cfg.rl.name}"
+
+
+def normalized(value: float, anchors: dict | None) -> float:
+    """(R - R_random) / (R_expert - R_random), NaN when there are no anchors."""
+    if not anchors:
+        return math.nan
+    return (value - anchors["random_return_mean"]) / (
+        anchors["expert_return_mean"] - anchors["random_return_mean"]
+    )
+
+
+class IntervalMeans:
+    """Means of the training signals reported since the last `pop`."""
+
+    def __init__(self):
+        self.sums, self.counts = defaultdict(float), defaultdict(int)
+
+    def add(self, metrics: dict[str, float]) -> None:
+        for key, value in metrics.items():
+            self.sums[key] += float(value)
+            self.counts[key] += 1
+
+    def pop(self) -> dict[str, float]:
+        means = {k: self.sums[k] / self.counts[k] for k in self.sums}
+        self.sums.clear()
+        self.counts.clear()
+        return means
+
+
+class RunRecorder:
+    def __init__(self, out_dir: Path, cfg: DictConfig, anchors: dict | None):
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.cfg = cfg
+        self.anchors = anchors
+        self.rows: list[dict] = []
+        self.start = time.time()
+        (self.out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+        self._file = open(self.out_dir / "metrics.csv", "w", newline="")
+        self._csv = csv.DictWriter(self._file, fieldnames=COLUMNS, restval="")
+        self._csv.writeheader()
+        self._file.flush()
+        self.wandb = self._start_wandb() if cfg.logger.name == "wandb" else None
+
+    def _start_wandb(self):
+        import wandb
+
+        name = f"{self.cfg.env.name}-{algo_name(self.cfg)}-{self.cfg.reward.name}-s{self.cfg.seed}"
+        return wandb.init(
+            project=self.cfg.logger.project,
+            group=self.cfg.logger.group
+            or f"{self.cfg.env.name}/{algo_name(self.cfg)}/{self.cfg.reward.name}",
+            name=name,
+            mode=self.cfg.logger.mode,
+            dir=str(self.out_dir),
+            config=OmegaConf.to_container(self.cfg, resolve=True),
+        )
+
+    def log(self, step: int, eval_stats: dict[str, float], train_stats: dict[str, float]) -> dict:
+        elapsed = time.time() - self.start
+        row = {
+            "step": step,
+            **eval_stats,
+            "normalized_return": normalized(eval_stats["eval_return"], self.anchors),
+            **train_stats,
+            "time": round(elapsed, 3),
+            "steps_per_s": round(step / max(elapsed, 1e-9), 1),
+        }
+        unknown = set(row) - set(COLUMNS)
+        if unknown:
+            raise KeyError(f"metrics without a metrics.csv column: {sorted(unknown)}")
+        self._csv.writerow(row)
+        self._file.flush()
+        self.rows.append(row)
+        if self.wandb is not None:
+            self.wandb.log({k: v for k, v in row.items() if k != "step"}, step=step)
+        return row
+
+    def finish(self, steps: int, overrides: list[str]) -> dict:
+        self._file.close()
+        tail = [r["normalized_return"] for r in self.rows[-FINAL_WINDOW:]]
+        all_norm = [r["normalized_return"] for r in self.rows]
+        summary = {
+            "env": self.cfg.env.name,
+            "algo": algo_name(self.cfg),
+            "reward": self.cfg.reward.name,
+            "experts": self.cfg.experts.num_trajectories,
+            "seed": self.cfg.seed,
+            "steps": steps,
+            "evaluations": len(self.rows),
+            "final_return": _mean([r["eval_return"] for r in self.rows[-FINAL_WINDOW:]]),
+            "final_normalized_return": _mean(tail),
+            "best_normalized_return": max(all_norm) if all_norm else math.nan,
+            "wall_time_s": round(time.time() - self.start, 2),
+            "overrides": overrides,
+        }
+        text = json.dumps(summary, indent=2, allow_nan=True).encode()
+        atomic_write_bytes(self.out_dir / "summary.json", lambda f: f.write(text))
+        if self.wandb is not None:
+            self.wandb.summary.update({k: v for k, v in summary.items() if k != "overrides"})
+            self.wandb.finish()
+        return summary
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values) if values else math.nan
+
+
+class Progress:
+    """A tqdm bar on a terminal; plain periodic lines otherwise (multirun jobs, CI logs)."""
+
+    def __init__(self, total: int, every: int, label: str):
+        self.total, self.every, self.label = total, every, label
+        self.next_line = every
+        self.last_return = math.nan
+        self.start = time.time()
+        self.bar = None
+        if sys.stdout.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="step", desc=label, dynamic_ncols=True)
+
+    def update(self, steps: int, added: int, eval_return: float | None = None) -> None:
+        if eval_return is not None:
+            self.last_return = eval_return
+        if self.bar is not None:
+            self.bar.update(added)
+            self.bar.set_postfix(eval_return=f"{self.last_return:.1f}")
+        elif steps >= self.next_line or steps >= self.total:
+            rate = steps / max(time.time() - self.start, 1e-9)
+            eta = (self.total - steps) / max(rate, 1e-9)
+            print(
+                f"[{self.label}] step {steps}/{self.total} | {rate:.0f} steps/s | "
+                f"eval_return {self.last_return:.1f} | eta {eta / 60:.1f} min",
+                flush=True,
+            )
+            while self.next_line <= steps:
+                self.next_line += self.every
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()

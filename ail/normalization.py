@@ -1,0 +1,47 @@
+"""Running mean/variance statistics, shared by the observation normalizer and the reward scaler."""
+
+import torch
+from torch import nn
+
+
+class RunningMeanStd(nn.Module):
+    """Mean and variance of everything seen so far (parallel-variance merge of batches).
+
+    Kept in float64 buffers so long runs do not lose precision; buffers travel with
+    `state_dict`, so checkpoints hold them.
+    """
+
+    def __init__(self, shape: tuple[int, ...] | int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(0.0, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, batch: torch.Tensor) -> None:
+        batch = batch.to(self.mean.device, torch.float64).reshape(-1, *self.mean.shape)
+        n = batch.shape[0]
+        if n == 0:
+            return
+        batch_mean = batch.mean(0)
+        batch_var = batch.var(0, unbiased=False)
+        total = self.count + n
+        delta = batch_mean - self.mean
+        m2 = self.var * self.count + batch_var * n + delta.square() * self.count * n / total
+        self.mean.add_(delta * n / total)
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+
+class ObservationNormalizer(RunningMeanStd):
+    """(obs - mean) / std, clipped to +-clip: the one normalizer the policy, the critic(s) and
+    the discriminator all see, so expert and policy observations are scaled alike."""
+
+    def __init__(self, obs_dim: int, clip: float = 10.0, eps: float = 1e-8):
+        super().__init__(obs_dim)
+        self.clip = clip
+        self.eps = eps
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        scaled = (obs - self.mean.to(obs.dtype)) / torch.sqrt(self.var.to(obs.dtype) + self.eps)
+        return scaled.clamp(-self.clip, self.clip)

@@ -1,0 +1,33 @@
+# Primary config: one AIL run. Every group below is a folder of options beside this file.
+# Example: python -m ail.train env=walker2d reward=sqrt algo=wgail_td3 -m seed=0,1,2,3,4
+defaults:
+  - base_config
+  - env: hopper
+  - reward: positive_log
+  - discriminator: gan
+  - rl: ppo
+  - algo: gail_ppo
+  - experts: "5"
+  - logger: csv
+  - _self_
+
+seed: 0
+total_steps: 1000000
+device: cpu
+threads: 1
+eval:
+  interval: 2000
+  episodes: 5
+
+hydra:
+  run:
+    dir: runs/${env.name}/${reward.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        kv_sep: "="
+        item_sep: ","
+        exclude_keys: [hydra/launcher]

@@ -1,0 +1,4 @@
+# MuJoCo Ant-v5: survival-based (terminates when the torso leaves its height range).
+name: ant
+id: Ant-v5
+max_episode_steps: 1000

@@ -1,0 +1,4 @@
+# MuJoCo HalfCheetah-v5: never terminates, only truncates at the time limit.
+name: halfcheetah
+id: HalfCheetah-v5
+max_episode_steps: 1000

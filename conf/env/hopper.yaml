@@ -1,0 +1,4 @@
+# MuJoCo Hopper-v5: survival-based (terminates when it falls).
+name: hopper
+id: Hopper-v5
+max_episode_steps: 1000

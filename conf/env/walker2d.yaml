@@ -1,0 +1,4 @@
+# MuJoCo Walker2d-v5: survival-based (terminates when it falls).
+name: walker2d
+id: Walker2d-v5
+max_episode_steps: 1000

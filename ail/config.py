@@ -80,10 +80,9 @@ class TD3Config:
 
 
 @dataclass
-class ExpertsConfig:
-    num_trajectories: int = 5  # the first N of the recorded trajectories
+class DemonstrationsConfig:
     subsample: int = 1  # keep every k-th transition of each trajectory
-    root: str | None = None  # folder holding <env>/; null = the project's experts/
+    root: str | None = None  # folder holding <env>/demonstrations.npz; null = the project's experts/
 
 
 @dataclass
@@ -112,7 +111,10 @@ class Config:
     reward: RewardConfig = MISSING
     discriminator: DiscriminatorConfig = MISSING
     rl: Any = MISSING  # PPOConfig or TD3Config, validated by its option's schema
-    experts: ExpertsConfig = MISSING
+    # How many recorded expert trajectories to use: the first N. A value, not a config group,
+    # because Hydra cannot select a group option with a numeric name from the command line.
+    experts: int = 5
+    demonstrations: DemonstrationsConfig = field(default_factory=DemonstrationsConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = MISSING
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)

@@ -130,11 +130,11 @@ def load(
     available = len(lengths)
     if not 1 <= num_trajectories <= available:
         raise DemonstrationError(
-            f"experts.num_trajectories={num_trajectories}, but {folder / DATA_FILE} holds "
+            f"experts={num_trajectories}, but {folder / DATA_FILE} holds "
             f"{available} trajectories"
         )
     if subsample < 1:
-        raise DemonstrationError(f"experts.subsample must be >= 1, got {subsample}")
+        raise DemonstrationError(f"demonstrations.subsample must be >= 1, got {subsample}")
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     idx = np.concatenate(
         [np.arange(s, s + n)[::subsample] for s, n in zip(starts, lengths, strict=True)][

@@ -43,7 +43,7 @@ def expert_config(overrides: list[str]) -> DictConfig:
     register_configs()
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         cfg = compose("config", overrides=["reward=env", "rl=td3", *overrides])
-    folder = demonstrations.folder_for(cfg.env.name, cfg.experts.root)
+    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
     defaults = {
         "total_steps": TRAINING_STEPS.get(cfg.env.name, 1_000_000),
         "eval.interval": 10_000,
@@ -79,7 +79,7 @@ def episode_return(episode) -> float:
 
 def record(cfg: DictConfig) -> dict:
     """Roll out the best training checkpoint for 20 episodes; write the demonstrations."""
-    folder = demonstrations.folder_for(cfg.env.name, cfg.experts.root)
+    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
     checkpoint = Path(cfg.output_dir) / "best.pt"
     if not checkpoint.exists():
         raise FileNotFoundError(
@@ -150,7 +150,7 @@ def library_versions() -> dict[str, str | None]:
 
 def evaluate(cfg: DictConfig, episodes: int) -> float:
     """Mean return of the shipped actor over `episodes` deterministic episodes."""
-    folder = demonstrations.folder_for(cfg.env.name, cfg.experts.root)
+    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
     path = folder / ACTOR_FILE
     if not path.exists():
         raise FileNotFoundError(f"no shipped actor at {path}: record it first")
@@ -182,7 +182,7 @@ def main(argv: list[str]) -> None:
     elif command == "record":
         metadata = record(cfg)
         print(
-            f"recorded {EPISODES} episodes to {demonstrations.folder_for(cfg.env.name, cfg.experts.root)}: "
+            f"recorded {EPISODES} episodes to {demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)}: "
             f"expert {metadata['expert_return_mean']:.1f} +- {metadata['expert_return_std']:.1f}, "
             f"random {metadata['random_return_mean']:.1f}"
         )

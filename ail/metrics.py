@@ -132,7 +132,7 @@ class RunRecorder:
             "env": self.cfg.env.name,
             "algo": algo_name(self.cfg),
             "reward": self.cfg.reward.name,
-            "experts": self.cfg.experts.num_trajectories,
+            "experts": self.cfg.experts,
             "seed": self.cfg.seed,
             "steps": steps,
             "evaluations": len(self.rows),

@@ -16,12 +16,13 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ail import demonstrations
-from ail.config import register_configs
+from ail.config import PPOConfig, TD3Config, register_configs
 from ail.discriminator import Discriminator
 from ail.envs import check_env_id, make_env
 from ail.files import atomic_torch_save
@@ -32,6 +33,7 @@ from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
 from ail.td3 import TD3
 
 LEARNERS = {"ppo": PPO, "td3": TD3}
+RL_SCHEMAS = {"ppo": PPOConfig, "td3": TD3Config}
 EVAL_SEED_OFFSET = 10_000  # evaluation episodes never share seeds with training episodes
 
 
@@ -46,6 +48,10 @@ def validate(cfg: DictConfig) -> None:
             raise ConfigError(f"{key} must be a positive integer, got {value!r}")
     if cfg.rl.name not in LEARNERS:
         raise ConfigError(f"rl={cfg.rl.name!r} is not one of {sorted(LEARNERS)}")
+    try:  # `rl` options are typed by their own schema; `+rl.key=...` must not slip past it
+        OmegaConf.merge(OmegaConf.structured(RL_SCHEMAS[cfg.rl.name]), OmegaConf.to_container(cfg.rl))
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"rl={cfg.rl.name}: {str(err).splitlines()[0]}") from None
     check_env_id(cfg.env.id)
 
 
@@ -112,9 +118,9 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
             cfg.env.id,
             obs_dim,
             action_dim,
-            cfg.experts.num_trajectories,
-            cfg.experts.subsample,
-            cfg.experts.root,
+            cfg.experts,
+            cfg.demonstrations.subsample,
+            cfg.demonstrations.root,
         ).to(device)
         d_cfg = cfg.discriminator
         discriminator = Discriminator(
@@ -141,6 +147,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         policy_device=device,
         env_device="cpu",
         storing_device=device,
+        auto_register_policy_transforms=False,  # the policies need no extra env transforms
     )
     out_dir = Path(cfg.output_dir)
     recorder = RunRecorder(out_dir, cfg, anchors)
@@ -212,7 +219,7 @@ def _label(cfg: DictConfig) -> str:
 def _anchors_if_recorded(env_name: str, cfg: DictConfig) -> dict | None:
     """Normalization anchors for a run without a discriminator, when expert data exists."""
     try:
-        return demonstrations.read_metadata(demonstrations.folder_for(env_name, cfg.experts.root))
+        return demonstrations.read_metadata(demonstrations.folder_for(env_name, cfg.demonstrations.root))
     except demonstrations.DemonstrationError:
         return None
 

@@ -7,11 +7,11 @@ defaults:
   - discriminator: gan
   - rl: ppo
   - algo: gail_ppo
-  - experts: "5"
   - logger: csv
   - _self_
 
 seed: 0
+experts: 5  # the first N of the 20 recorded trajectories (paper: 1, 5, 10, 20)
 total_steps: 1000000
 device: cpu
 threads: 1

@@ -1,0 +1,74 @@
+import os
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import open_dict
+
+from ail import CONF_DIR, demonstrations
+from ail.config import register_configs
+
+os.environ.setdefault("WANDB_MODE", "disabled")
+register_configs()
+
+HOPPER_OBS, HOPPER_ACT = 11, 3
+
+
+def fake_demonstrations(root, name="hopper", env_id="Hopper-v5", episodes=20, length=40, seed=0):
+    """Synthetic expert data in the real on-disk format (contents are random)."""
+    rng = np.random.default_rng(seed)
+    n = episodes * length
+    obs = rng.normal(size=(n, HOPPER_OBS)).astype(np.float32)
+    arrays = {
+        "observations": obs,
+        "actions": rng.uniform(-1, 1, size=(n, HOPPER_ACT)).astype(np.float32),
+        "next_observations": np.roll(obs, -1, axis=0),
+        "rewards": rng.normal(size=n).astype(np.float32),
+        "terminated": np.zeros(n, dtype=bool),
+        "truncated": np.tile(np.arange(length) == length - 1, episodes),
+        "episode_lengths": np.full(episodes, length, dtype=np.int64),
+    }
+    metadata = {
+        "env_id": env_id,
+        "env_name": name,
+        "obs_dim": HOPPER_OBS,
+        "action_dim": HOPPER_ACT,
+        "expert_return_mean": 3000.0,
+        "random_return_mean": 20.0,
+    }
+    return arrays, demonstrations.save(root / name, arrays, metadata)
+
+
+@pytest.fixture(scope="session")
+def expert_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("experts")
+    fake_demonstrations(root)
+    return root
+
+
+def make_cfg(overrides=(), output_dir=None):
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        cfg = compose("config", overrides=list(overrides))
+    if output_dir is not None:
+        with open_dict(cfg):
+            cfg.output_dir = str(output_dir)
+    return cfg
+
+
+@pytest.fixture
+def small_run(tmp_path, expert_root):
+    """A composed config with a tiny budget, writing into tmp_path."""
+
+    def build(*overrides):
+        base = [
+            f"demonstrations.root={expert_root}",
+            "total_steps=2048",
+            "eval.interval=1000",
+            "eval.episodes=1",
+            "discriminator.warmup_updates=0",
+            "discriminator.update_every=1024",
+            "discriminator.epochs=1",
+        ]
+        return make_cfg([*base, *overrides], output_dir=tmp_path / "run")
+
+    return build

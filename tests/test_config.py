@@ -1,0 +1,74 @@
+import itertools
+import subprocess
+import sys
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException, MissingConfigException
+
+from ail import CONF_DIR
+from ail.metrics import algo_name
+from ail.rewards import SHAPES
+from tests.conftest import make_cfg
+
+ALGOS = sorted(p.stem for p in (CONF_DIR / "algo").glob("*.yaml"))
+REWARDS = sorted(p.stem for p in (CONF_DIR / "reward").glob("*.yaml"))
+ENVS = sorted(p.stem for p in (CONF_DIR / "env").glob("*.yaml"))
+EXPERTS = [1, 5, 10, 20]
+
+
+def test_the_groups_hold_the_papers_options():
+    assert ALGOS == ["gail_ppo", "gail_td3", "wgail_ppo", "wgail_td3"]
+    assert set(REWARDS) == set(SHAPES) | {"env"}
+    assert ENVS == ["ant", "bipedalwalker", "halfcheetah", "hopper", "reacher", "walker2d"]
+
+
+def test_every_combination_composes():
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        for (algo, reward, env), experts in zip(
+            itertools.product(ALGOS, REWARDS, ENVS), itertools.cycle(EXPERTS), strict=False
+        ):
+            overrides = [f"algo={algo}", f"reward={reward}", f"env={env}", f"experts={experts}"]
+            cfg = compose("config", overrides=overrides)
+            assert (cfg.env.name, cfg.reward.name, cfg.experts) == (env, reward, experts)
+            if reward != "env":
+                assert algo_name(cfg) == algo
+
+
+def test_defaults_are_the_papers_main_setting():
+    cfg = make_cfg()
+    assert (cfg.env.name, cfg.reward.name, algo_name(cfg)) == ("hopper", "positive_log", "gail_ppo")
+    assert cfg.experts == 5
+    assert (cfg.eval.interval, cfg.eval.episodes, cfg.device) == (2000, 5, "cpu")
+    assert cfg.rl.rollout_steps == 2048 and cfg.discriminator.hidden_sizes == [100, 100]
+
+
+def test_command_line_groups_win_over_the_algo_preset():
+    cfg = make_cfg(["algo=wgail_td3", "discriminator=gan"])
+    assert (cfg.discriminator.name, cfg.rl.name) == ("gan", "td3")
+    assert algo_name(cfg) == "gail_td3"
+
+
+@pytest.mark.parametrize("override", ["totl_steps=5", "rl.lrr=3", "env.idd=x"])
+def test_misspelled_keys_fail_at_composition(override):
+    with pytest.raises(ConfigCompositionException):
+        make_cfg([override])
+
+
+def test_wrong_types_fail_at_composition():
+    with pytest.raises(ConfigCompositionException):
+        make_cfg(["total_steps=many"])
+
+
+def test_unknown_option_names_the_valid_ones():
+    with pytest.raises(MissingConfigException, match="sqrt"):
+        make_cfg(["reward=nosuch"])
+
+
+def test_cli_unknown_reward_exits_nonzero_listing_shapes():
+    result = subprocess.run(
+        [sys.executable, "-m", "ail.train", "reward=nosuch"], capture_output=True, text=True
+    )
+    assert result.returncode != 0
+    for name in SHAPES:
+        assert name in result.stderr

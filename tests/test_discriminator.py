@@ -1,0 +1,72 @@
+import pytest
+import torch
+
+from ail.discriminator import Discriminator
+from ail.normalization import ObservationNormalizer
+
+OBS, ACT, B = 4, 2, 128
+
+
+def batches(mean: float, count: int, seed: int):
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(count):
+        yield (
+            torch.randn(B, OBS, generator=g) + mean,
+            (torch.rand(B, ACT, generator=g) * 2 - 1) * 0.5,
+        )
+
+
+def make(loss: str) -> Discriminator:
+    torch.manual_seed(0)
+    normalizer = ObservationNormalizer(OBS)
+    normalizer.update(torch.cat([torch.randn(512, OBS) + 1, torch.randn(512, OBS) - 1]))
+    return Discriminator(OBS, ACT, normalizer, loss)
+
+
+def test_output_is_one_logit_per_pair():
+    disc = make("gan")
+    assert disc(torch.randn(7, OBS), torch.randn(7, ACT)).shape == (7, 1)
+
+
+def test_gan_learns_to_tell_expert_from_policy():
+    disc = make("gan")
+    metrics = disc.update(batches(-1.0, 200, 1), batches(1.0, 200, 2))
+    expert_obs, expert_act = next(batches(1.0, 1, 3))
+    policy_obs, policy_act = next(batches(-1.0, 1, 4))
+    with torch.no_grad():
+        assert torch.sigmoid(disc(expert_obs, expert_act)).mean() > 0.7
+        assert torch.sigmoid(disc(policy_obs, policy_act)).mean() < 0.3
+    assert metrics["discriminator/d_expert"] > metrics["discriminator/d_policy"]
+    assert metrics["discriminator/gradient_penalty"] >= 0
+
+
+def test_wgan_critic_scores_expert_higher():
+    disc = make("wgan")
+    disc.update(batches(-1.0, 200, 1), batches(1.0, 200, 2))
+    expert_obs, expert_act = next(batches(1.0, 1, 3))
+    policy_obs, policy_act = next(batches(-1.0, 1, 4))
+    with torch.no_grad():
+        assert disc(expert_obs, expert_act).mean() > disc(policy_obs, policy_act).mean() + 1.0
+
+
+def test_gradient_penalty_keeps_the_critic_near_1_lipschitz():
+    disc = make("wgan")
+    disc.update(batches(-1.0, 300, 1), batches(1.0, 300, 2))
+    x = torch.randn(256, OBS + ACT, requires_grad=True)
+    (grad,) = torch.autograd.grad(disc.net(x).sum(), x)
+    assert grad.norm(dim=-1).mean() < 2.0
+
+
+def test_unknown_loss_is_rejected():
+    with pytest.raises(ValueError, match="gan"):
+        Discriminator(OBS, ACT, ObservationNormalizer(OBS), "lsgan")
+
+
+def test_normalizer_is_shared_not_copied():
+    normalizer = ObservationNormalizer(OBS)
+    disc = Discriminator(OBS, ACT, normalizer, "gan")
+    obs, act = torch.full((1, OBS), 3.0), torch.zeros(1, ACT)
+    before = disc.inputs(obs, act)
+    normalizer.update(torch.full((10, OBS), 3.0))
+    assert not torch.equal(before, disc.inputs(obs, act))
+    assert "mean" not in " ".join(disc.state_dict())

@@ -1,0 +1,103 @@
+"""Bootstrapping at episode ends, for both generators: a time-limit truncation bootstraps from
+the next state's value, a true termination does not."""
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.data import Bounded
+
+from ail.config import PPOConfig, TD3Config
+from ail.normalization import ObservationNormalizer
+from ail.ppo import PPO
+from ail.td3 import TD3
+
+OBS, ACT = 3, 2
+SPEC = Bounded(-1.0, 1.0, shape=(ACT,))
+
+
+def transitions(terminated, truncated, reward=0.0):
+    n = len(terminated)
+    term = torch.tensor(terminated).reshape(n, 1)
+    trunc = torch.tensor(truncated).reshape(n, 1)
+    return TensorDict(
+        {
+            "observation": torch.randn(n, OBS),
+            "action": torch.rand(n, ACT) * 2 - 1,
+            "next": {
+                "observation": torch.randn(n, OBS),
+                "reward": torch.full((n, 1), reward),
+                "terminated": term,
+                "truncated": trunc,
+                "done": term | trunc,
+            },
+        },
+        [n],
+    )
+
+
+def constant_output(module: torch.nn.Module, value: float) -> None:
+    """Zero every weight and set the last bias: the network outputs `value` everywhere."""
+    linears = [m for m in module.modules() if isinstance(m, torch.nn.Linear)]
+    for layer in linears:
+        torch.nn.init.zeros_(layer.weight)
+        torch.nn.init.zeros_(layer.bias)
+    torch.nn.init.constant_(linears[-1].bias, value)
+
+
+@pytest.fixture
+def ppo():
+    cfg = OmegaConf.structured(PPOConfig(gamma=0.9, gae_lambda=1.0))
+    return PPO(cfg, OBS, SPEC, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+
+
+def test_ppo_truncation_bootstraps_and_termination_does_not(ppo):
+    constant_output(ppo.critic.module, 2.0)  # V(s) = 2 everywhere
+    batch = transitions(terminated=[False, True, False], truncated=[False, False, True])
+    with torch.no_grad():
+        ppo.advantage(batch)
+    advantage = batch["advantage"].squeeze(-1)
+    # step 0 -> continues: 0 + 0.9 * (advantage chain) ; step 1 terminates: 0 - 2
+    assert advantage[1] == pytest.approx(-2.0)
+    # step 2 is truncated: r + gamma * V(next) - V(s) = 0 + 0.9 * 2 - 2
+    assert advantage[2] == pytest.approx(0.9 * 2 - 2)
+    # the trace is cut at done: step 0 sees only step 1's termination
+    assert advantage[0] == pytest.approx(0.9 * 2 - 2 + 0.9 * -2.0)
+
+
+def test_ppo_update_relabels_rewards(ppo):
+    batch = transitions([False] * 63 + [True], [False] * 64)
+    with torch.no_grad():
+        ppo.policy(batch)  # adds the behaviour policy's log-probabilities
+    ppo.add(batch)
+    ppo.update(lambda td: torch.full_like(td["next", "reward"], 7.0), steps_done=64)
+    assert torch.all(batch["next", "reward"] == 7.0)
+
+
+@pytest.fixture
+def td3():
+    cfg = OmegaConf.structured(TD3Config(gamma=0.9, start_steps=0, batch_size=4))
+    return TD3(cfg, OBS, SPEC, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+
+
+def test_td3_truncation_bootstraps_and_termination_does_not(td3):
+    # TD3Loss.value_loss writes min(target Q1, Q2) of the next state here, then asks the
+    # estimator for r + gamma * (1 - terminated) * Q'(next): pin Q' = 5 and check the target.
+    batch = transitions(terminated=[True, False, False], truncated=[False, True, False], reward=1.0)
+    batch.set(("next", "state_action_value"), torch.full((3, 1), 5.0))
+    target = td3.loss.value_estimator.value_estimate(batch).squeeze(-1)
+    assert target.tolist() == pytest.approx([1.0, 1.0 + 0.9 * 5, 1.0 + 0.9 * 5])
+
+
+def test_td3_relabels_each_minibatch_at_update_time(td3):
+    td3.add(transitions([False] * 16, [False] * 16, reward=-1.0))
+    seen = []
+
+    def reward_fn(td):
+        seen.append(td["next", "reward"].clone())
+        return torch.full_like(td["next", "reward"], 3.0)
+
+    metrics = td3.update(reward_fn, steps_done=16)
+    assert len(seen) == 16  # one update per env step
+    assert all(torch.all(r == -1.0) for r in seen), "the buffer keeps the env reward"
+    assert "rl/critic_loss" in metrics and "rl/actor_loss" in metrics

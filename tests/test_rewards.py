@@ -1,0 +1,117 @@
+import math
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from hydra.utils import instantiate
+
+from ail import CONF_DIR
+from ail.rewards import PAPER_IDS, SHAPES, DiscriminatorReward, ReturnScaler
+
+X = torch.linspace(-12, 12, 241, dtype=torch.float64)
+D = torch.sigmoid(X)
+FORMULAS = {
+    "logit": torch.log(D) - torch.log(1 - D),
+    "prob": D,
+    "positive_log": -torch.log(1 - D),
+    "negative_log": torch.log(D),
+    "exp": torch.exp(D),
+    "inverse": -1 / D,
+    "square": D**2,
+    "sqrt": torch.sqrt(D),
+}
+# Ranges of the paper (IV.C), checked on the grid above.
+RANGES = {
+    "prob": (0, 1),
+    "square": (0, 1),
+    "sqrt": (0, 1),
+    "positive_log": (0, math.inf),
+    "negative_log": (-math.inf, 0),
+    "exp": (1, math.e),
+    "inverse": (-math.inf, -1),
+    "logit": (-math.inf, math.inf),
+}
+
+
+@pytest.mark.parametrize("name", SHAPES)
+def test_shape_matches_its_formula(name):
+    torch.testing.assert_close(SHAPES[name](X), FORMULAS[name], rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", SHAPES)
+def test_shape_range_and_monotonicity(name):
+    values = SHAPES[name](X)
+    low, high = RANGES[name]
+    assert (values > low).all() and (values < high).all()
+    assert (values.diff() > 0).all(), "every shape increases with the logit"
+
+
+@pytest.mark.parametrize("name", SHAPES)
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_shape_is_finite_at_extreme_logits(name, dtype):
+    x = torch.tensor([-100.0, -88.0, -30.0, 0.0, 30.0, 88.0, 100.0], dtype=dtype)
+    assert torch.isfinite(SHAPES[name](x)).all()
+
+
+def test_inverse_clamp_is_the_documented_one():
+    assert SHAPES["inverse"](torch.tensor(-100.0)) == SHAPES["inverse"](torch.tensor(-30.0))
+    assert SHAPES["inverse"](torch.tensor(-29.0)) > SHAPES["inverse"](torch.tensor(-30.0))
+
+
+def test_paper_ids_follow_the_paper_order():
+    assert PAPER_IDS == {
+        "logit": "R1", "prob": "R2", "positive_log": "R3", "negative_log": "R4",
+        "exp": "R5", "inverse": "R6", "square": "R7", "sqrt": "R8",
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize("name", SHAPES)
+def test_each_reward_yaml_targets_its_shape(name):
+    spec = yaml.safe_load((CONF_DIR / "reward" / f"{name}.yaml").read_text())
+    assert spec["name"] == name and spec["paper_id"] == PAPER_IDS[name]
+    assert instantiate(spec["shape"]).func is SHAPES[name]
+
+
+def test_a_user_shape_is_a_yaml_file_naming_a_function():
+    spec = {"_target_": "torch.tanh", "_partial_": True}
+    x = torch.tensor([0.5])
+    assert instantiate(spec)(x) == torch.tanh(x)
+
+
+def test_return_scaler_divides_by_return_std_and_keeps_sign():
+    scaler = ReturnScaler(gamma=0.9)
+    rewards = torch.tensor([[1.0], [-2.0], [3.0], [-1.0]])
+    done = torch.tensor([[False], [True], [False], [False]])
+    scaler.update(rewards, done)
+    returns = torch.tensor([1.0, 0.9 * 1 - 2.0, 3.0, 0.9 * 3 - 1.0], dtype=torch.float64)
+    assert scaler.std == pytest.approx(math.sqrt(returns.var(unbiased=False).item() + 1e-8))
+    scaled = scaler(rewards)
+    assert torch.equal(torch.sign(scaled), torch.sign(rewards))
+    torch.testing.assert_close(scaled, rewards / scaler.std)
+
+
+def test_return_scaler_carries_the_running_return_across_batches():
+    whole, split = ReturnScaler(0.99), ReturnScaler(0.99)
+    rewards = torch.rand(50, 1)
+    done = torch.zeros(50, 1, dtype=torch.bool)
+    done[20] = True
+    whole.update(rewards, done)
+    split.update(rewards[:30], done[:30])
+    split.update(rewards[30:], done[30:])
+    assert whole.std == pytest.approx(split.std)
+
+
+def test_discriminator_reward_uses_the_current_discriminator():
+    class Constant(torch.nn.Module):
+        value = 0.0
+
+        def forward(self, obs, action):
+            return torch.full((obs.shape[0], 1), self.value)
+
+    disc = Constant()
+    reward = DiscriminatorReward(SHAPES["prob"], disc, scaler=None)
+    td = {"observation": torch.zeros(4, 2), "action": torch.zeros(4, 1)}
+    assert torch.allclose(reward(td), torch.full((4, 1), 0.5))
+    disc.value = 100.0
+    assert torch.allclose(reward(td), torch.ones(4, 1))

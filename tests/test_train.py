@@ -1,0 +1,78 @@
+import csv
+import json
+import math
+
+import pytest
+import torch
+
+from ail.metrics import COLUMNS
+from ail.train import ConfigError, train
+
+
+def read_metrics(run_dir):
+    with open(run_dir / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("algo", ["gail_ppo", "wgail_ppo"])
+def test_ppo_smoke_run_writes_metrics(small_run, tmp_path, algo):
+    summary = train(small_run(f"algo={algo}", "rl.rollout_steps=512"))
+    rows = read_metrics(tmp_path / "run")
+    assert list(rows[0]) == list(COLUMNS)
+    assert [int(r["step"]) for r in rows] == [1024, 2048]
+    for row in rows:
+        assert math.isfinite(float(row["eval_return"]))
+        # normalized with the demonstrations' anchors: random 20, expert 3000
+        expected = (float(row["eval_return"]) - 20.0) / (3000.0 - 20.0)
+        assert float(row["normalized_return"]) == pytest.approx(expected)
+        assert 0 < float(row["discriminator/d_expert"]) < 1
+    assert summary["algo"] == algo and summary["steps"] == 2048
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["evaluations"] == 2
+    assert (tmp_path / "run" / "config.yaml").exists()
+
+
+@pytest.mark.parametrize("algo", ["gail_td3", "wgail_td3"])
+def test_td3_smoke_run_writes_metrics(small_run, tmp_path, algo):
+    train(small_run(f"algo={algo}", "rl.start_steps=512", "reward=sqrt"))
+    rows = read_metrics(tmp_path / "run")
+    assert [int(r["step"]) for r in rows] == [1024, 2048]
+    assert rows[-1]["rl/critic_loss"] != "" and rows[-1]["discriminator/loss"] != ""
+
+
+def test_env_reward_trains_without_demonstrations(small_run, tmp_path):
+    cfg = small_run("reward=env", "rl.rollout_steps=512", "demonstrations.root=/nonexistent")
+    summary = train(cfg)
+    assert summary["algo"] == "ppo"
+    rows = read_metrics(tmp_path / "run")
+    assert rows[0]["discriminator/loss"] == "" and math.isnan(float(rows[0]["normalized_return"]))
+
+
+def test_same_seed_same_metrics_other_seed_differs(small_run, tmp_path):
+    def run(seed, name):
+        cfg = small_run("rl.rollout_steps=512", "total_steps=1024", f"seed={seed}")
+        cfg.output_dir = str(tmp_path / name)
+        train(cfg)
+        return [
+            {k: v for k, v in r.items() if k not in ("time", "steps_per_s")}
+            for r in read_metrics(tmp_path / name)
+        ]
+
+    assert run(0, "a") == run(0, "b")
+    assert run(0, "a") != run(1, "c")
+
+
+def test_bad_budget_fails_before_training(small_run):
+    with pytest.raises(ConfigError, match="total_steps must be a positive integer"):
+        train(small_run("total_steps=0"))
+
+
+def test_extra_rl_key_is_rejected(small_run):
+    with pytest.raises(ConfigError, match="lrr"):
+        train(small_run("+rl.lrr=3"))
+
+
+def test_cuda_without_gpu_is_a_clear_error(small_run):
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is present")
+    with pytest.raises(ConfigError, match="no CUDA GPU"):
+        train(small_run("device=cuda"))

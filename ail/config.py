@@ -82,7 +82,9 @@ class TD3Config:
 @dataclass
 class DemonstrationsConfig:
     subsample: int = 1  # keep every k-th transition of each trajectory
-    root: str | None = None  # folder holding <env>/demonstrations.npz; null = the project's experts/
+    root: str | None = (
+        None  # folder holding <env>/demonstrations.npz; null = the project's experts/
+    )
 
 
 @dataclass

@@ -130,8 +130,7 @@ def load(
     available = len(lengths)
     if not 1 <= num_trajectories <= available:
         raise DemonstrationError(
-            f"experts={num_trajectories}, but {folder / DATA_FILE} holds "
-            f"{available} trajectories"
+            f"experts={num_trajectories}, but {folder / DATA_FILE} holds {available} trajectories"
         )
     if subsample < 1:
         raise DemonstrationError(f"demonstrations.subsample must be >= 1, got {subsample}")

@@ -21,7 +21,9 @@ def check_env_id(env_id: str) -> None:
     except (gym.error.DependencyNotInstalled, ImportError) as err:
         extra = next((p for m, p in SIMULATOR_EXTRAS.items() if m.lower() in str(err).lower()), "")
         hint = f": pip install {extra}" if extra else ""
-        raise ValueError(f"{env_id} needs a simulator that is not installed{hint} ({err})") from None
+        raise ValueError(
+            f"{env_id} needs a simulator that is not installed{hint} ({err})"
+        ) from None
 
 
 def make_env(cfg: EnvConfig, seed: int, device: torch.device | str = "cpu") -> TransformedEnv:

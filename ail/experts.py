@@ -1,6 +1,6 @@
 """TD3 experts: train on the true reward, record demonstrations, re-evaluate the shipped actor.
 
-    python -m ail.experts train env=hopper      # TD3 on the env reward into experts/hopper/training/
+    python -m ail.experts train env=hopper      # TD3 on the env reward -> experts/hopper/training/
     python -m ail.experts record env=hopper     # 20 expert + 20 random episodes -> experts/hopper/
     python -m ail.experts evaluate env=hopper episodes=5   # last line: mean_return=<value>
 
@@ -10,7 +10,6 @@ Any other `key=value` is a config override of the training run (e.g. total_steps
 import sys
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
@@ -83,7 +82,8 @@ def record(cfg: DictConfig) -> dict:
     checkpoint = Path(cfg.output_dir) / "best.pt"
     if not checkpoint.exists():
         raise FileNotFoundError(
-            f"no trained expert at {checkpoint}: run `python -m ail.experts train env={cfg.env.name}`"
+            f"no trained expert at {checkpoint}: "
+            f"run `python -m ail.experts train env={cfg.env.name}`"
         )
     state = torch.load(checkpoint, weights_only=False)
     env = make_env(cfg.env, seed=RECORD_SEED)
@@ -159,7 +159,9 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
     env = make_env(cfg.env, seed=RECORD_SEED)
     learner = build_actor(cfg, env)
     learner.actor.load_state_dict(state["actor"])
-    returns = [episode_return(e) for e in rollout_episodes(env, learner.actor, episodes, RECORD_SEED)]
+    returns = [
+        episode_return(e) for e in rollout_episodes(env, learner.actor, episodes, RECORD_SEED)
+    ]
     env.close()
     return float(np.mean(returns))
 
@@ -167,7 +169,9 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
 def main(argv: list[str]) -> None:
     commands = ("train", "record", "evaluate")
     if not argv or argv[0] not in commands:
-        sys.exit(f"usage: python -m ail.experts {{{','.join(commands)}}} env=<name> [key=value ...]")
+        sys.exit(
+            f"usage: python -m ail.experts {{{','.join(commands)}}} env=<name> [key=value ...]"
+        )
     command, overrides = argv[0], argv[1:]
     episodes = 5
     for item in [o for o in overrides if o.startswith("episodes=")]:
@@ -181,8 +185,9 @@ def main(argv: list[str]) -> None:
         print(f"final_return={summary['final_return']:.1f}")
     elif command == "record":
         metadata = record(cfg)
+        folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
         print(
-            f"recorded {EPISODES} episodes to {demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)}: "
+            f"recorded {EPISODES} episodes to {folder}: "
             f"expert {metadata['expert_return_mean']:.1f} +- {metadata['expert_return_std']:.1f}, "
             f"random {metadata['random_return_mean']:.1f}"
         )

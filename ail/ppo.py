@@ -45,10 +45,14 @@ class PPO:
         self.total_steps = total_steps
         self.frames_per_batch = cfg.rollout_steps
         action_dim = action_spec.shape[-1]
-        policy_mlp = MLP(obs_dim, action_dim, num_cells=list(cfg.hidden_sizes), activation_class=nn.Tanh)
+        policy_mlp = MLP(
+            obs_dim, action_dim, num_cells=list(cfg.hidden_sizes), activation_class=nn.Tanh
+        )
         value_mlp = MLP(obs_dim, 1, num_cells=list(cfg.hidden_sizes), activation_class=nn.Tanh)
         policy_net = nn.Sequential(
-            obs_normalizer, orthogonal_init(policy_mlp, 0.01), AddStateIndependentNormalScale(action_dim)
+            obs_normalizer,
+            orthogonal_init(policy_mlp, 0.01),
+            AddStateIndependentNormalScale(action_dim),
         ).to(device)
         self.policy = ProbabilisticActor(
             TensorDictModule(policy_net, in_keys=["observation"], out_keys=["loc", "scale"]),

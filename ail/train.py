@@ -49,7 +49,9 @@ def validate(cfg: DictConfig) -> None:
     if cfg.rl.name not in LEARNERS:
         raise ConfigError(f"rl={cfg.rl.name!r} is not one of {sorted(LEARNERS)}")
     try:  # `rl` options are typed by their own schema; `+rl.key=...` must not slip past it
-        OmegaConf.merge(OmegaConf.structured(RL_SCHEMAS[cfg.rl.name]), OmegaConf.to_container(cfg.rl))
+        OmegaConf.merge(
+            OmegaConf.structured(RL_SCHEMAS[cfg.rl.name]), OmegaConf.to_container(cfg.rl)
+        )
     except OmegaConfBaseException as err:
         raise ConfigError(f"rl={cfg.rl.name}: {str(err).splitlines()[0]}") from None
     check_env_id(cfg.env.id)
@@ -172,7 +174,11 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         # 2. update the discriminator on policy samples against expert samples
         if adversarial and steps // cfg.discriminator.update_every > discriminator_updates:
             d_cfg = cfg.discriminator
-            epochs = d_cfg.warmup_epochs if discriminator_updates < d_cfg.warmup_updates else d_cfg.epochs
+            epochs = (
+                d_cfg.warmup_epochs
+                if discriminator_updates < d_cfg.warmup_updates
+                else d_cfg.epochs
+            )
             count = max(epochs * d_cfg.update_every // d_cfg.batch_size, 1)
             interval.add(
                 discriminator.update(
@@ -219,7 +225,9 @@ def _label(cfg: DictConfig) -> str:
 def _anchors_if_recorded(env_name: str, cfg: DictConfig) -> dict | None:
     """Normalization anchors for a run without a discriminator, when expert data exists."""
     try:
-        return demonstrations.read_metadata(demonstrations.folder_for(env_name, cfg.demonstrations.root))
+        return demonstrations.read_metadata(
+            demonstrations.folder_for(env_name, cfg.demonstrations.root)
+        )
     except demonstrations.DemonstrationError:
         return None
 
@@ -239,5 +247,13 @@ def main(cfg: DictConfig) -> float:
     return value if not math.isnan(value) else summary["final_return"]
 
 
+def multirun_flag_first(argv: list[str]) -> list[str]:
+    """Hydra's parser wants `-m` before the overrides; accept it anywhere, as in
+    `python -m ail.train reward=sqrt -m seed=0,1`."""
+    flags = [a for a in argv if a in ("-m", "--multirun")]
+    return flags + [a for a in argv if a not in ("-m", "--multirun")]
+
+
 if __name__ == "__main__":
+    sys.argv[1:] = multirun_flag_first(sys.argv[1:])
     main()

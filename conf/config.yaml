@@ -24,10 +24,4 @@ hydra:
     dir: runs/${env.name}/${reward.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
-  job:
-    config:
-      override_dirname:
-        kv_sep: "="
-        item_sep: ","
-        exclude_keys: [hydra/launcher]
+    subdir: ${hydra.job.num}  # each job folder's config.yaml says what it ran

@@ -9,9 +9,7 @@ from tests.conftest import HOPPER_ACT, HOPPER_OBS, fake_demonstrations
 
 
 def load(root, n=5, **kw):
-    args = dict(
-        env_name="hopper", env_id="Hopper-v5", obs_dim=HOPPER_OBS, action_dim=HOPPER_ACT
-    )
+    args = dict(env_name="hopper", env_id="Hopper-v5", obs_dim=HOPPER_OBS, action_dim=HOPPER_ACT)
     args.update(kw)
     return demonstrations.load(num_trajectories=n, root=root, **args)
 
@@ -65,7 +63,9 @@ def test_checksum_mismatch_names_the_file(tmp_path):
 
 def test_other_task_is_rejected(tmp_path):
     fake_demonstrations(tmp_path)
-    with pytest.raises(DemonstrationError, match="'Hopper-v5', but the run's task is 'Walker2d-v5'"):
+    with pytest.raises(
+        DemonstrationError, match="'Hopper-v5', but the run's task is 'Walker2d-v5'"
+    ):
         load(tmp_path, env_id="Walker2d-v5")
     with pytest.raises(DemonstrationError, match="obs_dim is 11, but Hopper-v5 has 17"):
         load(tmp_path, obs_dim=17)

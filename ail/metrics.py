@@ -83,7 +83,7 @@ class RunRecorder:
         self.anchors = anchors
         self.rows: list[dict] = []
         self.start = time.time()
-        (self.out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+        (self.out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
         self._file = open(self.out_dir / "metrics.csv", "w", newline="")
         self._csv = csv.DictWriter(self._file, fieldnames=COLUMNS, restval="")
         self._csv.writeheader()

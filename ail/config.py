@@ -96,6 +96,7 @@ class EvalConfig:
 @dataclass
 class CheckpointConfig:
     interval: int = 50_000  # env steps between checkpoints (checkpoint.pt in the run folder)
+    replay_buffer: bool = True  # save TD3's replay buffer too: needed for an exact resume
 
 
 @dataclass

@@ -119,7 +119,7 @@ def record(cfg: DictConfig) -> dict:
         "random_return_mean": float(np.mean(random_returns)),
         "random_return_std": float(np.std(random_returns)),
         "random_episodes": RANDOM_EPISODES,
-        "training_steps": int(state["step"]),
+        "training_steps": int(state["counters"]["steps"]),
         "checkpoint_eval_return": float(state["eval_return"]),
         "seed": int(cfg.seed),
         "record_seed": RECORD_SEED,

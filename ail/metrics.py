@@ -74,19 +74,36 @@ class IntervalMeans:
         self.counts.clear()
         return means
 
+    def state_dict(self) -> dict:
+        return {"sums": dict(self.sums), "counts": dict(self.counts)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.sums.update(state["sums"])
+        self.counts.update(state["counts"])
+
 
 class RunRecorder:
-    def __init__(self, out_dir: Path, cfg: DictConfig, anchors: dict | None):
+    def __init__(
+        self, out_dir: Path, cfg: DictConfig, anchors: dict | None, resume_step: int | None = None
+    ):
+        """A fresh metrics.csv, or with `resume_step` the rows up to that step of the old one
+        (rows a killed run wrote after its last checkpoint are dropped)."""
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
         self.anchors = anchors
         self.rows: list[dict] = []
-        self.start = time.time()
+        path = self.out_dir / "metrics.csv"
+        if resume_step is not None and path.exists():
+            with open(path, newline="") as f:
+                self.rows = [_parse(r) for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
+        self.start = time.time() - (self.rows[-1]["time"] if self.rows else 0.0)
         (self.out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-        self._file = open(self.out_dir / "metrics.csv", "w", newline="")
+        text = ",".join(COLUMNS) + "\n"
+        atomic_write_bytes(path, lambda f: f.write(text.encode()))
+        self._file = open(path, "a", newline="")
         self._csv = csv.DictWriter(self._file, fieldnames=COLUMNS, restval="")
-        self._csv.writeheader()
+        self._csv.writerows(self.rows)
         self._file.flush()
         self.wandb = self._start_wandb() if cfg.logger.name == "wandb" else None
 
@@ -150,6 +167,11 @@ class RunRecorder:
         return summary
 
 
+def _parse(row: dict[str, str]) -> dict:
+    """A metrics.csv row read back: numbers as numbers, empty cells dropped."""
+    return {k: int(v) if k == "step" else float(v) for k, v in row.items() if v != ""}
+
+
 def _mean(values: list[float]) -> float:
     return sum(values) / len(values) if values else math.nan
 
@@ -157,16 +179,19 @@ def _mean(values: list[float]) -> float:
 class Progress:
     """A tqdm bar on a terminal; plain periodic lines otherwise (multirun jobs, CI logs)."""
 
-    def __init__(self, total: int, every: int, label: str):
+    def __init__(self, total: int, every: int, label: str, initial: int = 0):
         self.total, self.every, self.label = total, every, label
-        self.next_line = every
+        self.initial = initial
+        self.next_line = (initial // every + 1) * every
         self.last_return = math.nan
         self.start = time.time()
         self.bar = None
         if sys.stdout.isatty():
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, unit="step", desc=label, dynamic_ncols=True)
+            self.bar = tqdm(
+                total=total, initial=initial, unit="step", desc=label, dynamic_ncols=True
+            )
 
     def update(self, steps: int, added: int, eval_return: float | None = None) -> None:
         if eval_return is not None:
@@ -175,7 +200,7 @@ class Progress:
             self.bar.update(added)
             self.bar.set_postfix(eval_return=f"{self.last_return:.1f}")
         elif steps >= self.next_line or steps >= self.total:
-            rate = steps / max(time.time() - self.start, 1e-9)
+            rate = (steps - self.initial) / max(time.time() - self.start, 1e-9)
             eta = (self.total - steps) / max(rate, 1e-9)
             print(
                 f"[{self.label}] step {steps}/{self.total} | {rate:.0f} steps/s | "

@@ -135,7 +135,8 @@ class PPO:
                 updates += 1
         return {k: float(v) / updates for k, v in sums.items()}
 
-    def state_dict(self) -> dict:
+    def state_dict(self, with_data: bool = True) -> dict:
+        """Networks and optimizer; PPO keeps no data between iterations."""
         return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:

@@ -143,12 +143,14 @@ class TD3:
             metrics["rl/actor_loss"] = float(sums["rl/actor_loss"]) / actor_steps
         return metrics
 
-    def state_dict(self) -> dict:
+    def state_dict(self, with_data: bool = True) -> dict:
+        """Networks (with targets), optimizers, counters, and the replay buffer if `with_data`."""
         return {
             "loss": self.loss.state_dict(),
             "actor_optimizer": self.actor_optimizer.state_dict(),
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "counters": (self.env_steps, self.updates_owed, self.updates_done),
+            "buffer": self.buffer.state_dict() if with_data else None,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -156,3 +158,5 @@ class TD3:
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.env_steps, self.updates_owed, self.updates_done = state["counters"]
+        if state.get("buffer") is not None:
+            self.buffer.load_state_dict(state["buffer"])

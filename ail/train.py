@@ -6,8 +6,10 @@ Each iteration: collect -> update the discriminator -> relabel rewards with the 
 RL update -> every `eval.interval` steps evaluate the deterministic policy -> log.
 """
 
+import json
 import math
 import sys
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import hydra
@@ -34,7 +36,6 @@ from ail.td3 import TD3
 
 LEARNERS = {"ppo": PPO, "td3": TD3}
 RL_SCHEMAS = {"ppo": PPOConfig, "td3": TD3Config}
-EVAL_SEED_OFFSET = 10_000  # evaluation episodes never share seeds with training episodes
 
 
 class ConfigError(ValueError):
@@ -69,6 +70,11 @@ def seed_everything(seed: int) -> None:
     np.random.seed(seed)
 
 
+def segment_seed(seed: int, segment: int, stream: int) -> int:
+    """A well-mixed 32-bit seed for the training (stream 0) or evaluation (1) env of a segment."""
+    return int(np.random.SeedSequence([seed, segment, stream]).generate_state(1)[0])
+
+
 @torch.no_grad()
 def evaluate(env: EnvBase, policy, episodes: int, max_steps: int) -> dict[str, float]:
     """Mean/std return and mean length of `episodes` deterministic-policy episodes."""
@@ -96,140 +102,245 @@ def episode_stats(batch) -> dict[str, float]:
     }
 
 
-def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
-    """Run one experiment into `cfg.output_dir`; returns its summary (also in summary.json)."""
-    validate(cfg)
-    device = resolve_device(cfg.device)
-    torch.set_num_threads(cfg.threads)
-    seed_everything(cfg.seed)
+@dataclass
+class Parts:
+    """Everything a run builds from its config; what a checkpoint saves and restores."""
 
+    env: EnvBase
+    eval_env: EnvBase
+    obs_normalizer: ObservationNormalizer
+    learner: PPO | TD3
+    discriminator: Discriminator | None
+    experts: demonstrations.Demonstrations | None
+    reward_fn: DiscriminatorReward | EnvironmentReward
+    anchors: dict | None
+
+
+@dataclass
+class Counters:
+    steps: int = 0
+    segment: int = 0  # checkpoint segments completed
+    discriminator_updates: int = 0
+    next_eval: int = 0
+    best_return: float = -math.inf
+
+
+def build(cfg: DictConfig, device: torch.device) -> Parts:
     env = make_env(cfg.env, seed=cfg.seed)
-    eval_env = make_env(cfg.env, seed=cfg.seed + EVAL_SEED_OFFSET)
+    eval_env = make_env(cfg.env, seed=cfg.seed)
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = env.action_spec.shape[-1]
     obs_normalizer = ObservationNormalizer(obs_dim).to(device)
     learner = LEARNERS[cfg.rl.name](
         cfg.rl, obs_dim, env.action_spec, obs_normalizer, cfg.total_steps, device
     )
+    if cfg.reward.shape is None:  # the environment's reward: no discriminator, no experts
+        folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
+        try:
+            anchors = demonstrations.read_metadata(folder)
+        except demonstrations.DemonstrationError:
+            anchors = None
+        return Parts(
+            env, eval_env, obs_normalizer, learner, None, None, EnvironmentReward(), anchors
+        )
 
-    adversarial = cfg.reward.shape is not None
-    experts = None
-    if adversarial:
-        experts = demonstrations.load(
-            cfg.env.name,
-            cfg.env.id,
-            obs_dim,
-            action_dim,
-            cfg.experts,
-            cfg.demonstrations.subsample,
-            cfg.demonstrations.root,
-        ).to(device)
-        d_cfg = cfg.discriminator
-        discriminator = Discriminator(
-            obs_dim,
-            action_dim,
-            obs_normalizer,
-            d_cfg.name,
-            d_cfg.hidden_sizes,
-            d_cfg.lr,
-            d_cfg.gradient_penalty,
-        ).to(device)
-        scaler = ReturnScaler(learner.gamma) if cfg.reward.normalize else None
-        reward_fn = DiscriminatorReward(instantiate(cfg.reward.shape), discriminator, scaler)
-    else:
-        reward_fn = EnvironmentReward()
-    anchors = experts.metadata if experts is not None else _anchors_if_recorded(cfg.env.name, cfg)
-
-    collector = Collector(
-        env,
-        learner.policy,
-        frames_per_batch=learner.frames_per_batch,
-        total_frames=cfg.total_steps,
-        init_random_frames=getattr(cfg.rl, "start_steps", None),
-        policy_device=device,
-        env_device="cpu",
-        storing_device=device,
-        auto_register_policy_transforms=False,  # the policies need no extra env transforms
+    experts = demonstrations.load(
+        cfg.env.name,
+        cfg.env.id,
+        obs_dim,
+        action_dim,
+        cfg.experts,
+        cfg.demonstrations.subsample,
+        cfg.demonstrations.root,
+    ).to(device)
+    d_cfg = cfg.discriminator
+    discriminator = Discriminator(
+        obs_dim, action_dim, obs_normalizer, d_cfg.name, d_cfg.hidden_sizes, d_cfg.lr,
+        d_cfg.gradient_penalty,
+    ).to(device)  # fmt: skip
+    scaler = ReturnScaler(learner.gamma) if cfg.reward.normalize else None
+    reward_fn = DiscriminatorReward(instantiate(cfg.reward.shape), discriminator, scaler)
+    return Parts(
+        env, eval_env, obs_normalizer, learner, discriminator, experts, reward_fn, experts.metadata
     )
+
+
+def collect(cfg: DictConfig, parts: Parts, counters: Counters, device: torch.device):
+    """Training batches from `counters.steps` to `total_steps`, as (batch, ends_segment).
+
+    The run is cut into checkpoint segments. Each segment gets a fresh collector whose env is
+    reseeded from (seed, segment), and the evaluation env is reseeded too, so a run resumed from
+    a segment's checkpoint sees exactly the episodes an uninterrupted run sees. The cut episode
+    is not a termination: its last transition keeps its next state and bootstraps.
+    """
+    per_batch = parts.learner.frames_per_batch
+    segment_frames = math.ceil(cfg.checkpoint.interval / per_batch) * per_batch
+    while counters.steps < cfg.total_steps:
+        segment = counters.segment
+        parts.env.set_seed(segment_seed(cfg.seed, segment, 0))
+        parts.eval_env.set_seed(segment_seed(cfg.seed, segment, 1))
+        frames = min(segment_frames, cfg.total_steps - counters.steps)
+        collector = Collector(
+            parts.env,
+            parts.learner.policy,
+            frames_per_batch=per_batch,
+            total_frames=math.ceil(frames / per_batch) * per_batch,
+            init_random_frames=max(getattr(cfg.rl, "start_steps", 0) - counters.steps, 0),
+            policy_device=device,
+            env_device="cpu",
+            storing_device=device,
+            auto_register_policy_transforms=False,  # the policies need no extra env transforms
+        )
+        batches_in_segment = collector.total_frames // per_batch
+        for index, batch in enumerate(collector):
+            yield batch, index == batches_in_segment - 1
+        collector.shutdown(close_env=False)
+
+
+def checkpoint_state(cfg: DictConfig, parts: Parts, counters: Counters, interval) -> dict:
+    disc = parts.discriminator
+    scaler = getattr(parts.reward_fn, "scaler", None)
+    return {
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "counters": asdict(counters),
+        "learner": parts.learner.state_dict(with_data=cfg.checkpoint.replay_buffer),
+        "obs_normalizer": parts.obs_normalizer.state_dict(),
+        "discriminator": None
+        if disc is None
+        else {"net": disc.state_dict(), "optimizer": disc.optimizer.state_dict()},
+        "reward_scaler": None if scaler is None else scaler.state_dict(),
+        "interval": interval.state_dict(),
+        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+    }
+
+
+def restore(state: dict, cfg: DictConfig, parts: Parts, interval) -> Counters:
+    """Load a checkpoint into freshly built parts; refuses one made with another config."""
+    current = OmegaConf.to_container(cfg, resolve=True)
+    differing = sorted(
+        key
+        for key in set(flatten(state["config"])) | set(flatten(current))
+        if key not in RESUME_IGNORED
+        and flatten(state["config"]).get(key) != flatten(current).get(key)
+    )
+    if differing:
+        raise ConfigError(
+            f"{cfg.output_dir}/checkpoint.pt was made with another config "
+            f"(differs in {', '.join(differing)}): use a new output folder or the same config"
+        )
+    parts.learner.load_state_dict(state["learner"])
+    parts.obs_normalizer.load_state_dict(state["obs_normalizer"])
+    if parts.discriminator is not None:
+        parts.discriminator.load_state_dict(state["discriminator"]["net"])
+        parts.discriminator.optimizer.load_state_dict(state["discriminator"]["optimizer"])
+    if state["reward_scaler"] is not None:
+        parts.reward_fn.scaler.load_state_dict(state["reward_scaler"])
+    interval.load_state_dict(state["interval"])
+    torch.set_rng_state(state["rng"]["torch"])
+    np.random.set_state(state["rng"]["numpy"])
+    return Counters(**state["counters"])
+
+
+RESUME_IGNORED = {"output_dir", "logger.name", "logger.mode", "logger.project", "logger.group",
+                  "logger.log_every"}  # fmt: skip
+
+
+def flatten(tree: dict, prefix: str = "") -> dict:
+    flat = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
+    """Run one experiment into `cfg.output_dir`; returns its summary (also in summary.json).
+
+    Re-running into a folder with a finished run returns its summary; with a checkpoint, the
+    run resumes from it."""
+    validate(cfg)
+    device = resolve_device(cfg.device)
     out_dir = Path(cfg.output_dir)
-    recorder = RunRecorder(out_dir, cfg, anchors)
-    progress = Progress(cfg.total_steps, cfg.logger.log_every, _label(cfg))
+    if (out_dir / "summary.json").exists():
+        return json.loads((out_dir / "summary.json").read_text())
+    torch.set_num_threads(cfg.threads)
+    seed_everything(cfg.seed)
+    parts = build(cfg, device)
+    learner, discriminator, experts = parts.learner, parts.discriminator, parts.experts
     interval = IntervalMeans()
-    steps, discriminator_updates, next_eval = 0, 0, cfg.eval.interval
-    next_checkpoint, best_return = cfg.checkpoint.interval, -math.inf
+    counters = Counters(next_eval=cfg.eval.interval)
+    if (out_dir / "checkpoint.pt").exists():
+        counters = restore(
+            torch.load(out_dir / "checkpoint.pt", weights_only=False), cfg, parts, interval
+        )
+        print(f"[{_label(cfg)}] resuming from step {counters.steps}", flush=True)
+    recorder = RunRecorder(out_dir, cfg, parts.anchors, resume_step=counters.steps or None)
+    progress = Progress(cfg.total_steps, cfg.logger.log_every, _label(cfg), counters.steps)
+    d_cfg = cfg.discriminator
 
-    def state(step: int) -> dict:
-        return {
-            "step": step,
-            "learner": learner.state_dict(),
-            "obs_normalizer": obs_normalizer.state_dict(),
-            "discriminator": discriminator.state_dict() if adversarial else None,
-        }
-
-    for batch in collector:  # 1. collect
-        steps += batch.numel()
+    for batch, ends_segment in collect(cfg, parts, counters, device):  # 1. collect
+        counters.steps += batch.numel()
         learner.add(batch)
         interval.add(episode_stats(batch))
 
         # 2. update the discriminator on policy samples against expert samples
-        if adversarial and steps // cfg.discriminator.update_every > discriminator_updates:
-            d_cfg = cfg.discriminator
-            epochs = (
-                d_cfg.warmup_epochs
-                if discriminator_updates < d_cfg.warmup_updates
-                else d_cfg.epochs
+        if (
+            discriminator is not None
+            and counters.steps // d_cfg.update_every > counters.discriminator_updates
+        ):
+            warm = counters.discriminator_updates < d_cfg.warmup_updates
+            count = max(
+                (d_cfg.warmup_epochs if warm else d_cfg.epochs)
+                * d_cfg.update_every
+                // d_cfg.batch_size,
+                1,
             )
-            count = max(epochs * d_cfg.update_every // d_cfg.batch_size, 1)
             interval.add(
                 discriminator.update(
                     learner.policy_batches(d_cfg.batch_size, count),
                     experts.batches(d_cfg.batch_size, count),
                 )
             )
-            discriminator_updates = steps // d_cfg.update_every
+            counters.discriminator_updates = counters.steps // d_cfg.update_every
 
         # 3. relabel: the shaped reward's statistics follow the current discriminator
-        interval.add(reward_fn.observe(batch))
+        interval.add(parts.reward_fn.observe(batch))
         # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
-        interval.add(learner.update(reward_fn, steps))
+        interval.add(learner.update(parts.reward_fn, counters.steps))
         # Statistics change between iterations only, so collection and update agree.
-        obs_normalizer.update(batch["observation"])
+        parts.obs_normalizer.update(batch["observation"])
 
         # 5. evaluate, 6. log
         eval_return = None
-        if steps >= next_eval or steps >= cfg.total_steps:
-            stats = evaluate(eval_env, learner.policy, cfg.eval.episodes, cfg.env.max_episode_steps)
-            recorder.log(steps, stats, interval.pop())
+        if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
+            stats = evaluate(
+                parts.eval_env, learner.policy, cfg.eval.episodes, cfg.env.max_episode_steps
+            )
+            recorder.log(counters.steps, stats, interval.pop())
             eval_return = stats["eval_return"]
-            next_eval = (steps // cfg.eval.interval + 1) * cfg.eval.interval
-            if eval_return > best_return:  # the policy an expert is recorded from
-                best_return = eval_return
-                atomic_torch_save(state(steps) | stats, out_dir / "best.pt")
-        if steps >= next_checkpoint:
-            atomic_torch_save(state(steps), out_dir / "checkpoint.pt")
-            next_checkpoint = (steps // cfg.checkpoint.interval + 1) * cfg.checkpoint.interval
-        progress.update(steps, batch.numel(), eval_return)
+            counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
+            if eval_return > counters.best_return:  # the policy an expert is recorded from
+                counters.best_return = eval_return
+                atomic_torch_save(
+                    checkpoint_state(cfg, parts, counters, interval) | stats, out_dir / "best.pt"
+                )
+        if ends_segment:
+            counters.segment += 1
+            atomic_torch_save(
+                checkpoint_state(cfg, parts, counters, interval), out_dir / "checkpoint.pt"
+            )
+        progress.update(counters.steps, batch.numel(), eval_return)
 
-    atomic_torch_save(state(steps), out_dir / "checkpoint.pt")
     progress.close()
-    collector.shutdown()
-    env.close()
-    eval_env.close()
-    return recorder.finish(steps, overrides or [])
+    parts.env.close()
+    parts.eval_env.close()
+    return recorder.finish(counters.steps, overrides or [])
 
 
 def _label(cfg: DictConfig) -> str:
     return f"{cfg.env.name}/{algo_name(cfg)}/{cfg.reward.name}/s{cfg.seed}"
-
-
-def _anchors_if_recorded(env_name: str, cfg: DictConfig) -> dict | None:
-    """Normalization anchors for a run without a discriminator, when expert data exists."""
-    try:
-        return demonstrations.read_metadata(
-            demonstrations.folder_for(env_name, cfg.demonstrations.root)
-        )
-    except demonstrations.DemonstrationError:
-        return None
 
 
 register_configs()

@@ -2,8 +2,10 @@
 #   make install TORCH="torch==2.13.0 --index-url https://download.pytorch.org/whl/cu126"
 PYTHON ?= python
 TORCH ?= torch==2.13.0
+RUNS ?= multirun
+OUT ?= report
 
-.PHONY: install test test-slow train lint
+.PHONY: install test test-slow train lint report
 
 install:
 	$(PYTHON) -m pip install $(TORCH)
@@ -21,3 +23,6 @@ train:
 lint:
 	$(PYTHON) -m ruff check ail tests
 	$(PYTHON) -m ruff format --check ail tests
+
+report:
+	$(PYTHON) -m ail.report $(RUNS) --out $(OUT)

@@ -18,6 +18,7 @@ class EnvConfig:
     name: str = MISSING  # short name used in folders and tables, e.g. "hopper"
     id: str = MISSING  # gymnasium id, e.g. "Hopper-v5"
     max_episode_steps: int = MISSING  # time limit: reaching it truncates (bootstraps)
+    budget: int = 1_000_000  # env steps per run in the experiment presets (conf/experiment/)
 
 
 @dataclass

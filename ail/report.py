@@ -296,8 +296,8 @@ def shown(path: Path) -> str:
 def describe(run: Run) -> str:
     last = f"step {run.steps[-1]}" if len(run.steps) else "no evaluation yet"
     return (
-        f"{run.env} {run.algo} {shape_label(run.reward)}, {run.experts} experts, "
-        f"seed {run.seed}: {last} of {run.total_steps}"
+        f"{run.env} {run.algo} {shape_label(run.reward)} experts={run.experts} "
+        f"seed={run.seed}: {last} of {run.total_steps}"
     )
 
 
@@ -608,7 +608,7 @@ def warnings_about(runs: list[Run]) -> list[str]:
 
 def _config_label(config: Config) -> str:
     env, algo, reward, experts = config
-    return f"{env} {algo} {shape_label(reward)} {experts} experts"
+    return f"{env} {algo} {shape_label(reward)} experts={experts}"
 
 
 def write_summary(
@@ -629,7 +629,7 @@ def write_summary(
         f"Folders read: {', '.join(shown(path) for path in paths)}.",
         "",
         f"Runs found: {len(runs)} ({len(runs) - len(unfinished)} finished, {len(unfinished)} "
-        f"unfinished){f', and {len(unreadable)} unreadable run folders' if unreadable else ''}.",
+        f"unfinished){f', and {len(unreadable)} unreadable (listed below)' if unreadable else ''}.",
         "",
     ]
     if unfinished:

@@ -9,6 +9,7 @@ RL update -> every `eval.interval` steps evaluate the deterministic policy -> lo
 import json
 import math
 import sys
+import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -16,6 +17,7 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -348,10 +350,16 @@ register_configs()
 
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float:
-    overrides = list(HydraConfig.get().overrides.task)
+    hydra_cfg = HydraConfig.get()
     try:
-        summary = train(cfg, overrides)
-    except (ConfigError, demonstrations.DemonstrationError) as err:
+        summary = train(cfg, list(hydra_cfg.overrides.task))
+    except Exception as err:
+        # Kept beside the run so a sweep's summary can point at it.
+        Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            raise  # the launcher records the failure and runs the other jobs
+        if not isinstance(err, (ConfigError, demonstrations.DemonstrationError)):
+            raise
         print(f"error: {err}", file=sys.stderr)
         sys.exit(1)
     value = summary["final_normalized_return"]

@@ -20,6 +20,9 @@ eval:
   episodes: 5
 
 hydra:
+  callbacks:
+    sweep_report:
+      _target_: ail.sweep.SweepReport
   run:
     dir: runs/${env.name}/${reward.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -101,3 +101,20 @@ def test_td3_relabels_each_minibatch_at_update_time(td3):
     assert len(seen) == 16  # one update per env step
     assert all(torch.all(r == -1.0) for r in seen), "the buffer keeps the env reward"
     assert "rl/critic_loss" in metrics and "rl/actor_loss" in metrics
+
+
+def test_changing_the_discriminator_changes_the_relabelled_rewards(td3):
+    from ail.discriminator import Discriminator
+    from ail.rewards import SHAPES, DiscriminatorReward
+
+    normalizer = ObservationNormalizer(OBS)
+    discriminator = Discriminator(OBS, ACT, normalizer, "gan")
+    reward_fn = DiscriminatorReward(SHAPES["positive_log"], discriminator, scaler=None)
+    td3.add(transitions([False] * 32, [False] * 32))
+    sample = td3.buffer.sample()
+    before = reward_fn(sample)
+    expert = [(torch.randn(16, OBS) + 2, torch.zeros(16, ACT)) for _ in range(20)]
+    discriminator.update(td3.policy_batches(16, 20), expert)
+    after = reward_fn(sample)
+    assert before.shape == after.shape == (4, 1)
+    assert not torch.allclose(before, after)

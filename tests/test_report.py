@@ -145,6 +145,8 @@ def test_unfinished_and_unnormalized_runs_are_listed_not_dropped(tmp_path, capsy
     hydra_copy = tmp_path / "runs" / "a0" / ".hydra"  # Hydra's own files are not a run
     shutil.copytree(tmp_path / "runs" / "a0", hydra_copy)
 
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "fig3.png").write_bytes(b"an earlier report's figure")
     assert main([str(tmp_path / "runs"), "--out", str(tmp_path / "out")]) == 0
     printed = capsys.readouterr().out
     assert "found 4 runs: 3 finished, 1 unfinished" in printed
@@ -153,12 +155,26 @@ def test_unfinished_and_unnormalized_runs_are_listed_not_dropped(tmp_path, capsy
 
     summary = (tmp_path / "out" / "summary.md").read_text()
     unfinished = summary.split("## Unfinished runs")[1].split("##")[0]
-    assert "running: hopper gail_ppo R2 prob, 5 experts, seed 2: step 2000 of 12000" in unfinished
+    assert "running: hopper gail_ppo R2 prob experts=5 seed=2: step 2000 of 12000" in unfinished
     assert "no_anchors" in summary.split("without a normalized return")[1].split("##")[0]
     assert "fig3 skipped" in summary
     rows = read_table(tmp_path / "out" / "table1.csv")
     assert [(r["reward"], r["n_seeds"], float(r["mean"])) for r in rows] == [("prob", "2", 0.8)]
-    assert not (tmp_path / "out" / "fig3.png").exists()
+    assert not (tmp_path / "out" / "fig3.png").exists()  # skipped, and not left stale
+
+
+def test_a_seed_counted_twice_and_unequal_budgets_are_warned_about(tmp_path):
+    write_run(tmp_path / "a", "hopper", "gail_ppo", "prob", 5, 0, 0.5)
+    write_run(tmp_path / "rerun_of_a", "hopper", "gail_ppo", "prob", 5, 0, 0.7)
+    write_run(tmp_path / "short", "hopper", "gail_ppo", "prob", 5, 1, 0.3, steps=[2000, 4000])
+    config = OmegaConf.load(tmp_path / "short" / "config.yaml")
+    config.total_steps = 4000
+    OmegaConf.save(config, tmp_path / "short" / "config.yaml")
+    build_report([tmp_path], tmp_path / "out")
+    warnings = (tmp_path / "out" / "summary.md").read_text().split("## Warnings")[1]
+    assert "seed 0 is in 2 finished runs, all counted" in warnings
+    assert "total_steps [4000, 12000] are averaged together" in warnings
+    assert read_table(tmp_path / "out" / "table1.csv")[0]["n_seeds"] == "3"
 
 
 def test_without_the_papers_setting_the_table_says_which_it_shows(tmp_path):

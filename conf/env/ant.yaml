@@ -2,3 +2,4 @@
 name: ant
 id: Ant-v5
 max_episode_steps: 1000
+budget: 1000000  # env steps per run in the experiment presets

@@ -2,3 +2,4 @@
 name: bipedalwalker
 id: BipedalWalker-v3
 max_episode_steps: 1600
+budget: 2000000  # env steps per run in the experiment presets

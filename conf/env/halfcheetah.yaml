@@ -2,3 +2,4 @@
 name: halfcheetah
 id: HalfCheetah-v5
 max_episode_steps: 1000
+budget: 1000000  # env steps per run in the experiment presets

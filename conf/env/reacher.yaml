@@ -2,3 +2,4 @@
 name: reacher
 id: Reacher-v5
 max_episode_steps: 50
+budget: 500000  # env steps per run in the experiment presets

@@ -1,0 +1,46 @@
+"""Slow checks that the learners learn (`make test-slow`)."""
+
+import csv
+
+import pytest
+
+from ail import EXPERTS_DIR
+from ail.train import train
+from tests.conftest import make_cfg
+
+pytestmark = pytest.mark.slow
+
+
+def eval_returns(run_dir):
+    with open(run_dir / "metrics.csv") as f:
+        return [float(r["eval_return"]) for r in csv.DictReader(f)]
+
+
+def test_td3_on_the_true_reward_balances_the_pendulum(tmp_path):
+    cfg = make_cfg(
+        [
+            "reward=env",
+            "rl=td3",
+            "env.name=inverted_pendulum",
+            "env.id=InvertedPendulum-v5",
+            "env.max_episode_steps=1000",
+            "rl.start_steps=1000",
+            "total_steps=12000",
+            "eval.interval=2000",
+            "eval.episodes=3",
+        ],
+        output_dir=tmp_path,
+    )
+    train(cfg)
+    returns = eval_returns(tmp_path)
+    assert max(returns[-2:]) >= 500, returns  # random actions last ~5-10 steps
+
+
+@pytest.mark.skipif(
+    not (EXPERTS_DIR / "hopper" / "metadata.json").exists(), reason="no hopper expert shipped"
+)
+def test_gail_ppo_positive_log_raises_the_true_return_on_hopper(tmp_path):
+    cfg = make_cfg(["total_steps=40960", "eval.episodes=3"], output_dir=tmp_path)
+    train(cfg)
+    returns = eval_returns(tmp_path)
+    assert sum(returns[-3:]) / 3 > returns[0] + 150, returns

@@ -5,7 +5,7 @@ TORCH ?= torch==2.13.0
 RUNS ?= multirun
 OUT ?= report
 
-.PHONY: install test test-slow train lint report
+.PHONY: install test test-slow train lint report bench
 
 install:
 	$(PYTHON) -m pip install $(TORCH)
@@ -26,3 +26,6 @@ lint:
 
 report:
 	$(PYTHON) -m ail.report $(RUNS) --out $(OUT)
+
+bench:
+	$(PYTHON) -m ail.bench --out bench.json

@@ -13,6 +13,7 @@ import math
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torchrl import timeit
 
 from ail.normalization import RunningMeanStd
 
@@ -145,8 +146,9 @@ class DiscriminatorReward:
         return metrics
 
     def __call__(self, td) -> torch.Tensor:
-        rewards = self.shaped(td)
-        return self.scaler(rewards) if self.scaler is not None else rewards
+        with timeit("relabel_in_update"):
+            rewards = self.shaped(td)
+            return self.scaler(rewards) if self.scaler is not None else rewards
 
 
 class EnvironmentReward:

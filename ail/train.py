@@ -21,6 +21,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
+from torchrl import timeit
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -194,9 +195,19 @@ def collect(cfg: DictConfig, parts: Parts, counters: Counters, device: torch.dev
             auto_register_policy_transforms=False,  # the policies need no extra env transforms
         )
         batches_in_segment = collector.total_frames // per_batch
-        for index, batch in enumerate(collector):
+        batches = iter(collector)
+        for index in range(batches_in_segment):
+            with timeit("collect"):
+                batch = next(batches)
             yield batch, index == batches_in_segment - 1
         collector.shutdown(close_env=False)
+
+
+def discriminator_batches(d_cfg, updates_done: int) -> int:
+    """Batches per discriminator update: `epochs` passes over `update_every` policy samples
+    (`warmup_epochs` for the first `warmup_updates` updates, as in Kostrikov's GAIL)."""
+    epochs = d_cfg.warmup_epochs if updates_done < d_cfg.warmup_updates else d_cfg.epochs
+    return max(epochs * d_cfg.update_every // d_cfg.batch_size, 1)
 
 
 def checkpoint_state(cfg: DictConfig, parts: Parts, counters: Counters, interval) -> dict:
@@ -292,47 +303,45 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
             discriminator is not None
             and counters.steps // d_cfg.update_every > counters.discriminator_updates
         ):
-            warm = counters.discriminator_updates < d_cfg.warmup_updates
-            count = max(
-                (d_cfg.warmup_epochs if warm else d_cfg.epochs)
-                * d_cfg.update_every
-                // d_cfg.batch_size,
-                1,
-            )
-            interval.add(
-                discriminator.update(
-                    learner.policy_batches(d_cfg.batch_size, count),
-                    experts.batches(d_cfg.batch_size, count),
+            count = discriminator_batches(d_cfg, counters.discriminator_updates)
+            with timeit("discriminator"):
+                interval.add(
+                    discriminator.update(
+                        learner.policy_batches(d_cfg.batch_size, count),
+                        experts.batches(d_cfg.batch_size, count),
+                    )
                 )
-            )
             counters.discriminator_updates = counters.steps // d_cfg.update_every
 
         # 3. relabel: the shaped reward's statistics follow the current discriminator
-        interval.add(parts.reward_fn.observe(batch))
+        with timeit("relabel"):
+            interval.add(parts.reward_fn.observe(batch))
         # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
-        interval.add(learner.update(parts.reward_fn, counters.steps))
+        with timeit("rl_update"):
+            interval.add(learner.update(parts.reward_fn, counters.steps))
         # Statistics change between iterations only, so collection and update agree.
         parts.obs_normalizer.update(batch["observation"])
 
         # 5. evaluate, 6. log
         eval_return = None
         if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
-            stats = evaluate(
-                parts.eval_env, learner.policy, cfg.eval.episodes, cfg.env.max_episode_steps
-            )
-            recorder.log(counters.steps, stats, interval.pop())
+            with timeit("evaluation"):
+                stats = evaluate(
+                    parts.eval_env, learner.policy, cfg.eval.episodes, cfg.env.max_episode_steps
+                )
             eval_return = stats["eval_return"]
             counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
-            if eval_return > counters.best_return:  # the policy an expert is recorded from
-                counters.best_return = eval_return
-                atomic_torch_save(
-                    checkpoint_state(cfg, parts, counters, interval) | stats, out_dir / "best.pt"
-                )
+            with timeit("logging"):
+                recorder.log(counters.steps, stats, interval.pop())
+                if eval_return > counters.best_return:  # the policy an expert is recorded from
+                    counters.best_return = eval_return
+                    best = checkpoint_state(cfg, parts, counters, interval) | stats
+                    atomic_torch_save(best, out_dir / "best.pt")
         if ends_segment:
             counters.segment += 1
-            atomic_torch_save(
-                checkpoint_state(cfg, parts, counters, interval), out_dir / "checkpoint.pt"
-            )
+            with timeit("logging"):
+                state = checkpoint_state(cfg, parts, counters, interval)
+                atomic_torch_save(state, out_dir / "checkpoint.pt")
         progress.update(counters.steps, batch.numel(), eval_return)
 
     progress.close()

@@ -16,16 +16,16 @@ def eval_returns(run_dir):
         return [float(r["eval_return"]) for r in csv.DictReader(f)]
 
 
-def test_td3_on_the_true_reward_balances_the_pendulum(tmp_path):
+def test_td3_on_the_true_reward_swings_up_the_pendulum(tmp_path):
     cfg = make_cfg(
         [
             "reward=env",
             "rl=td3",
-            "env.name=inverted_pendulum",
-            "env.id=InvertedPendulum-v5",
-            "env.max_episode_steps=1000",
+            "env.name=pendulum",
+            "env.id=Pendulum-v1",
+            "env.max_episode_steps=200",
             "rl.start_steps=1000",
-            "total_steps=12000",
+            "total_steps=10000",
             "eval.interval=2000",
             "eval.episodes=3",
         ],
@@ -33,7 +33,8 @@ def test_td3_on_the_true_reward_balances_the_pendulum(tmp_path):
     )
     train(cfg)
     returns = eval_returns(tmp_path)
-    assert max(returns[-2:]) >= 500, returns  # random actions last ~5-10 steps
+    # A random policy scores about -1200; swinging up and holding scores above -300.
+    assert returns[-1] > -400 and returns[-1] > returns[0] + 400, returns
 
 
 @pytest.mark.skipif(

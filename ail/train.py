@@ -6,8 +6,10 @@ Each iteration: collect -> update the discriminator -> relabel rewards with the 
 RL update -> every `eval.interval` steps evaluate the deterministic policy -> log.
 """
 
+import importlib
 import json
 import math
+import os
 import sys
 import traceback
 from dataclasses import asdict, dataclass
@@ -16,7 +18,10 @@ from pathlib import Path
 import hydra
 import numpy as np
 import torch
+from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import MissingConfigException, OverrideParseException
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
@@ -26,7 +31,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from ail import demonstrations
+from ail import CONF_DIR, demonstrations
 from ail.config import PPOConfig, TD3Config, register_configs
 from ail.discriminator import Discriminator
 from ail.envs import check_env_id, make_env
@@ -58,7 +63,17 @@ def validate(cfg: DictConfig) -> None:
         )
     except OmegaConfBaseException as err:
         raise ConfigError(f"rl={cfg.rl.name}: {str(err).splitlines()[0]}") from None
+    if cfg.reward.shape is not None:
+        target = str(cfg.reward.shape.get("_target_"))
+        module, _, name = target.rpartition(".")
+        try:
+            callable(getattr(importlib.import_module(module), name))
+        except (ImportError, AttributeError, ValueError) as err:
+            raise ConfigError(
+                f"reward.shape._target_={target!r} does not resolve ({err})"
+            ) from None
     check_env_id(cfg.env.id)
+    resolve_device(cfg.device)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -375,6 +390,60 @@ def main(cfg: DictConfig) -> float:
     return value if not math.isnan(value) else summary["final_return"]
 
 
+def one_line(err: Exception) -> str:
+    """A composition error in one line: its first line, its cause, the valid options."""
+    message = str(err).splitlines()[0]
+    if err.__cause__ is not None:
+        message += f": {str(err.__cause__).splitlines()[0]}"
+    if isinstance(err, MissingConfigException) and err.options:
+        message += f" (valid: {', '.join(err.options)})"
+    return message
+
+
+def preflight(argv: list[str]) -> None:
+    """Compose each distinct choice on the command line, and check the output folder can be
+    made, before Hydra starts: bad input ends in one line (and exit code 1), not a traceback.
+    HYDRA_FULL_ERROR=1 skips this and lets Hydra print everything."""
+    if os.environ.get("HYDRA_FULL_ERROR") == "1" or any(a.startswith("--") for a in argv):
+        return
+    given = [a for a in argv if a not in ("-m", "--multirun")]
+    try:
+        parsed = OverridesParser.create().parse_overrides(given)
+    except OverrideParseException as err:
+        sys.exit(f"error: {one_line(err)}")
+    choices = [
+        [o.get_key_element() + "=" + v for v in o.sweep_string_iterator()]
+        if o.is_sweep_override()
+        else [o.input_line]
+        for o in parsed
+    ]
+    base = [values[0] for values in choices]
+    variants = [base] + [
+        base[:i] + [value] + base[i + 1 :]
+        for i, values in enumerate(choices)
+        for value in values[1:]
+    ]
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        for overrides in variants:
+            try:
+                cfg = compose("config", overrides=overrides, return_hydra_config=True)
+                validate(cfg)
+            except ConfigError as err:
+                sys.exit(f"error: {err}")
+            except Exception as err:  # any composition failure is the user's input
+                sys.exit(f"error: {one_line(err)}")
+    key = "hydra.sweep.dir" if "-m" in argv or "--multirun" in argv else "hydra.run.dir"
+    try:
+        folder = Path(OmegaConf.select(cfg, key))
+    except OmegaConfBaseException:
+        return  # depends on values only known once Hydra runs
+    existing = next(p for p in [folder, *folder.parents] if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK):
+        sys.exit(
+            f"error: cannot create the output folder {folder}: {existing} is not a writable folder"
+        )
+
+
 def multirun_flag_first(argv: list[str]) -> list[str]:
     """Hydra's parser wants `-m` before the overrides; accept it anywhere, as in
     `python -m ail.train reward=sqrt -m seed=0,1`."""
@@ -384,4 +453,5 @@ def multirun_flag_first(argv: list[str]) -> list[str]:
 
 if __name__ == "__main__":
     sys.argv[1:] = multirun_flag_first(sys.argv[1:])
+    preflight(sys.argv[1:])
     main()

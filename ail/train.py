@@ -50,6 +50,10 @@ class ConfigError(ValueError):
     """A config that cannot run; raised before any training starts."""
 
 
+class NumericalError(FloatingPointError):
+    """A NaN or inf in the losses, rewards or parameters: the run stops before saving it."""
+
+
 def validate(cfg: DictConfig) -> None:
     for key in ("total_steps", "eval.interval", "eval.episodes", "threads", "checkpoint.interval"):
         value = OmegaConf.select(cfg, key)
@@ -218,6 +222,25 @@ def collect(cfg: DictConfig, parts: Parts, counters: Counters, device: torch.dev
         collector.shutdown(close_env=False)
 
 
+def check_finite(metrics: dict[str, float], parts: Parts, step: int, out_dir: Path) -> None:
+    """Stop within one update of a NaN/inf, pointing at the last checkpoint (which predates it)."""
+    bad = [name for name, value in metrics.items() if not math.isfinite(value)]
+    modules = {"learner": parts.learner.loss, "discriminator": parts.discriminator}
+    for owner, module in modules.items():
+        if module is not None and not all(p.isfinite().all() for p in module.parameters()):
+            bad.append(f"{owner} parameters")
+    if bad:
+        checkpoint = out_dir / "checkpoint.pt"
+        last = (
+            f"{checkpoint} (step {torch.load(checkpoint, weights_only=False)['counters']['steps']})"
+            if checkpoint.exists()
+            else "none yet"
+        )
+        raise NumericalError(
+            f"non-finite {', '.join(bad)} at step {step}; last good checkpoint: {last}"
+        )
+
+
 def discriminator_batches(d_cfg, updates_done: int) -> int:
     """Batches per discriminator update: `epochs` passes over `update_every` policy samples
     (`warmup_epochs` for the first `warmup_updates` updates, as in Kostrikov's GAIL)."""
@@ -311,7 +334,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     for batch, ends_segment in collect(cfg, parts, counters, device):  # 1. collect
         counters.steps += batch.numel()
         learner.add(batch)
-        interval.add(episode_stats(batch))
+        metrics = episode_stats(batch)
 
         # 2. update the discriminator on policy samples against expert samples
         if (
@@ -320,22 +343,22 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         ):
             count = discriminator_batches(d_cfg, counters.discriminator_updates)
             with timeit("discriminator"):
-                interval.add(
-                    discriminator.update(
-                        learner.policy_batches(d_cfg.batch_size, count),
-                        experts.batches(d_cfg.batch_size, count),
-                    )
+                metrics |= discriminator.update(
+                    learner.policy_batches(d_cfg.batch_size, count),
+                    experts.batches(d_cfg.batch_size, count),
                 )
             counters.discriminator_updates = counters.steps // d_cfg.update_every
 
         # 3. relabel: the shaped reward's statistics follow the current discriminator
         with timeit("relabel"):
-            interval.add(parts.reward_fn.observe(batch))
+            metrics |= parts.reward_fn.observe(batch)
         # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
         with timeit("rl_update"):
-            interval.add(learner.update(parts.reward_fn, counters.steps))
+            metrics |= learner.update(parts.reward_fn, counters.steps)
         # Statistics change between iterations only, so collection and update agree.
         parts.obs_normalizer.update(batch["observation"])
+        check_finite(metrics, parts, counters.steps, out_dir)
+        interval.add(metrics)
 
         # 5. evaluate, 6. log
         eval_return = None
@@ -382,7 +405,7 @@ def main(cfg: DictConfig) -> float:
         Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise  # the launcher records the failure and runs the other jobs
-        if not isinstance(err, (ConfigError, demonstrations.DemonstrationError)):
+        if not isinstance(err, (ConfigError, NumericalError, demonstrations.DemonstrationError)):
             raise
         print(f"error: {err}", file=sys.stderr)
         sys.exit(1)

@@ -141,7 +141,7 @@ class RunRecorder:
             self.wandb.log({k: v for k, v in row.items() if k != "step"}, step=step)
         return row
 
-    def finish(self, steps: int, overrides: list[str]) -> dict:
+    def finish(self, steps: int, overrides: list[str], resumed_from: int | None = None) -> dict:
         self._file.close()
         tail = [r["normalized_return"] for r in self.rows[-FINAL_WINDOW:]]
         all_norm = [r["normalized_return"] for r in self.rows]
@@ -157,6 +157,7 @@ class RunRecorder:
             "final_normalized_return": _mean(tail),
             "best_normalized_return": max(all_norm) if all_norm else math.nan,
             "wall_time_s": round(time.time() - self.start, 2),
+            "resumed_from_step": resumed_from,
             "overrides": overrides,
         }
         text = json.dumps(summary, indent=2, allow_nan=True).encode()

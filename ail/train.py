@@ -248,13 +248,16 @@ def discriminator_batches(d_cfg, updates_done: int) -> int:
     return max(epochs * d_cfg.update_every // d_cfg.batch_size, 1)
 
 
-def checkpoint_state(cfg: DictConfig, parts: Parts, counters: Counters, interval) -> dict:
+def checkpoint_state(
+    cfg: DictConfig, parts: Parts, counters: Counters, interval, with_data: bool = True
+) -> dict:
+    """Everything a resume needs; `with_data=False` leaves out TD3's replay buffer."""
     disc = parts.discriminator
     scaler = getattr(parts.reward_fn, "scaler", None)
     return {
         "config": OmegaConf.to_container(cfg, resolve=True),
         "counters": asdict(counters),
-        "learner": parts.learner.state_dict(with_data=cfg.checkpoint.replay_buffer),
+        "learner": parts.learner.state_dict(with_data=with_data and cfg.checkpoint.replay_buffer),
         "obs_normalizer": parts.obs_normalizer.state_dict(),
         "discriminator": None
         if disc is None
@@ -322,11 +325,13 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     learner, discriminator, experts = parts.learner, parts.discriminator, parts.experts
     interval = IntervalMeans()
     counters = Counters(next_eval=cfg.eval.interval)
+    resumed_from = None
     if (out_dir / "checkpoint.pt").exists():
         counters = restore(
             torch.load(out_dir / "checkpoint.pt", weights_only=False), cfg, parts, interval
         )
-        print(f"[{_label(cfg)}] resuming from step {counters.steps}", flush=True)
+        resumed_from = counters.steps
+        print(f"[{_label(cfg)}] resuming from step {resumed_from}", flush=True)
     recorder = RunRecorder(out_dir, cfg, parts.anchors, resume_step=counters.steps or None)
     progress = Progress(cfg.total_steps, cfg.logger.log_every, _label(cfg), counters.steps)
     d_cfg = cfg.discriminator
@@ -373,7 +378,8 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
                 recorder.log(counters.steps, stats, interval.pop())
                 if eval_return > counters.best_return:  # the policy an expert is recorded from
                     counters.best_return = eval_return
-                    best = checkpoint_state(cfg, parts, counters, interval) | stats
+                    best = checkpoint_state(cfg, parts, counters, interval, with_data=False)
+                    best |= stats
                     atomic_torch_save(best, out_dir / "best.pt")
         if ends_segment:
             counters.segment += 1
@@ -385,7 +391,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     progress.close()
     parts.env.close()
     parts.eval_env.close()
-    return recorder.finish(counters.steps, overrides or [])
+    return recorder.finish(counters.steps, overrides or [], resumed_from)
 
 
 def _label(cfg: DictConfig) -> str:

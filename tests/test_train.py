@@ -76,3 +76,12 @@ def test_cuda_without_gpu_is_a_clear_error(small_run):
         pytest.skip("a GPU is present")
     with pytest.raises(ConfigError, match="no CUDA GPU"):
         train(small_run("device=cuda"))
+
+
+def test_wandb_logger_writes_an_offline_run(small_run, tmp_path, monkeypatch):
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    train(small_run("logger=wandb", "logger.mode=offline", "rl.rollout_steps=512",
+                    "total_steps=1024"))  # fmt: skip
+    runs = list((tmp_path / "run" / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1
+    assert any(runs[0].glob("*.wandb")), "the offline run holds its logged data"

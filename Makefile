@@ -3,9 +3,10 @@
 PYTHON ?= python
 TORCH ?= torch==2.13.0
 RUNS ?= multirun
+EXPERT_ENVS ?= hopper halfcheetah walker2d ant reacher bipedalwalker
 OUT ?= report
 
-.PHONY: install test test-slow train lint report bench
+.PHONY: install test test-slow train lint report bench experts
 
 install:
 	$(PYTHON) -m pip install $(TORCH)
@@ -29,3 +30,10 @@ report:
 
 bench:
 	$(PYTHON) -m ail.bench --out bench.json
+
+# TD3 experts on the true reward, then 20 recorded trajectories each, into experts/<env>/.
+# Hours per task on a CPU core; re-running resumes training from its last checkpoint.
+experts:
+	for env in $(EXPERT_ENVS); do \
+		$(PYTHON) -m ail.experts train env=$$env && $(PYTHON) -m ail.experts record env=$$env || exit 1; \
+	done

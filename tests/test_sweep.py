@@ -1,3 +1,4 @@
+import importlib.util
 import json
 import subprocess
 import sys
@@ -53,3 +54,18 @@ def test_a_failing_job_does_not_stop_the_others(tmp_path, expert_root):
     assert (tmp_path / "sweep" / "1" / "summary.json").exists()
     assert "1 finished" in result.stdout and "1 failed" in result.stdout
     assert str(tmp_path / "sweep" / "0" / "error.txt") in result.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None,
+    reason="needs the ray extra: pip install -e '.[ray]'",
+)
+def test_four_jobs_through_a_local_ray_instance(tmp_path, expert_root):
+    result = sweep(
+        tmp_path, expert_root, "hydra/launcher=ray", "reward=prob,sqrt", "seed=0,1",
+        "total_steps=512", "rl.rollout_steps=256", "rl.minibatches=2",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert len(list((tmp_path / "sweep").glob("*/summary.json"))) == 4
+    assert "4 jobs, 4 finished" in result.stdout

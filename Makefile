@@ -10,7 +10,7 @@ OUT ?= report
 
 install:
 	$(PYTHON) -m pip install $(TORCH)
-	$(PYTHON) -m pip install -e ".[dev]"
+	$(PYTHON) -m pip install -e ".[dev,slurm]"
 
 test:
 	$(PYTHON) -m pytest -q

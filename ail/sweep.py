@@ -21,14 +21,17 @@ from ail.config import register_configs
 
 def list_jobs(overrides: list[str]) -> list[list[str]]:
     """The overrides of every job `python -m ail.train -m <overrides>` would launch."""
+    parser = OverridesParser.create()
+    given = parser.parse_overrides(overrides)
     register_configs()
     with initialize_config_dir(str(CONF_DIR), version_base=None):
-        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+        fixed = [o.input_line for o in given if not o.is_sweep_override()]
+        cfg = compose("config", overrides=fixed, return_hydra_config=True)
     params = {k: str(v) for k, v in (cfg.hydra.sweeper.params or {}).items()}
     for item in overrides:  # command-line values win over the preset's, as in the sweeper
         key, _, value = item.partition("=")
         params[key] = value
-    parsed = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in params.items()])
+    parsed = parser.parse_overrides([f"{k}={v}" for k, v in params.items()])
     return BasicSweeper.split_arguments(parsed, max_batch_size=None)[0]
 
 

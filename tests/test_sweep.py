@@ -69,3 +69,24 @@ def test_four_jobs_through_a_local_ray_instance(tmp_path, expert_root):
     assert result.returncode == 0, result.stderr[-2000:]
     assert len(list((tmp_path / "sweep").glob("*/summary.json"))) == 4
     assert "4 jobs, 4 finished" in result.stdout
+
+
+def test_sweep_values_on_the_command_line_multiply_the_grid():
+    assert len(list_jobs(["seed=0,1,2", "reward=prob,sqrt"])) == 6
+    assert len(list_jobs(["+experiment=fig3", "seed=0,1"])) == 64
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None,
+    reason="needs the slurm extra: pip install -e '.[slurm]'",
+)
+def test_slurm_launcher_resources_are_config(tmp_path, expert_root):
+    jobs = list_jobs(["hydra/launcher=slurm", "hydra.launcher.partition=cpu", "seed=0,1"])
+    assert len(jobs) == 2
+    # The same submitit code path, executed locally instead of through a SLURM queue.
+    result = sweep(
+        tmp_path, expert_root, "hydra/launcher=submitit_local", "reward=prob,sqrt",
+        "total_steps=512", "rl.rollout_steps=256", "rl.minibatches=2",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "2 jobs, 2 finished" in result.stdout

@@ -33,7 +33,7 @@ TRAINING_STEPS = {
     "halfcheetah": 1_000_000,
     "walker2d": 1_000_000,
     "ant": 1_000_000,
-    "reacher": 300_000,
+    "reacher": 200_000,
     "bipedalwalker": 1_000_000,
 }
 

@@ -54,6 +54,8 @@ class PPO:
             orthogonal_init(policy_mlp, 0.01),
             AddStateIndependentNormalScale(action_dim),
         ).to(device)
+        self._policy_net = policy_net  # for `act`, which skips the TensorDict machinery
+        self._low, self._high = action_spec.space.low.to(device), action_spec.space.high.to(device)
         self.policy = ProbabilisticActor(
             TensorDictModule(policy_net, in_keys=["observation"], out_keys=["loc", "scale"]),
             in_keys=["loc", "scale"],
@@ -81,6 +83,11 @@ class PPO:
         )
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, eps=1e-5)
         self.rollout: TensorDict | None = None
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action, as TanhNormal's: tanh(loc) mapped onto the bounds."""
+        loc, _ = self._policy_net(obs.to(self._low.device))
+        return self._low + (self._high - self._low) * (torch.tanh(loc) + 1) / 2
 
     @property
     def gamma(self) -> float:

@@ -96,6 +96,10 @@ class TD3:
         self.updates_owed = 0.0
         self.updates_done = 0
 
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action (no exploration noise)."""
+        return self.actor(TensorDict({"observation": obs.to(self.device)}, obs.shape[:1]))["action"]
+
     @property
     def gamma(self) -> float:
         return self.cfg.gamma

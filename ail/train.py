@@ -15,6 +15,7 @@ import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import hydra
 import numpy as np
 import torch
@@ -29,7 +30,6 @@ from omegaconf.errors import OmegaConfBaseException
 from torchrl import timeit
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ail import CONF_DIR, demonstrations
 from ail.config import PPOConfig, TD3Config, register_configs
@@ -98,14 +98,20 @@ def segment_seed(seed: int, segment: int, stream: int) -> int:
 
 
 @torch.no_grad()
-def evaluate(env: EnvBase, policy, episodes: int, max_steps: int) -> dict[str, float]:
-    """Mean/std return and mean length of `episodes` deterministic-policy episodes."""
+def evaluate(env: gym.Env, act, episodes: int) -> dict[str, float]:
+    """Mean/std return and mean length of `episodes` episodes of the deterministic policy
+    `act` (observations -> actions). A plain gymnasium loop: evaluation steps as many
+    transitions as training late in a run, and needs no TensorDicts."""
     returns, lengths = [], []
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(episodes):
-            episode = env.rollout(max_steps, policy, break_when_any_done=True)
-            returns.append(episode["next", "reward"].sum().item())
-            lengths.append(episode.shape[-1])
+    for _ in range(episodes):
+        obs, _ = env.reset()
+        total, length, done = 0.0, 0, False
+        while not done:
+            action = act(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))
+            obs, reward, terminated, truncated, _ = env.step(action.squeeze(0).cpu().numpy())
+            total, length, done = total + float(reward), length + 1, terminated or truncated
+        returns.append(total)
+        lengths.append(length)
     return {
         "eval_return": float(np.mean(returns)),
         "eval_return_std": float(np.std(returns)),
@@ -129,7 +135,7 @@ class Parts:
     """Everything a run builds from its config; what a checkpoint saves and restores."""
 
     env: EnvBase
-    eval_env: EnvBase
+    eval_env: gym.Env
     obs_normalizer: ObservationNormalizer
     learner: PPO | TD3
     discriminator: Discriminator | None
@@ -149,7 +155,7 @@ class Counters:
 
 def build(cfg: DictConfig, device: torch.device) -> Parts:
     env = make_env(cfg.env, seed=cfg.seed)
-    eval_env = make_env(cfg.env, seed=cfg.seed)
+    eval_env = gym.make(cfg.env.id, max_episode_steps=cfg.env.max_episode_steps)
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = env.action_spec.shape[-1]
     obs_normalizer = ObservationNormalizer(obs_dim).to(device)
@@ -200,7 +206,7 @@ def collect(cfg: DictConfig, parts: Parts, counters: Counters, device: torch.dev
     while counters.steps < cfg.total_steps:
         segment = counters.segment
         parts.env.set_seed(segment_seed(cfg.seed, segment, 0))
-        parts.eval_env.set_seed(segment_seed(cfg.seed, segment, 1))
+        parts.eval_env.reset(seed=segment_seed(cfg.seed, segment, 1))
         frames = min(segment_frames, cfg.total_steps - counters.steps)
         collector = Collector(
             parts.env,
@@ -369,9 +375,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         eval_return = None
         if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
             with timeit("evaluation"):
-                stats = evaluate(
-                    parts.eval_env, learner.policy, cfg.eval.episodes, cfg.env.max_episode_steps
-                )
+                stats = evaluate(parts.eval_env, learner.act, cfg.eval.episodes)
             eval_return = stats["eval_return"]
             counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
             with timeit("logging"):

@@ -34,8 +34,7 @@ SIZES = {
     False: {"raw": 20_000, "td3_updates": 1_000, "ppo_steps": 8192, "td3_start": 2000,
             "td3_steps": 6000, "ant_steps": 2000, "extra": []},
     True: {"raw": 500, "td3_updates": 20, "ppo_steps": 768, "td3_start": 128, "td3_steps": 384,
-           "ant_steps": 200, "extra": ["eval.interval=256", "eval.episodes=1",
-                                       "discriminator.warmup_updates=0"]},
+           "ant_steps": 200, "extra": ["eval.interval=256", "eval.episodes=1"]},
 }  # fmt: skip
 
 
@@ -132,6 +131,9 @@ def training_rate(algo: str, sizes: dict, root: Path, out_dir: Path) -> dict:
         f"demonstrations.root={root}",
         f"total_steps={sizes['td3_start'] + sizes['td3_steps'] if td3 else sizes['ppo_steps']}",
         "logger.log_every=100000000",
+        # Steady state: Kostrikov's warm-up (100 discriminator epochs for the first 10 updates)
+        # is 2% of a 1M-step PPO run but would dominate a few-iteration measurement.
+        "discriminator.warmup_updates=0",
     ]
     if td3:
         overrides.append(f"rl.start_steps={sizes['td3_start']}")

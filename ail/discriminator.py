@@ -61,7 +61,8 @@ class Discriminator(nn.Module):
         expert_batches: Iterable[tuple[torch.Tensor, torch.Tensor]],
     ) -> dict[str, float]:
         """One gradient step per (policy batch, expert batch) pair; returns mean metrics."""
-        totals = {"loss": 0.0, "gradient_penalty": 0.0, "d_expert": 0.0, "d_policy": 0.0}
+        # Summed as tensors and read once at the end: no host sync per gradient step.
+        totals = {k: torch.zeros(()) for k in ("loss", "gradient_penalty", "d_expert", "d_policy")}
         steps = 0
         for (policy_obs, policy_act), (expert_obs, expert_act) in zip(
             policy_batches, expert_batches, strict=False
@@ -79,9 +80,13 @@ class Discriminator(nn.Module):
             self.optimizer.zero_grad(set_to_none=True)
             (loss + penalty).backward()
             self.optimizer.step()
-            totals["loss"] += loss.item()
-            totals["gradient_penalty"] += penalty.item()
-            totals["d_expert"] += torch.sigmoid(expert_x).mean().item()
-            totals["d_policy"] += torch.sigmoid(policy_x).mean().item()
+            with torch.no_grad():
+                for key, value in (
+                    ("loss", loss),
+                    ("gradient_penalty", penalty),
+                    ("d_expert", torch.sigmoid(expert_x).mean()),
+                    ("d_policy", torch.sigmoid(policy_x).mean()),
+                ):
+                    totals[key] = totals[key].to(value.device) + value.detach()
             steps += 1
-        return {f"discriminator/{k}": v / max(steps, 1) for k, v in totals.items()}
+        return {f"discriminator/{k}": float(v) / max(steps, 1) for k, v in totals.items()}

@@ -276,12 +276,12 @@ def checkpoint_state(
 
 def restore(state: dict, cfg: DictConfig, parts: Parts, interval) -> Counters:
     """Load a checkpoint into freshly built parts; refuses one made with another config."""
-    current = OmegaConf.to_container(cfg, resolve=True)
+    saved = flatten(state["config"])
+    current = flatten(OmegaConf.to_container(cfg, resolve=True))
     differing = sorted(
         key
-        for key in set(flatten(state["config"])) | set(flatten(current))
-        if key not in RESUME_IGNORED
-        and flatten(state["config"]).get(key) != flatten(current).get(key)
+        for key in saved.keys() | current.keys()
+        if key not in RESUME_IGNORED and saved.get(key) != current.get(key)
     )
     if differing:
         raise ConfigError(

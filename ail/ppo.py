@@ -84,6 +84,10 @@ class PPO:
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, eps=1e-5)
         self.rollout: TensorDict | None = None
 
+    def parameters(self):
+        """The trained parameters (actor and critic)."""
+        return self.loss.parameters()
+
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action, as TanhNormal's: tanh(loc) mapped onto the bounds."""
         loc, _ = self._policy_net(obs.to(self._low.device))

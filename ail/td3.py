@@ -1,18 +1,26 @@
-"""TD3 generator from TorchRL pieces: `TD3Loss`, `SoftUpdate` and a TensorDict replay buffer.
+"""TD3 generator: the update written directly in PyTorch around TorchRL's actor, exploration
+module and TensorDict replay buffer.
 
 As in Fujimoto et al.'s TD3, the networks read raw observations (the shared observation
 normalizer still feeds the discriminator). The replay buffer keeps the environment's reward;
 the learner's reward is computed for each sampled minibatch by `reward_fn` at update time, so it
 always reflects the current discriminator. Targets bootstrap unless ("next", "terminated").
+
+The update avoids TensorDict plumbing on purpose: it runs once per env step, and `make bench`
+measured TorchRL's `TD3Loss` at about half the rate of the same maths on plain tensors. The
+twin critics are one stacked network (each layer a single batched matmul for both), the
+optimizers are fused, and the soft target update is one foreach call.
 """
+
+import copy
+import math
 
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.modules import MLP, AdditiveGaussianModule, TanhModule, ValueOperator
-from torchrl.objectives import SoftUpdate, TD3Loss
+from torchrl.modules import MLP, AdditiveGaussianModule, TanhModule
 
 from ail.config import TD3Config
 from ail.normalization import ObservationNormalizer
@@ -27,13 +35,34 @@ STORED_KEYS = (
 )
 
 
-class QNetwork(nn.Module):
-    def __init__(self, obs_dim: int, action_dim: int, hidden_sizes: list[int]):
-        super().__init__()
-        self.mlp = MLP(obs_dim + action_dim, 1, num_cells=hidden_sizes, activation_class=nn.ReLU)
+class TwinQ(nn.Module):
+    """`members` independent Q(obs, action) MLPs stored as stacked weights, evaluated together
+    with one `baddbmm` per layer. Each member is initialized like `nn.Linear`."""
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.mlp(torch.cat([obs, action], dim=-1))
+    def __init__(self, obs_dim: int, action_dim: int, hidden_sizes: list[int], members: int = 2):
+        super().__init__()
+        sizes = [obs_dim + action_dim, *hidden_sizes, 1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            bound = 1 / math.sqrt(fan_in)
+            self.weights.append(
+                nn.Parameter(torch.empty(members, fan_in, fan_out).uniform_(-bound, bound))
+            )
+            self.biases.append(
+                nn.Parameter(torch.empty(members, 1, fan_out).uniform_(-bound, bound))
+            )
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, members: int | None = None):
+        """Q-values of shape [members, batch]; `members=1` evaluates only the first critic."""
+        members = members or self.weights[0].shape[0]
+        x = torch.cat([obs, action], dim=-1).expand(members, *obs.shape[:-1], -1)
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(bias[:members], x, weight[:members])
+            if i < last:
+                x = x.relu()
+        return x.squeeze(-1)
 
 
 class TD3:
@@ -51,15 +80,19 @@ class TD3:
         self.device = device
         action_dim = action_spec.shape[-1]
         hidden = list(cfg.hidden_sizes)
+        self.actor_net = MLP(obs_dim, action_dim, num_cells=hidden, activation_class=nn.ReLU)
+        self.actor_net.to(device)
+        # The TensorDict actor serves the collector and the shipped actor.pt; updates call
+        # `actor_net` directly and squash with the same bounds.
         self.actor = TensorDictSequential(
             TensorDictModule(
-                MLP(obs_dim, action_dim, num_cells=hidden, activation_class=nn.ReLU).to(device),
-                in_keys=["observation"],
-                out_keys=["action_preactivation"],
+                self.actor_net, in_keys=["observation"], out_keys=["action_preactivation"]
             ),
             TanhModule(["action_preactivation"], ["action"], spec=action_spec),
         )
-        half_range = float((action_spec.space.high - action_spec.space.low).max()) / 2
+        self.low = action_spec.space.low.to(device)
+        self.high = action_spec.space.high.to(device)
+        half_range = float((self.high - self.low).max()) / 2
         exploration = AdditiveGaussianModule(
             action_spec,
             sigma_init=cfg.exploration_noise * half_range,
@@ -69,26 +102,15 @@ class TD3:
         )
         # Noise is added only under ExplorationType.RANDOM: evaluation sees the bare actor.
         self.policy = TensorDictSequential(self.actor, exploration)
-        qvalue = ValueOperator(
-            QNetwork(obs_dim, action_dim, hidden).to(device), in_keys=["observation", "action"]
-        )
-        self.loss = TD3Loss(
-            self.actor,
-            qvalue,
-            action_spec=action_spec,
-            num_qvalue_nets=2,
-            policy_noise=cfg.policy_noise * half_range,
-            noise_clip=cfg.noise_clip * half_range,
-            loss_function="l2",
-        )
-        self.loss.make_value_estimator(gamma=cfg.gamma)
-        self.target_update = SoftUpdate(self.loss, tau=cfg.tau)
-        self.actor_optimizer = torch.optim.Adam(
-            self.loss.actor_network_params.values(True, True), lr=cfg.lr
-        )
-        self.critic_optimizer = torch.optim.Adam(
-            self.loss.qvalue_network_params.values(True, True), lr=cfg.lr
-        )
+        self.policy_noise = cfg.policy_noise * half_range
+        self.noise_clip = cfg.noise_clip * half_range
+        self.critic = TwinQ(obs_dim, action_dim, hidden).to(device)
+        self.target_actor_net = copy.deepcopy(self.actor_net).requires_grad_(False)
+        self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.online_params = [*self.actor_net.parameters(), *self.critic.parameters()]
+        self.target_params = [*self.target_actor_net.parameters(), *self.target_critic.parameters()]
+        self.actor_optimizer = torch.optim.Adam(self.actor_net.parameters(), lr=cfg.lr, fused=True)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(cfg.buffer_size, device=device), batch_size=cfg.batch_size
         )
@@ -96,9 +118,16 @@ class TD3:
         self.updates_owed = 0.0
         self.updates_done = 0
 
+    def parameters(self) -> list[nn.Parameter]:
+        """The trained (online) parameters, actor first."""
+        return self.online_params
+
+    def squash(self, preactivation: torch.Tensor) -> torch.Tensor:
+        return self.low + (self.high - self.low) * (preactivation.tanh() + 1) / 2
+
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action (no exploration noise)."""
-        return self.actor(TensorDict({"observation": obs.to(self.device)}, obs.shape[:1]))["action"]
+        return self.squash(self.actor_net(obs.to(self.device)))
 
     @property
     def gamma(self) -> float:
@@ -116,6 +145,31 @@ class TD3:
             sample = self.buffer.sample(batch_size)
             yield sample["observation"], sample["action"]
 
+    @torch.no_grad()
+    def td_target(self, sample: TensorDict, reward: torch.Tensor) -> torch.Tensor:
+        """r + gamma * (1 - terminated) * min(target Q1, Q2)(s', smoothed target action)."""
+        next_obs = sample["next", "observation"]
+        noise = (torch.randn_like(sample["action"]) * self.policy_noise).clamp(
+            -self.noise_clip, self.noise_clip
+        )
+        next_action = (self.squash(self.target_actor_net(next_obs)) + noise).clamp(
+            self.low, self.high
+        )
+        next_q = self.target_critic(next_obs, next_action).min(0).values
+        keep = (~sample["next", "terminated"]).reshape(-1).to(next_q.dtype)
+        return reward.reshape(-1) + self.cfg.gamma * keep * next_q
+
+    def critic_loss(self, sample: TensorDict, reward: torch.Tensor) -> torch.Tensor:
+        """Sum over the twin critics of the mean squared error to the shared TD target."""
+        target = self.td_target(sample, reward)
+        return (
+            (self.critic(sample["observation"], sample["action"]) - target).square().mean(-1).sum()
+        )
+
+    def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
+        """-Q1(s, pi(s)): the first critic scores the actor, as in Fujimoto et al."""
+        return -self.critic(obs, self.squash(self.actor_net(obs)), members=1).mean()
+
     def update(self, reward_fn, steps_done: int) -> dict[str, float]:
         """One TD3 step per env step owed: relabel each minibatch, critic step, and every
         `actor_delay` steps an actor step and a soft target update."""
@@ -124,8 +178,7 @@ class TD3:
         while self.updates_owed >= 1:
             self.updates_owed -= 1
             sample = self.buffer.sample()
-            sample["next", "reward"] = reward_fn(sample)
-            critic_loss, _ = self.loss.value_loss(sample)
+            critic_loss = self.critic_loss(sample, reward_fn(sample))
             self.critic_optimizer.zero_grad(set_to_none=True)
             critic_loss.backward()
             self.critic_optimizer.step()
@@ -133,11 +186,13 @@ class TD3:
             critic_steps += 1
             self.updates_done += 1
             if self.updates_done % self.cfg.actor_delay == 0:
-                actor_loss, _ = self.loss.actor_loss(sample)
+                # The critic's gradients from the actor loss are discarded at its next step.
+                actor_loss = self.actor_loss(sample["observation"])
                 self.actor_optimizer.zero_grad(set_to_none=True)
                 actor_loss.backward()
                 self.actor_optimizer.step()
-                self.target_update.step()
+                with torch.no_grad():
+                    torch._foreach_lerp_(self.target_params, self.online_params, self.cfg.tau)
                 sums["rl/actor_loss"] += actor_loss.detach()
                 actor_steps += 1
         metrics = {}
@@ -150,7 +205,10 @@ class TD3:
     def state_dict(self, with_data: bool = True) -> dict:
         """Networks (with targets), optimizers, counters, and the replay buffer if `with_data`."""
         return {
-            "loss": self.loss.state_dict(),
+            "actor": self.actor_net.state_dict(),
+            "critic": self.critic.state_dict(),
+            "target_actor": self.target_actor_net.state_dict(),
+            "target_critic": self.target_critic.state_dict(),
             "actor_optimizer": self.actor_optimizer.state_dict(),
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "counters": (self.env_steps, self.updates_owed, self.updates_done),
@@ -158,7 +216,10 @@ class TD3:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.loss.load_state_dict(state["loss"])
+        self.actor_net.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.target_actor_net.load_state_dict(state["target_actor"])
+        self.target_critic.load_state_dict(state["target_critic"])
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.env_steps, self.updates_owed, self.updates_done = state["counters"]

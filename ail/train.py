@@ -231,7 +231,7 @@ def collect(cfg: DictConfig, parts: Parts, counters: Counters, device: torch.dev
 def check_finite(metrics: dict[str, float], parts: Parts, step: int, out_dir: Path) -> None:
     """Stop within one update of a NaN/inf, pointing at the last checkpoint (which predates it)."""
     bad = [name for name, value in metrics.items() if not math.isfinite(value)]
-    modules = {"learner": parts.learner.loss, "discriminator": parts.discriminator}
+    modules = {"learner": parts.learner, "discriminator": parts.discriminator}
     for owner, module in modules.items():
         if module is not None and not all(p.isfinite().all() for p in module.parameters()):
             bad.append(f"{owner} parameters")

@@ -81,12 +81,30 @@ def td3():
 
 
 def test_td3_truncation_bootstraps_and_termination_does_not(td3):
-    # TD3Loss.value_loss writes min(target Q1, Q2) of the next state here, then asks the
-    # estimator for r + gamma * (1 - terminated) * Q'(next): pin Q' = 5 and check the target.
+    # Pin the target critics to Q' = 5 everywhere: the target is r + gamma * (1 - terminated) * 5.
+    for weight, bias in zip(td3.target_critic.weights, td3.target_critic.biases, strict=True):
+        torch.nn.init.zeros_(weight)
+        torch.nn.init.zeros_(bias)
+    torch.nn.init.constant_(td3.target_critic.biases[-1], 5.0)
     batch = transitions(terminated=[True, False, False], truncated=[False, True, False], reward=1.0)
-    batch.set(("next", "state_action_value"), torch.full((3, 1), 5.0))
-    target = td3.loss.value_estimator.value_estimate(batch).squeeze(-1)
+    target = td3.td_target(batch, batch["next", "reward"])
     assert target.tolist() == pytest.approx([1.0, 1.0 + 0.9 * 5, 1.0 + 0.9 * 5])
+
+
+def test_twin_critics_are_independent_networks_evaluated_together():
+    from ail.td3 import TwinQ
+
+    critic = TwinQ(OBS, ACT, [8, 8])
+    obs, action = torch.randn(5, OBS), torch.rand(5, ACT)
+    both = critic(obs, action)
+    assert both.shape == (2, 5)
+    assert not torch.allclose(both[0], both[1]), "members start from different weights"
+    first = torch.cat([obs, action], -1)
+    for i, (weight, bias) in enumerate(zip(critic.weights, critic.biases, strict=True)):
+        first = first @ weight[0] + bias[0]
+        first = first.relu() if i < len(critic.weights) - 1 else first
+    assert torch.allclose(critic(obs, action, members=1)[0], first.squeeze(-1), atol=1e-6)
+    assert torch.allclose(both[0], first.squeeze(-1), atol=1e-6)
 
 
 def test_td3_relabels_each_minibatch_at_update_time(td3):

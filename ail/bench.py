@@ -146,31 +146,23 @@ def training_rate(algo: str, sizes: dict, root: Path, out_dir: Path) -> dict:
     cfg.output_dir = str(out_dir)
 
     timeit.erase()
-    policy_seconds = [0.0]  # policy forward passes, timed by hooks inside the collector
     from ail import train as train_module
 
     original_build = train_module.build
+    built = []  # the run's parts, for the collector's policy timer
 
-    def build_with_policy_timer(cfg, device):
-        parts = original_build(cfg, device)
-        starts = [0.0]
-        parts.learner.policy.register_forward_pre_hook(
-            lambda m, a: starts.__setitem__(0, time.perf_counter())
-        )
-        parts.learner.policy.register_forward_hook(
-            lambda m, a, o: policy_seconds.__setitem__(
-                0, policy_seconds[0] + time.perf_counter() - starts[0]
-            )
-        )
-        return parts
+    def build_and_keep(cfg, device):
+        built.append(original_build(cfg, device))
+        return built[-1]
 
-    train_module.build = build_with_policy_timer
+    train_module.build = build_and_keep
     wall = time.perf_counter()
     try:
         train(cfg)
     finally:
         train_module.build = original_build
     wall = time.perf_counter() - wall
+    policy_seconds = built[0].collector.policy_seconds
 
     with open(out_dir / "metrics.csv") as f:
         rows = [r for r in csv.DictReader(f)]
@@ -183,8 +175,8 @@ def training_rate(algo: str, sizes: dict, root: Path, out_dir: Path) -> dict:
     totals = timeit.todict(percall=False)
     in_update = totals.get("relabel_in_update", 0.0)
     seconds = {
-        "env_stepping": totals.get("collect", 0.0) - policy_seconds[0],
-        "policy_inference": policy_seconds[0],
+        "env_stepping": totals.get("collect", 0.0) - policy_seconds,
+        "policy_inference": policy_seconds,
         "discriminator_update": totals.get("discriminator", 0.0),
         "reward_relabelling": totals.get("relabel", 0.0) + in_update,
         "rl_update": totals.get("rl_update", 0.0) - in_update,

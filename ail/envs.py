@@ -1,13 +1,25 @@
-"""Environment factory: a TorchRL `GymEnv` with the transforms every run uses."""
+"""Environments: the gymnasium factory and the collection loop that steps an env with a policy.
+
+Collection steps a plain gymnasium env and builds one TensorDict per batch. TorchRL's `GymEnv`
+with its `Collector` spends about 0.7 ms of TensorDict work on each step (measured), five times
+a Hopper step itself; everything after collection (buffers, GAE, losses) stays in TensorDicts.
+"""
+
+import time
+from collections.abc import Callable
 
 import gymnasium as gym
+import numpy as np
 import torch
-from torchrl.envs import Compose, DoubleToFloat, GymEnv, RewardSum, StepCounter, TransformedEnv
+from tensordict import TensorDict
 
 from ail.config import EnvConfig
 
 # What to install when a simulator is missing, by the module gymnasium fails to import.
 SIMULATOR_EXTRAS = {"Box2D": "box2d pygame", "mujoco": "'gymnasium[mujoco]' mujoco"}
+
+# obs [1, obs_dim] -> (action [1, action_dim], extra per-step tensors [1, ...] to keep)
+Policy = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, torch.Tensor]]]
 
 
 def check_env_id(env_id: str) -> None:
@@ -26,10 +38,101 @@ def check_env_id(env_id: str) -> None:
         ) from None
 
 
-def make_env(cfg: EnvConfig, seed: int, device: torch.device | str = "cpu") -> TransformedEnv:
-    """`cfg.id` with float32 observations, a step counter and the episode's true return
-    (`episode_reward`), kept even after the learner's reward has been relabelled."""
-    env = GymEnv(cfg.id, device=device, max_episode_steps=cfg.max_episode_steps)
-    env = TransformedEnv(env, Compose(DoubleToFloat(), StepCounter(), RewardSum()))
-    env.set_seed(seed)
-    return env
+def make_env(cfg: EnvConfig) -> gym.Env:
+    """`cfg.id` with its time limit (reached = truncated, not terminated)."""
+    return gym.make(cfg.id, max_episode_steps=cfg.max_episode_steps)
+
+
+def random_policy(action_space: gym.spaces.Box) -> Policy:
+    """Uniform actions drawn from torch's generator, so `seed_everything` fixes them."""
+    low = torch.as_tensor(action_space.low, dtype=torch.float32)
+    high = torch.as_tensor(action_space.high, dtype=torch.float32)
+
+    def act(obs: torch.Tensor):
+        return (low + (high - low) * torch.rand(obs.shape[0], *low.shape)).to(obs.device), {}
+
+    return act
+
+
+class Collector:
+    """Transitions of one env in time order, carried across calls (episodes span batches).
+
+    A batch holds "observation", "action", the policy's extras, and under "next":
+    "observation", "reward", "terminated", "truncated", "done", "episode_reward" (the true
+    return so far) and "step_count"; per-step scalars have a trailing dim of 1.
+    """
+
+    def __init__(self, env: gym.Env, device: torch.device):
+        self.env = env
+        self.device = device
+        self.policy_seconds = 0.0  # time inside the policy, for the benchmark's breakdown
+        self.obs: np.ndarray | None = None
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode (seeding the env's generator when `seed` is given)."""
+        obs, _ = self.env.reset(seed=seed)
+        self.obs = np.asarray(obs, dtype=np.float32)
+        self.episode_return = 0.0
+        self.episode_length = 0
+
+    @torch.no_grad()
+    def collect(self, frames: int, policy: Policy, until_done: bool = False) -> TensorDict:
+        """The next `frames` transitions (fewer if `until_done` and the episode ends)."""
+        if self.obs is None:
+            self.reset()
+        obs_dim, action_dim = self.obs.shape[0], self.env.action_space.shape[0]
+        obs = np.empty((frames, obs_dim), np.float32)
+        next_obs = np.empty((frames, obs_dim), np.float32)
+        actions = np.empty((frames, action_dim), np.float32)
+        rewards = np.empty(frames, np.float32)
+        returns = np.empty(frames, np.float32)
+        lengths = np.empty(frames, np.int64)
+        terminated = np.zeros(frames, bool)
+        truncated = np.zeros(frames, bool)
+        extras: dict[str, list[torch.Tensor]] = {}
+        for t in range(frames):
+            start = time.perf_counter()
+            action, extra = policy(torch.from_numpy(self.obs).to(self.device).unsqueeze(0))
+            actions[t] = action.squeeze(0).cpu().numpy()
+            self.policy_seconds += time.perf_counter() - start
+            for key, value in extra.items():
+                extras.setdefault(key, []).append(value)
+            obs[t] = self.obs
+            step_obs, reward, terminated[t], truncated[t], _ = self.env.step(actions[t])
+            next_obs[t] = step_obs
+            self.episode_return += float(reward)
+            self.episode_length += 1
+            rewards[t], returns[t], lengths[t] = reward, self.episode_return, self.episode_length
+            if terminated[t] or truncated[t]:
+                self.reset()
+                if until_done:
+                    frames = t + 1
+                    break
+            else:
+                self.obs = next_obs[t]
+
+        def column(array):  # [frames, 1] scalars, as TorchRL writes them
+            return torch.from_numpy(array[:frames]).unsqueeze(-1)
+
+        batch = TensorDict(
+            {
+                "observation": torch.from_numpy(obs[:frames]),
+                "action": torch.from_numpy(actions[:frames]),
+                "next": {
+                    "observation": torch.from_numpy(next_obs[:frames]),
+                    "reward": column(rewards),
+                    "terminated": column(terminated),
+                    "truncated": column(truncated),
+                    "done": column(terminated | truncated),
+                    "episode_reward": column(returns),
+                    "step_count": column(lengths),
+                },
+            },
+            batch_size=[frames],
+        ).to(self.device)
+        for key, values in extras.items():
+            batch[key] = torch.cat(values)
+        return batch
+
+    def close(self) -> None:
+        self.env.close()

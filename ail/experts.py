@@ -14,11 +14,10 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ail import CONF_DIR, demonstrations
 from ail.config import register_configs
-from ail.envs import make_env
+from ail.envs import Collector, Policy, make_env, random_policy
 from ail.files import atomic_torch_save
 from ail.normalization import ObservationNormalizer
 from ail.td3 import TD3
@@ -56,19 +55,22 @@ def expert_config(overrides: list[str]) -> DictConfig:
 
 
 def build_actor(cfg: DictConfig, env) -> TD3:
-    obs_dim = env.observation_spec["observation"].shape[-1]
+    obs_dim = env.observation_space.shape[0]
     normalizer = ObservationNormalizer(obs_dim)
-    return TD3(cfg.rl, obs_dim, env.action_spec, normalizer, cfg.total_steps, torch.device("cpu"))
+    return TD3(cfg.rl, obs_dim, env.action_space, normalizer, cfg.total_steps, torch.device("cpu"))
 
 
-@torch.no_grad()
-def rollout_episodes(env, policy, episodes: int, seed: int) -> list:
-    """`episodes` full episodes as TensorDicts; policy None = uniform random actions."""
+def deterministic(learner: TD3) -> Policy:
+    return lambda obs: (learner.act(obs), {})
+
+
+def rollout_episodes(cfg: DictConfig, env, policy: Policy, episodes: int, seed: int) -> list:
+    """`episodes` full episodes as TensorDicts, episode i from env seed `seed + i`."""
+    collector = Collector(env, torch.device("cpu"))
     out = []
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        for i in range(episodes):
-            env.set_seed(seed + i)
-            out.append(env.rollout(10**7, policy, break_when_any_done=True))
+    for i in range(episodes):
+        collector.reset(seed=seed + i)
+        out.append(collector.collect(cfg.env.max_episode_steps, policy, until_done=True))
     return out
 
 
@@ -86,11 +88,14 @@ def record(cfg: DictConfig) -> dict:
             f"run `python -m ail.experts train env={cfg.env.name}`"
         )
     state = torch.load(checkpoint, weights_only=False)
-    env = make_env(cfg.env, seed=RECORD_SEED)
+    env = make_env(cfg.env)
     learner = build_actor(cfg, env)
     learner.load_state_dict(state["learner"])
-    expert = rollout_episodes(env, learner.actor, EPISODES, RECORD_SEED)
-    random = rollout_episodes(env, None, RANDOM_EPISODES, RECORD_SEED + EPISODES)
+    torch.manual_seed(RECORD_SEED)
+    expert = rollout_episodes(cfg, env, deterministic(learner), EPISODES, RECORD_SEED)
+    random = rollout_episodes(
+        cfg, env, random_policy(env.action_space), RANDOM_EPISODES, RECORD_SEED + EPISODES
+    )
 
     def cat(key):
         return torch.cat([e[key] for e in expert]).numpy()
@@ -129,7 +134,7 @@ def record(cfg: DictConfig) -> dict:
     }
     metadata = demonstrations.save(folder, arrays, metadata)
     atomic_torch_save(
-        {"actor": learner.actor.state_dict(), "rl": metadata["rl"], "env_id": cfg.env.id},
+        {"actor": learner.actor_net.state_dict(), "rl": metadata["rl"], "env_id": cfg.env.id},
         folder / ACTOR_FILE,
     )
     env.close()
@@ -156,12 +161,11 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
         raise FileNotFoundError(f"no shipped actor at {path}: record it first")
     state = torch.load(path, weights_only=False)
     OmegaConf.update(cfg, "rl", state["rl"], merge=True)
-    env = make_env(cfg.env, seed=RECORD_SEED)
+    env = make_env(cfg.env)
     learner = build_actor(cfg, env)
-    learner.actor.load_state_dict(state["actor"])
-    returns = [
-        episode_return(e) for e in rollout_episodes(env, learner.actor, episodes, RECORD_SEED)
-    ]
+    learner.actor_net.load_state_dict(state["actor"])
+    episodes_run = rollout_episodes(cfg, env, deterministic(learner), episodes, RECORD_SEED)
+    returns = [episode_return(e) for e in episodes_run]
     env.close()
     return float(np.mean(returns))
 

@@ -1,22 +1,28 @@
-"""PPO generator from TorchRL pieces: `ClipPPOLoss` and `GAE` on relabelled rollouts.
+"""PPO generator: clipped PPO on relabelled rollouts, with TorchRL's `GAE`.
 
 Bootstrapping follows TorchRL's GAE: a transition with ("next", "terminated") gets no value of
 the next state; one that is only truncated (the time limit) bootstraps from V(next obs), and
 "done" cuts the advantage trace either way.
+
+The policy is a tanh-squashed Gaussian written on plain tensors: the collector calls it once per
+env step, where TorchRL's `ProbabilisticActor` + `TanhNormal` measured about 1 ms a call. The
+pre-squash sample is kept with each transition, so the update's log-probabilities need no atanh.
 """
 
 import math
 
+import gymnasium as gym
 import torch
 from tensordict import TensorDict
-from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
 from torch import nn
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import ClipPPOLoss
+from torchrl.modules import MLP, ValueOperator
 from torchrl.objectives.value import GAE
 
 from ail.config import PPOConfig
 from ail.normalization import ObservationNormalizer
+
+MIN_SCALE = 1e-4
+HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
 def orthogonal_init(mlp: nn.Module, last_gain: float) -> nn.Module:
@@ -36,7 +42,7 @@ class PPO:
         self,
         cfg: PPOConfig,
         obs_dim: int,
-        action_spec,
+        action_space: gym.spaces.Box,
         obs_normalizer: ObservationNormalizer,
         total_steps: int,
         device: torch.device,
@@ -44,54 +50,59 @@ class PPO:
         self.cfg = cfg
         self.total_steps = total_steps
         self.frames_per_batch = cfg.rollout_steps
-        action_dim = action_spec.shape[-1]
-        policy_mlp = MLP(
-            obs_dim, action_dim, num_cells=list(cfg.hidden_sizes), activation_class=nn.Tanh
-        )
-        value_mlp = MLP(obs_dim, 1, num_cells=list(cfg.hidden_sizes), activation_class=nn.Tanh)
-        policy_net = nn.Sequential(
-            obs_normalizer,
-            orthogonal_init(policy_mlp, 0.01),
-            AddStateIndependentNormalScale(action_dim),
-        ).to(device)
-        self._policy_net = policy_net  # for `act`, which skips the TensorDict machinery
-        self._low, self._high = action_spec.space.low.to(device), action_spec.space.high.to(device)
-        self.policy = ProbabilisticActor(
-            TensorDictModule(policy_net, in_keys=["observation"], out_keys=["loc", "scale"]),
-            in_keys=["loc", "scale"],
-            spec=action_spec,
-            distribution_class=TanhNormal,
-            distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
-            return_log_prob=True,
-        )
-        self.critic = ValueOperator(
-            nn.Sequential(obs_normalizer, orthogonal_init(value_mlp, 1.0)).to(device),
-            in_keys=["observation"],
-        )
+        self.device = device
+        action_dim = action_space.shape[0]
+        hidden = list(cfg.hidden_sizes)
+        policy_mlp = MLP(obs_dim, action_dim, num_cells=hidden, activation_class=nn.Tanh)
+        value_mlp = MLP(obs_dim, 1, num_cells=hidden, activation_class=nn.Tanh)
+        self.actor_net = nn.Sequential(obs_normalizer, orthogonal_init(policy_mlp, 0.01)).to(device)
+        self.log_std = nn.Parameter(torch.zeros(action_dim, device=device))
+        self.value_net = nn.Sequential(obs_normalizer, orthogonal_init(value_mlp, 1.0)).to(device)
+        self.low = torch.as_tensor(action_space.low, dtype=torch.float32, device=device)
+        self.high = torch.as_tensor(action_space.high, dtype=torch.float32, device=device)
         self.advantage = GAE(
-            gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=self.critic, average_gae=False
+            gamma=cfg.gamma,
+            lmbda=cfg.gae_lambda,
+            value_network=ValueOperator(self.value_net, in_keys=["observation"]),
+            average_gae=False,
         )
-        self.loss = ClipPPOLoss(
-            self.policy,
-            self.critic,
-            clip_epsilon=cfg.clip_epsilon,
-            entropy_bonus=cfg.entropy_coef > 0,
-            entropy_coeff=cfg.entropy_coef,
-            critic_coeff=cfg.value_coef,
-            loss_critic_type="l2",
-            normalize_advantage=False,  # normalized over the whole rollout in `update`
-        )
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, eps=1e-5)
+        self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr, eps=1e-5)
         self.rollout: TensorDict | None = None
 
-    def parameters(self):
-        """The trained parameters (actor and critic)."""
-        return self.loss.parameters()
+    def parameters(self) -> list[nn.Parameter]:
+        """The trained parameters: actor, log-std, critic."""
+        return [*self.actor_net.parameters(), self.log_std, *self.value_net.parameters()]
 
+    def squash(self, preactivation: torch.Tensor) -> torch.Tensor:
+        return self.low + (self.high - self.low) * (preactivation.tanh() + 1) / 2
+
+    def log_prob(self, loc: torch.Tensor, preactivation: torch.Tensor) -> torch.Tensor:
+        """Log-density of the squashed action: Normal(loc, std) at the pre-squash sample, minus
+        the log-Jacobian of the tanh and of the affine map onto the bounds."""
+        log_scale = self.log_std.clamp_min(math.log(MIN_SCALE))
+        z = (preactivation - loc) / log_scale.exp()
+        gaussian = -0.5 * z.square() - log_scale - HALF_LOG_2PI
+        # log(1 - tanh(u)^2), written to stay finite for large |u|
+        log_dtanh = 2 * (math.log(2) - preactivation - nn.functional.softplus(-2 * preactivation))
+        log_jacobian = log_dtanh + torch.log((self.high - self.low) / 2)
+        return (gaussian - log_jacobian).sum(-1)
+
+    @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
-        """The deterministic action, as TanhNormal's: tanh(loc) mapped onto the bounds."""
-        loc, _ = self._policy_net(obs.to(self._low.device))
-        return self._low + (self._high - self._low) * (torch.tanh(loc) + 1) / 2
+        """The deterministic action: the squashed mean."""
+        return self.squash(self.actor_net(obs.to(self.device)))
+
+    @torch.no_grad()
+    def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """A sampled action, with its pre-squash sample and log-probability for the update."""
+        loc = self.actor_net(obs)
+        scale = self.log_std.exp().clamp_min(MIN_SCALE)
+        preactivation = loc + scale * torch.randn_like(loc)
+        extras = {
+            "preactivation": preactivation,
+            "sample_log_prob": self.log_prob(loc, preactivation),
+        }
+        return self.squash(preactivation), extras
 
     @property
     def gamma(self) -> float:
@@ -113,6 +124,22 @@ class PPO:
                 given += 1
                 yield obs[idx], act[idx]
 
+    def losses(self, obs, preactivation, old_log_prob, advantage, value_target):
+        """Clipped surrogate, value and (sample-estimated) entropy losses of one minibatch."""
+        cfg = self.cfg
+        loc = self.actor_net(obs)
+        log_prob = self.log_prob(loc, preactivation)
+        ratio = (log_prob - old_log_prob).exp()
+        clipped = ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon)
+        actor_loss = -torch.min(ratio * advantage, clipped * advantage).mean()
+        critic_loss = cfg.value_coef * (self.value_net(obs).squeeze(-1) - value_target).square()
+        total = actor_loss + critic_loss.mean()
+        if cfg.entropy_coef > 0:  # a tanh-Gaussian has no closed-form entropy
+            sample = loc + self.log_std.exp().clamp_min(MIN_SCALE) * torch.randn_like(loc)
+            total = total + cfg.entropy_coef * self.log_prob(loc, sample).mean()
+        approx_kl = (old_log_prob - log_prob).mean()
+        return total, actor_loss, critic_loss.mean(), approx_kl
+
     def update(self, reward_fn, steps_done: int) -> dict[str, float]:
         """Relabel the rollout's rewards, compute GAE, then epochs x minibatches of clipped PPO."""
         cfg, batch = self.cfg, self.rollout
@@ -124,32 +151,41 @@ class PPO:
         batch["next", "reward"] = reward_fn(batch)
         with torch.no_grad():
             self.advantage(batch)
-        advantage = batch["advantage"]
-        batch["advantage"] = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
-
         flat = batch.reshape(-1)
-        sums = {"rl/actor_loss": 0.0, "rl/critic_loss": 0.0, "rl/approx_kl": 0.0}
+        advantage = flat["advantage"].squeeze(-1)
+        columns = (
+            flat["observation"],
+            flat["preactivation"],
+            flat["sample_log_prob"],
+            (advantage - advantage.mean()) / (advantage.std() + 1e-8),
+            flat["value_target"].squeeze(-1),
+        )
+        sums = torch.zeros(3, device=self.device)
         updates = 0
         for _ in range(cfg.epochs):
-            for idx in torch.randperm(flat.shape[0], device=flat.device).chunk(cfg.minibatches):
-                losses = self.loss(flat[idx])
-                total = losses["loss_objective"] + losses["loss_critic"]
-                if "loss_entropy" in losses.keys():
-                    total = total + losses["loss_entropy"]
+            for idx in torch.randperm(flat.shape[0], device=self.device).chunk(cfg.minibatches):
+                total, *parts = self.losses(*(column[idx] for column in columns))
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
-                nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
+                nn.utils.clip_grad_norm_(self.parameters(), cfg.max_grad_norm)
                 self.optimizer.step()
-                sums["rl/actor_loss"] += losses["loss_objective"].detach()
-                sums["rl/critic_loss"] += losses["loss_critic"].detach()
-                sums["rl/approx_kl"] += losses["kl_approx"].detach()
+                sums += torch.stack(parts).detach()
                 updates += 1
-        return {k: float(v) / updates for k, v in sums.items()}
+        actor, critic, kl = (sums / updates).tolist()
+        return {"rl/actor_loss": actor, "rl/critic_loss": critic, "rl/approx_kl": kl}
 
     def state_dict(self, with_data: bool = True) -> dict:
         """Networks and optimizer; PPO keeps no data between iterations."""
-        return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict()}
+        return {
+            "actor": self.actor_net.state_dict(),
+            "log_std": self.log_std.detach().clone(),
+            "critic": self.value_net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+        }
 
     def load_state_dict(self, state: dict) -> None:
-        self.loss.load_state_dict(state["loss"])
+        self.actor_net.load_state_dict(state["actor"])
+        with torch.no_grad():
+            self.log_std.copy_(state["log_std"])
+        self.value_net.load_state_dict(state["critic"])
         self.optimizer.load_state_dict(state["optimizer"])

@@ -1,5 +1,4 @@
-"""TD3 generator: the update written directly in PyTorch around TorchRL's actor, exploration
-module and TensorDict replay buffer.
+"""TD3 generator: the update on plain tensors around TorchRL's TensorDict replay buffer.
 
 As in Fujimoto et al.'s TD3, the networks read raw observations (the shared observation
 normalizer still feeds the discriminator). The replay buffer keeps the environment's reward;
@@ -15,12 +14,12 @@ optimizers are fused, and the soft target update is one foreach call.
 import copy
 import math
 
+import gymnasium as gym
 import torch
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.modules import MLP, AdditiveGaussianModule, TanhModule
+from torchrl.modules import MLP
 
 from ail.config import TD3Config
 from ail.normalization import ObservationNormalizer
@@ -70,7 +69,7 @@ class TD3:
         self,
         cfg: TD3Config,
         obs_dim: int,
-        action_spec,
+        action_space: gym.spaces.Box,
         obs_normalizer: ObservationNormalizer,  # unused by the networks, see module docstring
         total_steps: int,
         device: torch.device,
@@ -78,32 +77,17 @@ class TD3:
         self.cfg = cfg
         self.frames_per_batch = cfg.steps_per_batch
         self.device = device
-        action_dim = action_spec.shape[-1]
-        hidden = list(cfg.hidden_sizes)
-        self.actor_net = MLP(obs_dim, action_dim, num_cells=hidden, activation_class=nn.ReLU)
-        self.actor_net.to(device)
-        # The TensorDict actor serves the collector and the shipped actor.pt; updates call
-        # `actor_net` directly and squash with the same bounds.
-        self.actor = TensorDictSequential(
-            TensorDictModule(
-                self.actor_net, in_keys=["observation"], out_keys=["action_preactivation"]
-            ),
-            TanhModule(["action_preactivation"], ["action"], spec=action_spec),
-        )
-        self.low = action_spec.space.low.to(device)
-        self.high = action_spec.space.high.to(device)
+        action_dim = action_space.shape[0]
+        self.actor_net = MLP(
+            obs_dim, action_dim, num_cells=list(cfg.hidden_sizes), activation_class=nn.ReLU
+        ).to(device)
+        self.low = torch.as_tensor(action_space.low, dtype=torch.float32, device=device)
+        self.high = torch.as_tensor(action_space.high, dtype=torch.float32, device=device)
         half_range = float((self.high - self.low).max()) / 2
-        exploration = AdditiveGaussianModule(
-            action_spec,
-            sigma_init=cfg.exploration_noise * half_range,
-            sigma_end=cfg.exploration_noise * half_range,
-            safe=True,  # clamp noisy actions to the bounds
-            device=device,
-        )
-        # Noise is added only under ExplorationType.RANDOM: evaluation sees the bare actor.
-        self.policy = TensorDictSequential(self.actor, exploration)
+        self.exploration_noise = cfg.exploration_noise * half_range
         self.policy_noise = cfg.policy_noise * half_range
         self.noise_clip = cfg.noise_clip * half_range
+        hidden = list(cfg.hidden_sizes)
         self.critic = TwinQ(obs_dim, action_dim, hidden).to(device)
         self.target_actor_net = copy.deepcopy(self.actor_net).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
@@ -125,9 +109,20 @@ class TD3:
     def squash(self, preactivation: torch.Tensor) -> torch.Tensor:
         return self.low + (self.high - self.low) * (preactivation.tanh() + 1) / 2
 
+    @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action (no exploration noise)."""
         return self.squash(self.actor_net(obs.to(self.device)))
+
+    @torch.no_grad()
+    def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """Uniform actions for the first `start_steps`, then the actor's action plus Gaussian
+        noise, clamped to the bounds."""
+        if self.env_steps < self.cfg.start_steps:
+            noise = torch.rand(obs.shape[0], *self.low.shape, device=self.device)
+            return self.low + (self.high - self.low) * noise, {}
+        action = self.act(obs) + self.exploration_noise * torch.randn_like(self.low)
+        return action.clamp(self.low, self.high), {}
 
     @property
     def gamma(self) -> float:

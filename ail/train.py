@@ -28,13 +28,11 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from torchrl import timeit
-from torchrl.collectors import Collector
-from torchrl.envs import EnvBase
 
 from ail import CONF_DIR, demonstrations
 from ail.config import PPOConfig, TD3Config, register_configs
 from ail.discriminator import Discriminator
-from ail.envs import check_env_id, make_env
+from ail.envs import Collector, check_env_id, make_env
 from ail.files import atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name
 from ail.normalization import ObservationNormalizer
@@ -134,7 +132,7 @@ def episode_stats(batch) -> dict[str, float]:
 class Parts:
     """Everything a run builds from its config; what a checkpoint saves and restores."""
 
-    env: EnvBase
+    collector: Collector
     eval_env: gym.Env
     obs_normalizer: ObservationNormalizer
     learner: PPO | TD3
@@ -154,14 +152,13 @@ class Counters:
 
 
 def build(cfg: DictConfig, device: torch.device) -> Parts:
-    env = make_env(cfg.env, seed=cfg.seed)
-    eval_env = gym.make(cfg.env.id, max_episode_steps=cfg.env.max_episode_steps)
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    action_dim = env.action_spec.shape[-1]
+    env, eval_env = make_env(cfg.env), make_env(cfg.env)
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     obs_normalizer = ObservationNormalizer(obs_dim).to(device)
     learner = LEARNERS[cfg.rl.name](
-        cfg.rl, obs_dim, env.action_spec, obs_normalizer, cfg.total_steps, device
+        cfg.rl, obs_dim, env.action_space, obs_normalizer, cfg.total_steps, device
     )
+    collector = Collector(env, device)
     if cfg.reward.shape is None:  # the environment's reward: no discriminator, no experts
         folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
         try:
@@ -169,7 +166,7 @@ def build(cfg: DictConfig, device: torch.device) -> Parts:
         except demonstrations.DemonstrationError:
             anchors = None
         return Parts(
-            env, eval_env, obs_normalizer, learner, None, None, EnvironmentReward(), anchors
+            collector, eval_env, obs_normalizer, learner, None, None, EnvironmentReward(), anchors
         )
 
     experts = demonstrations.load(
@@ -189,43 +186,37 @@ def build(cfg: DictConfig, device: torch.device) -> Parts:
     scaler = ReturnScaler(learner.gamma) if cfg.reward.normalize else None
     reward_fn = DiscriminatorReward(instantiate(cfg.reward.shape), discriminator, scaler)
     return Parts(
-        env, eval_env, obs_normalizer, learner, discriminator, experts, reward_fn, experts.metadata
+        collector,
+        eval_env,
+        obs_normalizer,
+        learner,
+        discriminator,
+        experts,
+        reward_fn,
+        experts.metadata,
     )
 
 
-def collect(cfg: DictConfig, parts: Parts, counters: Counters, device: torch.device):
+def collect(cfg: DictConfig, parts: Parts, counters: Counters):
     """Training batches from `counters.steps` to `total_steps`, as (batch, ends_segment).
 
-    The run is cut into checkpoint segments. Each segment gets a fresh collector whose env is
-    reseeded from (seed, segment), and the evaluation env is reseeded too, so a run resumed from
+    The run is cut into checkpoint segments. Each segment starts a new episode in the training
+    env reseeded from (seed, segment), and reseeds the evaluation env too, so a run resumed from
     a segment's checkpoint sees exactly the episodes an uninterrupted run sees. The cut episode
     is not a termination: its last transition keeps its next state and bootstraps.
     """
     per_batch = parts.learner.frames_per_batch
-    segment_frames = math.ceil(cfg.checkpoint.interval / per_batch) * per_batch
+    batches_per_segment = math.ceil(cfg.checkpoint.interval / per_batch)
     while counters.steps < cfg.total_steps:
-        segment = counters.segment
-        parts.env.set_seed(segment_seed(cfg.seed, segment, 0))
-        parts.eval_env.reset(seed=segment_seed(cfg.seed, segment, 1))
-        frames = min(segment_frames, cfg.total_steps - counters.steps)
-        collector = Collector(
-            parts.env,
-            parts.learner.policy,
-            frames_per_batch=per_batch,
-            total_frames=math.ceil(frames / per_batch) * per_batch,
-            init_random_frames=max(getattr(cfg.rl, "start_steps", 0) - counters.steps, 0),
-            policy_device=device,
-            env_device="cpu",
-            storing_device=device,
-            auto_register_policy_transforms=False,  # the policies need no extra env transforms
+        parts.collector.reset(seed=segment_seed(cfg.seed, counters.segment, 0))
+        parts.eval_env.reset(seed=segment_seed(cfg.seed, counters.segment, 1))
+        batches = min(
+            batches_per_segment, math.ceil((cfg.total_steps - counters.steps) / per_batch)
         )
-        batches_in_segment = collector.total_frames // per_batch
-        batches = iter(collector)
-        for index in range(batches_in_segment):
+        for index in range(batches):
             with timeit("collect"):
-                batch = next(batches)
-            yield batch, index == batches_in_segment - 1
-        collector.shutdown(close_env=False)
+                batch = parts.collector.collect(per_batch, parts.learner.explore)
+            yield batch, index == batches - 1
 
 
 def check_finite(metrics: dict[str, float], parts: Parts, step: int, out_dir: Path) -> None:
@@ -342,7 +333,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     progress = Progress(cfg.total_steps, cfg.logger.log_every, _label(cfg), counters.steps)
     d_cfg = cfg.discriminator
 
-    for batch, ends_segment in collect(cfg, parts, counters, device):  # 1. collect
+    for batch, ends_segment in collect(cfg, parts, counters):  # 1. collect
         counters.steps += batch.numel()
         learner.add(batch)
         metrics = episode_stats(batch)
@@ -393,7 +384,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         progress.update(counters.steps, batch.numel(), eval_return)
 
     progress.close()
-    parts.env.close()
+    parts.collector.close()
     parts.eval_env.close()
     return recorder.finish(counters.steps, overrides or [], resumed_from)
 

@@ -3,9 +3,9 @@ the next state's value, a true termination does not."""
 
 import pytest
 import torch
+from gymnasium.spaces import Box
 from omegaconf import OmegaConf
 from tensordict import TensorDict
-from torchrl.data import Bounded
 
 from ail.config import PPOConfig, TD3Config
 from ail.normalization import ObservationNormalizer
@@ -13,7 +13,7 @@ from ail.ppo import PPO
 from ail.td3 import TD3
 
 OBS, ACT = 3, 2
-SPEC = Bounded(-1.0, 1.0, shape=(ACT,))
+SPACE = Box(-1.0, 1.0, shape=(ACT,))
 
 
 def transitions(terminated, truncated, reward=0.0):
@@ -48,11 +48,11 @@ def constant_output(module: torch.nn.Module, value: float) -> None:
 @pytest.fixture
 def ppo():
     cfg = OmegaConf.structured(PPOConfig(gamma=0.9, gae_lambda=1.0))
-    return PPO(cfg, OBS, SPEC, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+    return PPO(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
 
 
 def test_ppo_truncation_bootstraps_and_termination_does_not(ppo):
-    constant_output(ppo.critic.module, 2.0)  # V(s) = 2 everywhere
+    constant_output(ppo.value_net, 2.0)  # V(s) = 2 everywhere
     batch = transitions(terminated=[False, True, False], truncated=[False, False, True])
     with torch.no_grad():
         ppo.advantage(batch)
@@ -67,8 +67,8 @@ def test_ppo_truncation_bootstraps_and_termination_does_not(ppo):
 
 def test_ppo_update_relabels_rewards(ppo):
     batch = transitions([False] * 63 + [True], [False] * 64)
-    with torch.no_grad():
-        ppo.policy(batch)  # adds the behaviour policy's log-probabilities
+    _, extras = ppo.explore(batch["observation"])  # the behaviour policy's sample
+    batch.update(extras)
     ppo.add(batch)
     ppo.update(lambda td: torch.full_like(td["next", "reward"], 7.0), steps_done=64)
     assert torch.all(batch["next", "reward"] == 7.0)
@@ -77,7 +77,7 @@ def test_ppo_update_relabels_rewards(ppo):
 @pytest.fixture
 def td3():
     cfg = OmegaConf.structured(TD3Config(gamma=0.9, start_steps=0, batch_size=4))
-    return TD3(cfg, OBS, SPEC, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+    return TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
 
 
 def test_td3_truncation_bootstraps_and_termination_does_not(td3):
@@ -136,3 +136,23 @@ def test_changing_the_discriminator_changes_the_relabelled_rewards(td3):
     after = reward_fn(sample)
     assert before.shape == after.shape == (4, 1)
     assert not torch.allclose(before, after)
+
+
+def test_ppo_log_prob_is_the_tanh_normal_density_of_the_squashed_action():
+    from torchrl.modules import TanhNormal
+
+    space = Box(low=-2.0, high=0.5, shape=(ACT,))
+    cfg = OmegaConf.structured(PPOConfig())
+    ppo = PPO(cfg, OBS, space, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+    with torch.no_grad():
+        ppo.log_std.copy_(torch.tensor([-0.5, 0.3]))
+    obs = torch.randn(64, OBS)
+    action, extras = ppo.explore(obs)
+    assert action.shape == (64, ACT) and extras["sample_log_prob"].shape == (64,)
+    assert torch.all(action >= -2.0) and torch.all(action <= 0.5)
+    with torch.no_grad():
+        loc = ppo.actor_net(obs)
+        reference = TanhNormal(loc, ppo.log_std.exp().expand_as(loc), low=-2.0, high=0.5)
+        expected = reference.log_prob(action)
+    assert torch.allclose(extras["sample_log_prob"], expected, atol=1e-3)
+    assert torch.allclose(ppo.act(obs), ppo.squash(loc))

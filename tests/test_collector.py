@@ -1,0 +1,58 @@
+"""The collection loop: what a batch holds, episode boundaries, and seeding."""
+
+import gymnasium as gym
+import torch
+
+from ail.envs import Collector, random_policy
+
+
+def pendulum_collector(max_steps: int = 30) -> Collector:
+    return Collector(gym.make("Pendulum-v1", max_episode_steps=max_steps), torch.device("cpu"))
+
+
+def test_a_batch_holds_time_ordered_transitions_across_episode_ends():
+    collector = pendulum_collector(max_steps=30)
+    collector.reset(seed=0)
+    policy = random_policy(collector.env.action_space)
+
+    def with_extras(obs):
+        action, _ = policy(obs)
+        return action, {"tag": torch.ones(obs.shape[0])}
+
+    batch = collector.collect(70, with_extras)
+    assert batch.batch_size == (70,)
+    assert batch["observation"].shape == (70, 3) and batch["observation"].dtype == torch.float32
+    assert batch["action"].shape == (70, 1) and batch["tag"].shape == (70,)
+    for key in ("reward", "terminated", "truncated", "done", "episode_reward", "step_count"):
+        assert batch["next", key].shape == (70, 1), key
+    done = batch["next", "done"].squeeze(-1)
+    assert done.nonzero().squeeze(-1).tolist() == [29, 59]  # the time limit truncates
+    assert not batch["next", "terminated"].any()
+    # within an episode, next observation = the following observation; after a reset, not
+    assert torch.equal(batch["next", "observation"][:29], batch["observation"][1:30])
+    assert not torch.equal(batch["next", "observation"][29], batch["observation"][30])
+    rewards = batch["next", "reward"].squeeze(-1)
+    assert torch.allclose(batch["next", "episode_reward"][29, 0], rewards[:30].sum())
+    assert batch["next", "step_count"][30, 0] == 1
+    # the next call continues the running episode
+    more = collector.collect(5, with_extras)
+    assert more["next", "step_count"][0, 0] == 11
+
+
+def test_the_same_seed_collects_the_same_transitions():
+    batches = []
+    for _ in range(2):
+        torch.manual_seed(1)
+        collector = pendulum_collector()
+        collector.reset(seed=3)
+        batches.append(collector.collect(40, random_policy(collector.env.action_space)))
+    assert torch.equal(batches[0]["observation"], batches[1]["observation"])
+    assert torch.equal(batches[0]["next", "reward"], batches[1]["next", "reward"])
+
+
+def test_until_done_stops_at_the_end_of_the_episode():
+    collector = pendulum_collector(max_steps=12)
+    collector.reset(seed=0)
+    episode = collector.collect(100, random_policy(collector.env.action_space), until_done=True)
+    assert episode.batch_size == (12,)
+    assert episode["next", "done"][-1, 0] and not episode["next", "done"][:-1].any()

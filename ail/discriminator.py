@@ -39,7 +39,7 @@ class Discriminator(nn.Module):
             width = size
         layers.append(nn.Linear(width, 1))
         self.net = nn.Sequential(*layers)
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr, fused=True)
 
     def inputs(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return torch.cat([self._obs_normalizer[0](obs), action], dim=-1)
@@ -61,15 +61,19 @@ class Discriminator(nn.Module):
         expert_batches: Iterable[tuple[torch.Tensor, torch.Tensor]],
     ) -> dict[str, float]:
         """One gradient step per (policy batch, expert batch) pair; returns mean metrics."""
-        # Summed as tensors and read once at the end: no host sync per gradient step.
-        totals = {k: torch.zeros(()) for k in ("loss", "gradient_penalty", "d_expert", "d_policy")}
+        # Summed as one tensor and read once at the end: no host sync per gradient step.
+        names = ("loss", "gradient_penalty", "d_expert", "d_policy")
+        totals = torch.zeros(len(names))
         steps = 0
         for (policy_obs, policy_act), (expert_obs, expert_act) in zip(
             policy_batches, expert_batches, strict=False
         ):
             expert_in = self.inputs(expert_obs, expert_act)
             policy_in = self.inputs(policy_obs, policy_act)
-            expert_x, policy_x = self.net(expert_in), self.net(policy_in)
+            # one forward pass for both halves
+            expert_x, policy_x = self.net(torch.cat([expert_in, policy_in])).split(
+                [expert_in.shape[0], policy_in.shape[0]]
+            )
             if self.loss == "gan":
                 loss = F.binary_cross_entropy_with_logits(
                     expert_x, torch.ones_like(expert_x)
@@ -81,12 +85,9 @@ class Discriminator(nn.Module):
             (loss + penalty).backward()
             self.optimizer.step()
             with torch.no_grad():
-                for key, value in (
-                    ("loss", loss),
-                    ("gradient_penalty", penalty),
-                    ("d_expert", torch.sigmoid(expert_x).mean()),
-                    ("d_policy", torch.sigmoid(policy_x).mean()),
-                ):
-                    totals[key] = totals[key].to(value.device) + value.detach()
+                d_expert, d_policy = torch.sigmoid(expert_x).mean(), torch.sigmoid(policy_x).mean()
+                step = torch.stack([loss, penalty, d_expert, d_policy])
+                totals = totals.to(step.device) + step
             steps += 1
-        return {f"discriminator/{k}": float(v) / max(steps, 1) for k, v in totals.items()}
+        means = (totals / max(steps, 1)).tolist()
+        return {f"discriminator/{k}": v for k, v in zip(names, means, strict=True)}

@@ -43,15 +43,27 @@ def make_env(cfg: EnvConfig) -> gym.Env:
     return gym.make(cfg.id, max_episode_steps=cfg.max_episode_steps)
 
 
+class ActionBounds:
+    """The action box, and the tanh map from unbounded preactivations onto it."""
+
+    def __init__(self, space: gym.spaces.Box, device: torch.device):
+        self.low = torch.as_tensor(space.low, dtype=torch.float32, device=device)
+        self.high = torch.as_tensor(space.high, dtype=torch.float32, device=device)
+        self.center = (self.high + self.low) / 2
+        self.half_range = (self.high - self.low) / 2
+
+    def squash(self, preactivation: torch.Tensor) -> torch.Tensor:
+        return torch.addcmul(self.center, self.half_range, preactivation.tanh())
+
+    def uniform(self, count: int) -> torch.Tensor:
+        """`count` uniform actions from torch's generator (so `seed_everything` fixes them)."""
+        noise = torch.rand(count, *self.low.shape, device=self.low.device)
+        return torch.addcmul(self.low, self.high - self.low, noise)
+
+
 def random_policy(action_space: gym.spaces.Box) -> Policy:
-    """Uniform actions drawn from torch's generator, so `seed_everything` fixes them."""
-    low = torch.as_tensor(action_space.low, dtype=torch.float32)
-    high = torch.as_tensor(action_space.high, dtype=torch.float32)
-
-    def act(obs: torch.Tensor):
-        return (low + (high - low) * torch.rand(obs.shape[0], *low.shape)).to(obs.device), {}
-
-    return act
+    bounds = ActionBounds(action_space, torch.device("cpu"))
+    return lambda obs: (bounds.uniform(obs.shape[0]).to(obs.device), {})
 
 
 class Collector:

@@ -41,7 +41,24 @@ class ObservationNormalizer(RunningMeanStd):
         super().__init__(obs_dim)
         self.clip = clip
         self.eps = eps
+        # float32 copies of the statistics, refreshed when they change: the policy applies
+        # the normalizer at every env step, where float64 conversions would cost more than it.
+        self.register_buffer("offset", torch.zeros(obs_dim), persistent=False)
+        self.register_buffer("inv_scale", torch.ones(obs_dim), persistent=False)
+        self._refresh()
+
+    @torch.no_grad()
+    def _refresh(self) -> None:
+        self.offset.copy_(self.mean)
+        self.inv_scale.copy_(torch.rsqrt(self.var + self.eps))
+
+    def update(self, batch: torch.Tensor) -> None:
+        super().update(batch)
+        self._refresh()
+
+    def _load_from_state_dict(self, *args, **kwargs) -> None:
+        super()._load_from_state_dict(*args, **kwargs)
+        self._refresh()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        scaled = (obs - self.mean.to(obs.dtype)) / torch.sqrt(self.var.to(obs.dtype) + self.eps)
-        return scaled.clamp(-self.clip, self.clip)
+        return ((obs - self.offset) * self.inv_scale).clamp(-self.clip, self.clip)

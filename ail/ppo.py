@@ -19,6 +19,7 @@ from torchrl.modules import MLP, ValueOperator
 from torchrl.objectives.value import GAE
 
 from ail.config import PPOConfig
+from ail.envs import ActionBounds
 from ail.normalization import ObservationNormalizer
 
 MIN_SCALE = 1e-4
@@ -55,61 +56,64 @@ class PPO:
         hidden = list(cfg.hidden_sizes)
         policy_mlp = MLP(obs_dim, action_dim, num_cells=hidden, activation_class=nn.Tanh)
         value_mlp = MLP(obs_dim, 1, num_cells=hidden, activation_class=nn.Tanh)
-        self.actor_net = nn.Sequential(obs_normalizer, orthogonal_init(policy_mlp, 0.01)).to(device)
+        self.obs_normalizer = obs_normalizer
+        # The MLPs read normalized observations; `actor_net`/`value_net` read raw ones.
+        self.policy_mlp = orthogonal_init(policy_mlp, 0.01).to(device)
+        self.value_mlp = orthogonal_init(value_mlp, 1.0).to(device)
+        self.actor_net = nn.Sequential(obs_normalizer, self.policy_mlp)
+        self.value_net = nn.Sequential(obs_normalizer, self.value_mlp)
         self.log_std = nn.Parameter(torch.zeros(action_dim, device=device))
-        self.value_net = nn.Sequential(obs_normalizer, orthogonal_init(value_mlp, 1.0)).to(device)
-        self.low = torch.as_tensor(action_space.low, dtype=torch.float32, device=device)
-        self.high = torch.as_tensor(action_space.high, dtype=torch.float32, device=device)
+        self.bounds = ActionBounds(action_space, device)
         self.advantage = GAE(
             gamma=cfg.gamma,
             lmbda=cfg.gae_lambda,
             value_network=ValueOperator(self.value_net, in_keys=["observation"]),
             average_gae=False,
         )
-        self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr, eps=1e-5)
+        self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr, eps=1e-5, fused=True)
         self.rollout: TensorDict | None = None
 
     def parameters(self) -> list[nn.Parameter]:
         """The trained parameters: actor, log-std, critic."""
         return [*self.actor_net.parameters(), self.log_std, *self.value_net.parameters()]
 
-    def squash(self, preactivation: torch.Tensor) -> torch.Tensor:
-        return self.low + (self.high - self.low) * (preactivation.tanh() + 1) / 2
+    def scale(self) -> torch.Tensor:
+        return self.log_std.exp().clamp_min(MIN_SCALE)
 
     def log_prob(self, loc: torch.Tensor, preactivation: torch.Tensor) -> torch.Tensor:
         """Log-density of the squashed action: Normal(loc, std) at the pre-squash sample, minus
         the log-Jacobian of the tanh and of the affine map onto the bounds."""
-        log_scale = self.log_std.clamp_min(math.log(MIN_SCALE))
+        log_scale = self.log_std.clamp_min(math.log(MIN_SCALE))  # = log(self.scale())
         z = (preactivation - loc) / log_scale.exp()
         gaussian = -0.5 * z.square() - log_scale - HALF_LOG_2PI
         # log(1 - tanh(u)^2), written to stay finite for large |u|
         log_dtanh = 2 * (math.log(2) - preactivation - nn.functional.softplus(-2 * preactivation))
-        log_jacobian = log_dtanh + torch.log((self.high - self.low) / 2)
+        log_jacobian = log_dtanh + torch.log(self.bounds.half_range)
         return (gaussian - log_jacobian).sum(-1)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action: the squashed mean."""
-        return self.squash(self.actor_net(obs.to(self.device)))
+        return self.bounds.squash(self.actor_net(obs.to(self.device)))
 
     @torch.no_grad()
     def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """A sampled action, with its pre-squash sample and log-probability for the update."""
+        """A sampled action, with its pre-squash sample (its log-probability is computed for
+        the whole rollout in `add`: the policy does not change during collection)."""
         loc = self.actor_net(obs)
-        scale = self.log_std.exp().clamp_min(MIN_SCALE)
-        preactivation = loc + scale * torch.randn_like(loc)
-        extras = {
-            "preactivation": preactivation,
-            "sample_log_prob": self.log_prob(loc, preactivation),
-        }
-        return self.squash(preactivation), extras
+        preactivation = torch.addcmul(loc, self.scale(), torch.randn_like(loc))
+        return self.bounds.squash(preactivation), {"preactivation": preactivation}
 
     @property
     def gamma(self) -> float:
         return self.cfg.gamma
 
+    @torch.no_grad()
     def add(self, batch: TensorDict) -> None:
-        """Keep the rollout just collected: PPO learns from it alone."""
+        """Keep the rollout just collected (PPO learns from it alone), with the behaviour
+        policy's log-probabilities."""
+        loc = self.actor_net(batch["observation"])
+        batch["sample_log_prob"] = self.log_prob(loc, batch["preactivation"])
         self.rollout = batch
 
     def policy_batches(self, batch_size: int, count: int):
@@ -124,18 +128,19 @@ class PPO:
                 given += 1
                 yield obs[idx], act[idx]
 
-    def losses(self, obs, preactivation, old_log_prob, advantage, value_target):
+    def losses(self, normalized_obs, preactivation, old_log_prob, advantage, value_target):
         """Clipped surrogate, value and (sample-estimated) entropy losses of one minibatch."""
         cfg = self.cfg
-        loc = self.actor_net(obs)
+        loc = self.policy_mlp(normalized_obs)
         log_prob = self.log_prob(loc, preactivation)
         ratio = (log_prob - old_log_prob).exp()
         clipped = ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon)
         actor_loss = -torch.min(ratio * advantage, clipped * advantage).mean()
-        critic_loss = cfg.value_coef * (self.value_net(obs).squeeze(-1) - value_target).square()
+        value = self.value_mlp(normalized_obs).squeeze(-1)
+        critic_loss = cfg.value_coef * (value - value_target).square()
         total = actor_loss + critic_loss.mean()
         if cfg.entropy_coef > 0:  # a tanh-Gaussian has no closed-form entropy
-            sample = loc + self.log_std.exp().clamp_min(MIN_SCALE) * torch.randn_like(loc)
+            sample = torch.addcmul(loc, self.scale(), torch.randn_like(loc))
             total = total + cfg.entropy_coef * self.log_prob(loc, sample).mean()
         approx_kl = (old_log_prob - log_prob).mean()
         return total, actor_loss, critic_loss.mean(), approx_kl
@@ -154,7 +159,7 @@ class PPO:
         flat = batch.reshape(-1)
         advantage = flat["advantage"].squeeze(-1)
         columns = (
-            flat["observation"],
+            self.obs_normalizer(flat["observation"]),  # fixed during the update: apply it once
             flat["preactivation"],
             flat["sample_log_prob"],
             (advantage - advantage.mean()) / (advantage.std() + 1e-8),
@@ -167,7 +172,7 @@ class PPO:
                 total, *parts = self.losses(*(column[idx] for column in columns))
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
-                nn.utils.clip_grad_norm_(self.parameters(), cfg.max_grad_norm)
+                nn.utils.clip_grad_norm_(self.parameters(), cfg.max_grad_norm, foreach=True)
                 self.optimizer.step()
                 sums += torch.stack(parts).detach()
                 updates += 1

@@ -22,6 +22,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import MLP
 
 from ail.config import TD3Config
+from ail.envs import ActionBounds
 from ail.normalization import ObservationNormalizer
 
 STORED_KEYS = (
@@ -81,9 +82,8 @@ class TD3:
         self.actor_net = MLP(
             obs_dim, action_dim, num_cells=list(cfg.hidden_sizes), activation_class=nn.ReLU
         ).to(device)
-        self.low = torch.as_tensor(action_space.low, dtype=torch.float32, device=device)
-        self.high = torch.as_tensor(action_space.high, dtype=torch.float32, device=device)
-        half_range = float((self.high - self.low).max()) / 2
+        self.bounds = ActionBounds(action_space, device)
+        half_range = float(self.bounds.half_range.max())
         self.exploration_noise = cfg.exploration_noise * half_range
         self.policy_noise = cfg.policy_noise * half_range
         self.noise_clip = cfg.noise_clip * half_range
@@ -106,23 +106,19 @@ class TD3:
         """The trained (online) parameters, actor first."""
         return self.online_params
 
-    def squash(self, preactivation: torch.Tensor) -> torch.Tensor:
-        return self.low + (self.high - self.low) * (preactivation.tanh() + 1) / 2
-
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action (no exploration noise)."""
-        return self.squash(self.actor_net(obs.to(self.device)))
+        return self.bounds.squash(self.actor_net(obs.to(self.device)))
 
     @torch.no_grad()
     def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """Uniform actions for the first `start_steps`, then the actor's action plus Gaussian
         noise, clamped to the bounds."""
         if self.env_steps < self.cfg.start_steps:
-            noise = torch.rand(obs.shape[0], *self.low.shape, device=self.device)
-            return self.low + (self.high - self.low) * noise, {}
-        action = self.act(obs) + self.exploration_noise * torch.randn_like(self.low)
-        return action.clamp(self.low, self.high), {}
+            return self.bounds.uniform(obs.shape[0]), {}
+        action = self.act(obs) + self.exploration_noise * torch.randn_like(self.bounds.low)
+        return action.clamp(self.bounds.low, self.bounds.high), {}
 
     @property
     def gamma(self) -> float:
@@ -147,8 +143,8 @@ class TD3:
         noise = (torch.randn_like(sample["action"]) * self.policy_noise).clamp(
             -self.noise_clip, self.noise_clip
         )
-        next_action = (self.squash(self.target_actor_net(next_obs)) + noise).clamp(
-            self.low, self.high
+        next_action = (self.bounds.squash(self.target_actor_net(next_obs)) + noise).clamp(
+            self.bounds.low, self.bounds.high
         )
         next_q = self.target_critic(next_obs, next_action).min(0).values
         keep = (~sample["next", "terminated"]).reshape(-1).to(next_q.dtype)
@@ -163,7 +159,7 @@ class TD3:
 
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
         """-Q1(s, pi(s)): the first critic scores the actor, as in Fujimoto et al."""
-        return -self.critic(obs, self.squash(self.actor_net(obs)), members=1).mean()
+        return -self.critic(obs, self.bounds.squash(self.actor_net(obs)), members=1).mean()
 
     def update(self, reward_fn, steps_done: int) -> dict[str, float]:
         """One TD3 step per env step owed: relabel each minibatch, critic step, and every

@@ -56,3 +56,16 @@ def test_until_done_stops_at_the_end_of_the_episode():
     episode = collector.collect(100, random_policy(collector.env.action_space), until_done=True)
     assert episode.batch_size == (12,)
     assert episode["next", "done"][-1, 0] and not episode["next", "done"][:-1].any()
+
+
+def test_the_observation_normalizer_matches_its_float64_statistics():
+    from ail.normalization import ObservationNormalizer
+
+    normalizer = ObservationNormalizer(3)
+    data = torch.randn(500, 3, dtype=torch.float64) * torch.tensor([1.0, 10.0, 0.1]) + 5
+    normalizer.update(data)
+    expected = ((data - data.mean(0)) / data.var(0, unbiased=False).add(1e-8).sqrt()).clamp(-10, 10)
+    assert torch.allclose(normalizer(data.float()), expected.float(), atol=1e-4)
+    restored = ObservationNormalizer(3)
+    restored.load_state_dict(normalizer.state_dict())
+    assert torch.equal(restored(data.float()), normalizer(data.float()))

@@ -148,11 +148,23 @@ def test_ppo_log_prob_is_the_tanh_normal_density_of_the_squashed_action():
         ppo.log_std.copy_(torch.tensor([-0.5, 0.3]))
     obs = torch.randn(64, OBS)
     action, extras = ppo.explore(obs)
-    assert action.shape == (64, ACT) and extras["sample_log_prob"].shape == (64,)
+    assert action.shape == (64, ACT) and extras["preactivation"].shape == (64, ACT)
     assert torch.all(action >= -2.0) and torch.all(action <= 0.5)
     with torch.no_grad():
         loc = ppo.actor_net(obs)
+        log_prob = ppo.log_prob(loc, extras["preactivation"])
         reference = TanhNormal(loc, ppo.log_std.exp().expand_as(loc), low=-2.0, high=0.5)
         expected = reference.log_prob(action)
-    assert torch.allclose(extras["sample_log_prob"], expected, atol=1e-3)
-    assert torch.allclose(ppo.act(obs), ppo.squash(loc))
+    assert log_prob.shape == (64,)
+    assert torch.allclose(log_prob, expected, atol=1e-3)
+    assert torch.allclose(ppo.act(obs), ppo.bounds.squash(loc))
+
+
+def test_ppo_keeps_the_behaviour_log_probabilities_of_the_rollout(ppo):
+    batch = transitions([False] * 8, [False] * 8)
+    _, extras = ppo.explore(batch["observation"])
+    batch.update(extras)
+    ppo.add(batch)
+    with torch.no_grad():
+        expected = ppo.log_prob(ppo.actor_net(batch["observation"]), extras["preactivation"])
+    assert torch.equal(ppo.rollout["sample_log_prob"], expected)

@@ -48,7 +48,8 @@ def test_train_record_load_evaluate(tmp_path):
     last = evaluated.stdout.strip().splitlines()[-1]
     assert last.startswith("mean_return=")
     first_five = np.mean(meta["episode_returns"][:5])
-    assert float(last.split("=")[1]) == pytest.approx(first_five, rel=0.1)
+    # the same episodes through the same loop: equal up to the printed rounding
+    assert float(last.split("=")[1]) == pytest.approx(first_five, abs=0.006)
 
 
 SHIPPED = sorted(p.parent.name for p in EXPERTS_DIR.glob("*/metadata.json"))

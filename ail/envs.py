@@ -104,8 +104,8 @@ class Collector:
         extras: dict[str, list[torch.Tensor]] = {}
         for t in range(frames):
             start = time.perf_counter()
-            action, extra = policy(torch.from_numpy(self.obs).to(self.device).unsqueeze(0))
-            actions[t] = action.squeeze(0).cpu().numpy()
+            action, extra = policy(torch.from_numpy(self.obs[None]).to(self.device))
+            actions[t] = action.cpu().numpy()[0]
             self.policy_seconds += time.perf_counter() - start
             for key, value in extra.items():
                 extras.setdefault(key, []).append(value)

@@ -26,14 +26,16 @@ EPISODES = 20  # recorded expert trajectories per task
 RANDOM_EPISODES = 20  # random-policy episodes for the normalization anchor
 ACTOR_FILE = "actor.pt"
 RECORD_SEED = 20_000  # recording episodes use seeds never used in training or evaluation
-# Per-task TD3 budget (env steps); everything else is the rl=td3 defaults.
-TRAINING_STEPS = {
-    "hopper": 1_000_000,
-    "halfcheetah": 1_000_000,
-    "walker2d": 1_000_000,
-    "ant": 1_000_000,
-    "reacher": 200_000,
-    "bipedalwalker": 1_000_000,
+# Per-task TD3 settings; everything else is the rl=td3 defaults. The four larger tasks use
+# Fujimoto et al.'s minibatch of 100 (not 256): on two CPU cores the update is FLOP-bound, so
+# this trains ~2x the env steps in the same hours.
+TRAINING = {
+    "hopper": {"total_steps": 1_000_000},
+    "reacher": {"total_steps": 200_000},
+    "halfcheetah": {"total_steps": 1_000_000, "rl.batch_size": 100},
+    "walker2d": {"total_steps": 1_000_000, "rl.batch_size": 100},
+    "ant": {"total_steps": 1_000_000, "rl.batch_size": 100},
+    "bipedalwalker": {"total_steps": 1_000_000, "rl.batch_size": 100},
 }
 
 
@@ -43,7 +45,8 @@ def expert_config(overrides: list[str]) -> DictConfig:
         cfg = compose("config", overrides=["reward=env", "rl=td3", *overrides])
     folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
     defaults = {
-        "total_steps": TRAINING_STEPS.get(cfg.env.name, 1_000_000),
+        "total_steps": 1_000_000,
+        **TRAINING.get(cfg.env.name, {}),
         "eval.interval": 10_000,
         "output_dir": str(folder / "training"),
     }

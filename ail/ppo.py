@@ -1,12 +1,15 @@
-"""PPO generator: clipped PPO on relabelled rollouts, with TorchRL's `GAE`.
+"""PPO generator: clipped PPO on relabelled rollouts, with TorchRL's functional GAE.
 
 Bootstrapping follows TorchRL's GAE: a transition with ("next", "terminated") gets no value of
 the next state; one that is only truncated (the time limit) bootstraps from V(next obs), and
 "done" cuts the advantage trace either way.
 
-The policy is a tanh-squashed Gaussian written on plain tensors: the collector calls it once per
-env step, where TorchRL's `ProbabilisticActor` + `TanhNormal` measured about 1 ms a call. The
-pre-squash sample is kept with each transition, so the update's log-probabilities need no atanh.
+Written on plain tensors for speed on a CPU, where per-operator overhead dominates at these
+sizes: the policy runs once per env step (TorchRL's `ProbabilisticActor` + `TanhNormal` measured
+about 1 ms a call), and an update is 320 minibatch steps per rollout. The policy and value MLPs
+are one `StackedMLP` (one batched matmul per layer for both), the tanh-Gaussian keeps its
+pre-squash sample with each transition (no atanh), and the tanh's log-Jacobian, which does not
+depend on the parameters, is computed once per rollout.
 """
 
 import math
@@ -15,29 +18,23 @@ import gymnasium as gym
 import torch
 from tensordict import TensorDict
 from torch import nn
-from torchrl.modules import MLP, ValueOperator
-from torchrl.objectives.value import GAE
+from torchrl.objectives.value.functional import vec_generalized_advantage_estimate
 
 from ail.config import PPOConfig
 from ail.envs import ActionBounds
+from ail.networks import StackedMLP
 from ail.normalization import ObservationNormalizer
 
 MIN_SCALE = 1e-4
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
-
-
-def orthogonal_init(mlp: nn.Module, last_gain: float) -> nn.Module:
-    """Orthogonal weights (gain sqrt 2, `last_gain` for the output layer), zero biases."""
-    linears = [m for m in mlp.modules() if isinstance(m, nn.Linear)]
-    for layer in linears:
-        gain = last_gain if layer is linears[-1] else math.sqrt(2)
-        nn.init.orthogonal_(layer.weight, gain)
-        nn.init.zeros_(layer.bias)
-    return mlp
+# Members of the stacked network: the policy is member 0 (`first_member` acts with it), the
+# value is the first output of member 1.
+POLICY, VALUE = 0, 1
 
 
 class PPO:
-    """Clipped PPO with a tanh-squashed Gaussian policy (state-independent std) and a value MLP."""
+    """Clipped PPO with a tanh-squashed Gaussian policy (state-independent std) and a value MLP,
+    both reading normalized observations."""
 
     def __init__(
         self,
@@ -53,55 +50,59 @@ class PPO:
         self.frames_per_batch = cfg.rollout_steps
         self.device = device
         action_dim = action_space.shape[0]
-        hidden = list(cfg.hidden_sizes)
-        policy_mlp = MLP(obs_dim, action_dim, num_cells=hidden, activation_class=nn.Tanh)
-        value_mlp = MLP(obs_dim, 1, num_cells=hidden, activation_class=nn.Tanh)
         self.obs_normalizer = obs_normalizer
-        # The MLPs read normalized observations; `actor_net`/`value_net` read raw ones.
-        self.policy_mlp = orthogonal_init(policy_mlp, 0.01).to(device)
-        self.value_mlp = orthogonal_init(value_mlp, 1.0).to(device)
-        self.actor_net = nn.Sequential(obs_normalizer, self.policy_mlp)
-        self.value_net = nn.Sequential(obs_normalizer, self.value_mlp)
+        # Orthogonal init (gain sqrt 2; output layers 0.01 for the policy, 1 for the value).
+        self.networks = StackedMLP([obs_dim, *cfg.hidden_sizes, action_dim], 2, torch.tanh)
+        self.networks.orthogonal_(math.sqrt(2), last_gains=[0.01, 1.0]).to(device)
         self.log_std = nn.Parameter(torch.zeros(action_dim, device=device))
+        # Acting reads plain-tensor views (in-place updates show through): no autograd, and no
+        # `Parameter` overhead, on the per-env-step path.
+        self.acting_log_std = self.log_std.detach()
         self.bounds = ActionBounds(action_space, device)
-        self.advantage = GAE(
-            gamma=cfg.gamma,
-            lmbda=cfg.gae_lambda,
-            value_network=ValueOperator(self.value_net, in_keys=["observation"]),
-            average_gae=False,
-        )
         self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr, eps=1e-5, fused=True)
         self.rollout: TensorDict | None = None
 
     def parameters(self) -> list[nn.Parameter]:
-        """The trained parameters: actor, log-std, critic."""
-        return [*self.actor_net.parameters(), self.log_std, *self.value_net.parameters()]
+        """The trained parameters: policy and value layers, log-std."""
+        return [*self.networks.parameters(), self.log_std]
+
+    def loc(self, obs: torch.Tensor) -> torch.Tensor:
+        """The policy's pre-squash mean for raw observations (no autograd: for acting)."""
+        return self.networks.first_member(self.obs_normalizer(obs))
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """V(s) for raw observations, [batch]."""
+        return self.networks(self.obs_normalizer(obs))[VALUE, :, 0]
 
     def scale(self) -> torch.Tensor:
         return self.log_std.exp().clamp_min(MIN_SCALE)
 
-    def log_prob(self, loc: torch.Tensor, preactivation: torch.Tensor) -> torch.Tensor:
-        """Log-density of the squashed action: Normal(loc, std) at the pre-squash sample, minus
-        the log-Jacobian of the tanh and of the affine map onto the bounds."""
+    def gaussian_log_prob(self, loc: torch.Tensor, preactivation: torch.Tensor) -> torch.Tensor:
+        """log Normal(preactivation; loc, std), summed over action dims."""
         log_scale = self.log_std.clamp_min(math.log(MIN_SCALE))  # = log(self.scale())
         z = (preactivation - loc) / log_scale.exp()
-        gaussian = -0.5 * z.square() - log_scale - HALF_LOG_2PI
+        return (-0.5 * z.square() - log_scale - HALF_LOG_2PI).sum(-1)
+
+    def log_jacobian(self, preactivation: torch.Tensor) -> torch.Tensor:
+        """log |d action / d preactivation| of the tanh and the affine map onto the bounds."""
         # log(1 - tanh(u)^2), written to stay finite for large |u|
         log_dtanh = 2 * (math.log(2) - preactivation - nn.functional.softplus(-2 * preactivation))
-        log_jacobian = log_dtanh + torch.log(self.bounds.half_range)
-        return (gaussian - log_jacobian).sum(-1)
+        return (log_dtanh + torch.log(self.bounds.half_range)).sum(-1)
 
-    @torch.no_grad()
+    def log_prob(self, loc: torch.Tensor, preactivation: torch.Tensor) -> torch.Tensor:
+        """Log-density of the squashed action, whose pre-squash sample is `preactivation`."""
+        return self.gaussian_log_prob(loc, preactivation) - self.log_jacobian(preactivation)
+
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action: the squashed mean."""
-        return self.bounds.squash(self.actor_net(obs.to(self.device)))
+        return self.bounds.squash(self.loc(obs.to(self.device)))
 
-    @torch.no_grad()
     def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """A sampled action, with its pre-squash sample (its log-probability is computed for
         the whole rollout in `add`: the policy does not change during collection)."""
-        loc = self.actor_net(obs)
-        preactivation = torch.addcmul(loc, self.scale(), torch.randn_like(loc))
+        loc = self.loc(obs)
+        scale = self.acting_log_std.exp().clamp_min(MIN_SCALE)
+        preactivation = torch.addcmul(loc, scale, torch.randn_like(loc))
         return self.bounds.squash(preactivation), {"preactivation": preactivation}
 
     @property
@@ -112,8 +113,9 @@ class PPO:
     def add(self, batch: TensorDict) -> None:
         """Keep the rollout just collected (PPO learns from it alone), with the behaviour
         policy's log-probabilities."""
-        loc = self.actor_net(batch["observation"])
-        batch["sample_log_prob"] = self.log_prob(loc, batch["preactivation"])
+        batch["sample_log_prob"] = self.log_prob(
+            self.loc(batch["observation"]), batch["preactivation"]
+        )
         self.rollout = batch
 
     def policy_batches(self, batch_size: int, count: int):
@@ -128,22 +130,37 @@ class PPO:
                 given += 1
                 yield obs[idx], act[idx]
 
-    def losses(self, normalized_obs, preactivation, old_log_prob, advantage, value_target):
+    @torch.no_grad()
+    def advantages(self, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
+        """GAE advantages and value targets of a time-ordered rollout, each [time, 1]."""
+        obs, next_obs = batch["observation"], batch["next", "observation"]
+        values = self.value(torch.cat([obs, next_obs])).unsqueeze(-1)  # one forward for both
+        return vec_generalized_advantage_estimate(
+            self.cfg.gamma,
+            self.cfg.gae_lambda,
+            state_value=values[: len(obs)],
+            next_state_value=values[len(obs) :],
+            reward=batch["next", "reward"],
+            done=batch["next", "done"],
+            terminated=batch["next", "terminated"],
+        )
+
+    def losses(self, normalized_obs, preactivation, log_jacobian, old_log_prob, advantage, target):
         """Clipped surrogate, value and (sample-estimated) entropy losses of one minibatch."""
         cfg = self.cfg
-        loc = self.policy_mlp(normalized_obs)
-        log_prob = self.log_prob(loc, preactivation)
+        out = self.networks(normalized_obs)
+        loc, value = out[POLICY], out[VALUE, :, 0]
+        log_prob = self.gaussian_log_prob(loc, preactivation) - log_jacobian
         ratio = (log_prob - old_log_prob).exp()
         clipped = ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon)
         actor_loss = -torch.min(ratio * advantage, clipped * advantage).mean()
-        value = self.value_mlp(normalized_obs).squeeze(-1)
-        critic_loss = cfg.value_coef * (value - value_target).square()
-        total = actor_loss + critic_loss.mean()
+        critic_loss = cfg.value_coef * (value - target).square().mean()
+        total = actor_loss + critic_loss
         if cfg.entropy_coef > 0:  # a tanh-Gaussian has no closed-form entropy
             sample = torch.addcmul(loc, self.scale(), torch.randn_like(loc))
             total = total + cfg.entropy_coef * self.log_prob(loc, sample).mean()
         approx_kl = (old_log_prob - log_prob).mean()
-        return total, actor_loss, critic_loss.mean(), approx_kl
+        return total, actor_loss, critic_loss, approx_kl
 
     def update(self, reward_fn, steps_done: int) -> dict[str, float]:
         """Relabel the rollout's rewards, compute GAE, then epochs x minibatches of clipped PPO."""
@@ -154,22 +171,26 @@ class PPO:
                 done_before = steps_done - batch.numel()
                 group["lr"] = cfg.lr * max(1.0 - done_before / self.total_steps, 0.0)
         batch["next", "reward"] = reward_fn(batch)
+        advantage, value_target = self.advantages(batch)
+        advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        preactivation = batch["preactivation"]
         with torch.no_grad():
-            self.advantage(batch)
-        flat = batch.reshape(-1)
-        advantage = flat["advantage"].squeeze(-1)
-        columns = (
-            self.obs_normalizer(flat["observation"]),  # fixed during the update: apply it once
-            flat["preactivation"],
-            flat["sample_log_prob"],
-            (advantage - advantage.mean()) / (advantage.std() + 1e-8),
-            flat["value_target"].squeeze(-1),
-        )
+            columns = [  # all fixed during the update: one table, one gather per minibatch
+                self.obs_normalizer(batch["observation"]),
+                preactivation,
+                self.log_jacobian(preactivation).unsqueeze(-1),
+                batch["sample_log_prob"].unsqueeze(-1),
+                advantage,
+                value_target,
+            ]
+        widths = [column.shape[-1] for column in columns]
+        table = torch.cat(columns, dim=-1)
         sums = torch.zeros(3, device=self.device)
         updates = 0
         for _ in range(cfg.epochs):
-            for idx in torch.randperm(flat.shape[0], device=self.device).chunk(cfg.minibatches):
-                total, *parts = self.losses(*(column[idx] for column in columns))
+            for idx in torch.randperm(len(table), device=self.device).chunk(cfg.minibatches):
+                obs, pre, *scalars = table[idx].split(widths, dim=-1)
+                total, *parts = self.losses(obs, pre, *(x.squeeze(-1) for x in scalars))
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
                 nn.utils.clip_grad_norm_(self.parameters(), cfg.max_grad_norm, foreach=True)
@@ -182,15 +203,13 @@ class PPO:
     def state_dict(self, with_data: bool = True) -> dict:
         """Networks and optimizer; PPO keeps no data between iterations."""
         return {
-            "actor": self.actor_net.state_dict(),
+            "networks": self.networks.state_dict(),
             "log_std": self.log_std.detach().clone(),
-            "critic": self.value_net.state_dict(),
             "optimizer": self.optimizer.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.actor_net.load_state_dict(state["actor"])
+        self.networks.load_state_dict(state["networks"])
         with torch.no_grad():
             self.log_std.copy_(state["log_std"])
-        self.value_net.load_state_dict(state["critic"])
         self.optimizer.load_state_dict(state["optimizer"])

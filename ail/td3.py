@@ -7,12 +7,11 @@ always reflects the current discriminator. Targets bootstrap unless ("next", "te
 
 The update avoids TensorDict plumbing on purpose: it runs once per env step, and `make bench`
 measured TorchRL's `TD3Loss` at about half the rate of the same maths on plain tensors. The
-twin critics are one stacked network (each layer a single batched matmul for both), the
+twin critics are one `StackedMLP` (each layer a single batched matmul for both), the
 optimizers are fused, and the soft target update is one foreach call.
 """
 
 import copy
-import math
 
 import gymnasium as gym
 import torch
@@ -23,6 +22,7 @@ from torchrl.modules import MLP
 
 from ail.config import TD3Config
 from ail.envs import ActionBounds
+from ail.networks import StackedMLP
 from ail.normalization import ObservationNormalizer
 
 STORED_KEYS = (
@@ -35,34 +35,9 @@ STORED_KEYS = (
 )
 
 
-class TwinQ(nn.Module):
-    """`members` independent Q(obs, action) MLPs stored as stacked weights, evaluated together
-    with one `baddbmm` per layer. Each member is initialized like `nn.Linear`."""
-
-    def __init__(self, obs_dim: int, action_dim: int, hidden_sizes: list[int], members: int = 2):
-        super().__init__()
-        sizes = [obs_dim + action_dim, *hidden_sizes, 1]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
-            bound = 1 / math.sqrt(fan_in)
-            self.weights.append(
-                nn.Parameter(torch.empty(members, fan_in, fan_out).uniform_(-bound, bound))
-            )
-            self.biases.append(
-                nn.Parameter(torch.empty(members, 1, fan_out).uniform_(-bound, bound))
-            )
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor, members: int | None = None):
-        """Q-values of shape [members, batch]; `members=1` evaluates only the first critic."""
-        members = members or self.weights[0].shape[0]
-        x = torch.cat([obs, action], dim=-1).expand(members, *obs.shape[:-1], -1)
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(bias[:members], x, weight[:members])
-            if i < last:
-                x = x.relu()
-        return x.squeeze(-1)
+def q_values(critic: StackedMLP, obs, action, members: int | None = None) -> torch.Tensor:
+    """Q(obs, action) of each critic, [members, batch]; `members=1` evaluates only the first."""
+    return critic(torch.cat([obs, action], dim=-1), members).squeeze(-1)
 
 
 class TD3:
@@ -88,7 +63,7 @@ class TD3:
         self.policy_noise = cfg.policy_noise * half_range
         self.noise_clip = cfg.noise_clip * half_range
         hidden = list(cfg.hidden_sizes)
-        self.critic = TwinQ(obs_dim, action_dim, hidden).to(device)
+        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], 2, torch.relu).to(device)
         self.target_actor_net = copy.deepcopy(self.actor_net).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.online_params = [*self.actor_net.parameters(), *self.critic.parameters()]
@@ -146,7 +121,7 @@ class TD3:
         next_action = (self.bounds.squash(self.target_actor_net(next_obs)) + noise).clamp(
             self.bounds.low, self.bounds.high
         )
-        next_q = self.target_critic(next_obs, next_action).min(0).values
+        next_q = q_values(self.target_critic, next_obs, next_action).min(0).values
         keep = (~sample["next", "terminated"]).reshape(-1).to(next_q.dtype)
         return reward.reshape(-1) + self.cfg.gamma * keep * next_q
 
@@ -154,12 +129,16 @@ class TD3:
         """Sum over the twin critics of the mean squared error to the shared TD target."""
         target = self.td_target(sample, reward)
         return (
-            (self.critic(sample["observation"], sample["action"]) - target).square().mean(-1).sum()
+            (q_values(self.critic, sample["observation"], sample["action"]) - target)
+            .square()
+            .mean(-1)
+            .sum()
         )
 
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
         """-Q1(s, pi(s)): the first critic scores the actor, as in Fujimoto et al."""
-        return -self.critic(obs, self.bounds.squash(self.actor_net(obs)), members=1).mean()
+        action = self.bounds.squash(self.actor_net(obs))
+        return -q_values(self.critic, obs, action, members=1).mean()
 
     def update(self, reward_fn, steps_done: int) -> dict[str, float]:
         """One TD3 step per env step owed: relabel each minibatch, critic step, and every

@@ -1,6 +1,8 @@
 """Bootstrapping at episode ends, for both generators: a time-limit truncation bootstraps from
 the next state's value, a true termination does not."""
 
+from copy import deepcopy
+
 import pytest
 import torch
 from gymnasium.spaces import Box
@@ -36,15 +38,6 @@ def transitions(terminated, truncated, reward=0.0):
     )
 
 
-def constant_output(module: torch.nn.Module, value: float) -> None:
-    """Zero every weight and set the last bias: the network outputs `value` everywhere."""
-    linears = [m for m in module.modules() if isinstance(m, torch.nn.Linear)]
-    for layer in linears:
-        torch.nn.init.zeros_(layer.weight)
-        torch.nn.init.zeros_(layer.bias)
-    torch.nn.init.constant_(linears[-1].bias, value)
-
-
 @pytest.fixture
 def ppo():
     cfg = OmegaConf.structured(PPOConfig(gamma=0.9, gae_lambda=1.0))
@@ -52,11 +45,18 @@ def ppo():
 
 
 def test_ppo_truncation_bootstraps_and_termination_does_not(ppo):
-    constant_output(ppo.value_net, 2.0)  # V(s) = 2 everywhere
+    from ail.ppo import VALUE
+
+    with torch.no_grad():  # V(s) = 2 everywhere
+        for weight, bias in zip(ppo.networks.weights, ppo.networks.biases, strict=True):
+            weight[VALUE].zero_()
+            bias[VALUE].zero_()
+        ppo.networks.biases[-1][VALUE].fill_(2.0)
     batch = transitions(terminated=[False, True, False], truncated=[False, False, True])
-    with torch.no_grad():
-        ppo.advantage(batch)
-    advantage = batch["advantage"].squeeze(-1)
+    advantage, value_target = ppo.advantages(batch)
+    assert advantage.shape == value_target.shape == (3, 1)
+    assert torch.allclose(value_target, advantage + 2.0)
+    advantage = advantage.squeeze(-1)
     # step 0 -> continues: 0 + 0.9 * (advantage chain) ; step 1 terminates: 0 - 2
     assert advantage[1] == pytest.approx(-2.0)
     # step 2 is truncated: r + gamma * V(next) - V(s) = 0 + 0.9 * 2 - 2
@@ -91,20 +91,32 @@ def test_td3_truncation_bootstraps_and_termination_does_not(td3):
     assert target.tolist() == pytest.approx([1.0, 1.0 + 0.9 * 5, 1.0 + 0.9 * 5])
 
 
-def test_twin_critics_are_independent_networks_evaluated_together():
-    from ail.td3 import TwinQ
+def test_stacked_members_are_independent_networks_evaluated_together():
+    from ail.networks import StackedMLP
 
-    critic = TwinQ(OBS, ACT, [8, 8])
-    obs, action = torch.randn(5, OBS), torch.rand(5, ACT)
-    both = critic(obs, action)
-    assert both.shape == (2, 5)
+    net = StackedMLP([OBS, 8, 8, 1], 2, torch.relu)
+    x = torch.randn(5, OBS)
+    both = net(x)
+    assert both.shape == (2, 5, 1)
     assert not torch.allclose(both[0], both[1]), "members start from different weights"
-    first = torch.cat([obs, action], -1)
-    for i, (weight, bias) in enumerate(zip(critic.weights, critic.biases, strict=True)):
+    first = x
+    for i, (weight, bias) in enumerate(zip(net.weights, net.biases, strict=True)):
         first = first @ weight[0] + bias[0]
-        first = first.relu() if i < len(critic.weights) - 1 else first
-    assert torch.allclose(critic(obs, action, members=1)[0], first.squeeze(-1), atol=1e-6)
-    assert torch.allclose(both[0], first.squeeze(-1), atol=1e-6)
+        first = first.relu() if i < len(net.weights) - 1 else first
+    assert torch.allclose(net(x, members=1)[0], first, atol=1e-6)
+    assert torch.allclose(both[0], first, atol=1e-6)
+
+
+def test_stacked_orthogonal_init_gives_each_member_its_output_gain():
+    from ail.networks import StackedMLP
+
+    net = StackedMLP([OBS, 16, 16, ACT], 2, torch.tanh).orthogonal_(2.0, last_gains=[0.01, 1.0])
+    hidden = net.weights[1][0]  # square: gain * an orthogonal matrix
+    assert torch.allclose(hidden.T @ hidden, 4.0 * torch.eye(16), atol=1e-4)
+    for member, gain in enumerate([0.01, 1.0]):
+        column_norms = net.weights[-1][member].norm(dim=0)
+        assert torch.allclose(column_norms, torch.full((ACT,), gain), atol=1e-5)
+    assert all(torch.all(b == 0) for b in net.biases)
 
 
 def test_td3_relabels_each_minibatch_at_update_time(td3):
@@ -151,7 +163,7 @@ def test_ppo_log_prob_is_the_tanh_normal_density_of_the_squashed_action():
     assert action.shape == (64, ACT) and extras["preactivation"].shape == (64, ACT)
     assert torch.all(action >= -2.0) and torch.all(action <= 0.5)
     with torch.no_grad():
-        loc = ppo.actor_net(obs)
+        loc = ppo.loc(obs)
         log_prob = ppo.log_prob(loc, extras["preactivation"])
         reference = TanhNormal(loc, ppo.log_std.exp().expand_as(loc), low=-2.0, high=0.5)
         expected = reference.log_prob(action)
@@ -166,5 +178,24 @@ def test_ppo_keeps_the_behaviour_log_probabilities_of_the_rollout(ppo):
     batch.update(extras)
     ppo.add(batch)
     with torch.no_grad():
-        expected = ppo.log_prob(ppo.actor_net(batch["observation"]), extras["preactivation"])
+        expected = ppo.log_prob(ppo.loc(batch["observation"]), extras["preactivation"])
     assert torch.equal(ppo.rollout["sample_log_prob"], expected)
+
+
+def test_stacked_first_member_follows_optimizer_steps_copies_and_device_moves():
+    from ail.networks import StackedMLP
+
+    net = StackedMLP([OBS, 8, ACT], 2, torch.tanh)
+    x = torch.randn(4, OBS)
+    optimizer = torch.optim.Adam(net.parameters(), lr=0.1, fused=True)
+    net(x).square().sum().backward()
+    optimizer.step()
+    assert torch.allclose(net.first_member(x), net(x, members=1)[0].detach(), atol=1e-6)
+    net.load_state_dict(StackedMLP([OBS, 8, ACT], 2, torch.tanh).state_dict())
+    copy = deepcopy(net)
+    with torch.no_grad():
+        copy.weights[0].add_(1.0)
+    assert torch.allclose(copy.first_member(x), copy(x, members=1)[0].detach(), atol=1e-6)
+    assert not torch.allclose(net.first_member(x), copy.first_member(x))
+    net = net.to(torch.float64)
+    assert torch.allclose(net.first_member(x.double()), net(x.double(), members=1)[0].detach())

@@ -61,3 +61,16 @@ def test_shipped_metadata_parses_and_matches_its_file(name):
     assert sha256_of(EXPERTS_DIR / name / meta["data_file"]) == meta["sha256"]
     assert meta["expert_return_mean"] > meta["random_return_mean"]
     assert (EXPERTS_DIR / name / "actor.pt").exists()
+
+
+def test_every_task_ships_an_expert():
+    tasks = sorted(p.stem for p in (PROJECT_ROOT / "conf" / "env").glob("*.yaml"))
+    assert SHIPPED == tasks
+
+
+def test_shipped_hopper_expert_reproduces_its_recorded_return():
+    meta = json.loads((EXPERTS_DIR / "hopper" / "metadata.json").read_text())
+    evaluated = experts_cli("evaluate", "env=hopper", "episodes=5")
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+    mean_return = float(evaluated.stdout.strip().splitlines()[-1].split("=")[1])
+    assert mean_return == pytest.approx(meta["expert_return_mean"], rel=0.10)

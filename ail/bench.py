@@ -31,8 +31,8 @@ ENV_ID = "Hopper-v5"
 ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
 # Full-size and --quick budgets.
 SIZES = {
-    False: {"raw": 20_000, "td3_updates": 1_000, "ppo_steps": 8192, "td3_start": 2000,
-            "td3_steps": 6000, "ant_steps": 2000, "extra": []},
+    False: {"raw": 20_000, "td3_updates": 1_000, "ppo_steps": 8192, "td3_start": 1000,
+            "td3_steps": 4000, "ant_steps": 2000, "extra": []},
     True: {"raw": 500, "td3_updates": 20, "ppo_steps": 768, "td3_start": 128, "td3_steps": 384,
            "ant_steps": 200, "extra": ["eval.interval=256", "eval.episodes=1"]},
 }  # fmt: skip

@@ -32,6 +32,11 @@ HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 POLICY, VALUE = 0, 1
 
 
+def scale_of(log_std: torch.Tensor) -> torch.Tensor:
+    """The Gaussian's std, floored at MIN_SCALE."""
+    return log_std.exp().clamp_min(MIN_SCALE)
+
+
 class PPO:
     """Clipped PPO with a tanh-squashed Gaussian policy (state-independent std) and a value MLP,
     both reading normalized observations."""
@@ -74,12 +79,9 @@ class PPO:
         """V(s) for raw observations, [batch]."""
         return self.networks(self.obs_normalizer(obs))[VALUE, :, 0]
 
-    def scale(self) -> torch.Tensor:
-        return self.log_std.exp().clamp_min(MIN_SCALE)
-
     def gaussian_log_prob(self, loc: torch.Tensor, preactivation: torch.Tensor) -> torch.Tensor:
         """log Normal(preactivation; loc, std), summed over action dims."""
-        log_scale = self.log_std.clamp_min(math.log(MIN_SCALE))  # = log(self.scale())
+        log_scale = self.log_std.clamp_min(math.log(MIN_SCALE))  # = log(scale_of(log_std))
         z = (preactivation - loc) / log_scale.exp()
         return (-0.5 * z.square() - log_scale - HALF_LOG_2PI).sum(-1)
 
@@ -101,7 +103,7 @@ class PPO:
         """A sampled action, with its pre-squash sample (its log-probability is computed for
         the whole rollout in `add`: the policy does not change during collection)."""
         loc = self.loc(obs)
-        scale = self.acting_log_std.exp().clamp_min(MIN_SCALE)
+        scale = scale_of(self.acting_log_std)
         preactivation = torch.addcmul(loc, scale, torch.randn_like(loc))
         return self.bounds.squash(preactivation), {"preactivation": preactivation}
 
@@ -157,7 +159,7 @@ class PPO:
         critic_loss = cfg.value_coef * (value - target).square().mean()
         total = actor_loss + critic_loss
         if cfg.entropy_coef > 0:  # a tanh-Gaussian has no closed-form entropy
-            sample = torch.addcmul(loc, self.scale(), torch.randn_like(loc))
+            sample = torch.addcmul(loc, scale_of(self.log_std), torch.randn_like(loc))
             total = total + cfg.entropy_coef * self.log_prob(loc, sample).mean()
         approx_kl = (old_log_prob - log_prob).mean()
         return total, actor_loss, critic_loss, approx_kl

@@ -18,8 +18,9 @@ from ail.config import EnvConfig
 # What to install when a simulator is missing, by the module gymnasium fails to import.
 SIMULATOR_EXTRAS = {"Box2D": "box2d pygame", "mujoco": "'gymnasium[mujoco]' mujoco"}
 
-# obs [1, obs_dim] -> (action [1, action_dim], extra per-step tensors [1, ...] to keep)
-Policy = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, torch.Tensor]]]
+# One observation [obs_dim] -> (action [action_dim], extra per-step arrays to keep), in numpy:
+# the env speaks numpy, and at one observation a step numpy is cheaper than torch.
+Policy = Callable[[np.ndarray], tuple[np.ndarray, dict[str, np.ndarray]]]
 
 
 def check_env_id(env_id: str) -> None:
@@ -63,7 +64,7 @@ class ActionBounds:
 
 def random_policy(action_space: gym.spaces.Box) -> Policy:
     bounds = ActionBounds(action_space, torch.device("cpu"))
-    return lambda obs: (bounds.uniform(obs.shape[0]).to(obs.device), {})
+    return lambda obs: (bounds.uniform(1)[0].numpy(), {})
 
 
 class Collector:
@@ -87,7 +88,6 @@ class Collector:
         self.episode_return = 0.0
         self.episode_length = 0
 
-    @torch.no_grad()
     def collect(self, frames: int, policy: Policy, until_done: bool = False) -> TensorDict:
         """The next `frames` transitions (fewer if `until_done` and the episode ends)."""
         if self.obs is None:
@@ -101,11 +101,10 @@ class Collector:
         lengths = np.empty(frames, np.int64)
         terminated = np.zeros(frames, bool)
         truncated = np.zeros(frames, bool)
-        extras: dict[str, list[torch.Tensor]] = {}
+        extras: dict[str, list[np.ndarray]] = {}
         for t in range(frames):
             start = time.perf_counter()
-            action, extra = policy(torch.from_numpy(self.obs[None]).to(self.device))
-            actions[t] = action.cpu().numpy()[0]
+            actions[t], extra = policy(self.obs)
             self.policy_seconds += time.perf_counter() - start
             for key, value in extra.items():
                 extras.setdefault(key, []).append(value)
@@ -126,7 +125,7 @@ class Collector:
         def column(array):  # [frames, 1] scalars, as TorchRL writes them
             return torch.from_numpy(array[:frames]).unsqueeze(-1)
 
-        batch = TensorDict(
+        return TensorDict(
             {
                 "observation": torch.from_numpy(obs[:frames]),
                 "action": torch.from_numpy(actions[:frames]),
@@ -139,12 +138,10 @@ class Collector:
                     "episode_reward": column(returns),
                     "step_count": column(lengths),
                 },
+                **{key: torch.from_numpy(np.stack(values)) for key, values in extras.items()},
             },
             batch_size=[frames],
         ).to(self.device)
-        for key, values in extras.items():
-            batch[key] = torch.cat(values)
-        return batch
 
     def close(self) -> None:
         self.env.close()

@@ -63,10 +63,6 @@ def build_actor(cfg: DictConfig, env) -> TD3:
     return TD3(cfg.rl, obs_dim, env.action_space, normalizer, cfg.total_steps, torch.device("cpu"))
 
 
-def deterministic(learner: TD3) -> Policy:
-    return lambda obs: (learner.act(obs), {})
-
-
 def rollout_episodes(cfg: DictConfig, env, policy: Policy, episodes: int, seed: int) -> list:
     """`episodes` full episodes as TensorDicts, episode i from env seed `seed + i`."""
     collector = Collector(env, torch.device("cpu"))
@@ -95,7 +91,7 @@ def record(cfg: DictConfig) -> dict:
     learner = build_actor(cfg, env)
     learner.load_state_dict(state["learner"])
     torch.manual_seed(RECORD_SEED)
-    expert = rollout_episodes(cfg, env, deterministic(learner), EPISODES, RECORD_SEED)
+    expert = rollout_episodes(cfg, env, learner.acting_policy(explore=False), EPISODES, RECORD_SEED)
     random = rollout_episodes(
         cfg, env, random_policy(env.action_space), RANDOM_EPISODES, RECORD_SEED + EPISODES
     )
@@ -167,7 +163,9 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
     env = make_env(cfg.env)
     learner = build_actor(cfg, env)
     learner.actor_net.load_state_dict(state["actor"])
-    episodes_run = rollout_episodes(cfg, env, deterministic(learner), episodes, RECORD_SEED)
+    episodes_run = rollout_episodes(
+        cfg, env, learner.acting_policy(explore=False), episodes, RECORD_SEED
+    )
     returns = [episode_return(e) for e in episodes_run]
     env.close()
     return float(np.mean(returns))

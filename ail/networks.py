@@ -4,13 +4,30 @@ At these sizes (64-256 units, minibatches of 64-256) a CPU spends most of an upd
 per-operator overhead, not arithmetic. Storing `members` networks as stacked weights makes each
 layer one `baddbmm` for all of them, forward and backward, and gives the optimizer one tensor
 per layer instead of one per network per layer.
+
+Acting runs one observation at a time, where torch's per-operator overhead (~7 us here) is
+most of the cost: `numpy_member` evaluates one member in numpy instead, 26 vs 104 us for a PPO
+policy step (measured).
 """
 
 import math
 from collections.abc import Callable
 
+import numpy as np
 import torch
 from torch import nn
+
+# name -> (torch function, numpy function)
+ACTIVATIONS = {
+    "tanh": (torch.tanh, np.tanh),
+    "relu": (torch.relu, lambda x: np.maximum(x, 0)),
+}
+
+
+def host_array(tensor: torch.Tensor) -> np.ndarray:
+    """A numpy view of a CPU tensor (in-place updates of the tensor show through), or a host
+    copy of a GPU one."""
+    return tensor.detach().cpu().numpy()
 
 
 class StackedMLP(nn.Module):
@@ -19,12 +36,13 @@ class StackedMLP(nn.Module):
     Weights are [members, fan_in, fan_out], biases [members, 1, fan_out]; each member is
     initialized like `nn.Linear` (uniform in +-1/sqrt(fan_in))."""
 
-    def __init__(
-        self, sizes: list[int], members: int, activation: Callable[[torch.Tensor], torch.Tensor]
-    ):
+    def __init__(self, sizes: list[int], members: int, activation: str):
         super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         self.members = members
-        self.activation = activation
+        self.activation_name = activation
+        self.activation = ACTIVATIONS[activation][0]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
@@ -38,12 +56,9 @@ class StackedMLP(nn.Module):
         self._refresh()
 
     def _refresh(self) -> None:
-        # Plain lists of the layers: iterating a `ParameterList` measured ~30 us a forward. The
-        # member-0 views share storage with the parameters, so in-place optimizer steps and
-        # `load_state_dict` show through; moves, copies and assigning loads may swap storage,
-        # so each of them refreshes the lists.
+        # A plain list of the layers: iterating a `ParameterList` measured ~30 us a forward.
+        # Moves and copies may replace the parameters, so each of them refreshes it.
         self._layers = list(zip(self.weights, self.biases, strict=True))
-        self._first_member = [(w.detach()[0], b.detach()[0]) for w, b in self._layers]
 
     def _apply(self, fn, recurse=True):
         module = super()._apply(fn, recurse)
@@ -52,10 +67,6 @@ class StackedMLP(nn.Module):
 
     def __setstate__(self, state) -> None:  # copy.deepcopy and pickle
         super().__setstate__(state)
-        self._refresh()
-
-    def _load_from_state_dict(self, *args, **kwargs) -> None:
-        super()._load_from_state_dict(*args, **kwargs)
         self._refresh()
 
     def forward(self, x: torch.Tensor, members: int | None = None) -> torch.Tensor:
@@ -72,15 +83,19 @@ class StackedMLP(nn.Module):
                 x = self.activation(x)
         return x
 
-    def first_member(self, x: torch.Tensor) -> torch.Tensor:
-        """Member 0 on [batch, in] without autograd, from plain-tensor views: the per-env-step
-        path, where ops on `Parameter`s made a forward 3x slower (measured)."""
-        last = len(self._first_member) - 1
-        for i, (weight, bias) in enumerate(self._first_member):
-            x = torch.addmm(bias, x, weight)
-            if i < last:
-                x = self.activation(x)
-        return x
+    def numpy_member(self, member: int) -> Callable[[np.ndarray], np.ndarray]:
+        """Member `member` as a numpy function of one input [in] -> [out], over the current
+        weights (`host_array`: on a CPU, in-place updates show through)."""
+        layers = [(host_array(w)[member], host_array(b)[member, 0]) for w, b in self._layers]
+        activation = ACTIVATIONS[self.activation_name][1]
+        *hidden, (last_weight, last_bias) = layers
+
+        def forward(x: np.ndarray) -> np.ndarray:
+            for weight, bias in hidden:
+                x = activation(x @ weight + bias)
+            return x @ last_weight + last_bias
+
+        return forward
 
     @torch.no_grad()
     def orthogonal_(self, hidden_gain: float, last_gains: list[float]) -> "StackedMLP":

@@ -1,7 +1,12 @@
 """Running mean/variance statistics, shared by the observation normalizer and the reward scaler."""
 
+from collections.abc import Callable
+
+import numpy as np
 import torch
 from torch import nn
+
+from ail.networks import host_array
 
 
 class RunningMeanStd(nn.Module):
@@ -62,3 +67,9 @@ class ObservationNormalizer(RunningMeanStd):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return ((obs - self.offset) * self.inv_scale).clamp(-self.clip, self.clip)
+
+    def numpy_forward(self) -> Callable[[np.ndarray], np.ndarray]:
+        """`forward` in numpy, for acting on one observation at a time (see `ail.networks`),
+        over the current statistics (on a CPU, their updates show through)."""
+        offset, inv_scale, clip = host_array(self.offset), host_array(self.inv_scale), self.clip
+        return lambda obs: np.minimum(np.maximum((obs - offset) * inv_scale, -clip), clip)

@@ -6,29 +6,30 @@ the next state; one that is only truncated (the time limit) bootstraps from V(ne
 
 Written on plain tensors for speed on a CPU, where per-operator overhead dominates at these
 sizes: the policy runs once per env step (TorchRL's `ProbabilisticActor` + `TanhNormal` measured
-about 1 ms a call), and an update is 320 minibatch steps per rollout. The policy and value MLPs
-are one `StackedMLP` (one batched matmul per layer for both), the tanh-Gaussian keeps its
-pre-squash sample with each transition (no atanh), and the tanh's log-Jacobian, which does not
-depend on the parameters, is computed once per rollout.
+about 1 ms a call; acting here is numpy, see `acting_policy`), and an update is 320 minibatch
+steps per rollout. The policy and value MLPs are one `StackedMLP` (one batched matmul per layer
+for both), the tanh-Gaussian keeps its pre-squash sample with each transition (no atanh), and
+the tanh's log-Jacobian, which does not depend on the parameters, is computed once per rollout.
 """
 
 import math
 
 import gymnasium as gym
+import numpy as np
 import torch
 from tensordict import TensorDict
 from torch import nn
 from torchrl.objectives.value.functional import vec_generalized_advantage_estimate
 
 from ail.config import PPOConfig
-from ail.envs import ActionBounds
-from ail.networks import StackedMLP
+from ail.envs import ActionBounds, Policy
+from ail.networks import StackedMLP, host_array
 from ail.normalization import ObservationNormalizer
 
 MIN_SCALE = 1e-4
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
-# Members of the stacked network: the policy is member 0 (`first_member` acts with it), the
-# value is the first output of member 1.
+# Members of the stacked network: the policy is member 0, the value is the first output of
+# member 1.
 POLICY, VALUE = 0, 1
 
 
@@ -57,12 +58,9 @@ class PPO:
         action_dim = action_space.shape[0]
         self.obs_normalizer = obs_normalizer
         # Orthogonal init (gain sqrt 2; output layers 0.01 for the policy, 1 for the value).
-        self.networks = StackedMLP([obs_dim, *cfg.hidden_sizes, action_dim], 2, torch.tanh)
+        self.networks = StackedMLP([obs_dim, *cfg.hidden_sizes, action_dim], 2, "tanh")
         self.networks.orthogonal_(math.sqrt(2), last_gains=[0.01, 1.0]).to(device)
         self.log_std = nn.Parameter(torch.zeros(action_dim, device=device))
-        # Acting reads plain-tensor views (in-place updates show through): no autograd, and no
-        # `Parameter` overhead, on the per-env-step path.
-        self.acting_log_std = self.log_std.detach()
         self.bounds = ActionBounds(action_space, device)
         self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr, eps=1e-5, fused=True)
         self.rollout: TensorDict | None = None
@@ -72,8 +70,8 @@ class PPO:
         return [*self.networks.parameters(), self.log_std]
 
     def loc(self, obs: torch.Tensor) -> torch.Tensor:
-        """The policy's pre-squash mean for raw observations (no autograd: for acting)."""
-        return self.networks.first_member(self.obs_normalizer(obs))
+        """The policy's pre-squash mean for raw observations [batch, obs_dim]."""
+        return self.networks(self.obs_normalizer(obs), members=1)[POLICY]
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """V(s) for raw observations, [batch]."""
@@ -95,17 +93,25 @@ class PPO:
         """Log-density of the squashed action, whose pre-squash sample is `preactivation`."""
         return self.gaussian_log_prob(loc, preactivation) - self.log_jacobian(preactivation)
 
-    def act(self, obs: torch.Tensor) -> torch.Tensor:
-        """The deterministic action: the squashed mean."""
-        return self.bounds.squash(self.loc(obs.to(self.device)))
+    def acting_policy(self, explore: bool) -> Policy:
+        """The policy on one observation at a time, in numpy over the current weights (see
+        `ail.networks`; the weights do not change while it acts). Exploring samples the
+        tanh-Gaussian (noise from torch's generator) and keeps the pre-squash sample with the
+        transition, whose log-probability `add` computes for the whole rollout; otherwise the
+        action is the squashed mean."""
+        normalize = self.obs_normalizer.numpy_forward()
+        policy = self.networks.numpy_member(POLICY)
+        center, half_range = host_array(self.bounds.center), host_array(self.bounds.half_range)
+        scale = host_array(scale_of(self.log_std))
 
-    def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """A sampled action, with its pre-squash sample (its log-probability is computed for
-        the whole rollout in `add`: the policy does not change during collection)."""
-        loc = self.loc(obs)
-        scale = scale_of(self.acting_log_std)
-        preactivation = torch.addcmul(loc, scale, torch.randn_like(loc))
-        return self.bounds.squash(preactivation), {"preactivation": preactivation}
+        def explore_step(obs: np.ndarray):
+            preactivation = policy(normalize(obs)) + scale * torch.randn(scale.shape).numpy()
+            return center + half_range * np.tanh(preactivation), {"preactivation": preactivation}
+
+        def act_step(obs: np.ndarray):
+            return center + half_range * np.tanh(policy(normalize(obs))), {}
+
+        return explore_step if explore else act_step
 
     @property
     def gamma(self) -> float:

@@ -14,6 +14,7 @@ optimizers are fused, and the soft target update is one foreach call.
 import copy
 
 import gymnasium as gym
+import numpy as np
 import torch
 from tensordict import TensorDict
 from torch import nn
@@ -21,7 +22,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import MLP
 
 from ail.config import TD3Config
-from ail.envs import ActionBounds
+from ail.envs import ActionBounds, Policy
 from ail.networks import StackedMLP
 from ail.normalization import ObservationNormalizer
 
@@ -63,7 +64,7 @@ class TD3:
         self.policy_noise = cfg.policy_noise * half_range
         self.noise_clip = cfg.noise_clip * half_range
         hidden = list(cfg.hidden_sizes)
-        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], 2, torch.relu).to(device)
+        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], 2, "relu").to(device)
         self.target_actor_net = copy.deepcopy(self.actor_net).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.online_params = [*self.actor_net.parameters(), *self.critic.parameters()]
@@ -86,14 +87,25 @@ class TD3:
         """The deterministic action (no exploration noise)."""
         return self.bounds.squash(self.actor_net(obs.to(self.device)))
 
-    @torch.no_grad()
-    def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        """Uniform actions for the first `start_steps`, then the actor's action plus Gaussian
-        noise, clamped to the bounds."""
-        if self.env_steps < self.cfg.start_steps:
-            return self.bounds.uniform(obs.shape[0]), {}
-        action = self.act(obs) + self.exploration_noise * torch.randn_like(self.bounds.low)
-        return action.clamp(self.bounds.low, self.bounds.high), {}
+    def acting_policy(self, explore: bool) -> Policy:
+        """The policy on one observation at a time (numpy in and out). Exploring: uniform
+        actions for the first `start_steps`, then the actor's action plus Gaussian noise,
+        clamped to the bounds; otherwise the actor's action."""
+
+        def act_step(obs: np.ndarray):
+            return self.act(torch.from_numpy(obs[None])).cpu().numpy()[0], {}
+
+        @torch.no_grad()
+        def explore_step(obs: np.ndarray):
+            if self.env_steps < self.cfg.start_steps:
+                return self.bounds.uniform(1).cpu().numpy()[0], {}
+            noise = self.exploration_noise * torch.randn_like(self.bounds.low)
+            action = (self.act(torch.from_numpy(obs[None])) + noise).clamp(
+                self.bounds.low, self.bounds.high
+            )
+            return action.cpu().numpy()[0], {}
+
+        return explore_step if explore else act_step
 
     @property
     def gamma(self) -> float:

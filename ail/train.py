@@ -32,7 +32,7 @@ from torchrl import timeit
 from ail import CONF_DIR, demonstrations
 from ail.config import PPOConfig, TD3Config, register_configs
 from ail.discriminator import Discriminator
-from ail.envs import Collector, check_env_id, make_env
+from ail.envs import Collector, Policy, check_env_id, make_env
 from ail.files import atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name
 from ail.normalization import ObservationNormalizer
@@ -95,18 +95,17 @@ def segment_seed(seed: int, segment: int, stream: int) -> int:
     return int(np.random.SeedSequence([seed, segment, stream]).generate_state(1)[0])
 
 
-@torch.no_grad()
-def evaluate(env: gym.Env, act, episodes: int) -> dict[str, float]:
-    """Mean/std return and mean length of `episodes` episodes of the deterministic policy
-    `act` (observations -> actions). A plain gymnasium loop: evaluation steps as many
-    transitions as training late in a run, and needs no TensorDicts."""
+def evaluate(env: gym.Env, policy: Policy, episodes: int) -> dict[str, float]:
+    """Mean/std return and mean length of `episodes` episodes of the deterministic `policy`.
+    A plain gymnasium loop: evaluation steps as many transitions as training late in a run,
+    and needs no TensorDicts."""
     returns, lengths = [], []
     for _ in range(episodes):
         obs, _ = env.reset()
         total, length, done = 0.0, 0, False
         while not done:
-            action = act(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))
-            obs, reward, terminated, truncated, _ = env.step(action.squeeze(0).cpu().numpy())
+            action, _ = policy(np.asarray(obs, dtype=np.float32))
+            obs, reward, terminated, truncated, _ = env.step(action)
             total, length, done = total + float(reward), length + 1, terminated or truncated
         returns.append(total)
         lengths.append(length)
@@ -215,7 +214,8 @@ def collect(cfg: DictConfig, parts: Parts, counters: Counters):
         )
         for index in range(batches):
             with timeit("collect"):
-                batch = parts.collector.collect(per_batch, parts.learner.explore)
+                policy = parts.learner.acting_policy(explore=True)  # the current weights
+                batch = parts.collector.collect(per_batch, policy)
             yield batch, index == batches - 1
 
 
@@ -366,7 +366,8 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         eval_return = None
         if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
             with timeit("evaluation"):
-                stats = evaluate(parts.eval_env, learner.act, cfg.eval.episodes)
+                policy = learner.acting_policy(explore=False)
+                stats = evaluate(parts.eval_env, policy, cfg.eval.episodes)
             eval_return = stats["eval_return"]
             counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
             with timeit("logging"):

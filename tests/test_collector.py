@@ -1,6 +1,7 @@
 """The collection loop: what a batch holds, episode boundaries, and seeding."""
 
 import gymnasium as gym
+import numpy as np
 import torch
 
 from ail.envs import Collector, random_policy
@@ -15,14 +16,17 @@ def test_a_batch_holds_time_ordered_transitions_across_episode_ends():
     collector.reset(seed=0)
     policy = random_policy(collector.env.action_space)
 
-    def with_extras(obs):
+    def with_extras(obs):  # one observation in, one action and its per-step extras out
+        assert obs.shape == (3,) and obs.dtype == np.float32
         action, _ = policy(obs)
-        return action, {"tag": torch.ones(obs.shape[0])}
+        return action, {"tag": np.float32(obs[0]), "pair": np.array([1.0, 2.0], np.float32)}
 
     batch = collector.collect(70, with_extras)
     assert batch.batch_size == (70,)
     assert batch["observation"].shape == (70, 3) and batch["observation"].dtype == torch.float32
-    assert batch["action"].shape == (70, 1) and batch["tag"].shape == (70,)
+    assert batch["action"].shape == (70, 1)
+    assert torch.equal(batch["tag"], batch["observation"][:, 0]), "extras keep their step's order"
+    assert batch["pair"].shape == (70, 2)
     for key in ("reward", "terminated", "truncated", "done", "episode_reward", "step_count"):
         assert batch["next", key].shape == (70, 1), key
     done = batch["next", "done"].squeeze(-1)

@@ -1,8 +1,7 @@
 """Bootstrapping at episode ends, for both generators: a time-limit truncation bootstraps from
 the next state's value, a true termination does not."""
 
-from copy import deepcopy
-
+import numpy as np
 import pytest
 import torch
 from gymnasium.spaces import Box
@@ -38,6 +37,15 @@ def transitions(terminated, truncated, reward=0.0):
     )
 
 
+def explore(ppo, obs: torch.Tensor):
+    """The behaviour policy's actions and extras for a batch of observations, one at a time as
+    the collector steps it."""
+    policy = ppo.acting_policy(explore=True)
+    actions, extras = zip(*(policy(o) for o in obs.numpy()), strict=True)
+    preactivation = np.stack([e["preactivation"] for e in extras])
+    return torch.from_numpy(np.stack(actions)), {"preactivation": torch.from_numpy(preactivation)}
+
+
 @pytest.fixture
 def ppo():
     cfg = OmegaConf.structured(PPOConfig(gamma=0.9, gae_lambda=1.0))
@@ -67,7 +75,7 @@ def test_ppo_truncation_bootstraps_and_termination_does_not(ppo):
 
 def test_ppo_update_relabels_rewards(ppo):
     batch = transitions([False] * 63 + [True], [False] * 64)
-    _, extras = ppo.explore(batch["observation"])  # the behaviour policy's sample
+    _, extras = explore(ppo, batch["observation"])  # the behaviour policy's sample
     batch.update(extras)
     ppo.add(batch)
     ppo.update(lambda td: torch.full_like(td["next", "reward"], 7.0), steps_done=64)
@@ -94,7 +102,7 @@ def test_td3_truncation_bootstraps_and_termination_does_not(td3):
 def test_stacked_members_are_independent_networks_evaluated_together():
     from ail.networks import StackedMLP
 
-    net = StackedMLP([OBS, 8, 8, 1], 2, torch.relu)
+    net = StackedMLP([OBS, 8, 8, 1], 2, "relu")
     x = torch.randn(5, OBS)
     both = net(x)
     assert both.shape == (2, 5, 1)
@@ -110,7 +118,7 @@ def test_stacked_members_are_independent_networks_evaluated_together():
 def test_stacked_orthogonal_init_gives_each_member_its_output_gain():
     from ail.networks import StackedMLP
 
-    net = StackedMLP([OBS, 16, 16, ACT], 2, torch.tanh).orthogonal_(2.0, last_gains=[0.01, 1.0])
+    net = StackedMLP([OBS, 16, 16, ACT], 2, "tanh").orthogonal_(2.0, last_gains=[0.01, 1.0])
     hidden = net.weights[1][0]  # square: gain * an orthogonal matrix
     assert torch.allclose(hidden.T @ hidden, 4.0 * torch.eye(16), atol=1e-4)
     for member, gain in enumerate([0.01, 1.0]):
@@ -159,7 +167,7 @@ def test_ppo_log_prob_is_the_tanh_normal_density_of_the_squashed_action():
     with torch.no_grad():
         ppo.log_std.copy_(torch.tensor([-0.5, 0.3]))
     obs = torch.randn(64, OBS)
-    action, extras = ppo.explore(obs)
+    action, extras = explore(ppo, obs)
     assert action.shape == (64, ACT) and extras["preactivation"].shape == (64, ACT)
     assert torch.all(action >= -2.0) and torch.all(action <= 0.5)
     with torch.no_grad():
@@ -169,12 +177,14 @@ def test_ppo_log_prob_is_the_tanh_normal_density_of_the_squashed_action():
         expected = reference.log_prob(action)
     assert log_prob.shape == (64,)
     assert torch.allclose(log_prob, expected, atol=1e-3)
-    assert torch.allclose(ppo.act(obs), ppo.bounds.squash(loc))
+    act = ppo.acting_policy(explore=False)
+    deterministic = torch.from_numpy(np.stack([act(o)[0] for o in obs.numpy()]))
+    assert torch.allclose(deterministic, ppo.bounds.squash(loc), atol=1e-6)
 
 
 def test_ppo_keeps_the_behaviour_log_probabilities_of_the_rollout(ppo):
     batch = transitions([False] * 8, [False] * 8)
-    _, extras = ppo.explore(batch["observation"])
+    _, extras = explore(ppo, batch["observation"])
     batch.update(extras)
     ppo.add(batch)
     with torch.no_grad():
@@ -182,20 +192,30 @@ def test_ppo_keeps_the_behaviour_log_probabilities_of_the_rollout(ppo):
     assert torch.equal(ppo.rollout["sample_log_prob"], expected)
 
 
-def test_stacked_first_member_follows_optimizer_steps_copies_and_device_moves():
+def test_numpy_member_matches_the_torch_forward_and_follows_optimizer_steps():
     from ail.networks import StackedMLP
 
-    net = StackedMLP([OBS, 8, ACT], 2, torch.tanh)
     x = torch.randn(4, OBS)
-    optimizer = torch.optim.Adam(net.parameters(), lr=0.1, fused=True)
-    net(x).square().sum().backward()
-    optimizer.step()
-    assert torch.allclose(net.first_member(x), net(x, members=1)[0].detach(), atol=1e-6)
-    net.load_state_dict(StackedMLP([OBS, 8, ACT], 2, torch.tanh).state_dict())
-    copy = deepcopy(net)
-    with torch.no_grad():
-        copy.weights[0].add_(1.0)
-    assert torch.allclose(copy.first_member(x), copy(x, members=1)[0].detach(), atol=1e-6)
-    assert not torch.allclose(net.first_member(x), copy.first_member(x))
-    net = net.to(torch.float64)
-    assert torch.allclose(net.first_member(x.double()), net(x.double(), members=1)[0].detach())
+    for activation in ("tanh", "relu"):
+        net = StackedMLP([OBS, 8, 8, ACT], 2, activation)
+        members = [net.numpy_member(m) for m in range(2)]
+        optimizer = torch.optim.Adam(net.parameters(), lr=0.1, fused=True)
+        before = members[1](x[0].numpy()).copy()
+        net(x).square().sum().backward()
+        optimizer.step()  # in place: the numpy views see it
+        expected = net(x).detach().numpy()
+        for m, member in enumerate(members):
+            assert np.allclose(np.stack([member(row) for row in x.numpy()]), expected[m], atol=1e-6)
+        assert not np.allclose(before, members[1](x[0].numpy()))
+    with pytest.raises(ValueError, match="activation must be one of"):
+        StackedMLP([OBS, 1], 1, "gelu")
+
+
+def test_numpy_normalizer_matches_the_torch_one_and_follows_its_updates():
+    normalizer = ObservationNormalizer(OBS, clip=2.0)
+    numpy_forward = normalizer.numpy_forward()
+    normalizer.update(torch.randn(100, OBS) * 3 + 1)
+    obs = torch.randn(8, OBS) * 5
+    expected = normalizer(obs).numpy()
+    assert np.abs(expected).max() == pytest.approx(2.0), "some values are clipped"
+    assert np.allclose(np.stack([numpy_forward(o) for o in obs.numpy()]), expected, atol=1e-6)

@@ -8,8 +8,8 @@ Written on plain tensors for speed on a CPU, where per-operator overhead dominat
 sizes: the policy runs once per env step (TorchRL's `ProbabilisticActor` + `TanhNormal` measured
 about 1 ms a call; acting here is numpy, see `acting_policy`), and an update is 320 minibatch
 steps per rollout. The policy and value MLPs are one `StackedMLP` (one batched matmul per layer
-for both), the tanh-Gaussian keeps its pre-squash sample with each transition (no atanh), and
-the tanh's log-Jacobian, which does not depend on the parameters, is computed once per rollout.
+for both), and the tanh-Gaussian keeps its pre-squash sample with each transition (no atanh), at
+which the tanh's Jacobian does not depend on the policy and cancels in PPO's ratio.
 """
 
 import math
@@ -120,8 +120,9 @@ class PPO:
     @torch.no_grad()
     def add(self, batch: TensorDict) -> None:
         """Keep the rollout just collected (PPO learns from it alone), with the behaviour
-        policy's log-probabilities."""
-        batch["sample_log_prob"] = self.log_prob(
+        policy's Gaussian log-probabilities of the pre-squash samples: the tanh's Jacobian at
+        a sample is the same under every policy, so the probability ratio needs only them."""
+        batch["gaussian_log_prob"] = self.gaussian_log_prob(
             self.loc(batch["observation"]), batch["preactivation"]
         )
         self.rollout = batch
@@ -153,12 +154,13 @@ class PPO:
             terminated=batch["next", "terminated"],
         )
 
-    def losses(self, normalized_obs, preactivation, log_jacobian, old_log_prob, advantage, target):
-        """Clipped surrogate, value and (sample-estimated) entropy losses of one minibatch."""
+    def losses(self, normalized_obs, preactivation, old_log_prob, advantage, target):
+        """Clipped surrogate, value and (sample-estimated) entropy losses of one minibatch;
+        the log-probabilities are the Gaussian parts (see `add`)."""
         cfg = self.cfg
         out = self.networks(normalized_obs)
         loc, value = out[POLICY], out[VALUE, :, 0]
-        log_prob = self.gaussian_log_prob(loc, preactivation) - log_jacobian
+        log_prob = self.gaussian_log_prob(loc, preactivation)
         ratio = (log_prob - old_log_prob).exp()
         clipped = ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon)
         actor_loss = -torch.min(ratio * advantage, clipped * advantage).mean()
@@ -167,7 +169,7 @@ class PPO:
         if cfg.entropy_coef > 0:  # a tanh-Gaussian has no closed-form entropy
             sample = torch.addcmul(loc, scale_of(self.log_std), torch.randn_like(loc))
             total = total + cfg.entropy_coef * self.log_prob(loc, sample).mean()
-        approx_kl = (old_log_prob - log_prob).mean()
+        approx_kl = (old_log_prob - log_prob.detach()).mean()
         return total, actor_loss, critic_loss, approx_kl
 
     def update(self, reward_fn, steps_done: int) -> dict[str, float]:
@@ -181,13 +183,11 @@ class PPO:
         batch["next", "reward"] = reward_fn(batch)
         advantage, value_target = self.advantages(batch)
         advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
-        preactivation = batch["preactivation"]
         with torch.no_grad():
             columns = [  # all fixed during the update: one table, one gather per minibatch
                 self.obs_normalizer(batch["observation"]),
-                preactivation,
-                self.log_jacobian(preactivation).unsqueeze(-1),
-                batch["sample_log_prob"].unsqueeze(-1),
+                batch["preactivation"],
+                batch["gaussian_log_prob"].unsqueeze(-1),
                 advantage,
                 value_target,
             ]

@@ -182,14 +182,21 @@ def test_ppo_log_prob_is_the_tanh_normal_density_of_the_squashed_action():
     assert torch.allclose(deterministic, ppo.bounds.squash(loc), atol=1e-6)
 
 
-def test_ppo_keeps_the_behaviour_log_probabilities_of_the_rollout(ppo):
+def test_ppo_ratio_of_the_kept_gaussian_log_probabilities_is_the_squashed_density_ratio(ppo):
     batch = transitions([False] * 8, [False] * 8)
     _, extras = explore(ppo, batch["observation"])
     batch.update(extras)
     ppo.add(batch)
+    obs, preactivation = batch["observation"], extras["preactivation"]
     with torch.no_grad():
-        expected = ppo.log_prob(ppo.loc(batch["observation"]), extras["preactivation"])
-    assert torch.equal(ppo.rollout["sample_log_prob"], expected)
+        old = ppo.log_prob(ppo.loc(obs), preactivation)  # of the squashed action
+        ppo.networks.weights[0].add_(0.3 * torch.randn_like(ppo.networks.weights[0]))
+        ppo.log_std.add_(0.2)
+        new_loc = ppo.loc(obs)
+        expected = (ppo.log_prob(new_loc, preactivation) - old).exp()
+        ratio = (ppo.gaussian_log_prob(new_loc, preactivation) - batch["gaussian_log_prob"]).exp()
+    assert not torch.allclose(expected, torch.ones(8)), "the policy changed"
+    assert torch.allclose(ratio, expected, rtol=1e-4)
 
 
 def test_numpy_member_matches_the_torch_forward_and_follows_optimizer_steps():

@@ -72,7 +72,7 @@ class TD3:
         self.actor_optimizer = torch.optim.Adam(self.actor_net.parameters(), lr=cfg.lr, fused=True)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
         self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(cfg.buffer_size, device=device), batch_size=cfg.batch_size
+            storage=LazyTensorStorage(cfg.buffer_size, device=device)
         )
         self.env_steps = 0
         self.updates_owed = 0.0
@@ -159,7 +159,7 @@ class TD3:
         critic_steps = actor_steps = 0
         while self.updates_owed >= 1:
             self.updates_owed -= 1
-            sample = self.buffer.sample()
+            sample = self.buffer.sample(self.cfg.batch_size)
             critic_loss = self.critic_loss(sample, reward_fn(sample))
             self.critic_optimizer.zero_grad(set_to_none=True)
             critic_loss.backward()

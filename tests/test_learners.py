@@ -149,7 +149,7 @@ def test_changing_the_discriminator_changes_the_relabelled_rewards(td3):
     discriminator = Discriminator(OBS, ACT, normalizer, "gan")
     reward_fn = DiscriminatorReward(SHAPES["positive_log"], discriminator, scaler=None)
     td3.add(transitions([False] * 32, [False] * 32))
-    sample = td3.buffer.sample()
+    sample = td3.buffer.sample(4)
     before = reward_fn(sample)
     expert = [(torch.randn(16, OBS) + 2, torch.zeros(16, ACT)) for _ in range(20)]
     discriminator.update(td3.policy_batches(16, 20), expert)

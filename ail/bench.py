@@ -7,6 +7,10 @@ On Hopper-v5 with one torch thread it measures the raw environment step rate (th
 a bare PyTorch TD3 update loop at the paper's sizes (the compute bound), end-to-end training of
 the four algorithms with a breakdown of wall time by phase, two gail_ppo jobs in parallel
 against one, and the memory a 1M-transition TD3 replay buffer on Ant takes.
+
+Other tenants slow a shared machine in bursts, so the short measurements (raw steps, the PPO
+runs, the parallel pair) are repeated, alternating, and each keeps its best rate: the one least
+disturbed, as `timeit` keeps its fastest loop.
 """
 
 import argparse
@@ -31,10 +35,10 @@ ENV_ID = "Hopper-v5"
 ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
 # Full-size and --quick budgets.
 SIZES = {
-    False: {"raw": 20_000, "td3_updates": 1_000, "ppo_steps": 8192, "td3_start": 1000,
-            "td3_steps": 4000, "ant_steps": 2000, "extra": []},
+    False: {"raw": 10_000, "td3_updates": 1_000, "ppo_steps": 8192, "td3_start": 1000,
+            "td3_steps": 3000, "ant_steps": 1000, "repeats": 2, "extra": []},
     True: {"raw": 500, "td3_updates": 20, "ppo_steps": 768, "td3_start": 128, "td3_steps": 384,
-           "ant_steps": 200, "extra": ["eval.interval=256", "eval.episodes=1"]},
+           "ant_steps": 200, "repeats": 1, "extra": ["eval.interval=256", "eval.episodes=1"]},
 }  # fmt: skip
 
 
@@ -244,18 +248,26 @@ def run(quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         root = expert_root(tmp)
-        raw = raw_env_steps_per_s(sizes["raw"])
+        raw_rates, ppo_runs = [], {algo: [] for algo in ALGOS if algo.endswith("ppo")}
+        for repeat in range(sizes["repeats"]):
+            raw_rates.append(raw_env_steps_per_s(sizes["raw"]))
+            for algo, runs in ppo_runs.items():
+                runs.append(training_rate(algo, sizes, root, tmp / f"{algo}{repeat}"))
+        raw = max(raw_rates)
         td3_bare = torch_td3_updates_per_s(sizes["td3_updates"])
         algos = {}
         for algo in ALGOS:
-            result = training_rate(algo, sizes, root, tmp / algo)
-            if algo.endswith("td3"):  # one update per env step: steps/s are updates/s
-                result["ratio_to_torch_td3"] = result["steps_per_s"] / td3_bare
-            else:
+            if algo in ppo_runs:
+                result = max(ppo_runs[algo], key=lambda r: r["steps_per_s"])
                 result["ratio_to_raw"] = result["steps_per_s"] / raw
+            else:  # one update per env step: steps/s are updates/s
+                result = training_rate(algo, sizes, root, tmp / algo)
+                result["ratio_to_torch_td3"] = result["steps_per_s"] / td3_bare
             algos[algo] = result
-        one = parallel_rate(1, sizes, root, tmp)
-        two = parallel_rate(2, sizes, root, tmp)
+        one, two = 0.0, 0.0
+        for repeat in range(sizes["repeats"]):
+            one = max(one, parallel_rate(1, sizes, root, tmp / f"one{repeat}"))
+            two = max(two, parallel_rate(2, sizes, root, tmp / f"two{repeat}"))
         memory = td3_replay_memory_ant(sizes, tmp)
     return {
         "env": ENV_ID,

@@ -202,7 +202,7 @@ class Progress:
             self.bar.set_postfix(eval_return=f"{self.last_return:.1f}")
         elif steps >= self.next_line or steps >= self.total:
             rate = (steps - self.initial) / max(time.time() - self.start, 1e-9)
-            eta = (self.total - steps) / max(rate, 1e-9)
+            eta = max(self.total - steps, 0) / max(rate, 1e-9)
             print(
                 f"[{self.label}] step {steps}/{self.total} | {rate:.0f} steps/s | "
                 f"eval_return {self.last_return:.1f} | eta {eta / 60:.1f} min",

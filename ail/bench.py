@@ -6,7 +6,8 @@ same process, because the machines are noisy.
 On Hopper-v5 with one torch thread it measures the raw environment step rate (the ceiling),
 a bare PyTorch TD3 update loop at the paper's sizes (the compute bound), end-to-end training of
 the four algorithms with a breakdown of wall time by phase, two gail_ppo jobs in parallel
-against one, and the memory a 1M-transition TD3 replay buffer on Ant takes.
+against one (beside the same for raw stepping: the machine's own scaling), and the memory a
+1M-transition TD3 replay buffer on Ant takes.
 
 Other tenants slow a shared machine in bursts, so the short measurements (raw steps, the PPO
 runs, the parallel pair) are repeated, alternating, and each keeps its best rate: the one least
@@ -195,19 +196,23 @@ def training_rate(algo: str, sizes: dict, root: Path, out_dir: Path) -> dict:
 
 
 def _parallel_worker(args):
-    algo, sizes, root, out_dir, queue = args
+    what, sizes, root, out_dir, queue = args
     torch.set_num_threads(1)
-    queue.put(training_rate(algo, sizes, Path(root), Path(out_dir))["steps_per_s"])
+    if what == "raw":
+        queue.put(raw_env_steps_per_s(sizes["raw"]))
+    else:
+        queue.put(training_rate(what, sizes, Path(root), Path(out_dir))["steps_per_s"])
 
 
-def parallel_rate(jobs: int, sizes: dict, root: Path, tmp: Path) -> float:
-    """Summed env steps/s of `jobs` gail_ppo runs at once, one process each."""
+def parallel_rate(what: str, jobs: int, sizes: dict, root: Path, tmp: Path) -> float:
+    """Summed steps/s of `jobs` processes at once, each a training run of algorithm `what`
+    or ("raw") random-action stepping."""
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
     procs = [
         ctx.Process(
             target=_parallel_worker,
-            args=(("gail_ppo", sizes, str(root), str(tmp / f"parallel{jobs}_{i}"), queue),),
+            args=((what, sizes, str(root), str(tmp / f"{what}{jobs}_{i}"), queue),),
         )
         for i in range(jobs)
     ]
@@ -264,10 +269,13 @@ def run(quick: bool) -> dict:
                 result = training_rate(algo, sizes, root, tmp / algo)
                 result["ratio_to_torch_td3"] = result["steps_per_s"] / td3_bare
             algos[algo] = result
-        one, two = 0.0, 0.0
+        # Two jobs against one, for gail_ppo and, as the machine's own reference, for the
+        # simulator alone (shared caches, memory and clocks cost both).
+        best = {(what, jobs): 0.0 for what in ("gail_ppo", "raw") for jobs in (1, 2)}
         for repeat in range(sizes["repeats"]):
-            one = max(one, parallel_rate(1, sizes, root, tmp / f"one{repeat}"))
-            two = max(two, parallel_rate(2, sizes, root, tmp / f"two{repeat}"))
+            for what, jobs in best:
+                rate = parallel_rate(what, jobs, sizes, root, tmp / f"parallel{repeat}")
+                best[what, jobs] = max(best[what, jobs], rate)
         memory = td3_replay_memory_ant(sizes, tmp)
     return {
         "env": ENV_ID,
@@ -276,10 +284,11 @@ def run(quick: bool) -> dict:
         "torch_td3_updates_per_s": td3_bare,
         "algorithms": algos,
         "parallel_gail_ppo": {
-            "one_job_steps_per_s": one,
-            "two_jobs_steps_per_s": two,
-            "speedup": two / one,
-        },  # fmt: skip
+            "one_job_steps_per_s": best["gail_ppo", 1],
+            "two_jobs_steps_per_s": best["gail_ppo", 2],
+            "speedup": best["gail_ppo", 2] / best["gail_ppo", 1],
+            "raw_env_speedup": best["raw", 2] / best["raw", 1],
+        },
         "gail_td3_ant_memory": memory,
     }
 
@@ -301,7 +310,8 @@ def table(result: dict) -> str:
     mem = result["gail_td3_ant_memory"]
     lines += [
         "",
-        f"gail_ppo, two jobs in parallel: {par['speedup']:.2f}x the throughput of one",
+        f"gail_ppo, two jobs in parallel: {par['speedup']:.2f}x the throughput of one "
+        f"(raw env stepping, two processes: {par['raw_env_speedup']:.2f}x)",
         f"TD3 on Ant, 1M replay buffer: peak RSS {mem['peak_rss_mb']:.0f} MB now, "
         f"{mem['projected_full_buffer_mb']:.0f} MB projected when full",
     ]

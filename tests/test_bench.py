@@ -14,4 +14,5 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
         assert entry[ratio] > 0 and entry["steps_per_s"] > 0
         assert abs(sum(entry["phases"].values()) - 1.0) < 0.02, entry["phases"]
     assert result["parallel_gail_ppo"]["speedup"] > 0
+    assert result["parallel_gail_ppo"]["raw_env_speedup"] > 0
     assert result["gail_td3_ant_memory"]["projected_full_buffer_mb"] > 0

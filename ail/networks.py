@@ -30,6 +30,10 @@ def host_array(tensor: torch.Tensor) -> np.ndarray:
     return tensor.detach().cpu().numpy()
 
 
+def _refresh_after_load(module: "StackedMLP", incompatible_keys) -> None:
+    module._refresh()
+
+
 class StackedMLP(nn.Module):
     """`members` independent MLPs with layer sizes `sizes` ([in, *hidden, out]).
 
@@ -53,11 +57,13 @@ class StackedMLP(nn.Module):
             self.biases.append(
                 nn.Parameter(torch.empty(members, 1, fan_out).uniform_(-bound, bound))
             )
+        # After the whole load: an assigning load replaces the parameters in the child lists.
+        self.register_load_state_dict_post_hook(_refresh_after_load)
         self._refresh()
 
     def _refresh(self) -> None:
         # A plain list of the layers: iterating a `ParameterList` measured ~30 us a forward.
-        # Moves and copies may replace the parameters, so each of them refreshes it.
+        # Moves, copies and assigning loads may replace the parameters, so each refreshes it.
         self._layers = list(zip(self.weights, self.biases, strict=True))
 
     def _apply(self, fn, recurse=True):

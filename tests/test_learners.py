@@ -199,6 +199,25 @@ def test_ppo_ratio_of_the_kept_gaussian_log_probabilities_is_the_squashed_densit
     assert torch.allclose(ratio, expected, rtol=1e-4)
 
 
+def test_stacked_forward_uses_its_own_parameters_after_copies_moves_and_assigning_loads():
+    from copy import deepcopy
+
+    from ail.networks import StackedMLP
+
+    net = StackedMLP([OBS, 8, ACT], 2, "relu")
+    x = torch.randn(4, OBS)
+    before = net(x).detach()
+    target = deepcopy(net)  # as TD3's target critic
+    with torch.no_grad():
+        target.biases[-1].add_(1.0)
+    assert torch.allclose(target(x), before + 1.0, atol=1e-6)
+    assert torch.equal(net(x).detach(), before), "the copy has parameters of its own"
+    assert net.to(torch.float64)(x.double()).dtype == torch.float64
+    other = StackedMLP([OBS, 8, ACT], 2, "relu")
+    net.load_state_dict(other.state_dict(), assign=True)  # float32 parameters again
+    assert torch.allclose(net(x), other(x), atol=1e-6)
+
+
 def test_numpy_member_matches_the_torch_forward_and_follows_optimizer_steps():
     from ail.networks import StackedMLP
 

@@ -45,8 +45,7 @@ class StackedMLP(nn.Module):
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         self.members = members
-        self.activation_name = activation
-        self.activation = ACTIVATIONS[activation][0]
+        self.activation, self.numpy_activation = ACTIVATIONS[activation]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
@@ -93,7 +92,7 @@ class StackedMLP(nn.Module):
         """Member `member` as a numpy function of one input [in] -> [out], over the current
         weights (`host_array`: on a CPU, in-place updates show through)."""
         layers = [(host_array(w)[member], host_array(b)[member, 0]) for w, b in self._layers]
-        activation = ACTIVATIONS[self.activation_name][1]
+        activation = self.numpy_activation
         *hidden, (last_weight, last_bias) = layers
 
         def forward(x: np.ndarray) -> np.ndarray:

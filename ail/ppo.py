@@ -104,12 +104,15 @@ class PPO:
         center, half_range = host_array(self.bounds.center), host_array(self.bounds.half_range)
         scale = host_array(scale_of(self.log_std))
 
+        def squash(preactivation: np.ndarray) -> np.ndarray:  # `ActionBounds.squash`
+            return center + half_range * np.tanh(preactivation)
+
         def explore_step(obs: np.ndarray):
             preactivation = policy(normalize(obs)) + scale * torch.randn(scale.shape).numpy()
-            return center + half_range * np.tanh(preactivation), {"preactivation": preactivation}
+            return squash(preactivation), {"preactivation": preactivation}
 
         def act_step(obs: np.ndarray):
-            return center + half_range * np.tanh(policy(normalize(obs))), {}
+            return squash(policy(normalize(obs))), {}
 
         return explore_step if explore else act_step
 

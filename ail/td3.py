@@ -92,10 +92,6 @@ class TD3:
         actions for the first `start_steps`, then the actor's action plus Gaussian noise,
         clamped to the bounds; otherwise the actor's action."""
 
-        def act_step(obs: np.ndarray):
-            return self.act(torch.from_numpy(obs[None])).cpu().numpy()[0], {}
-
-        @torch.no_grad()
         def explore_step(obs: np.ndarray):
             if self.env_steps < self.cfg.start_steps:
                 return self.bounds.uniform(1).cpu().numpy()[0], {}
@@ -104,6 +100,9 @@ class TD3:
                 self.bounds.low, self.bounds.high
             )
             return action.cpu().numpy()[0], {}
+
+        def act_step(obs: np.ndarray):
+            return self.act(torch.from_numpy(obs[None])).cpu().numpy()[0], {}
 
         return explore_step if explore else act_step
 

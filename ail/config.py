@@ -36,13 +36,22 @@ class RewardConfig:
 class DiscriminatorConfig:
     name: str = MISSING  # "gan" (binary cross-entropy) or "wgan" (Wasserstein critic)
     hidden_sizes: list[int] = field(default_factory=lambda: [100, 100])
-    lr: float = 3e-4
+    lr: float = 3e-4  # paper V.A (Kostrikov's and DOIL's code leave Adam's 1e-3)
     gradient_penalty: float = 10.0  # lambda of the penalty on interpolates
-    batch_size: int = 128
+    batch_size: int = 128  # capped at the number of expert samples (DOIL)
     update_every: int = 2048  # env steps between discriminator updates
-    epochs: int = 5  # passes over `update_every` policy samples per update
+    start_steps: int = 0  # no update before this many env steps (DOIL: TD3's start_steps)
+    # What one epoch passes over: "min" pairs expert and policy batches until either runs out
+    # (Kostrikov's zip of the two loaders), "expert" passes over the expert data once with a
+    # fresh policy batch each (DOIL), "policy" over the `update_every` policy samples.
+    epoch_over: str = "min"
+    epochs: int = 5  # epochs per update
     warmup_updates: int = 10  # the first updates use `warmup_epochs` instead
     warmup_epochs: int = 100
+    # The WGAN critic's output inside its loss: "tanh" bounds what the critic can gain from
+    # moving its output (DOIL), "none" is the plain critic. The reward reads the raw output.
+    critic_squash: str = "none"
+    normalize_observations: bool = True  # through the policy's observation normalizer
 
 
 @dataclass
@@ -57,7 +66,8 @@ class PPOConfig:
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_epsilon: float = 0.2
-    value_coef: float = 0.5
+    value_coef: float = 0.5  # times the half squared error, as in Kostrikov's PPO
+    clip_value_loss: bool = True  # the value loss also clipped to clip_epsilon of the old value
     entropy_coef: float = 0.0
     max_grad_norm: float = 0.5
 
@@ -74,7 +84,7 @@ class TD3Config:
     noise_clip: float = 0.5
     actor_delay: int = 2
     exploration_noise: float = 0.1
-    start_steps: int = 10_000  # uniform-random actions before learning starts
+    start_steps: int = 25_000  # uniform-random actions before learning (official TD3 code)
     buffer_size: int = 1_000_000
     steps_per_batch: int = 64  # env steps collected between bursts of updates
     updates_per_step: float = 1.0  # gradient updates per env step
@@ -82,7 +92,12 @@ class TD3Config:
 
 @dataclass
 class DemonstrationsConfig:
-    subsample: int = 1  # keep every k-th transition of each trajectory
+    # Which `experts` of the recorded trajectories: "random" draws them from the run's seed
+    # (Kostrikov), "first" takes the first N (DOIL).
+    selection: str = "random"
+    # Keep every k-th transition of each trajectory from an offset drawn in [0, k) from the
+    # run's seed (Kostrikov: 20; DOIL: 1).
+    subsample: int = 20
     root: str | None = (
         None  # folder holding <env>/demonstrations.npz; null = the project's experts/
     )
@@ -98,6 +113,10 @@ class EvalConfig:
 class CheckpointConfig:
     interval: int = 50_000  # env steps between checkpoints (checkpoint.pt in the run folder)
     replay_buffer: bool = True  # save TD3's replay buffer too: needed for an exact resume
+    # A folder that also receives checkpoint.pt without the replay buffer, best.pt and
+    # metrics.csv, small enough to commit; a run whose own folder has no checkpoint.pt resumes
+    # from it (approximately for TD3: the buffer refills from the current policy).
+    portable_dir: str | None = None
 
 
 @dataclass
@@ -126,6 +145,9 @@ class Config:
     total_steps: int = 1_000_000
     device: str = "cpu"
     threads: int = 1  # torch intra-op threads; 1 lets parallel jobs use one core each
+    # Observations the normalizer's statistics learn from before they freeze (Kostrikov's
+    # GAIL: 11 rollouts of 2048 = 22528); null = every observation of the run.
+    obs_norm_steps: int | None = None
     output_dir: str = "${hydra:runtime.output_dir}"
 
 

@@ -34,24 +34,37 @@ class DemonstrationError(ValueError):
     """Expert data missing, corrupt, or not matching the run's task."""
 
 
+SELECTIONS = ("random", "first")
+SELECTION_STREAM = 7  # the seed stream of trajectory selection and subsampling offsets
+
+
 @dataclass
 class Demonstrations:
     observations: torch.Tensor
     actions: torch.Tensor
     metadata: dict
+    trajectories: list[int]  # which recorded episodes, in the order drawn
 
     def __len__(self) -> int:
         return self.observations.shape[0]
 
     def to(self, device: torch.device) -> "Demonstrations":
-        return Demonstrations(self.observations.to(device), self.actions.to(device), self.metadata)
+        return Demonstrations(
+            self.observations.to(device), self.actions.to(device), self.metadata, self.trajectories
+        )
 
-    def batches(self, batch_size: int, count: int, generator: torch.Generator | None = None):
-        """`count` batches of (obs, action) drawn uniformly with replacement."""
-        for _ in range(count):
-            idx = torch.randint(len(self), (batch_size,), generator=generator)
-            idx = idx.to(self.observations.device)
-            yield self.observations[idx], self.actions[idx]
+    def batches(self, batch_size: int, count: int):
+        """`count` batches of (obs, action) from shuffled passes over the data, each pass
+        without replacement and without its short last batch (a data loader's epochs)."""
+        per_pass = len(self) // batch_size
+        given = 0
+        while given < count:
+            order = torch.randperm(len(self)).to(self.observations.device)
+            for idx in order[: per_pass * batch_size].split(batch_size):
+                if given == count:
+                    return
+                given += 1
+                yield self.observations[idx], self.actions[idx]
 
 
 def save(folder: Path, arrays: dict[str, np.ndarray], metadata: dict) -> dict:
@@ -62,9 +75,13 @@ def save(folder: Path, arrays: dict[str, np.ndarray], metadata: dict) -> dict:
         raise DemonstrationError(f"cannot save demonstrations: arrays missing {sorted(missing)}")
     atomic_write_bytes(folder / DATA_FILE, lambda f: np.savez_compressed(f, **arrays))
     metadata = {**metadata, "data_file": DATA_FILE, "sha256": sha256_of(folder / DATA_FILE)}
-    text = json.dumps(metadata, indent=2, sort_keys=True).encode()
-    atomic_write_bytes(folder / METADATA_FILE, lambda f: f.write(text))
+    write_metadata(folder, metadata)
     return metadata
+
+
+def write_metadata(folder: Path, metadata: dict) -> None:
+    text = json.dumps(metadata, indent=2, sort_keys=True).encode()
+    atomic_write_bytes(Path(folder) / METADATA_FILE, lambda f: f.write(text))
 
 
 def folder_for(env_name: str, root: str | Path | None = None) -> Path:
@@ -110,9 +127,12 @@ def load(
     num_trajectories: int,
     subsample: int = 1,
     root: str | Path | None = None,
+    selection: str = "first",
+    seed: int = 0,
 ) -> Demonstrations:
-    """The first `num_trajectories` recorded episodes, every `subsample`-th transition of each,
-    validated against the run's task."""
+    """`num_trajectories` recorded episodes (the first ones, or drawn at random), every
+    `subsample`-th transition of each from an offset in [0, subsample), validated against the
+    run's task. The draws come from `seed` alone, so a resumed run gets the same data."""
     folder = folder_for(env_name, root)
     metadata = read_metadata(folder)
     where = folder / METADATA_FILE
@@ -125,6 +145,12 @@ def load(
             raise DemonstrationError(
                 f"{where}: {key} is {metadata.get(key)}, but {env_id} has {expected}"
             )
+    if selection not in SELECTIONS:
+        raise DemonstrationError(
+            f"demonstrations.selection must be one of {SELECTIONS}, got {selection!r}"
+        )
+    if subsample < 1:
+        raise DemonstrationError(f"demonstrations.subsample must be >= 1, got {subsample}")
     arrays = load_arrays(folder, metadata)
     lengths = arrays["episode_lengths"]
     available = len(lengths)
@@ -132,12 +158,18 @@ def load(
         raise DemonstrationError(
             f"experts={num_trajectories}, but {folder / DATA_FILE} holds {available} trajectories"
         )
-    if subsample < 1:
-        raise DemonstrationError(f"demonstrations.subsample must be >= 1, got {subsample}")
+    rng = np.random.default_rng(np.random.SeedSequence([seed, SELECTION_STREAM]))
+    chosen = (
+        rng.permutation(available)[:num_trajectories]
+        if selection == "random"
+        else np.arange(num_trajectories)
+    )
+    offsets = rng.integers(0, subsample, size=num_trajectories)
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     idx = np.concatenate(
-        [np.arange(s, s + n)[::subsample] for s, n in zip(starts, lengths, strict=True)][
-            :num_trajectories
+        [
+            starts[i] + np.arange(offset, lengths[i], subsample)
+            for i, offset in zip(chosen, offsets, strict=True)
         ]
     )
     obs, act = arrays["observations"][idx], arrays["actions"][idx]
@@ -146,4 +178,6 @@ def load(
             f"{folder / DATA_FILE}: arrays have obs/action sizes {obs.shape[1]}/{act.shape[1]}, "
             f"expected {obs_dim}/{action_dim}"
         )
-    return Demonstrations(torch.from_numpy(obs), torch.from_numpy(act), metadata)
+    return Demonstrations(
+        torch.from_numpy(obs), torch.from_numpy(act), metadata, [int(i) for i in chosen]
+    )

@@ -1,7 +1,9 @@
-"""The discriminator: one MLP on (normalized observation, action), trained as a GAN classifier
-(`gan`) or as a Wasserstein critic (`wgan`), both with a gradient penalty on interpolates.
+"""The discriminator: one MLP on (observation, action), trained as a GAN classifier (`gan`) or
+as a Wasserstein critic (`wgan`), both with a gradient penalty on interpolates.
 
-Its raw output x is what the reward shapes read: for `gan`, sigmoid(x) = P(expert).
+Its raw output x is what the reward shapes read: for `gan`, sigmoid(x) = P(expert). The WGAN
+critic's loss may read tanh(x) (`critic_squash`, as in the paper's code): the loss then gains
+nothing from pushing x far from 0, so the sigmoid-based shapes do not saturate.
 """
 
 from collections.abc import Iterable
@@ -13,6 +15,7 @@ from torch import nn
 from ail.normalization import ObservationNormalizer
 
 LOSSES = ("gan", "wgan")
+CRITIC_SQUASHES = {"none": lambda x: x, "tanh": torch.tanh}
 
 
 class Discriminator(nn.Module):
@@ -20,19 +23,26 @@ class Discriminator(nn.Module):
         self,
         obs_dim: int,
         action_dim: int,
-        obs_normalizer: ObservationNormalizer,
+        obs_normalizer: ObservationNormalizer | None,
         loss: str,
         hidden_sizes: Iterable[int] = (100, 100),
         lr: float = 3e-4,
         gradient_penalty: float = 10.0,
+        critic_squash: str = "none",
     ):
+        """`obs_normalizer`: the policy's, applied to both halves; None reads raw observations."""
         super().__init__()
         if loss not in LOSSES:
             raise ValueError(f"discriminator loss must be one of {LOSSES}, got {loss!r}")
+        if critic_squash not in CRITIC_SQUASHES:
+            raise ValueError(
+                f"critic_squash must be one of {sorted(CRITIC_SQUASHES)}, got {critic_squash!r}"
+            )
         self.loss = loss
         self.gradient_penalty = gradient_penalty
+        self.critic_squash = CRITIC_SQUASHES[critic_squash]
         # Shared with the policy, not owned: kept out of this module's parameters/state_dict.
-        self._obs_normalizer = [obs_normalizer]
+        self._obs_normalizer = [obs_normalizer or nn.Identity()]
         layers, width = [], obs_dim + action_dim
         for size in hidden_sizes:
             layers += [nn.Linear(width, size), nn.Tanh()]
@@ -79,7 +89,7 @@ class Discriminator(nn.Module):
                     expert_x, torch.ones_like(expert_x)
                 ) + F.binary_cross_entropy_with_logits(policy_x, torch.zeros_like(policy_x))
             else:  # Wasserstein critic: maximize E_expert[f] - E_policy[f]
-                loss = policy_x.mean() - expert_x.mean()
+                loss = self.critic_squash(policy_x).mean() - self.critic_squash(expert_x).mean()
             penalty = self._penalty(expert_in, policy_in)
             self.optimizer.zero_grad(set_to_none=True)
             (loss + penalty).backward()

@@ -67,6 +67,12 @@ def random_policy(action_space: gym.spaces.Box) -> Policy:
     return lambda obs: (bounds.uniform(1)[0].numpy(), {})
 
 
+def zero_policy(action_space: gym.spaces.Box) -> Policy:
+    """Always the zero action: what doing nothing scores."""
+    zeros = np.zeros(action_space.shape, dtype=np.float32)
+    return lambda obs: (zeros, {})
+
+
 class Collector:
     """Transitions of one env in time order, carried across calls (episodes span batches).
 

@@ -1,8 +1,13 @@
 """TD3 experts: train on the true reward, record demonstrations, re-evaluate the shipped actor.
 
     python -m ail.experts train env=hopper      # TD3 on the env reward -> experts/hopper/training/
-    python -m ail.experts record env=hopper     # 20 expert + 20 random episodes -> experts/hopper/
+    python -m ail.experts record env=hopper     # 20 expert, random, zero-action episodes
+    python -m ail.experts anchors env=hopper    # re-measure the random and zero-action anchors
     python -m ail.experts evaluate env=hopper episodes=5   # last line: mean_return=<value>
+
+Training keeps a copy of its state without the replay buffer in experts/<env>/training_state/
+(small enough to commit): a training continues from it on any clone, its buffer refilled from
+the current policy. The full checkpoint in training/ (gitignored) resumes exactly.
 
 Any other `key=value` is a config override of the training run (e.g. total_steps=300000).
 """
@@ -17,25 +22,44 @@ from omegaconf import DictConfig, OmegaConf
 
 from ail import CONF_DIR, demonstrations
 from ail.config import register_configs
-from ail.envs import Collector, Policy, make_env, random_policy
+from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
 from ail.normalization import ObservationNormalizer
 from ail.td3 import TD3
 
 EPISODES = 20  # recorded expert trajectories per task
 RANDOM_EPISODES = 20  # random-policy episodes for the normalization anchor
+ZERO_EPISODES = 20  # zero-action episodes: what doing nothing scores, a sanity bound
+STATE_DIR = "training_state"  # the committed, buffer-less training state
 ACTOR_FILE = "actor.pt"
 RECORD_SEED = 20_000  # recording episodes use seeds never used in training or evaluation
-# Per-task TD3 settings; everything else is the rl=td3 defaults. The four larger tasks use
-# Fujimoto et al.'s minibatch of 100 (not 256): on two CPU cores the update is FLOP-bound, so
-# this trains ~2x the env steps in the same hours.
+# Mean return over the recorded episodes an expert must reach: ordinary TD3 results at ~1M
+# steps (Fujimoto et al. 2018; RL Baselines3 Zoo for BipedalWalker, which walks to the end).
+TARGETS = {
+    "hopper": 3000,
+    "halfcheetah": 7000,
+    "walker2d": 3500,
+    "ant": 3500,
+    "reacher": -5,
+    "bipedalwalker": 250,
+}
+# Doing nothing must score far below the expert for a normalized return to mean imitation.
+# Reacher is the exception the task makes: random actions pay a large control cost, which
+# lowers the random anchor below a still arm.
+ZERO_ACTION_BOUND = 0.3
+ZERO_ACTION_EXEMPT = {"reacher"}
+# Per-task TD3 settings; everything else is the rl=td3 defaults. All start learning after
+# Fujimoto et al.'s 10000 uniform steps (the official code's default is now 25000). The four
+# larger tasks use their minibatch of 100 (not 256): on two CPU cores the update is
+# FLOP-bound, so this trains ~2x the env steps in the same hours.
+START = {"rl.start_steps": 10_000}
 TRAINING = {
-    "hopper": {"total_steps": 1_000_000},
-    "reacher": {"total_steps": 200_000},
-    "halfcheetah": {"total_steps": 1_000_000, "rl.batch_size": 100},
-    "walker2d": {"total_steps": 1_000_000, "rl.batch_size": 100},
-    "ant": {"total_steps": 1_000_000, "rl.batch_size": 100},
-    "bipedalwalker": {"total_steps": 1_000_000, "rl.batch_size": 100},
+    "hopper": {"total_steps": 1_000_000, **START},
+    "reacher": {"total_steps": 200_000, **START},
+    "halfcheetah": {"total_steps": 1_000_000, "rl.batch_size": 100, **START},
+    "walker2d": {"total_steps": 1_000_000, "rl.batch_size": 100, **START},
+    "ant": {"total_steps": 1_000_000, "rl.batch_size": 100, **START},
+    "bipedalwalker": {"total_steps": 1_000_000, "rl.batch_size": 100, **START},
 }
 
 
@@ -49,6 +73,7 @@ def expert_config(overrides: list[str]) -> DictConfig:
         **TRAINING.get(cfg.env.name, {}),
         "eval.interval": 10_000,
         "output_dir": str(folder / "training"),
+        "checkpoint.portable_dir": str(folder / STATE_DIR),
     }
     given = {o.split("=", 1)[0].lstrip("+") for o in overrides}
     for key, value in defaults.items():
@@ -77,24 +102,52 @@ def episode_return(episode) -> float:
     return episode["next", "reward"].sum().item()
 
 
-def record(cfg: DictConfig) -> dict:
-    """Roll out the best training checkpoint for 20 episodes; write the demonstrations."""
-    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
-    checkpoint = Path(cfg.output_dir) / "best.pt"
-    if not checkpoint.exists():
-        raise FileNotFoundError(
-            f"no trained expert at {checkpoint}: "
-            f"run `python -m ail.experts train env={cfg.env.name}`"
-        )
-    state = torch.load(checkpoint, weights_only=False)
-    env = make_env(cfg.env)
-    learner = build_actor(cfg, env)
-    learner.load_state_dict(state["learner"])
-    torch.manual_seed(RECORD_SEED)
-    expert = rollout_episodes(cfg, env, learner.acting_policy(explore=False), EPISODES, RECORD_SEED)
+def measure_anchors(cfg: DictConfig, env, expert_return: float) -> dict:
+    """Random and zero-action returns over their own episode seeds, and the zero-action
+    policy's normalized score against the random and expert returns."""
+    torch.manual_seed(RECORD_SEED)  # as when the anchors were first recorded after the expert
     random = rollout_episodes(
         cfg, env, random_policy(env.action_space), RANDOM_EPISODES, RECORD_SEED + EPISODES
     )
+    zero = rollout_episodes(
+        cfg, env, zero_policy(env.action_space), ZERO_EPISODES,
+        RECORD_SEED + EPISODES + RANDOM_EPISODES,
+    )  # fmt: skip
+    random_returns = [episode_return(e) for e in random]
+    zero_returns = [episode_return(e) for e in zero]
+    random_mean = float(np.mean(random_returns))
+    return {
+        "random_return_mean": random_mean,
+        "random_return_std": float(np.std(random_returns)),
+        "random_episodes": RANDOM_EPISODES,
+        "zero_action_return_mean": float(np.mean(zero_returns)),
+        "zero_action_return_std": float(np.std(zero_returns)),
+        "zero_action_episodes": ZERO_EPISODES,
+        "zero_action_normalized_return": (float(np.mean(zero_returns)) - random_mean)
+        / (expert_return - random_mean),
+    }
+
+
+def best_checkpoint(cfg: DictConfig) -> Path:
+    """The best-evaluated training policy: the committed copy, else the training folder's."""
+    for folder in (cfg.checkpoint.portable_dir, cfg.output_dir):
+        if folder and (Path(folder) / "best.pt").exists():
+            return Path(folder) / "best.pt"
+    raise FileNotFoundError(
+        f"no trained expert in {cfg.checkpoint.portable_dir} or {cfg.output_dir}: "
+        f"run `python -m ail.experts train env={cfg.env.name}`"
+    )
+
+
+def record(cfg: DictConfig) -> dict:
+    """Roll out the best training policy for 20 episodes; write the demonstrations and the
+    normalization anchors."""
+    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
+    state = torch.load(best_checkpoint(cfg), weights_only=False)
+    env = make_env(cfg.env)
+    learner = build_actor(cfg, env)
+    learner.load_policy_state_dict(state["policy"])
+    expert = rollout_episodes(cfg, env, learner.acting_policy(explore=False), EPISODES, RECORD_SEED)
 
     def cat(key):
         return torch.cat([e[key] for e in expert]).numpy()
@@ -109,7 +162,6 @@ def record(cfg: DictConfig) -> dict:
         "episode_lengths": np.array([e.shape[0] for e in expert], dtype=np.int64),
     }
     returns = [episode_return(e) for e in expert]
-    random_returns = [episode_return(e) for e in random]
     metadata = {
         "env_id": cfg.env.id,
         "env_name": cfg.env.name,
@@ -120,9 +172,7 @@ def record(cfg: DictConfig) -> dict:
         "expert_return_std": float(np.std(returns)),
         "expert_length_mean": float(arrays["episode_lengths"].mean()),
         "episode_returns": returns,
-        "random_return_mean": float(np.mean(random_returns)),
-        "random_return_std": float(np.std(random_returns)),
-        "random_episodes": RANDOM_EPISODES,
+        **measure_anchors(cfg, env, float(np.mean(returns))),
         "training_steps": int(state["counters"]["steps"]),
         "checkpoint_eval_return": float(state["eval_return"]),
         "seed": int(cfg.seed),
@@ -152,6 +202,17 @@ def library_versions() -> dict[str, str | None]:
     return found
 
 
+def update_anchors(cfg: DictConfig) -> dict:
+    """Re-measure the anchors of shipped demonstrations (the recording is kept as it is)."""
+    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
+    metadata = demonstrations.read_metadata(folder)
+    env = make_env(cfg.env)
+    metadata |= measure_anchors(cfg, env, metadata["expert_return_mean"])
+    env.close()
+    demonstrations.write_metadata(folder, metadata)
+    return metadata
+
+
 def evaluate(cfg: DictConfig, episodes: int) -> float:
     """Mean return of the shipped actor over `episodes` deterministic episodes."""
     folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
@@ -172,7 +233,7 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
 
 
 def main(argv: list[str]) -> None:
-    commands = ("train", "record", "evaluate")
+    commands = ("train", "record", "anchors", "evaluate")
     if not argv or argv[0] not in commands:
         sys.exit(
             f"usage: python -m ail.experts {{{','.join(commands)}}} env=<name> [key=value ...]"
@@ -194,7 +255,16 @@ def main(argv: list[str]) -> None:
         print(
             f"recorded {EPISODES} episodes to {folder}: "
             f"expert {metadata['expert_return_mean']:.1f} +- {metadata['expert_return_std']:.1f}, "
-            f"random {metadata['random_return_mean']:.1f}"
+            f"random {metadata['random_return_mean']:.1f}, zero-action "
+            f"{metadata['zero_action_return_mean']:.1f} "
+            f"(normalized {metadata['zero_action_normalized_return']:.3f})"
+        )
+    elif command == "anchors":
+        metadata = update_anchors(cfg)
+        print(
+            f"{cfg.env.name}: random {metadata['random_return_mean']:.1f}, zero-action "
+            f"{metadata['zero_action_return_mean']:.1f} "
+            f"(normalized {metadata['zero_action_normalized_return']:.3f})"
         )
     else:
         print(f"mean_return={evaluate(cfg, episodes):.2f}")

@@ -34,3 +34,8 @@ def atomic_write_bytes(path: Path, write) -> None:
 
 def atomic_torch_save(obj, path: Path) -> None:
     atomic_write_bytes(Path(path), lambda f: torch.save(obj, f))
+
+
+def atomic_copy(source: Path, destination: Path) -> None:
+    data = Path(source).read_bytes()
+    atomic_write_bytes(Path(destination), lambda f: f.write(data))

@@ -42,10 +42,14 @@ class ObservationNormalizer(RunningMeanStd):
     """(obs - mean) / std, clipped to +-clip: the one normalizer the policy, the critic(s) and
     the discriminator all see, so expert and policy observations are scaled alike."""
 
-    def __init__(self, obs_dim: int, clip: float = 10.0, eps: float = 1e-8):
+    def __init__(
+        self, obs_dim: int, clip: float = 10.0, eps: float = 1e-8, max_count: int | None = None
+    ):
+        """`max_count`: the statistics learn from that many observations, then freeze."""
         super().__init__(obs_dim)
         self.clip = clip
         self.eps = eps
+        self.max_count = max_count
         # float32 copies of the statistics, refreshed when they change: the policy applies
         # the normalizer at every env step, where float64 conversions would cost more than it.
         self.register_buffer("offset", torch.zeros(obs_dim), persistent=False)
@@ -58,6 +62,8 @@ class ObservationNormalizer(RunningMeanStd):
         self.inv_scale.copy_(torch.rsqrt(self.var + self.eps))
 
     def update(self, batch: torch.Tensor) -> None:
+        if self.max_count is not None:
+            batch = batch.reshape(-1, batch.shape[-1])[: max(self.max_count - int(self.count), 0)]
         super().update(batch)
         self._refresh()
 

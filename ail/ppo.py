@@ -157,9 +157,11 @@ class PPO:
             terminated=batch["next", "terminated"],
         )
 
-    def losses(self, normalized_obs, preactivation, old_log_prob, advantage, target):
+    def losses(self, normalized_obs, preactivation, old_log_prob, advantage, target, old_value):
         """Clipped surrogate, value and (sample-estimated) entropy losses of one minibatch;
-        the log-probabilities are the Gaussian parts (see `add`)."""
+        the log-probabilities are the Gaussian parts (see `add`). The value loss is half the
+        squared error, with `clip_value_loss` the larger of it and that of the value clipped
+        to within clip_epsilon of the rollout's (Kostrikov's and baselines' PPO)."""
         cfg = self.cfg
         out = self.networks(normalized_obs)
         loc, value = out[POLICY], out[VALUE, :, 0]
@@ -167,7 +169,13 @@ class PPO:
         ratio = (log_prob - old_log_prob).exp()
         clipped = ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon)
         actor_loss = -torch.min(ratio * advantage, clipped * advantage).mean()
-        critic_loss = cfg.value_coef * (value - target).square().mean()
+        value_error = (value - target).square()
+        if cfg.clip_value_loss:
+            clipped_value = old_value + (value - old_value).clamp(
+                -cfg.clip_epsilon, cfg.clip_epsilon
+            )
+            value_error = torch.max(value_error, (clipped_value - target).square())
+        critic_loss = cfg.value_coef * 0.5 * value_error.mean()
         total = actor_loss + critic_loss
         if cfg.entropy_coef > 0:  # a tanh-Gaussian has no closed-form entropy
             sample = torch.addcmul(loc, scale_of(self.log_std), torch.randn_like(loc))
@@ -185,6 +193,7 @@ class PPO:
                 group["lr"] = cfg.lr * max(1.0 - done_before / self.total_steps, 0.0)
         batch["next", "reward"] = reward_fn(batch)
         advantage, value_target = self.advantages(batch)
+        old_value = value_target - advantage  # GAE's target is advantage + V(s)
         advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
         with torch.no_grad():
             columns = [  # all fixed during the update: one table, one gather per minibatch
@@ -193,6 +202,7 @@ class PPO:
                 batch["gaussian_log_prob"].unsqueeze(-1),
                 advantage,
                 value_target,
+                old_value,
             ]
         widths = [column.shape[-1] for column in columns]
         table = torch.cat(columns, dim=-1)
@@ -211,6 +221,15 @@ class PPO:
         actor, critic, kl = (sums / updates).tolist()
         return {"rl/actor_loss": actor, "rl/critic_loss": critic, "rl/approx_kl": kl}
 
+    def policy_state_dict(self) -> dict:
+        """What acting needs: the policy (stacked with the value) and its log-std."""
+        return {"networks": self.networks.state_dict(), "log_std": self.log_std.detach().clone()}
+
+    def load_policy_state_dict(self, state: dict) -> None:
+        self.networks.load_state_dict(state["networks"])
+        with torch.no_grad():
+            self.log_std.copy_(state["log_std"])
+
     def state_dict(self, with_data: bool = True) -> dict:
         """Networks and optimizer; PPO keeps no data between iterations."""
         return {
@@ -220,7 +239,5 @@ class PPO:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.networks.load_state_dict(state["networks"])
-        with torch.no_grad():
-            self.log_std.copy_(state["log_std"])
+        self.load_policy_state_dict(state)
         self.optimizer.load_state_dict(state["optimizer"])

@@ -113,7 +113,9 @@ class TD3:
     def add(self, batch: TensorDict) -> None:
         self.buffer.extend(batch.reshape(-1).select(*STORED_KEYS))
         self.env_steps += batch.numel()
-        if self.env_steps >= self.cfg.start_steps:
+        # Learning waits for `start_steps` stored transitions: from a fresh start these are
+        # the uniform ones; after a resume without the buffer, the current policy's.
+        if len(self.buffer) >= self.cfg.start_steps:
             self.updates_owed += batch.numel() * self.cfg.updates_per_step
 
     def policy_batches(self, batch_size: int, count: int):
@@ -183,6 +185,25 @@ class TD3:
             metrics["rl/actor_loss"] = float(sums["rl/actor_loss"]) / actor_steps
         return metrics
 
+    def policy_state_dict(self) -> dict:
+        """What acting needs: the actor."""
+        return {"actor": self.actor_net.state_dict()}
+
+    def load_policy_state_dict(self, state: dict) -> None:
+        self.actor_net.load_state_dict(state["actor"])
+
+    def buffer_state_dict(self) -> dict:
+        """The filled rows of the replay buffer in storage order, and the write cursor: the
+        storage is preallocated at full capacity, most of it empty for most of a run."""
+        filled = len(self.buffer)
+        rows = self.buffer.storage[:filled].clone()  # a view would save the whole storage
+        return {"rows": rows, "writer": self.buffer.writer.state_dict()}
+
+    def load_buffer_state_dict(self, state: dict) -> None:
+        self.buffer.empty()
+        self.buffer.extend(state["rows"])  # rows 0..n-1, as they were stored
+        self.buffer.writer.load_state_dict(state["writer"])
+
     def state_dict(self, with_data: bool = True) -> dict:
         """Networks (with targets), optimizers, counters, and the replay buffer if `with_data`."""
         return {
@@ -193,7 +214,7 @@ class TD3:
             "actor_optimizer": self.actor_optimizer.state_dict(),
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "counters": (self.env_steps, self.updates_owed, self.updates_done),
-            "buffer": self.buffer.state_dict() if with_data else None,
+            "buffer": self.buffer_state_dict() if with_data else None,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -205,4 +226,4 @@ class TD3:
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.env_steps, self.updates_owed, self.updates_done = state["counters"]
         if state.get("buffer") is not None:
-            self.buffer.load_state_dict(state["buffer"])
+            self.load_buffer_state_dict(state["buffer"])

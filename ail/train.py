@@ -31,9 +31,9 @@ from torchrl import timeit
 
 from ail import CONF_DIR, demonstrations
 from ail.config import PPOConfig, TD3Config, register_configs
-from ail.discriminator import Discriminator
+from ail.discriminator import CRITIC_SQUASHES, Discriminator
 from ail.envs import Collector, Policy, check_env_id, make_env
-from ail.files import atomic_torch_save
+from ail.files import atomic_copy, atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
@@ -57,6 +57,15 @@ def validate(cfg: DictConfig) -> None:
         value = OmegaConf.select(cfg, key)
         if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
             raise ConfigError(f"{key} must be a positive integer, got {value!r}")
+    choices = {
+        "discriminator.epoch_over": EPOCHS_OVER,
+        "discriminator.critic_squash": tuple(CRITIC_SQUASHES),
+        "demonstrations.selection": demonstrations.SELECTIONS,
+    }
+    for key, allowed in choices.items():
+        if OmegaConf.select(cfg, key) not in allowed:
+            value = OmegaConf.select(cfg, key)
+            raise ConfigError(f"{key} must be one of {', '.join(allowed)}, got {value!r}")
     if cfg.rl.name not in LEARNERS:
         raise ConfigError(f"rl={cfg.rl.name!r} is not one of {sorted(LEARNERS)}")
     try:  # `rl` options are typed by their own schema; `+rl.key=...` must not slip past it
@@ -146,6 +155,7 @@ class Counters:
     steps: int = 0
     segment: int = 0  # checkpoint segments completed
     discriminator_updates: int = 0
+    discriminator_interval: int = 0  # steps // update_every at the last discriminator update
     next_eval: int = 0
     best_return: float = -math.inf
 
@@ -153,7 +163,7 @@ class Counters:
 def build(cfg: DictConfig, device: torch.device) -> Parts:
     env, eval_env = make_env(cfg.env), make_env(cfg.env)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    obs_normalizer = ObservationNormalizer(obs_dim).to(device)
+    obs_normalizer = ObservationNormalizer(obs_dim, max_count=cfg.obs_norm_steps).to(device)
     learner = LEARNERS[cfg.rl.name](
         cfg.rl, obs_dim, env.action_space, obs_normalizer, cfg.total_steps, device
     )
@@ -176,11 +186,13 @@ def build(cfg: DictConfig, device: torch.device) -> Parts:
         cfg.experts,
         cfg.demonstrations.subsample,
         cfg.demonstrations.root,
+        cfg.demonstrations.selection,
+        cfg.seed,
     ).to(device)
     d_cfg = cfg.discriminator
     discriminator = Discriminator(
-        obs_dim, action_dim, obs_normalizer, d_cfg.name, d_cfg.hidden_sizes, d_cfg.lr,
-        d_cfg.gradient_penalty,
+        obs_dim, action_dim, obs_normalizer if d_cfg.normalize_observations else None,
+        d_cfg.name, d_cfg.hidden_sizes, d_cfg.lr, d_cfg.gradient_penalty, d_cfg.critic_squash,
     ).to(device)  # fmt: skip
     scaler = ReturnScaler(learner.gamma) if cfg.reward.normalize else None
     reward_fn = DiscriminatorReward(instantiate(cfg.reward.shape), discriminator, scaler)
@@ -238,11 +250,46 @@ def check_finite(metrics: dict[str, float], parts: Parts, step: int, out_dir: Pa
         )
 
 
-def discriminator_batches(d_cfg, updates_done: int) -> int:
-    """Batches per discriminator update: `epochs` passes over `update_every` policy samples
-    (`warmup_epochs` for the first `warmup_updates` updates, as in Kostrikov's GAIL)."""
+EPOCHS_OVER = ("min", "expert", "policy")  # see DiscriminatorConfig.epoch_over
+
+
+def discriminator_schedule(d_cfg, updates_done: int, expert_samples: int) -> tuple[int, int]:
+    """(batch size, gradient steps) of the next discriminator update: `epochs` epochs
+    (`warmup_epochs` for the first `warmup_updates` updates), each of as many batches as
+    `epoch_over` says, with batches no larger than the expert data."""
+    batch = min(d_cfg.batch_size, expert_samples)
+    per_epoch = {
+        "min": min(d_cfg.update_every // batch, expert_samples // batch),
+        "expert": expert_samples // batch,
+        "policy": d_cfg.update_every // batch,
+    }[d_cfg.epoch_over]
     epochs = d_cfg.warmup_epochs if updates_done < d_cfg.warmup_updates else d_cfg.epochs
-    return max(epochs * d_cfg.update_every // d_cfg.batch_size, 1)
+    return batch, max(per_epoch, 1) * epochs
+
+
+def best_state(cfg: DictConfig, parts: Parts, counters: Counters, stats: dict) -> dict:
+    """The best-evaluated policy so far, for recording an expert or watching the run: what
+    acting needs, not what training needs."""
+    return {
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "counters": asdict(counters),
+        "policy": parts.learner.policy_state_dict(),
+        "obs_normalizer": parts.obs_normalizer.state_dict(),
+        **stats,
+    }
+
+
+def save_checkpoint(cfg: DictConfig, parts: Parts, counters: Counters, interval, out_dir: Path):
+    """checkpoint.pt in the run folder and, with `checkpoint.portable_dir`, a copy without the
+    replay buffer beside the run's best.pt and metrics.csv."""
+    atomic_torch_save(checkpoint_state(cfg, parts, counters, interval), out_dir / "checkpoint.pt")
+    if cfg.checkpoint.portable_dir:
+        portable = Path(cfg.checkpoint.portable_dir)
+        state = checkpoint_state(cfg, parts, counters, interval, with_data=False)
+        atomic_torch_save(state, portable / "checkpoint.pt")
+        for name in ("best.pt", "metrics.csv"):
+            if (out_dir / name).exists():
+                atomic_copy(out_dir / name, portable / name)
 
 
 def checkpoint_state(
@@ -265,15 +312,23 @@ def checkpoint_state(
     }
 
 
-def restore(state: dict, cfg: DictConfig, parts: Parts, interval) -> Counters:
-    """Load a checkpoint into freshly built parts; refuses one made with another config."""
-    saved = flatten(state["config"])
-    current = flatten(OmegaConf.to_container(cfg, resolve=True))
-    differing = sorted(
+def differing_keys(saved: dict, current: dict) -> list[str]:
+    """The config keys that change a run's results and differ between two resolved configs.
+    Where the run learns from the environment's reward, the imitation keys are not used."""
+    unused = IMITATION_PREFIXES if current["reward"]["shape"] is None else ()
+    saved, current = flatten(saved), flatten(current)
+    return sorted(
         key
         for key in saved.keys() | current.keys()
-        if key not in RESUME_IGNORED and saved.get(key) != current.get(key)
+        if key not in RESUME_IGNORED
+        and not key.startswith(unused)
+        and saved.get(key) != current.get(key)
     )
+
+
+def restore(state: dict, cfg: DictConfig, parts: Parts, interval) -> Counters:
+    """Load a checkpoint into freshly built parts; refuses one made with another config."""
+    differing = differing_keys(state["config"], OmegaConf.to_container(cfg, resolve=True))
     if differing:
         raise ConfigError(
             f"{cfg.output_dir}/checkpoint.pt was made with another config "
@@ -293,7 +348,10 @@ def restore(state: dict, cfg: DictConfig, parts: Parts, interval) -> Counters:
 
 
 RESUME_IGNORED = {"output_dir", "logger.name", "logger.mode", "logger.project", "logger.group",
-                  "logger.log_every"}  # fmt: skip
+                  "logger.log_every", "checkpoint.portable_dir"}  # fmt: skip
+
+
+IMITATION_PREFIXES = ("discriminator.", "demonstrations.", "experts", "obs_norm_steps")
 
 
 def flatten(tree: dict, prefix: str = "") -> dict:
@@ -304,6 +362,21 @@ def flatten(tree: dict, prefix: str = "") -> dict:
         else:
             flat[f"{prefix}{key}"] = value
     return flat
+
+
+def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
+    """The run folder's checkpoint.pt (an exact resume); else the portable copy, whose
+    metrics.csv then seeds the run folder's (TD3's replay buffer refills from the policy)."""
+    if (out_dir / "checkpoint.pt").exists():
+        return out_dir / "checkpoint.pt"
+    portable = Path(cfg.checkpoint.portable_dir or out_dir)
+    if not (portable / "checkpoint.pt").exists():
+        return None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name in ("best.pt", "metrics.csv"):
+        if (portable / name).exists() and not (out_dir / name).exists():
+            atomic_copy(portable / name, out_dir / name)
+    return portable / "checkpoint.pt"
 
 
 def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
@@ -323,12 +396,11 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     interval = IntervalMeans()
     counters = Counters(next_eval=cfg.eval.interval)
     resumed_from = None
-    if (out_dir / "checkpoint.pt").exists():
-        counters = restore(
-            torch.load(out_dir / "checkpoint.pt", weights_only=False), cfg, parts, interval
-        )
+    checkpoint = resume_checkpoint(cfg, out_dir)
+    if checkpoint is not None:
+        counters = restore(torch.load(checkpoint, weights_only=False), cfg, parts, interval)
         resumed_from = counters.steps
-        print(f"[{_label(cfg)}] resuming from step {resumed_from}", flush=True)
+        print(f"[{_label(cfg)}] resuming from step {resumed_from} ({checkpoint})", flush=True)
     recorder = RunRecorder(out_dir, cfg, parts.anchors, resume_step=counters.steps or None)
     progress = Progress(cfg.total_steps, cfg.logger.log_every, _label(cfg), counters.steps)
     d_cfg = cfg.discriminator
@@ -339,17 +411,21 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         metrics = episode_stats(batch)
 
         # 2. update the discriminator on policy samples against expert samples
+        interval_index = counters.steps // d_cfg.update_every
         if (
             discriminator is not None
-            and counters.steps // d_cfg.update_every > counters.discriminator_updates
+            and counters.steps >= d_cfg.start_steps
+            and interval_index > counters.discriminator_interval
         ):
-            count = discriminator_batches(d_cfg, counters.discriminator_updates)
+            size, count = discriminator_schedule(
+                d_cfg, counters.discriminator_updates, len(experts)
+            )
             with timeit("discriminator"):
                 metrics |= discriminator.update(
-                    learner.policy_batches(d_cfg.batch_size, count),
-                    experts.batches(d_cfg.batch_size, count),
+                    learner.policy_batches(size, count), experts.batches(size, count)
                 )
-            counters.discriminator_updates = counters.steps // d_cfg.update_every
+            counters.discriminator_interval = interval_index
+            counters.discriminator_updates += 1
 
         # 3. relabel: the shaped reward's statistics follow the current discriminator
         with timeit("relabel"):
@@ -358,7 +434,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         with timeit("rl_update"):
             metrics |= learner.update(parts.reward_fn, counters.steps)
         # Statistics change between iterations only, so collection and update agree.
-        parts.obs_normalizer.update(batch["observation"])
+        parts.obs_normalizer.update(batch["observation"])  # frozen after `obs_norm_steps`
         check_finite(metrics, parts, counters.steps, out_dir)
         interval.add(metrics)
 
@@ -374,14 +450,12 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
                 recorder.log(counters.steps, stats, interval.pop())
                 if eval_return > counters.best_return:  # the policy an expert is recorded from
                     counters.best_return = eval_return
-                    best = checkpoint_state(cfg, parts, counters, interval, with_data=False)
-                    best |= stats
+                    best = best_state(cfg, parts, counters, stats)
                     atomic_torch_save(best, out_dir / "best.pt")
         if ends_segment:
             counters.segment += 1
             with timeit("logging"):
-                state = checkpoint_state(cfg, parts, counters, interval)
-                atomic_torch_save(state, out_dir / "checkpoint.pt")
+                save_checkpoint(cfg, parts, counters, interval, out_dir)
         progress.update(counters.steps, batch.numel(), eval_return)
 
     progress.close()

@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from ail import demonstrations
 from ail.demonstrations import DemonstrationError
@@ -33,11 +34,46 @@ def test_first_n_trajectories(tmp_path, n):
     assert np.array_equal(demos.observations.numpy(), arrays["observations"][: 40 * n])
 
 
-def test_subsampling_keeps_every_kth_transition(tmp_path):
+@pytest.mark.parametrize("seed", range(6))
+def test_subsampling_keeps_every_kth_transition_from_an_offset_below_k(tmp_path, seed):
     arrays, _ = fake_demonstrations(tmp_path, length=40)
-    demos = load(tmp_path, 2, subsample=4)
-    assert len(demos) == 2 * 10
-    assert np.array_equal(demos.actions.numpy()[:10], arrays["actions"][0:40:4])
+    # each fake action row is unique: find where every kept row came from
+    where = {tuple(row): i for i, row in enumerate(arrays["actions"])}
+    demos = load(tmp_path, 3, subsample=4, selection="random", seed=seed)
+    kept = np.array([where[tuple(row)] for row in demos.actions.numpy()])
+    position = 0
+    for trajectory in demos.trajectories:
+        rows = kept[position : position + 10]
+        position += 10
+        offset = rows[0] - 40 * trajectory
+        assert 0 <= offset < 4
+        assert np.array_equal(rows, 40 * trajectory + np.arange(offset, 40, 4))
+    assert position == len(kept)
+
+
+def test_random_selection_is_fixed_by_the_seed_and_differs_between_seeds(tmp_path):
+    fake_demonstrations(tmp_path)
+    draws = {s: load(tmp_path, 5, subsample=20, selection="random", seed=s) for s in range(5)}
+    again = load(tmp_path, 5, subsample=20, selection="random", seed=3)
+    assert again.trajectories == draws[3].trajectories
+    assert np.array_equal(again.observations.numpy(), draws[3].observations.numpy())
+    assert len({tuple(d.trajectories) for d in draws.values()}) == 5
+    assert all(len(set(d.trajectories)) == 5 for d in draws.values())
+
+
+def test_first_selection_ignores_the_seed(tmp_path):
+    fake_demonstrations(tmp_path)
+    assert load(tmp_path, 5, selection="first", seed=4).trajectories == [0, 1, 2, 3, 4]
+
+
+def test_batches_pass_over_the_data_without_replacement(tmp_path):
+    fake_demonstrations(tmp_path, episodes=2, length=40)
+    demos = load(tmp_path, 2)  # 80 samples: two batches of 32 per pass, 16 left out
+    batches = [obs for obs, _ in demos.batches(32, 4)]
+    assert len(batches) == 4 and all(b.shape == (32, HOPPER_OBS) for b in batches)
+    for first, second in (batches[0:2], batches[2:4]):
+        rows = {tuple(r) for r in torch.cat([first, second]).tolist()}
+        assert len(rows) == 64  # no row twice within a pass
 
 
 def test_missing_files_say_how_to_record(tmp_path):

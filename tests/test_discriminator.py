@@ -70,3 +70,39 @@ def test_normalizer_is_shared_not_copied():
     normalizer.update(torch.full((10, OBS), 3.0))
     assert not torch.equal(before, disc.inputs(obs, act))
     assert "mean" not in " ".join(disc.state_dict())
+
+
+def test_tanh_squashed_critic_loss_reads_tanh_of_the_output_and_the_reward_the_raw_output():
+    torch.manual_seed(0)
+    disc = Discriminator(OBS, ACT, None, "wgan", gradient_penalty=0.0, critic_squash="tanh")
+    with torch.no_grad():
+        disc.net[-1].weight.mul_(20)  # outputs well outside tanh's linear range
+    policy, expert = list(batches(-1.0, 1, 1)), list(batches(1.0, 1, 2))
+    with torch.no_grad():
+        policy_x, expert_x = disc(*policy[0]), disc(*expert[0])
+    assert policy_x.abs().max() > 2  # the shapes read x itself, unbounded
+    expected = torch.tanh(policy_x).mean() - torch.tanh(expert_x).mean()
+    metrics = disc.update(iter(policy), iter(expert))
+    assert metrics["discriminator/loss"] == pytest.approx(expected.item(), rel=1e-5)
+    assert abs(expected - (policy_x.mean() - expert_x.mean())) > 0.1
+
+
+def test_plain_critic_loss_is_the_mean_difference():
+    torch.manual_seed(0)
+    disc = Discriminator(OBS, ACT, None, "wgan", gradient_penalty=0.0)
+    policy, expert = list(batches(-1.0, 1, 1)), list(batches(1.0, 1, 2))
+    with torch.no_grad():
+        expected = disc(*policy[0]).mean() - disc(*expert[0]).mean()
+    metrics = disc.update(iter(policy), iter(expert))
+    assert metrics["discriminator/loss"] == pytest.approx(expected.item(), rel=1e-5)
+
+
+def test_without_a_normalizer_the_discriminator_reads_raw_observations():
+    disc = Discriminator(OBS, ACT, None, "gan")
+    obs, act = torch.full((1, OBS), 3.0), torch.ones(1, ACT)
+    assert torch.equal(disc.inputs(obs, act), torch.cat([obs, act], dim=-1))
+
+
+def test_unknown_critic_squash_is_rejected():
+    with pytest.raises(ValueError, match="critic_squash must be one of"):
+        Discriminator(OBS, ACT, None, "wgan", critic_squash="sigmoid")

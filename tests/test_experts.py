@@ -1,12 +1,19 @@
+import csv
 import json
+import shutil
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
-from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations
+from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts
 from ail.files import sha256_of
+from ail.metrics import IntervalMeans
+from ail.train import build, restore, resume_checkpoint, train
 
 
 def experts_cli(*args):
@@ -24,12 +31,14 @@ def test_train_record_load_evaluate(tmp_path):
     )  # fmt: skip
     assert trained.returncode == 0, trained.stderr[-2000:]
     assert (tmp_path / "hopper" / "training" / "best.pt").exists()
+    assert (tmp_path / "hopper" / experts.STATE_DIR / "best.pt").exists()
 
     recorded = experts_cli("record", "env=hopper", root)
     assert recorded.returncode == 0, recorded.stderr[-2000:]
     meta = json.loads((tmp_path / "hopper" / "metadata.json").read_text())
     assert meta["env_id"] == "Hopper-v5" and meta["episodes"] == 20
     assert meta["random_episodes"] >= 20 and meta["training_steps"] > 0
+    assert meta["zero_action_episodes"] == 20 and "zero_action_normalized_return" in meta
     assert set(meta["versions"]) >= {"gymnasium", "mujoco", "box2d"}
     arrays = demonstrations.load_arrays(tmp_path / "hopper")
     assert arrays["episode_lengths"].sum() == len(arrays["observations"])
@@ -74,3 +83,80 @@ def test_shipped_hopper_expert_reproduces_its_recorded_return():
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
     mean_return = float(evaluated.stdout.strip().splitlines()[-1].split("=")[1])
     assert mean_return == pytest.approx(meta["expert_return_mean"], rel=0.10)
+
+
+# Experts still training toward their targets (see the README's experts table).
+SHORT_OF_TARGET = {"walker2d", "ant", "bipedalwalker"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="expert still training"))
+        if n in SHORT_OF_TARGET
+        else n
+        for n in SHIPPED
+    ],
+)
+def test_shipped_expert_meets_its_target_and_the_zero_action_bound(name):
+    meta = json.loads((EXPERTS_DIR / name / "metadata.json").read_text())
+    zero = meta["zero_action_normalized_return"]
+    expected = (meta["zero_action_return_mean"] - meta["random_return_mean"]) / (
+        meta["expert_return_mean"] - meta["random_return_mean"]
+    )
+    assert zero == pytest.approx(expected)
+    assert meta["zero_action_episodes"] == 20
+    if name not in experts.ZERO_ACTION_EXEMPT:
+        assert zero <= experts.ZERO_ACTION_BOUND
+    assert meta["expert_return_mean"] >= experts.TARGETS[name]
+
+
+def test_reacher_zero_action_score_is_recorded_as_the_exception():
+    meta = json.loads((EXPERTS_DIR / "reacher" / "metadata.json").read_text())
+    assert meta["zero_action_normalized_return"] > experts.ZERO_ACTION_BOUND
+
+
+def test_training_continues_from_the_committed_state_without_the_buffer(tmp_path):
+    args = [
+        "env=hopper", f"demonstrations.root={tmp_path}", "total_steps=4096",
+        "rl.start_steps=256", "rl.buffer_size=5000", "rl.batch_size=32",
+        "eval.interval=512", "eval.episodes=1", "checkpoint.interval=1024",
+    ]  # fmt: skip
+    state_dir = tmp_path / "hopper" / experts.STATE_DIR
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ail.experts", "train", *args],
+        cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    deadline = time.time() + 300
+    while not (state_dir / "checkpoint.pt").exists():
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait()
+    shutil.rmtree(tmp_path / "hopper" / "training")  # a fresh clone has only the state
+    saved = torch.load(state_dir / "checkpoint.pt", weights_only=False)
+    assert saved["learner"]["buffer"] is None
+    assert (state_dir / "checkpoint.pt").stat().st_size < 5e6
+
+    cfg = experts.expert_config(args)
+    out_dir = Path(cfg.output_dir)
+    parts = build(cfg, torch.device("cpu"))
+    counters = restore(
+        torch.load(resume_checkpoint(cfg, out_dir), weights_only=False), cfg, parts, IntervalMeans()
+    )
+    assert counters.steps == saved["counters"]["steps"] >= 1024
+    resumed = parts.learner.state_dict(with_data=False)
+    for key in ("actor", "critic", "target_actor", "target_critic"):
+        for name, tensor in saved["learner"][key].items():
+            assert torch.equal(resumed[key][name], tensor), (key, name)
+    for key in ("actor_optimizer", "critic_optimizer"):
+        for index, moments in saved["learner"][key]["state"].items():
+            assert torch.equal(resumed[key]["state"][index]["exp_avg"], moments["exp_avg"])
+    assert resumed["counters"] == saved["learner"]["counters"]
+    assert len(parts.learner.buffer) == 0
+
+    summary = train(cfg)
+    assert summary["steps"] >= 4096 and summary["resumed_from_step"] == counters.steps
+    with open(out_dir / "metrics.csv") as f:
+        steps = [int(row["step"]) for row in csv.DictReader(f)]
+    assert steps == sorted(set(steps)) and steps[0] == 512 and steps[-1] >= 4096

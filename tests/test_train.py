@@ -4,9 +4,12 @@ import math
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
+from ail.config import DiscriminatorConfig
+from ail.discriminator import Discriminator
 from ail.metrics import COLUMNS
-from ail.train import ConfigError, train
+from ail.train import ConfigError, discriminator_schedule, train
 
 
 def read_metrics(run_dir):
@@ -85,3 +88,55 @@ def test_wandb_logger_writes_an_offline_run(small_run, tmp_path, monkeypatch):
     runs = list((tmp_path / "run" / "wandb").glob("offline-run-*"))
     assert len(runs) == 1
     assert any(runs[0].glob("*.wandb")), "the offline run holds its logged data"
+
+
+@pytest.mark.parametrize(
+    "algo, extra",
+    [
+        ("gail_ppo", ["rl.rollout_steps=1024", "rl.minibatches=4"]),
+        ("gail_td3", ["rl.start_steps=1024", "rl.batch_size=32"]),
+    ],
+)
+def test_discriminator_takes_the_documented_gradient_steps(small_run, monkeypatch, algo, extra):
+    """20 trajectories of 40 = 800 expert samples: 6 batches of 128. Kostrikov's epoch (ppo)
+    pairs them with the 8 policy batches of 1024 steps, DOIL's (td3) passes over them: 6 per
+    epoch either way; 3 warm-up epochs for the first update, then 2."""
+    steps = []
+    update = Discriminator.update
+
+    def counting(self, policy_batches, expert_batches):
+        pairs = list(zip(policy_batches, expert_batches, strict=True))
+        steps.append((len(pairs), {p[0].shape[0] for pair in pairs for p in pair}))
+        return update(self, iter(p for p, _ in pairs), iter(e for _, e in pairs))
+
+    monkeypatch.setattr(Discriminator, "update", counting)
+    train(
+        small_run(
+            f"algo={algo}",
+            *extra,
+            "experts=20",
+            "demonstrations.subsample=1",
+            "total_steps=3072",
+            "discriminator.update_every=1024",
+            "discriminator.warmup_updates=1",
+            "discriminator.warmup_epochs=3",
+            "discriminator.epochs=2",
+        )  # fmt: skip
+    )
+    assert steps == [(18, {128}), (12, {128}), (12, {128})]
+
+
+@pytest.mark.parametrize(
+    "epoch_over, experts, subsample, expected",
+    [
+        ("min", 5, 20, (50, 1 * 5)),  # Kostrikov, 5 trajectories of 200 every 20th: 50 samples
+        ("min", 20, 1, (128, 6 * 5)),  # 800 samples: 6 expert batches, 16 policy batches
+        ("expert", 20, 1, (128, 6 * 5)),
+        ("policy", 20, 1, (128, 16 * 5)),  # 2048 policy samples
+    ],
+)
+def test_discriminator_schedule(epoch_over, experts, subsample, expected):
+    d_cfg = OmegaConf.structured(DiscriminatorConfig(name="gan", epoch_over=epoch_over))
+    samples = experts * (200 if subsample == 20 else 40) // subsample
+    assert discriminator_schedule(d_cfg, updates_done=10, expert_samples=samples) == expected
+    assert discriminator_schedule(d_cfg, 9, samples)[1] == expected[1] // 5 * 100  # warm-up

@@ -1,13 +1,14 @@
 # @package _global_
 # The presets' code paths at a tiny budget: 4 algorithms x 2 shapes on hopper, 1 seed (8 jobs,
-# under a minute each on one core; TD3 learns for the last 2288 steps, after its 10000 random).
+# a minute or two each on one core; TD3 and its discriminator learn for the last 4576 steps,
+# after the presets' 20000 random ones).
 #   python -m ail.train -m +experiment=smoke hydra/launcher=joblib
-total_steps: 12288
+total_steps: 24576
 eval:
-  interval: 4096
+  interval: 8192
   episodes: 2
 checkpoint:
-  interval: 4096
+  interval: 8192
 discriminator:
   warmup_updates: 1
 hydra:

@@ -6,11 +6,12 @@ backend (PPO and TD3 share no hyperparameters), stored under `schema/rl` and ext
 `conf/rl/<name>.yaml`.
 """
 
+import hashlib
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
 
 @dataclass
@@ -151,7 +152,62 @@ class Config:
     output_dir: str = "${hydra:runtime.output_dir}"
 
 
+# Keys of a resolved config that do not change a run's results: where it writes and reads its
+# committed state, and how it logs. Every other key is part of what a result belongs to.
+NEUTRAL_KEYS = {"output_dir", "checkpoint.portable_dir", "logger.name", "logger.mode",
+                "logger.project", "logger.group", "logger.log_every"}  # fmt: skip
+# Unused where a run learns from the environment's reward (training an expert).
+IMITATION_PREFIXES = ("discriminator.", "demonstrations.", "experts", "obs_norm_steps")
+
+
+def flatten(tree: dict, prefix: str = "") -> dict:
+    """{"a": {"b": 1}} -> {"a.b": 1}."""
+    flat = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def differing_keys(saved: dict, current: dict) -> list[str]:
+    """The keys that change results and differ between two resolved configs (plain dicts)."""
+    unused = IMITATION_PREFIXES if current["reward"]["shape"] is None else ()
+    saved, current = flatten(saved), flatten(current)
+    return sorted(
+        key
+        for key in saved.keys() | current.keys()
+        if key not in NEUTRAL_KEYS
+        and not key.startswith(unused)
+        and saved.get(key) != current.get(key)
+    )
+
+
+# Overrides that do not say what a job is: where it reads or writes, how it logs, the launcher.
+NAMELESS_KEYS = ("experiment", "hydra", "logger", "demonstrations.root", "threads", "device")
+MAX_FOLDER_NAME = 200  # bytes; filesystems allow 255
+
+
+def job_folder_name(overrides: list[str]) -> str:
+    """A sweep job's folder: its own overrides, sorted, e.g. `env=hopper,reward=sqrt,seed=0`.
+    A preset that gains a value leaves every other job's folder where it was. Overrides that
+    do not change what runs are left out; a name too long ends in a hash of the whole."""
+    kept = []
+    for override in overrides:
+        key = override.split("=", 1)[0].lstrip("+~").replace("/", ".")
+        if not any(key == k or key.startswith(f"{k}.") for k in NAMELESS_KEYS):
+            kept.append(override.lstrip("+~").replace("/", "_"))
+    name = ",".join(sorted(kept)) or "defaults"
+    if len(name.encode()) > MAX_FOLDER_NAME:
+        digest = hashlib.sha1(name.encode()).hexdigest()[:12]
+        name = name.encode()[: MAX_FOLDER_NAME - 13].decode(errors="ignore") + "-" + digest
+    return name
+
+
 def register_configs() -> None:
+    if not OmegaConf.has_resolver("ail.job"):
+        OmegaConf.register_new_resolver("ail.job", lambda overrides: job_folder_name(overrides))
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
     cs.store(group="schema/rl", name="ppo", node=PPOConfig, package="rl")

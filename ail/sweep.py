@@ -16,18 +16,23 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from ail import CONF_DIR
-from ail.config import register_configs
+from ail.config import job_folder_name, register_configs
 
 
 def list_jobs(overrides: list[str]) -> list[list[str]]:
     """The overrides of every job `python -m ail.train -m <overrides>` would launch."""
-    parser = OverridesParser.create()
-    given = parser.parse_overrides(overrides)
+    given = OverridesParser.create().parse_overrides(overrides)
     register_configs()
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         fixed = [o.input_line for o in given if not o.is_sweep_override()]
         cfg = compose("config", overrides=fixed, return_hydra_config=True)
-    params = {k: str(v) for k, v in (cfg.hydra.sweeper.params or {}).items()}
+    return jobs_of(cfg.hydra.sweeper.params, overrides)
+
+
+def jobs_of(preset_params, overrides: list[str]) -> list[list[str]]:
+    """Each job's overrides: the preset's sweep (`hydra.sweeper.params`) and the command line."""
+    parser = OverridesParser.create()
+    params = {k: str(v) for k, v in (preset_params or {}).items()}
     for item in overrides:  # command-line values win over the preset's, as in the sweeper
         key, _, value = item.partition("=")
         params[key] = value
@@ -35,27 +40,40 @@ def list_jobs(overrides: list[str]) -> list[list[str]]:
     return BasicSweeper.split_arguments(parsed, max_batch_size=None)[0]
 
 
+STATES = ("finished", "resumed", "failed", "unfinished", "not started")
+
+
 def job_status(job_dir: Path) -> str:
-    if (job_dir / "summary.json").exists():
-        summary = json.loads((job_dir / "summary.json").read_text())
-        return "resumed" if summary.get("resumed_from_step") else "finished"
-    return "failed" if (job_dir / "error.txt").exists() else "unfinished"
+    """finished, resumed (finished after a resume), failed (its last attempt left error.txt),
+    unfinished (stopped with a checkpoint or still running) or not started."""
+    summary, error = job_dir / "summary.json", job_dir / "error.txt"
+    if error.exists() and (not summary.exists() or error.stat().st_mtime > summary.stat().st_mtime):
+        return "failed"
+    if summary.exists():
+        return "resumed" if json.loads(summary.read_text()).get("resumed_from_step") else "finished"
+    return "unfinished" if job_dir.exists() else "not started"
 
 
 class SweepReport(Callback):
-    """When a multirun ends (also when a job failed and Hydra exits with an error): one line of
-    counts per state, and where each failed job's traceback is."""
+    """When a multirun ends (also when a job failed, or on Ctrl-C): one line of counts per
+    state over every job of the sweep, and where each failed job's traceback is."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
-        atexit.register(report, Path(config.hydra.sweep.dir))
+        sweep_dir = Path(config.hydra.sweep.dir)
+        overrides = list(config.hydra.overrides.task)
+        jobs = [
+            sweep_dir / job_folder_name(job)
+            for job in jobs_of(config.hydra.sweeper.params, overrides)
+        ]
+        atexit.register(report, sweep_dir, jobs)
 
 
-def report(sweep_dir: Path) -> None:
-    jobs = sorted(p.parent.parent for p in sweep_dir.glob("*/.hydra/config.yaml"))
+def report(sweep_dir: Path, jobs: list[Path]) -> None:
     states = {job: job_status(job) for job in jobs}
     counts = ", ".join(
         f"{sum(v == state for v in states.values())} {state}"
-        for state in ("finished", "resumed", "failed", "unfinished")
+        for state in STATES
+        if state != "not started" or state in states.values()
     )
     print(f"sweep {sweep_dir}: {len(jobs)} jobs, {counts}", flush=True)
     for job, state in states.items():

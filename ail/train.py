@@ -6,10 +6,9 @@ Each iteration: collect -> update the discriminator -> relabel rewards with the 
 RL update -> every `eval.interval` steps evaluate the deterministic policy -> log.
 """
 
-import importlib
 import json
 import math
-import os
+import shlex
 import sys
 import traceback
 from dataclasses import asdict, dataclass
@@ -19,79 +18,44 @@ import gymnasium as gym
 import hydra
 import numpy as np
 import torch
-from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
-from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import MissingConfigException, OverrideParseException
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 from torchrl import timeit
 
-from ail import CONF_DIR, demonstrations
-from ail.config import PPOConfig, TD3Config, register_configs
-from ail.discriminator import CRITIC_SQUASHES, Discriminator
-from ail.envs import Collector, Policy, check_env_id, make_env
+from ail import demonstrations
+from ail.config import register_configs
+from ail.discriminator import Discriminator
+from ail.envs import Collector, Policy, make_env
 from ail.files import atomic_copy, atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
 from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
 from ail.td3 import TD3
+from ail.validation import (
+    ConfigError,
+    FolderConflict,
+    check_finished_run,
+    check_folder_config,
+    resolve_device,
+    validate,
+)
 
 LEARNERS = {"ppo": PPO, "td3": TD3}
-RL_SCHEMAS = {"ppo": PPOConfig, "td3": TD3Config}
-
-
-class ConfigError(ValueError):
-    """A config that cannot run; raised before any training starts."""
 
 
 class NumericalError(FloatingPointError):
     """A NaN or inf in the losses, rewards or parameters: the run stops before saving it."""
 
 
-def validate(cfg: DictConfig) -> None:
-    for key in ("total_steps", "eval.interval", "eval.episodes", "threads", "checkpoint.interval"):
-        value = OmegaConf.select(cfg, key)
-        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-            raise ConfigError(f"{key} must be a positive integer, got {value!r}")
-    choices = {
-        "discriminator.epoch_over": EPOCHS_OVER,
-        "discriminator.critic_squash": tuple(CRITIC_SQUASHES),
-        "demonstrations.selection": demonstrations.SELECTIONS,
-    }
-    for key, allowed in choices.items():
-        if OmegaConf.select(cfg, key) not in allowed:
-            value = OmegaConf.select(cfg, key)
-            raise ConfigError(f"{key} must be one of {', '.join(allowed)}, got {value!r}")
-    if cfg.rl.name not in LEARNERS:
-        raise ConfigError(f"rl={cfg.rl.name!r} is not one of {sorted(LEARNERS)}")
-    try:  # `rl` options are typed by their own schema; `+rl.key=...` must not slip past it
-        OmegaConf.merge(
-            OmegaConf.structured(RL_SCHEMAS[cfg.rl.name]), OmegaConf.to_container(cfg.rl)
-        )
-    except OmegaConfBaseException as err:
-        raise ConfigError(f"rl={cfg.rl.name}: {str(err).splitlines()[0]}") from None
-    if cfg.reward.shape is not None:
-        target = str(cfg.reward.shape.get("_target_"))
-        module, _, name = target.rpartition(".")
-        try:
-            callable(getattr(importlib.import_module(module), name))
-        except (ImportError, AttributeError, ValueError) as err:
-            raise ConfigError(
-                f"reward.shape._target_={target!r} does not resolve ({err})"
-            ) from None
-    check_env_id(cfg.env.id)
-    resolve_device(cfg.device)
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a run: where it stopped, and the step its checkpoint keeps (or None)."""
 
-
-def resolve_device(name: str) -> torch.device:
-    device = torch.device(name)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("device=cuda, but no CUDA GPU is visible: use device=cpu")
-    return device
+    def __init__(self, out_dir: Path, step: int, checkpoint_step: int | None):
+        super().__init__(f"{out_dir} at step {step}")
+        self.out_dir, self.step, self.checkpoint_step = out_dir, step, checkpoint_step
 
 
 def seed_everything(seed: int) -> None:
@@ -250,9 +214,6 @@ def check_finite(metrics: dict[str, float], parts: Parts, step: int, out_dir: Pa
         )
 
 
-EPOCHS_OVER = ("min", "expert", "policy")  # see DiscriminatorConfig.epoch_over
-
-
 def discriminator_schedule(d_cfg, updates_done: int, expert_samples: int) -> tuple[int, int]:
     """(batch size, gradient steps) of the next discriminator update: `epochs` epochs
     (`warmup_epochs` for the first `warmup_updates` updates), each of as many batches as
@@ -312,28 +273,10 @@ def checkpoint_state(
     }
 
 
-def differing_keys(saved: dict, current: dict) -> list[str]:
-    """The config keys that change a run's results and differ between two resolved configs.
-    Where the run learns from the environment's reward, the imitation keys are not used."""
-    unused = IMITATION_PREFIXES if current["reward"]["shape"] is None else ()
-    saved, current = flatten(saved), flatten(current)
-    return sorted(
-        key
-        for key in saved.keys() | current.keys()
-        if key not in RESUME_IGNORED
-        and not key.startswith(unused)
-        and saved.get(key) != current.get(key)
-    )
-
-
-def restore(state: dict, cfg: DictConfig, parts: Parts, interval) -> Counters:
+def restore(checkpoint: Path, cfg: DictConfig, parts: Parts, interval) -> Counters:
     """Load a checkpoint into freshly built parts; refuses one made with another config."""
-    differing = differing_keys(state["config"], OmegaConf.to_container(cfg, resolve=True))
-    if differing:
-        raise ConfigError(
-            f"{cfg.output_dir}/checkpoint.pt was made with another config "
-            f"(differs in {', '.join(differing)}): use a new output folder or the same config"
-        )
+    state = torch.load(checkpoint, weights_only=False)
+    check_folder_config(state["config"], OmegaConf.to_container(cfg, resolve=True), checkpoint)
     parts.learner.load_state_dict(state["learner"])
     parts.obs_normalizer.load_state_dict(state["obs_normalizer"])
     if parts.discriminator is not None:
@@ -345,23 +288,6 @@ def restore(state: dict, cfg: DictConfig, parts: Parts, interval) -> Counters:
     torch.set_rng_state(state["rng"]["torch"])
     np.random.set_state(state["rng"]["numpy"])
     return Counters(**state["counters"])
-
-
-RESUME_IGNORED = {"output_dir", "logger.name", "logger.mode", "logger.project", "logger.group",
-                  "logger.log_every", "checkpoint.portable_dir"}  # fmt: skip
-
-
-IMITATION_PREFIXES = ("discriminator.", "demonstrations.", "experts", "obs_norm_steps")
-
-
-def flatten(tree: dict, prefix: str = "") -> dict:
-    flat = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            flat.update(flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
 
 
 def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
@@ -382,12 +308,14 @@ def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
 def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     """Run one experiment into `cfg.output_dir`; returns its summary (also in summary.json).
 
-    Re-running into a folder with a finished run returns its summary; with a checkpoint, the
-    run resumes from it."""
+    Re-running into a folder with a finished run of the same config returns its summary; with
+    a checkpoint of the same config, the run resumes from it. A folder holding a run of another
+    config raises FolderConflict and is left as it was."""
     validate(cfg)
     device = resolve_device(cfg.device)
     out_dir = Path(cfg.output_dir)
     if (out_dir / "summary.json").exists():
+        check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True))
         return json.loads((out_dir / "summary.json").read_text())
     torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
@@ -398,70 +326,87 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     resumed_from = None
     checkpoint = resume_checkpoint(cfg, out_dir)
     if checkpoint is not None:
-        counters = restore(torch.load(checkpoint, weights_only=False), cfg, parts, interval)
+        counters = restore(checkpoint, cfg, parts, interval)
         resumed_from = counters.steps
         print(f"[{_label(cfg)}] resuming from step {resumed_from} ({checkpoint})", flush=True)
     recorder = RunRecorder(out_dir, cfg, parts.anchors, resume_step=counters.steps or None)
     progress = Progress(cfg.total_steps, cfg.logger.log_every, _label(cfg), counters.steps)
     d_cfg = cfg.discriminator
 
-    for batch, ends_segment in collect(cfg, parts, counters):  # 1. collect
-        counters.steps += batch.numel()
-        learner.add(batch)
-        metrics = episode_stats(batch)
+    checkpoint_step = resumed_from
+    try:
+        for batch, ends_segment in collect(cfg, parts, counters):  # 1. collect
+            counters.steps += batch.numel()
+            learner.add(batch)
+            metrics = episode_stats(batch)
 
-        # 2. update the discriminator on policy samples against expert samples
-        interval_index = counters.steps // d_cfg.update_every
-        if (
-            discriminator is not None
-            and counters.steps >= d_cfg.start_steps
-            and interval_index > counters.discriminator_interval
-        ):
-            size, count = discriminator_schedule(
-                d_cfg, counters.discriminator_updates, len(experts)
-            )
-            with timeit("discriminator"):
-                metrics |= discriminator.update(
-                    learner.policy_batches(size, count), experts.batches(size, count)
+            # 2. update the discriminator on policy samples against expert samples
+            interval_index = counters.steps // d_cfg.update_every
+            if (
+                discriminator is not None
+                and counters.steps >= d_cfg.start_steps
+                and interval_index > counters.discriminator_interval
+            ):
+                size, count = discriminator_schedule(
+                    d_cfg, counters.discriminator_updates, len(experts)
                 )
-            counters.discriminator_interval = interval_index
-            counters.discriminator_updates += 1
+                with timeit("discriminator"):
+                    metrics |= discriminator.update(
+                        learner.policy_batches(size, count), experts.batches(size, count)
+                    )
+                counters.discriminator_interval = interval_index
+                counters.discriminator_updates += 1
 
-        # 3. relabel: the shaped reward's statistics follow the current discriminator
-        with timeit("relabel"):
-            metrics |= parts.reward_fn.observe(batch)
-        # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
-        with timeit("rl_update"):
-            metrics |= learner.update(parts.reward_fn, counters.steps)
-        # Statistics change between iterations only, so collection and update agree.
-        parts.obs_normalizer.update(batch["observation"])  # frozen after `obs_norm_steps`
-        check_finite(metrics, parts, counters.steps, out_dir)
-        interval.add(metrics)
+            # 3. relabel: the shaped reward's statistics follow the current discriminator
+            with timeit("relabel"):
+                metrics |= parts.reward_fn.observe(batch)
+            # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
+            with timeit("rl_update"):
+                metrics |= learner.update(parts.reward_fn, counters.steps)
+            # Statistics change between iterations only, so collection and update agree.
+            parts.obs_normalizer.update(batch["observation"])  # frozen after `obs_norm_steps`
+            check_finite(metrics, parts, counters.steps, out_dir)
+            interval.add(metrics)
 
-        # 5. evaluate, 6. log
-        eval_return = None
-        if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
-            with timeit("evaluation"):
-                policy = learner.acting_policy(explore=False)
-                stats = evaluate(parts.eval_env, policy, cfg.eval.episodes)
-            eval_return = stats["eval_return"]
-            counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
-            with timeit("logging"):
-                recorder.log(counters.steps, stats, interval.pop())
-                if eval_return > counters.best_return:  # the policy an expert is recorded from
-                    counters.best_return = eval_return
-                    best = best_state(cfg, parts, counters, stats)
-                    atomic_torch_save(best, out_dir / "best.pt")
-        if ends_segment:
-            counters.segment += 1
-            with timeit("logging"):
-                save_checkpoint(cfg, parts, counters, interval, out_dir)
-        progress.update(counters.steps, batch.numel(), eval_return)
+            # 5. evaluate, 6. log
+            eval_return = None
+            if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
+                with timeit("evaluation"):
+                    policy = learner.acting_policy(explore=False)
+                    stats = evaluate(parts.eval_env, policy, cfg.eval.episodes)
+                eval_return = stats["eval_return"]
+                counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
+                with timeit("logging"):
+                    recorder.log(counters.steps, stats, interval.pop())
+                    if eval_return > counters.best_return:  # the policy an expert is recorded from
+                        counters.best_return = eval_return
+                        best = best_state(cfg, parts, counters, stats)
+                        atomic_torch_save(best, out_dir / "best.pt")
+            if ends_segment:
+                counters.segment += 1
+                with timeit("logging"):
+                    save_checkpoint(cfg, parts, counters, interval, out_dir)
+                    checkpoint_step = counters.steps
+            progress.update(counters.steps, batch.numel(), eval_return)
 
+    except KeyboardInterrupt:
+        progress.close()
+        raise Interrupted(out_dir, counters.steps, checkpoint_step) from None
     progress.close()
     parts.collector.close()
     parts.eval_env.close()
     return recorder.finish(counters.steps, overrides or [], resumed_from)
+
+
+def interrupted_line(stop: Interrupted, overrides: list[str]) -> str:
+    """Where an interrupted run stopped, and the command that resumes it there."""
+    command = shlex.join(["python", "-m", "ail.train", *overrides, f"hydra.run.dir={stop.out_dir}"])
+    if stop.checkpoint_step is None:
+        return f"interrupted at step {stop.step} before a checkpoint; start it again: {command}"
+    return (
+        f"interrupted at step {stop.step}; {stop.out_dir} keeps step {stop.checkpoint_step}. "
+        f"Resume: {command}"
+    )
 
 
 def _label(cfg: DictConfig) -> str:
@@ -476,6 +421,14 @@ def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     try:
         summary = train(cfg, list(hydra_cfg.overrides.task))
+    except Interrupted as stop:
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            raise KeyboardInterrupt from None  # ends the sweep; its summary counts the jobs
+        sys.exit(f"error: {interrupted_line(stop, list(hydra_cfg.overrides.task))}")
+    except FolderConflict as err:  # the folder is someone else's: write nothing into it
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            raise
+        sys.exit(f"error: {err}")
     except Exception as err:
         # Kept beside the run so a sweep's summary can point at it.
         Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
@@ -489,68 +442,9 @@ def main(cfg: DictConfig) -> float:
     return value if not math.isnan(value) else summary["final_return"]
 
 
-def one_line(err: Exception) -> str:
-    """A composition error in one line: its first line, its cause, the valid options."""
-    message = str(err).splitlines()[0]
-    if err.__cause__ is not None:
-        message += f": {str(err.__cause__).splitlines()[0]}"
-    if isinstance(err, MissingConfigException) and err.options:
-        message += f" (valid: {', '.join(err.options)})"
-    return message
-
-
-def preflight(argv: list[str]) -> None:
-    """Compose each distinct choice on the command line, and check the output folder can be
-    made, before Hydra starts: bad input ends in one line (and exit code 1), not a traceback.
-    HYDRA_FULL_ERROR=1 skips this and lets Hydra print everything."""
-    if os.environ.get("HYDRA_FULL_ERROR") == "1" or any(a.startswith("--") for a in argv):
-        return
-    given = [a for a in argv if a not in ("-m", "--multirun")]
-    try:
-        parsed = OverridesParser.create().parse_overrides(given)
-    except OverrideParseException as err:
-        sys.exit(f"error: {one_line(err)}")
-    choices = [
-        [o.get_key_element() + "=" + v for v in o.sweep_string_iterator()]
-        if o.is_sweep_override()
-        else [o.input_line]
-        for o in parsed
-    ]
-    base = [values[0] for values in choices]
-    variants = [base] + [
-        base[:i] + [value] + base[i + 1 :]
-        for i, values in enumerate(choices)
-        for value in values[1:]
-    ]
-    with initialize_config_dir(str(CONF_DIR), version_base=None):
-        for overrides in variants:
-            try:
-                cfg = compose("config", overrides=overrides, return_hydra_config=True)
-                validate(cfg)
-            except ConfigError as err:
-                sys.exit(f"error: {err}")
-            except Exception as err:  # any composition failure is the user's input
-                sys.exit(f"error: {one_line(err)}")
-    key = "hydra.sweep.dir" if "-m" in argv or "--multirun" in argv else "hydra.run.dir"
-    try:
-        folder = Path(OmegaConf.select(cfg, key))
-    except OmegaConfBaseException:
-        return  # depends on values only known once Hydra runs
-    existing = next(p for p in [folder, *folder.parents] if p.exists())
-    if not existing.is_dir() or not os.access(existing, os.W_OK):
-        sys.exit(
-            f"error: cannot create the output folder {folder}: {existing} is not a writable folder"
-        )
-
-
-def multirun_flag_first(argv: list[str]) -> list[str]:
-    """Hydra's parser wants `-m` before the overrides; accept it anywhere, as in
-    `python -m ail.train reward=sqrt -m seed=0,1`."""
-    flags = [a for a in argv if a in ("-m", "--multirun")]
-    return flags + [a for a in argv if a not in ("-m", "--multirun")]
-
-
 if __name__ == "__main__":
+    from ail.preflight import multirun_flag_first, preflight
+
     sys.argv[1:] = multirun_flag_first(sys.argv[1:])
     preflight(sys.argv[1:])
     main()

@@ -20,6 +20,9 @@ eval:
   episodes: 5
 
 hydra:
+  # A run folder holds what the run wrote itself (config.yaml, metrics.csv, summary.json):
+  # Hydra's .hydra/ copies would be rewritten whenever a sweep passes a finished job again.
+  output_subdir: null
   callbacks:
     sweep_report:
       _target_: ail.sweep.SweepReport
@@ -27,4 +30,4 @@ hydra:
     dir: runs/${env.name}/${reward.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}  # each job folder's config.yaml says what it ran
+    subdir: ${ail.job:${hydra.overrides.task}}  # e.g. env=hopper,reward=sqrt,seed=0

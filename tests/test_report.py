@@ -4,26 +4,22 @@ import math
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT
-from ail.metrics import COLUMNS
-from ail.report import (
-    ReportError,
-    build_report,
-    iqm,
-    main,
-    mean_ci,
-    pooled_iqm,
-    probability_of_improvement,
-    read_paper_results,
-    stratified_bootstrap_ci,
-)
+from ail.demonstrations import write_metadata
+from ail.files import sha256_of
+from ail.metrics import COLUMNS, FINAL_WINDOW
+from ail.report import build_report, main
+from ail.report_figures import draw_fig2, draw_fig3
+from ail.report_references import read_paper_results
+from ail.report_runs import FINALS, CellKey, ReportError, input_listing
 from ail.rewards import PAPER_IDS
-from tests.conftest import fake_demonstrations
+from tests.conftest import fake_demonstrations, make_cfg
 
 EVAL_STEPS = [2000, 4000, 6000, 8000, 10000, 12000]
 
@@ -39,8 +35,21 @@ def final_value(env, algo, reward, experts, seed):
     )
 
 
-def write_run(folder, env, algo, reward, experts, seed, final=None, steps=EVAL_STEPS):
-    """A run folder as ail.train leaves it; unfinished (no summary.json) when final is None."""
+def write_run(
+    folder,
+    env,
+    algo,
+    reward,
+    experts,
+    seed,
+    final=None,
+    steps=EVAL_STEPS,
+    values=None,
+    overrides=(),
+):
+    """A run folder as ail.train leaves it. `values`: the normalized return of each evaluation
+    (`final` at every one by default); summary.json as RunRecorder writes it, unless both are
+    None (an unfinished run). `overrides`: dotted config overrides, e.g. "total_steps=2000"."""
     folder.mkdir(parents=True)
     discriminator, rl = ("wgan" if algo.startswith("wgail") else "gan"), algo.split("_")[1]
     config = {
@@ -50,23 +59,38 @@ def write_run(folder, env, algo, reward, experts, seed, final=None, steps=EVAL_S
             "paper_id": PAPER_IDS[reward],
             "shape": {"_target_": f"ail.rewards.{reward}", "_partial_": True},
         },
-        "discriminator": {"name": discriminator},
+        "discriminator": {"name": discriminator, "lr": 0.0003},
         "rl": {"name": rl},
         "experts": experts,
         "seed": seed,
-        "total_steps": EVAL_STEPS[-1],
+        "total_steps": steps[-1],
     }
-    OmegaConf.save(OmegaConf.create(config), folder / "config.yaml")
-    end = math.nan if final is None else final
+    config = OmegaConf.merge(config, OmegaConf.from_dotlist(list(overrides)))
+    OmegaConf.save(config, folder / "config.yaml")
+    finished = values is not None or final is not None
+    if values is None:
+        values = [math.nan if final is None else final] * len(steps)
     with open(folder / "metrics.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=COLUMNS, restval="")
         writer.writeheader()
-        for i, step in enumerate(steps):  # a ramp up to the final value
-            writer.writerow({"step": step, "normalized_return": end * (i + 1) / len(steps)})
-    if final is not None:
+        for step, value in zip(steps, values, strict=True):
+            writer.writerow({"step": step, "normalized_return": value})
+    if finished:
+        tail = values[-FINAL_WINDOW:]
         summary = {"env": env, "algo": algo, "reward": reward, "experts": experts, "seed": seed}
-        summary["final_normalized_return"] = final
+        summary["final_normalized_return"] = sum(tail) / len(tail)
         (folder / "summary.json").write_text(json.dumps(summary))
+
+
+def read_table(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def section(text, heading):
+    """The lines of a summary.md section, without the leading `- `."""
+    body = text.split(f"## {heading}")[1].split("\n## ")[0]
+    return [line[2:] for line in body.splitlines() if line.startswith("- ")]
 
 
 @pytest.fixture(scope="module")
@@ -88,15 +112,13 @@ def grid_report(tmp_path_factory):
     return build_report([root / "multirun"], out), out
 
 
-def read_table(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+# ------------------------------------------------------------------------------ Table I
 
 
 def test_table1_holds_the_mean_over_seeds_of_gail_ppo_with_5_experts(grid_report):
     report, out = grid_report
     assert report["setting"] == ("gail_ppo", 5)
-    rows = read_table(out / "table1.csv")
+    rows = [row for row in read_table(out / "table1.csv") if row["reward"] != "zero_action"]
     assert {(r["env"], r["reward"]) for r in rows} == {
         (env, reward) for env in ("hopper", "bipedalwalker") for reward in ("prob", "sqrt")
     }
@@ -108,18 +130,196 @@ def test_table1_holds_the_mean_over_seeds_of_gail_ppo_with_5_experts(grid_report
         assert float(row["ci_low"]) <= float(row["mean"]) <= float(row["ci_high"])
         assert float(row["ci_low"]) < float(row["ci_high"])  # two different seeds
         assert (row["algo"], row["experts"], row["n_seeds"]) == ("gail_ppo", "5", "2")
+        assert (row["statistic"], row["total_steps"], row["variant"]) == ("last5", "12000", "")
         assert row["paper_id"] == PAPER_IDS[row["reward"]]
+        assert float(row["paper"]) == read_paper_results()[(row["reward"], row["env"])]
+        assert row["paper_in_ci"] == "false"  # the synthetic numbers are far from the paper's
 
 
 def test_table1_md_says_what_it_covers_and_sets_the_paper_beside_it(grid_report):
     text = (grid_report[1] / "table1.md").read_text()
+    assert text.startswith(
+        "# Table I: final normalized return (mean of the last 5 evaluations) by reward shape, "
+        "12000 steps"
+    )
     assert "GAIL-PPO, 5 expert trajectories" in text
+    assert "| budget (total_steps) | 12000 | 12000 |" in text  # bipedalwalker, hopper
     hopper_prob = np.mean([final_value("hopper", "gail_ppo", "prob", 5, s) for s in (0, 1)])
     prob_row = next(line for line in text.splitlines() if line.startswith("| R2 prob |"))
-    assert f"{hopper_prob:.3f}" in prob_row
-    side_by_side = [line for line in text.splitlines() if line.startswith("| R2 prob |")][-1]
-    assert "0.895" in side_by_side and "1.007" in side_by_side  # bipedalwalker, hopper
-    assert "| R5 exp | — |" in text  # a shape without runs keeps its row
+    assert f"{hopper_prob:.3f}" in prob_row and "(n=2)" in prob_row
+    assert "paper 0.895 outside" in prob_row and "paper 1.007 outside" in prob_row
+    assert "| R5 exp | — | — |" in text  # a shape without runs keeps its row
+    assert "| zero-action policy |" in text
+    assert "On reacher it scores" in text and "cannot separate the shapes" in text
+
+
+def test_paper_in_ci_and_the_zero_action_row(tmp_path):
+    experts = tmp_path / "experts"
+    write_metadata(experts / "hopper", {"zero_action_normalized_return": 0.123})
+    root = f"demonstrations.root={experts}"
+    for seed, (prob, sqrt) in enumerate([(0.95, 0.2), (1.05, 0.3)]):
+        write_run(tmp_path / "runs" / f"p{seed}", "hopper", "gail_ppo", "prob", 5, seed, prob,
+                  overrides=[root])  # fmt: skip
+        write_run(tmp_path / "runs" / f"s{seed}", "hopper", "gail_ppo", "sqrt", 5, seed, sqrt,
+                  overrides=[root])  # fmt: skip
+        # a task the paper did not run, and without expert metadata
+        write_run(tmp_path / "runs" / f"o{seed}", "pendulum", "gail_ppo", "prob", 5, seed, 0.5,
+                  overrides=[f"demonstrations.root={tmp_path / 'nowhere'}"])  # fmt: skip
+    build_report([tmp_path / "runs"], tmp_path / "out")
+
+    rows = {(r["reward"], r["env"]): r for r in read_table(tmp_path / "out" / "table1.csv")}
+    assert (rows[("prob", "hopper")]["paper"], rows[("prob", "hopper")]["paper_in_ci"]) == (
+        "1.007",
+        "true",  # inside [0.95, 1.05]
+    )
+    assert (rows[("sqrt", "hopper")]["paper"], rows[("sqrt", "hopper")]["paper_in_ci"]) == (
+        "1.005",
+        "false",  # far above [0.2, 0.3]
+    )
+    assert (rows[("prob", "pendulum")]["paper"], rows[("prob", "pendulum")]["paper_in_ci"]) == (
+        "",
+        "",
+    )
+    assert float(rows[("zero_action", "hopper")]["mean"]) == pytest.approx(0.123)
+    assert rows[("zero_action", "pendulum")]["mean"] == ""
+    text = (tmp_path / "out" / "table1.md").read_text()
+    assert "| R2 prob | 1.000 [0.950, 1.050] (n=2); paper 1.007 inside | 0.500" in text
+    assert "paper 1.005 outside" in text
+    assert "| zero-action policy | 0.123 | — |" in text
+
+
+def test_without_the_papers_setting_the_table_says_which_it_shows(tmp_path):
+    for seed in (0, 1):
+        write_run(tmp_path / f"s{seed}", "hopper", "wgail_td3", "sqrt", 1, seed, 0.1 * seed)
+    report = build_report([tmp_path], tmp_path / "out")
+    assert report["setting"] == ("wgail_td3", 1)
+    text = (tmp_path / "out" / "table1.md").read_text()
+    assert "WGAIL-TD3, 1 expert trajectory" in text and "not directly comparable" in text
+    (row,) = [r for r in read_table(tmp_path / "out" / "table1.csv") if r["reward"] == "sqrt"]
+    assert (row["paper"], row["paper_in_ci"]) == ("", "")
+
+
+# ------------------------------------------------------------------------------ --final
+
+
+@pytest.mark.parametrize(
+    "final, expected",
+    [
+        # seed 0: the last 5 of 0.1, 0.9, 0.3, 0.4, 0.5, 0.6, 0.2 average 0.4, the best is 0.9;
+        # seed 1: 0.5 at every evaluation.
+        ("last5", (0.4 + 0.5) / 2),
+        ("best", (0.9 + 0.5) / 2),
+    ],
+)
+def test_final_is_the_mean_of_the_last_5_evaluations_or_the_best(tmp_path, final, expected):
+    steps = [1000 * i for i in range(1, 8)]
+    write_run(tmp_path / "runs" / "a", "hopper", "gail_ppo", "prob", 5, 0, steps=steps,
+              values=[0.1, 0.9, 0.3, 0.4, 0.5, 0.6, 0.2])  # fmt: skip
+    write_run(tmp_path / "runs" / "b", "hopper", "gail_ppo", "prob", 5, 1, 0.5, steps=steps)
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--final", final]) == 0
+
+    (row,) = [r for r in read_table(out / "table1.csv") if r["reward"] == "prob"]
+    assert float(row["mean"]) == pytest.approx(expected, abs=1e-6)
+    assert (row["statistic"], row["total_steps"]) == (final, "7000")
+    assert (
+        (out / "table1.md")
+        .read_text()
+        .startswith(f"# Table I: {FINALS[final]} by reward shape, 7000 steps")
+    )
+    summary = (out / "summary.md").read_text()
+    assert f"Statistic: each run's {FINALS[final]}" in summary
+    assert f"GAIL-PPO, 5 expert trajectories, 7000 steps, each run's {FINALS[final]}" in summary
+    assert json.loads((out / "inputs.json").read_text())["final"] == final
+
+
+def test_last5_from_metrics_csv_is_summary_jsons_final_normalized_return(tmp_path):
+    steps = [1000 * i for i in range(1, 8)]
+    write_run(tmp_path / "a", "hopper", "gail_ppo", "prob", 5, 0, steps=steps,
+              values=[0.1, 0.9, 0.3, 0.4, 0.5, 0.6, 0.2])  # fmt: skip
+    report = build_report([tmp_path], tmp_path / "out")
+    (run,) = report["runs"]
+    assert run.final("last5") == pytest.approx(run.recorded_final) and report["warnings"] == []
+    with pytest.raises(ValueError, match="unknown statistic 'median'"):
+        run.final("median")
+
+
+# ------------------------------------------------------------------------------ grouping
+
+
+def test_runs_share_a_cell_only_when_their_whole_config_does(tmp_path, capsys):
+    short = [1000, 2000]
+    runs = tmp_path / "runs"
+    for seed in (0, 1):
+        write_run(runs / f"long{seed}", "hopper", "gail_ppo", "prob", 5, seed, 0.5)
+        write_run(runs / f"short{seed}", "hopper", "gail_ppo", "prob", 5, seed, 0.1, steps=short)
+    write_run(runs / "rerun_of_long0", "hopper", "gail_ppo", "prob", 5, 0, 0.7)
+    write_run(
+        runs / "lr", "hopper", "gail_ppo", "prob", 5, 2, 0.9, overrides=["discriminator.lr=0.001"]
+    )
+    ignored = ["logger.name=wandb", "logger.project=x", f"output_dir={tmp_path}/x",
+               "device=cuda", "threads=4", f"demonstrations.root={tmp_path}/e",
+               "checkpoint.portable_dir=p"]  # fmt: skip
+    write_run(runs / "elsewhere", "hopper", "gail_ppo", "prob", 5, 3, 0.6, overrides=ignored)
+    # A summary.json that does not agree with its metrics.csv.
+    write_run(runs / "edited", "hopper", "gail_ppo", "prob", 5, 4, 0.6)
+    summary = json.loads((runs / "edited" / "summary.json").read_text())
+    summary["final_normalized_return"] = 0.8
+    (runs / "edited" / "summary.json").write_text(json.dumps(summary))
+
+    assert main([str(runs), "--out", str(tmp_path / "out")]) == 0
+    rows = [r for r in read_table(tmp_path / "out" / "table1.csv") if r["reward"] == "prob"]
+    cells = {r["variant"]: (r["total_steps"], r["n_seeds"], float(r["mean"])) for r in rows}
+    assert cells == {
+        "discriminator.lr=0.0003, total_steps=2000": ("2000", "2", pytest.approx(0.1)),
+        # long0, long1, its rerun, the run differing only in ignored keys, the edited one
+        "discriminator.lr=0.0003, total_steps=12000": ("12000", "5", pytest.approx(0.58)),
+        "discriminator.lr=0.001, total_steps=12000": ("12000", "1", pytest.approx(0.9)),
+    }
+    for row in rows:  # never two budgets in one cell
+        assert f"total_steps={row['total_steps']}" in row["variant"]
+
+    table = (tmp_path / "out" / "table1.md").read_text()
+    assert "| R2 prob (discriminator.lr=0.0003, total_steps=2000) | 0.100" in table
+    assert "| budget (total_steps) | 2000, 12000 |" in table
+    text = (tmp_path / "out" / "summary.md").read_text()
+    assert "| hopper | gail_ppo | R2 prob | 5 | discriminator.lr=0.001, total_steps=12000 |" in text
+    warnings = section(text, "Warnings")
+    assert any("configs differ in discriminator.lr, total_steps, so the runs are 3 cells" in w
+               for w in warnings)  # fmt: skip
+    assert any("seed 0 is in 2 finished runs, all counted" in w for w in warnings)
+    assert any("edited: summary.json's final_normalized_return 0.8 is not" in w for w in warnings)
+    printed = capsys.readouterr().err.splitlines()
+    assert printed == [f"warning: {warning}" for warning in warnings]
+
+
+def test_composed_configs_are_one_cell_but_for_a_key_that_changes_results(tmp_path):
+    """Whole configs as Hydra composes them and ail.train saves them."""
+    runs = {
+        "seed0": ["seed=0"],
+        "seed1": ["seed=1", "logger=wandb", "device=cuda", "threads=2"],
+        "seed2": ["seed=2", f"demonstrations.root={tmp_path}", "checkpoint.portable_dir=p"],
+        "subsample": ["seed=0", "demonstrations.subsample=1"],
+    }
+    for name, overrides in runs.items():
+        folder = tmp_path / "runs" / name
+        folder.mkdir(parents=True)
+        cfg = make_cfg(["total_steps=4000", *overrides], output_dir=folder)
+        (folder / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        with open(folder / "metrics.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=COLUMNS, restval="")
+            writer.writeheader()
+            writer.writerows([{"step": 2000, "normalized_return": 0.5}] * 2)
+        (folder / "summary.json").write_text(json.dumps({"final_normalized_return": 0.5}))
+    build_report([tmp_path / "runs"], tmp_path / "out")
+    rows = [r for r in read_table(tmp_path / "out" / "table1.csv") if r["reward"] != "zero_action"]
+    assert {r["variant"]: r["n_seeds"] for r in rows} == {
+        "demonstrations.subsample=20": "3",
+        "demonstrations.subsample=1": "1",
+    }
+
+
+# ------------------------------------------------------------------------------ figures
 
 
 def test_the_figures_are_written(grid_report):
@@ -130,17 +330,51 @@ def test_the_figures_are_written(grid_report):
     assert report["notes"] == []
 
 
+def test_the_figures_mark_the_papers_values():
+    def key(algo, reward, experts):
+        return CellKey("hopper", algo, reward, experts, (), 12000)
+
+    finals = {
+        key(algo, reward, experts): np.array([0.4, 0.6])
+        for algo in ("gail_ppo", "wgail_ppo")
+        for reward in ("prob", "sqrt")
+        for experts in (1, 5)
+    }
+    paper = read_paper_results()
+    fig2 = draw_fig2(finals, "gail_ppo", "last5")
+    marks = [line for line in fig2.axes[0].lines if line.get_gid() == "paper"]
+    assert sorted(float(line.get_ydata()[0]) for line in marks) == [
+        paper[("sqrt", "hopper")],  # 1.005
+        paper[("prob", "hopper")],  # 1.007
+    ]
+    assert all(abs(line.get_xdata()[0] - 5) < 1 for line in marks)  # at 5 trajectories
+    assert "final normalized return (mean of the last 5" in fig2.get_suptitle()
+
+    fig3 = draw_fig3(finals, "hopper", "best")
+    (ax,) = fig3.axes
+    segments = [s for c in ax.collections if c.get_gid() == "paper" for s in c.get_segments()]
+    heights = sorted(float(segment[0][1]) for segment in segments)
+    assert heights == [paper[("sqrt", "hopper")], paper[("prob", "hopper")]]  # GAIL-PPO only
+    assert all(-0.5 < segment[0][0] < segment[1][0] < 0.5 for segment in segments)
+    assert "best normalized return" in ax.get_title() and "12000 steps" in ax.get_title()
+
+
+# ------------------------------------------------------------------------------ summary.md
+
+
 def test_summary_counts_runs_and_compares_shapes_with_positive_log(grid_report):
     text = (grid_report[1] / "summary.md").read_text()
     assert "Runs found: 32 (32 finished, 0 unfinished)" in text
     assert "R2 prob | 4 | 2 |" in text  # 4 runs on 2 tasks in GAIL-PPO, 5 experts
     assert "no task has runs of both" in text  # there is no positive_log run to compare with
+    assert "## Warnings" not in text and grid_report[0]["warnings"] == []
 
 
 def test_unfinished_and_unnormalized_runs_are_listed_not_dropped(tmp_path, capsys):
     for seed in (0, 1):
         write_run(tmp_path / "runs" / f"a{seed}", "hopper", "gail_ppo", "prob", 5, seed, 0.8)
-    write_run(tmp_path / "runs" / "running", "hopper", "gail_ppo", "prob", 5, 2, steps=[2000])
+    write_run(tmp_path / "runs" / "running", "hopper", "gail_ppo", "prob", 5, 2, steps=[2000],
+              overrides=["total_steps=12000"])  # fmt: skip
     write_run(tmp_path / "runs" / "no_anchors", "hopper", "gail_ppo", "sqrt", 5, 0, math.nan)
     hydra_copy = tmp_path / "runs" / "a0" / ".hydra"  # Hydra's own files are not a run
     shutil.copytree(tmp_path / "runs" / "a0", hydra_copy)
@@ -158,32 +392,37 @@ def test_unfinished_and_unnormalized_runs_are_listed_not_dropped(tmp_path, capsy
     assert "running: hopper gail_ppo R2 prob experts=5 seed=2: step 2000 of 12000" in unfinished
     assert "no_anchors" in summary.split("without a normalized return")[1].split("##")[0]
     assert "fig3 skipped" in summary
-    rows = read_table(tmp_path / "out" / "table1.csv")
+    rows = [r for r in read_table(tmp_path / "out" / "table1.csv") if r["reward"] != "zero_action"]
     assert [(r["reward"], r["n_seeds"], float(r["mean"])) for r in rows] == [("prob", "2", 0.8)]
     assert not (tmp_path / "out" / "fig3.png").exists()  # skipped, and not left stale
 
 
-def test_a_seed_counted_twice_and_unequal_budgets_are_warned_about(tmp_path):
-    write_run(tmp_path / "a", "hopper", "gail_ppo", "prob", 5, 0, 0.5)
-    write_run(tmp_path / "rerun_of_a", "hopper", "gail_ppo", "prob", 5, 0, 0.7)
-    write_run(tmp_path / "short", "hopper", "gail_ppo", "prob", 5, 1, 0.3, steps=[2000, 4000])
-    config = OmegaConf.load(tmp_path / "short" / "config.yaml")
-    config.total_steps = 4000
-    OmegaConf.save(config, tmp_path / "short" / "config.yaml")
-    build_report([tmp_path], tmp_path / "out")
-    warnings = (tmp_path / "out" / "summary.md").read_text().split("## Warnings")[1]
-    assert "seed 0 is in 2 finished runs, all counted" in warnings
-    assert "total_steps [4000, 12000] are averaged together" in warnings
-    assert read_table(tmp_path / "out" / "table1.csv")[0]["n_seeds"] == "3"
+# ------------------------------------------------------------------------------ inputs.json
 
 
-def test_without_the_papers_setting_the_table_says_which_it_shows(tmp_path):
-    for seed in (0, 1):
-        write_run(tmp_path / f"s{seed}", "hopper", "wgail_td3", "sqrt", 1, seed, 0.1 * seed)
-    report = build_report([tmp_path], tmp_path / "out")
-    assert report["setting"] == ("wgail_td3", 1)
-    text = (tmp_path / "out" / "table1.md").read_text()
-    assert "WGAIL-TD3, 1 expert trajectory" in text and "not directly comparable" in text
+def test_inputs_json_lists_every_run_folder_with_checksums(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_run(tmp_path / "jobs" / "0", "hopper", "gail_ppo", "prob", 5, 0, 0.8)
+    write_run(tmp_path / "jobs" / "1", "hopper", "gail_ppo", "prob", 5, 1, steps=[2000])
+    report = build_report([Path("jobs")], Path("out"))
+    assert "inputs.json" in report["files"]
+
+    inputs = json.loads((tmp_path / "out" / "inputs.json").read_text())
+    assert (inputs["paths"], inputs["final"]) == (["jobs"], "last5")
+    assert [entry["folder"] for entry in inputs["runs"]] == ["jobs/0", "jobs/1"]
+    first, unfinished = inputs["runs"]
+    for name in ("config.yaml", "metrics.csv", "summary.json"):
+        assert first[name] == sha256_of(tmp_path / "jobs" / "0" / name)
+    assert unfinished["summary.json"] is None
+    # Recomputed from the job folders themselves, or from the folder above them: the same.
+    assert inputs["runs"] == input_listing([Path("jobs/0"), Path("jobs/1")])
+    assert inputs["runs"] == input_listing([Path("jobs")])
+    with open(tmp_path / "jobs" / "1" / "metrics.csv", "a") as f:
+        f.write("4000" + "," * (len(COLUMNS) - 1) + "\n")  # the run went on
+    assert inputs["runs"] != input_listing([Path("jobs")])
+
+
+# ------------------------------------------------------------------------------ bad input
 
 
 def test_no_runs_is_a_one_line_error(tmp_path, capsys):
@@ -195,28 +434,17 @@ def test_no_runs_is_a_one_line_error(tmp_path, capsys):
     assert error == f"error: no runs found under {tmp_path / 'empty'}\n"
 
 
-def test_iqm_cuts_the_lowest_and_highest_quarter():
-    assert iqm(np.arange(1.0, 9.0)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
-    assert iqm(np.array([0.0, 1.0, 1.0, 100.0])) == pytest.approx(1.0)
-    assert pooled_iqm([np.array([1.0, 2.0]), np.array([3.0, 4.0, 5.0, 6.0, 7.0, 8.0])]) == 4.5
-
-
-def test_probability_of_improvement_counts_ties_as_half():
-    # task a: x beats y in 4 of 9 pairs and ties once -> 4.5 / 9; task b: always -> 1
-    x = [np.array([1.0, 2.0, 3.0]), np.array([1.0])]
-    y = [np.array([0.0, 2.0, 4.0]), np.array([0.0])]
-    assert probability_of_improvement(x, y) == pytest.approx(0.75)
-    assert probability_of_improvement(y, x) == pytest.approx(0.25)
-    low, high = stratified_bootstrap_ci(probability_of_improvement, x, y)
-    assert 0.5 <= low <= 0.75 <= high <= 1.0
-    assert stratified_bootstrap_ci(probability_of_improvement, x, y) == (low, high)
-
-
-def test_mean_interval_is_deterministic_and_brackets_the_mean():
-    values = np.array([0.1, 0.4, 0.5, 0.9, 1.0])
-    low, high = mean_ci(values)
-    assert low < values.mean() < high and (low, high) == mean_ci(values)
-    assert mean_ci(np.array([0.3])) == (0.3, 0.3)
+@pytest.mark.parametrize("folder, message", [("nosuch", "no such folder:"),
+                                             ("empty", "no runs found under")])  # fmt: skip
+def test_the_command_exits_1_with_one_error_line(tmp_path, folder, message):
+    (tmp_path / "empty").mkdir()
+    result = subprocess.run(
+        [sys.executable, "-m", "ail.report", str(tmp_path / folder), "--out", str(tmp_path / "o")],
+        cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 1, result.stderr[-1500:]
+    assert result.stderr == f"error: {message} {tmp_path / folder}\n"
+    assert result.stdout == "" and not (tmp_path / "o").exists()
 
 
 def test_paper_results_hold_table_one():
@@ -230,9 +458,9 @@ def test_paper_results_hold_table_one():
         "reacher",
         "walker2d",
     }
-    assert paper[("logit", "bipedalwalker")] == "0.324"
-    assert paper[("negative_log", "bipedalwalker")] == "0.020"
-    assert paper[("sqrt", "walker2d")] == "1.017"
+    assert paper[("logit", "bipedalwalker")] == 0.324
+    assert paper[("negative_log", "bipedalwalker")] == 0.020
+    assert paper[("sqrt", "walker2d")] == 1.017
 
 
 @pytest.mark.slow
@@ -255,15 +483,17 @@ def test_report_of_a_real_multirun(tmp_path):
         f"demonstrations.root={tmp_path / 'experts'}",
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
     ]
-    subprocess.run(command, cwd=PROJECT_ROOT, check=True, capture_output=True, timeout=600)
+    subprocess.run(command, cwd=PROJECT_ROOT, capture_output=True, timeout=600, check=True)
 
     report = build_report([tmp_path / "sweep"], tmp_path / "report", fig3_env="hopper")
     assert len(report["runs"]) == 4 and report["unfinished"] == []
+    assert report["warnings"] == []  # seeds of one config: one cell per shape
     for name in report["files"]:
         assert (tmp_path / "report" / name).stat().st_size > 0, name
-    assert len(report["files"]) == 8  # the two tables, five figure files, summary.md
+    assert len(report["files"]) == 9  # two tables, five figure files, inputs.json, summary.md
     rows = read_table(tmp_path / "report" / "table1.csv")
-    assert [(r["reward"], r["env"], r["n_seeds"]) for r in rows] == [
-        ("prob", "hopper", "2"),
-        ("sqrt", "hopper", "2"),
+    assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [
+        ("prob", "hopper", "2", "1024"),
+        ("sqrt", "hopper", "2", "1024"),
+        ("zero_action", "hopper", "", ""),  # fake_demonstrations records no zero-action score
     ]

@@ -2,7 +2,9 @@
 run; a finished run is not re-run; a checkpoint of another config is refused."""
 
 import csv
+import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -10,7 +12,6 @@ import time
 
 import pytest
 
-from ail import PROJECT_ROOT
 from ail.metrics import WALL_CLOCK_COLUMNS
 from ail.train import ConfigError, train
 from tests.conftest import make_cfg
@@ -36,20 +37,21 @@ def overrides(expert_root, *extra):
     ]
 
 
-def kill_after_first_checkpoint(args, run_dir, timeout=300):
+def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL):
+    """Start a run, send `sig` once its first checkpoint exists; returns its stderr."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "ail.train", *args, f"hydra.run.dir={run_dir}"],
-        cwd=PROJECT_ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+        cwd=run_dir.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
     deadline = time.time() + timeout
     while not (run_dir / "checkpoint.pt").exists():
         assert proc.poll() is None, "the run ended before its first checkpoint"
         assert time.time() < deadline
         time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    os.kill(proc.pid, sig)
+    _, stderr = proc.communicate(timeout=timeout)
+    assert proc.returncode != 0
+    return stderr
 
 
 @pytest.mark.parametrize(
@@ -57,9 +59,15 @@ def kill_after_first_checkpoint(args, run_dir, timeout=300):
     [
         ["algo=gail_ppo", "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"],
         pytest.param(
-            ["algo=gail_td3", "rl.start_steps=256", "rl.buffer_size=10000", "total_steps=2048"],
+            [
+                "algo=gail_td3",
+                "rl.start_steps=256",
+                "total_steps=3072",
+                "rl.batch_size=32",
+                "checkpoint.interval=3000",
+            ],
             marks=pytest.mark.slow,
-        ),
+        ),  # fmt: skip
     ],
     ids=["gail_ppo", "gail_td3"],
 )
@@ -68,6 +76,8 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path, expert_root, algo_arg
     whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
     kill_after_first_checkpoint(args, tmp_path / "killed")
     assert not (tmp_path / "killed" / "summary.json").exists()
+    # only the filled rows of TD3's 1M-row replay buffer are saved
+    assert (tmp_path / "killed" / "checkpoint.pt").stat().st_size < 5e6
 
     resumed = train(make_cfg(args, output_dir=tmp_path / "killed"))
     assert resumed["steps"] == whole["steps"]
@@ -92,3 +102,50 @@ def test_checkpoint_of_another_config_is_refused(tmp_path, expert_root):
         ConfigError, match=r"differs in reward.formula, reward.name, .*: use a new output folder"
     ):
         train(make_cfg([*args, "reward=sqrt"], output_dir=tmp_path))
+
+
+def test_ctrl_c_prints_the_command_that_resumes_the_run(tmp_path, expert_root):
+    args = overrides(expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072")
+    whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
+    stderr = kill_after_first_checkpoint(args, tmp_path / "stopped", sig=signal.SIGINT)
+    errors = [line for line in stderr.splitlines() if line.startswith("error: interrupted")]
+    assert len(errors) == 1 and "Traceback" not in stderr, stderr[-2000:]
+    command = shlex.split(errors[0].split("Resume: ", 1)[1])
+    assert command[:3] == ["python", "-m", "ail.train"]
+    resumed = subprocess.run(
+        [sys.executable, *command[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "resuming from step" in resumed.stdout
+    assert (
+        json.loads((tmp_path / "stopped" / "summary.json").read_text())["steps"] == whole["steps"]
+    )
+    assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(
+        tmp_path / "whole"
+    )
+
+
+def test_finished_run_asked_for_with_another_config_fails_and_is_left_as_it_was(
+    tmp_path, expert_root
+):
+    args = overrides(expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=512")
+    run_dir = tmp_path / "run"
+
+    def cli(*extra):
+        return subprocess.run(
+            [sys.executable, "-m", "ail.train", *args, *extra, f"hydra.run.dir={run_dir}"],
+            cwd=tmp_path, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+
+    assert cli().returncode == 0
+    files = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    other = cli("reward=logit", "total_steps=1024")
+    assert other.returncode == 1
+    errors = [line for line in other.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "Traceback" not in other.stderr
+    assert "differs in reward.formula, reward.name, reward.paper_id, reward.shape._target_, " \
+        "total_steps" in errors[0] and str(run_dir) in errors[0]  # fmt: skip
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == files
+    same = cli()
+    assert same.returncode == 0
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == files

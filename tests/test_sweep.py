@@ -40,7 +40,7 @@ def test_smoke_preset_runs_with_joblib(tmp_path, expert_root):
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-2000:]
     summaries = sorted((tmp_path / "sweep").glob("*/summary.json"))
-    assert [json.loads(p.read_text())["reward"] for p in summaries] == ["positive_log", "logit"]
+    assert [json.loads(p.read_text())["reward"] for p in summaries] == ["logit", "positive_log"]
     assert "2 jobs, 2 finished" in result.stdout
 
 
@@ -50,10 +50,50 @@ def test_a_failing_job_does_not_stop_the_others(tmp_path, expert_root):
         "rl.minibatches=4",
     )  # fmt: skip
     assert result.returncode != 0  # the sweep reports that a job failed
-    assert (tmp_path / "sweep" / "0" / "error.txt").exists()
-    assert (tmp_path / "sweep" / "1" / "summary.json").exists()
+    (failed,) = (tmp_path / "sweep").glob("*experts=50*")
+    (finished,) = (tmp_path / "sweep").glob("*experts=5,*")
+    assert (failed / "error.txt").exists() and (finished / "summary.json").exists()
     assert "1 finished" in result.stdout and "1 failed" in result.stdout
-    assert str(tmp_path / "sweep" / "0" / "error.txt") in result.stdout
+    assert str(failed / "error.txt") in result.stdout
+
+
+def folder_bytes(folder):
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_sweep_that_gains_a_value_runs_only_the_new_job(tmp_path, expert_root):
+    budget = ["total_steps=512", "rl.rollout_steps=256", "rl.minibatches=2"]
+    first = sweep(tmp_path, expert_root, "reward=prob,sqrt", *budget)
+    assert first.returncode == 0, first.stderr[-2000:]
+    jobs = sorted((tmp_path / "sweep").glob("*/summary.json"))
+    assert [p.parent.name for p in jobs] == [
+        f"discriminator.epochs=1,discriminator.warmup_updates=0,eval.episodes=1,reward={r},"
+        "rl.minibatches=2,rl.rollout_steps=256,total_steps=512"
+        for r in ("prob", "sqrt")
+    ]
+    before = {job.parent: folder_bytes(job.parent) for job in jobs}
+    second = sweep(tmp_path, expert_root, "reward=logit,prob,sqrt", *budget)
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert "3 jobs, 3 finished" in second.stdout
+    assert {folder: folder_bytes(folder) for folder in before} == before
+    assert len(list((tmp_path / "sweep").glob("*/summary.json"))) == 3
+    assert second.stdout.count("step 512/512") == 1  # only the new job trained
+
+
+def test_a_sweep_into_folders_of_another_config_stops_before_running(tmp_path, expert_root):
+    budget = ["total_steps=512", "rl.rollout_steps=256", "rl.minibatches=2"]
+    assert sweep(tmp_path, expert_root, "reward=prob,sqrt", *budget).returncode == 0
+    (job,) = (tmp_path / "sweep").glob("*reward=prob*")
+    # the same folder name, but a config behind it that differs (as after a change of defaults)
+    config = job / "config.yaml"
+    config.write_text(config.read_text().replace("lr: 0.0003", "lr: 0.001", 1))
+    before = folder_bytes(job)
+    changed = sweep(tmp_path, expert_root, "reward=prob,sqrt", *budget)
+    assert changed.returncode == 1
+    errors = [line for line in changed.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "was made with another config (differs in" in errors[0]
+    assert str(job) in errors[0] and "Traceback" not in changed.stderr
+    assert folder_bytes(job) == before
 
 
 @pytest.mark.slow

@@ -1,0 +1,97 @@
+"""The command line's checks before Hydra starts: bad input, or a folder that already holds a
+run of another config, ends in one `error:` line and exit code 1, not a traceback, and nothing
+is written. HYDRA_FULL_ERROR=1 skips them and lets Hydra print everything."""
+
+import os
+import sys
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import MissingConfigException, OverrideParseException
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from ail import CONF_DIR
+from ail.config import job_folder_name
+from ail.sweep import list_jobs
+from ail.validation import ConfigError, check_finished_run, validate
+
+MULTIRUN_FLAGS = ("-m", "--multirun")
+
+
+def one_line(err: Exception) -> str:
+    """A composition error in one line: its first line, its cause, the valid options."""
+    message = str(err).splitlines()[0]
+    if err.__cause__ is not None:
+        message += f": {str(err.__cause__).splitlines()[0]}"
+    if isinstance(err, MissingConfigException) and err.options:
+        message += f" (valid: {', '.join(err.options)})"
+    return message
+
+
+def preflight(argv: list[str]) -> None:
+    """Compose each distinct choice on the command line, check the output folder can be made,
+    and check every finished run the command would reuse was made by the config it asks for."""
+    if os.environ.get("HYDRA_FULL_ERROR") == "1" or any(a.startswith("--") for a in argv):
+        return
+    multirun = any(a in MULTIRUN_FLAGS for a in argv)
+    given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    try:
+        parsed = OverridesParser.create().parse_overrides(given)
+    except OverrideParseException as err:
+        sys.exit(f"error: {one_line(err)}")
+    choices = [
+        [o.get_key_element() + "=" + v for v in o.sweep_string_iterator()]
+        if o.is_sweep_override()
+        else [o.input_line]
+        for o in parsed
+    ]
+    base = [values[0] for values in choices]
+    variants = [base] + [
+        base[:i] + [value] + base[i + 1 :]
+        for i, values in enumerate(choices)
+        for value in values[1:]
+    ]
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        for overrides in variants:
+            try:
+                cfg = compose("config", overrides=overrides, return_hydra_config=True)
+                validate(cfg)
+            except ConfigError as err:
+                sys.exit(f"error: {err}")
+            except Exception as err:  # any composition failure is the user's input
+                sys.exit(f"error: {one_line(err)}")
+    try:
+        folder = Path(OmegaConf.select(cfg, "hydra.sweep.dir" if multirun else "hydra.run.dir"))
+    except OmegaConfBaseException:
+        return  # depends on values only known once Hydra runs
+    existing = next(p for p in [folder, *folder.parents] if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK):
+        sys.exit(
+            f"error: cannot create the output folder {folder}: {existing} is not a writable folder"
+        )
+    jobs = list_jobs(given) if multirun else [given]
+    try:
+        check_finished_jobs(folder, jobs, multirun)
+    except ConfigError as err:
+        sys.exit(f"error: {err}")
+
+
+def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> None:
+    """Each job folder that holds a finished run must hold it for the job's config."""
+    for overrides in jobs:
+        job_dir = folder / job_folder_name(overrides) if multirun else folder
+        if not (job_dir / "summary.json").exists():
+            continue
+        with initialize_config_dir(str(CONF_DIR), version_base=None):
+            cfg = compose("config", overrides=overrides)
+        cfg.output_dir = str(job_dir)  # a path full of `=` and `,`: not an override
+        check_finished_run(job_dir, OmegaConf.to_container(cfg, resolve=True))
+
+
+def multirun_flag_first(argv: list[str]) -> list[str]:
+    """Hydra's parser wants `-m` before the overrides; accept it anywhere, as in
+    `python -m ail.train reward=sqrt -m seed=0,1`."""
+    flags = [a for a in argv if a in MULTIRUN_FLAGS]
+    return flags + [a for a in argv if a not in MULTIRUN_FLAGS]

@@ -1,0 +1,230 @@
+"""The report's figures: Fig. 2 (final normalized return against the number of expert
+trajectories), Fig. 3 (one task, by algorithm) and the learning curves. A panel (or a group of
+bars) per variant, so that runs of different configs are never drawn as one. Where the paper's
+Table I has a value for a cell (GAIL-PPO, 5 expert trajectories), a short line marks it.
+
+Figures are drawn on matplotlib's Agg canvas without pyplot: the report runs headless and leaves
+the caller's backend alone.
+"""
+
+import math
+
+import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+from ail.report_references import PAPER_EXPERTS, paper_value
+from ail.report_runs import (
+    FINALS,
+    NOTHING_FINISHED,
+    CellKey,
+    Run,
+    algo_label,
+    budget_label,
+    in_paper_order,
+    reward_order,
+    setting_label,
+    shape_label,
+    variant_label,
+    variant_order,
+)
+from ail.rewards import PAPER_IDS
+from ail.statistics import mean_ci, mean_with_ci
+
+# One colour and marker per shape, shared by every figure.
+SHAPE_STYLES = {
+    shape: {"color": color, "marker": marker}
+    for shape, color, marker in zip(
+        PAPER_IDS, matplotlib.colormaps["tab10"].colors, "os^vDPX*", strict=False
+    )
+}
+PAPER_MARK = {"marker": "_", "markersize": 12, "markeredgewidth": 2.5, "linestyle": "none"}
+PAPER_LABEL = "paper's Table I"
+
+
+def _panels(count: int, title: str) -> tuple[Figure, list]:
+    """A figure with one panel per task (and variant), three to a row."""
+    columns = min(count, 3)
+    rows = math.ceil(count / columns)
+    # At least 6.5 inches wide, so that a single panel still has room for the title.
+    fig = Figure(figsize=(max(4.3 * columns, 6.5), 3.3 * rows + 1.2), layout="constrained")
+    axes = fig.subplots(rows, columns, squeeze=False).ravel()
+    for unused in axes[count:]:
+        unused.set_visible(False)
+    fig.suptitle(title)
+    return fig, list(axes[:count])
+
+
+def _panel_order(keys) -> list[tuple[str, tuple]]:
+    """The (env, variant) panels of some cells, in order."""
+    return sorted({(k.env, k.variant) for k in keys}, key=lambda p: (p[0], variant_order(p[1])))
+
+
+def _panel_title(env: str, variant: tuple, keys) -> str:
+    """The task, its budget unless the variant names it, and the variant."""
+    if any(name == "total_steps" for name, _ in variant):
+        return f"{env}\n{variant_label(variant)}"
+    title = f"{env}, {budget_label(keys)}"
+    return f"{title}\n{variant_label(variant)}" if variant else title
+
+
+def _shape_legend(fig: Figure, rewards: list[str], bars: bool = False, paper=None) -> None:
+    """A legend of the shapes, and of the paper's mark when `paper` holds its style."""
+    handles = [
+        Patch(color=SHAPE_STYLES[r]["color"], label=shape_label(r))
+        if bars
+        else Line2D([], [], label=shape_label(r), **SHAPE_STYLES[r])
+        for r in rewards
+    ]
+    if paper:
+        handles.append(Line2D([], [], label=PAPER_LABEL, **paper))
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4))
+
+
+def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> Figure:
+    """Normalized return against the number of expert trajectories, a panel per task and
+    variant, a line per shape; the paper's Table I value at 5 trajectories in the shape's
+    colour."""
+    finals = {key: values for key, values in finals.items() if key.algo == algo}
+    panels = _panel_order(finals)
+    expert_counts = sorted({key.experts for key in finals})
+    rewards = in_paper_order(key.reward for key in finals)
+    fig, axes = _panels(
+        len(panels),
+        f"{algo_label(algo)}: {FINALS[statistic]} by number of expert trajectories\n"
+        "mean over seeds, 95% bootstrap CI",
+    )
+    # Shapes often score alike: a small sideways offset each keeps their error bars apart.
+    offset = 0.012 * ((expert_counts[-1] - expert_counts[0]) or 1)
+    marked = False
+    for ax, (env, variant) in zip(axes, panels, strict=True):
+        keys = [key for key in finals if (key.env, key.variant) == (env, variant)]
+        for i, reward in enumerate(rewards):
+            points = sorted((k for k in keys if k.reward == reward), key=lambda k: k.experts)
+            if not points:
+                continue
+            estimates = [mean_with_ci(finals[key]) for key in points]
+            means = np.array([c.mean for c in estimates])
+            errors = [means - [c.low for c in estimates], [c.high for c in estimates] - means]
+            x = np.array([key.experts for key in points]) + offset * (i - (len(rewards) - 1) / 2)
+            style = SHAPE_STYLES[reward]
+            ax.errorbar(x, means, yerr=errors, capsize=3, markersize=4, **style)
+            for at, key in zip(x, points, strict=True):
+                paper = paper_value(key)
+                if paper is not None:
+                    ax.plot(at, paper, color=style["color"], gid="paper", **PAPER_MARK)
+                    marked = True
+        ax.set(title=_panel_title(env, variant, keys), xlabel="expert trajectories")
+        ax.set(ylabel="normalized return")
+        ax.set_xticks(expert_counts)
+        ax.set_xlim(expert_counts[0] - 1, expert_counts[-1] + 1)  # also with a single count
+        ax.grid(alpha=0.3)
+    _shape_legend(fig, rewards, paper={**PAPER_MARK, "color": "gray"} if marked else None)
+    return fig
+
+
+def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Figure | str:
+    """One task, 5 expert trajectories: a group of bars per algorithm and variant, a bar per
+    shape, a black line on a bar at the paper's Table I value."""
+    finals = {
+        key: values
+        for key, values in finals.items()
+        if key.env == env and key.experts == PAPER_EXPERTS
+    }
+    if not finals:
+        return f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
+    groups = sorted(
+        {(k.algo, k.variant) for k in finals}, key=lambda g: (g[0], variant_order(g[1]))
+    )
+    by_bar = {(key.algo, key.variant, key.reward): key for key in finals}
+    rewards = in_paper_order(key.reward for key in finals)
+    fig = Figure(figsize=(max(6.0, 2.4 * len(groups) + 1.5), 4.6), layout="constrained")
+    ax = fig.subplots()
+    width = 0.8 / len(rewards)
+    marked = False
+    for i, reward in enumerate(rewards):
+        for j, (algo, variant) in enumerate(groups):
+            key = by_bar.get((algo, variant, reward))
+            if key is None:
+                continue
+            c = mean_with_ci(finals[key])
+            x = j + width * (i - (len(rewards) - 1) / 2)
+            yerr = [[c.mean - c.low], [c.high - c.mean]]
+            color = SHAPE_STYLES[reward]["color"]
+            ax.bar(x, c.mean, width, yerr=yerr, capsize=2, color=color)
+            paper = paper_value(key)
+            if paper is not None:
+                ax.hlines(paper, x - width / 2, x + width / 2, color="black", lw=2, gid="paper")
+                marked = True
+    labels = [algo_label(a) + (f"\n{variant_label(v)}" if v else "") for a, v in groups]
+    ax.set_xticks(range(len(groups)), labels)
+    ax.set(
+        ylabel="normalized return",
+        title=f"{env}, {PAPER_EXPERTS} expert trajectories, {budget_label(finals)}\n"
+        f"{FINALS[statistic]}, mean over seeds, 95% bootstrap CI",
+    )
+    ax.axhline(0, color="black", linewidth=0.8)
+    ax.grid(axis="y", alpha=0.3)
+    paper_style = {"color": "black", "linewidth": 2}
+    _shape_legend(fig, rewards, bars=True, paper=paper_style if marked else None)
+    return fig
+
+
+def align_curves(runs: list[Run]) -> tuple[np.ndarray, np.ndarray]:
+    """The runs' normalized-return curves on one step grid, [runs, steps]: the evaluation steps
+    inside the range every run covers, each curve interpolated onto them (exact where runs
+    share their evaluation steps, as seeds of one config do). Unknown values are skipped."""
+    curves = []
+    for run in runs:
+        known = np.isfinite(run.normalized)
+        if known.any():
+            curves.append((run.steps[known], run.normalized[known]))
+    if not curves:
+        return np.array([]), np.empty((0, 0))
+    start, end = max(steps[0] for steps, _ in curves), min(steps[-1] for steps, _ in curves)
+    grid = np.unique(np.concatenate([steps for steps, _ in curves]))
+    grid = grid[(grid >= start) & (grid <= end)]
+    return grid, np.array([np.interp(grid, steps, values) for steps, values in curves])
+
+
+def draw_curves(cells: dict[CellKey, list[Run]], setting) -> Figure | str:
+    """Normalized return against steps, a panel per task and variant and a line per shape,
+    over the finished runs of `setting`: mean over seeds with a 95% bootstrap band."""
+    if setting is None:
+        return NOTHING_FINISHED
+    aligned = {}
+    for key, runs in cells.items():
+        if (key.algo, key.experts) == setting:
+            grid, curves = align_curves([run for run in runs if run.finished])
+            if len(grid):
+                aligned[key] = grid, curves
+    if not aligned:
+        return f"no {setting_label(*setting)} run has a normalized return"
+    panels = _panel_order(aligned)
+    fig, axes = _panels(
+        len(panels),
+        f"Learning curves, {setting_label(*setting)}, {budget_label(aligned)}\n"
+        "normalized return at each evaluation, mean over seeds, 95% bootstrap band",
+    )
+    for ax, (env, variant) in zip(axes, panels, strict=True):
+        keys = [key for key in aligned if (key.env, key.variant) == (env, variant)]
+        for key in sorted(keys, key=lambda k: reward_order(k.reward)):
+            grid, curves = aligned[key]
+            low, high = mean_ci(curves)
+            style = SHAPE_STYLES[key.reward]
+            ax.plot(
+                grid,
+                curves.mean(axis=0),
+                markevery=max(len(grid) // 8, 1),
+                markersize=4,
+                linewidth=1.2,
+                **style,
+            )
+            ax.fill_between(grid, low, high, color=style["color"], alpha=0.2, linewidth=0)
+        ax.set(title=_panel_title(env, variant, keys), xlabel="environment steps")
+        ax.set(ylabel="normalized return")
+        ax.grid(alpha=0.3)
+    _shape_legend(fig, in_paper_order(key.reward for key in aligned))
+    return fig

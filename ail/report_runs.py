@@ -1,0 +1,359 @@
+"""Run folders read back, and grouped into cells by what they ran.
+
+A run folder holds `config.yaml` (the resolved config) beside `metrics.csv`; `summary.json`
+marks it finished. Runs share a cell, as seeds of one result, only when their whole config is
+equal except for the keys that do not change results (`IGNORED_KEYS`, `IGNORED_PREFIXES`).
+Where the runs of one task, algorithm, reward and expert count differ in other keys, each config
+is a cell of its own, told apart by its variant: the values of the keys that differ (for
+example `total_steps=2000` and `total_steps=20000`).
+"""
+
+import csv
+import json
+import math
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from ail.config import NEUTRAL_KEYS, flatten
+from ail.files import sha256_of
+from ail.metrics import FINAL_WINDOW, algo_name
+from ail.rewards import PAPER_IDS
+
+# Config keys in which the seeds of one cell may differ: those that leave results as they are,
+# the seed, and where the run computed and read its data.
+IGNORED_KEYS = NEUTRAL_KEYS | {"seed", "device", "threads", "demonstrations.root"}
+LAST = f"last{FINAL_WINDOW}"
+# What a run's single number can be (`--final`), and how tables and figures name it.
+FINALS = {
+    LAST: f"final normalized return (mean of the last {FINAL_WINDOW} evaluations)",
+    "best": "best normalized return (the highest evaluation)",
+}
+NOTHING_FINISHED = "no finished run of R1-R8 has a normalized return"
+INPUT_FILES = ("config.yaml", "metrics.csv", "summary.json")  # what inputs.json checksums
+ABSENT = "(absent)"  # the value of a key a config does not have
+
+
+class ReportError(ValueError):
+    """Nothing to report on: no run under the given folders, or a folder that does not exist."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run folder, read back."""
+
+    folder: Path
+    env: str
+    env_id: str
+    algo: str
+    reward: str
+    experts: int
+    seed: int
+    total_steps: int
+    settings: dict[str, str]  # every config key that can change results, flattened, as text
+    demonstrations_root: str | None  # where its expert data (and metadata) came from
+    steps: np.ndarray  # the evaluation steps
+    normalized: np.ndarray  # normalized return at each evaluation, NaN where unknown
+    recorded_final: float | None  # summary.json's final_normalized_return; None while unfinished
+
+    @property
+    def finished(self) -> bool:
+        return self.recorded_final is not None
+
+    @property
+    def what(self) -> tuple[str, str, str, int]:
+        """(env, algo, reward, experts): what its config names, before any other key."""
+        return self.env, self.algo, self.reward, self.experts
+
+    def final(self, statistic: str) -> float:
+        """The run's number under `statistic` (a key of FINALS), NaN where unknown: the mean of
+        its last FINAL_WINDOW evaluations (as summary.json's final_normalized_return), or its
+        best evaluation."""
+        if statistic == LAST:
+            tail = self.normalized[-FINAL_WINDOW:]
+            return float(tail.mean()) if len(tail) else math.nan
+        if statistic == "best":
+            known = self.normalized[np.isfinite(self.normalized)]
+            return float(known.max()) if len(known) else math.nan
+        raise ValueError(f"unknown statistic {statistic!r}: expected one of {', '.join(FINALS)}")
+
+
+@dataclass(frozen=True)
+class CellKey:
+    """What the runs of one cell ran."""
+
+    env: str
+    algo: str
+    reward: str
+    experts: int
+    variant: tuple[tuple[str, str], ...]  # (key, value) of the keys telling it from the others
+    total_steps: int  # its budget (a key of the config, so one per cell)
+
+    @property
+    def variant_label(self) -> str:
+        return variant_label(self.variant)
+
+    @property
+    def label(self) -> str:
+        label = f"{self.env} {self.algo} {shape_label(self.reward)} experts={self.experts}"
+        return f"{label} ({self.variant_label})" if self.variant else label
+
+    @property
+    def order(self) -> tuple:
+        return (
+            self.env,
+            self.algo,
+            reward_order(self.reward),
+            self.experts,
+            variant_order(self.variant),
+        )
+
+
+# ------------------------------------------------------------------------------ reading runs
+
+
+def find_run_folders(paths: list[Path]) -> list[Path]:
+    """Every folder in or under `paths` holding config.yaml beside metrics.csv."""
+    folders = set()
+    for path in map(Path, paths):
+        if not path.is_dir():
+            raise ReportError(f"no such folder: {path}")
+        for config in path.rglob("config.yaml"):
+            # Hydra's .hydra/config.yaml is the unresolved config of the job folder above it.
+            if ".hydra" not in config.parent.parts and (config.parent / "metrics.csv").is_file():
+                folders.add(config.parent.resolve())
+    return sorted(folders)
+
+
+def _as_float(value) -> float:
+    """NaN for blanks, nulls and anything unparsable (such as a half-written last row)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def read_evaluations(metrics_csv: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The evaluation steps and the normalized return at each."""
+    steps, normalized = [], []
+    with open(metrics_csv, newline="") as f:
+        for row in csv.DictReader(f):
+            step = _as_float(row.get("step"))
+            if math.isfinite(step):
+                steps.append(int(step))
+                normalized.append(_as_float(row.get("normalized_return")))
+    return np.array(steps, dtype=np.int64), np.array(normalized, dtype=float)
+
+
+def _flatten(tree: dict) -> dict[str, str]:
+    """{"discriminator.lr": "0.0003", ...}: every leaf of a nested config, its value as text."""
+    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in flatten(tree).items()}
+
+
+def _changes_results(key: str) -> bool:
+    return key not in IGNORED_KEYS
+
+
+def load_run(folder: Path) -> Run:
+    cfg = OmegaConf.load(folder / "config.yaml")
+    settings = _flatten(OmegaConf.to_container(cfg, resolve=True))
+    steps, normalized = read_evaluations(folder / "metrics.csv")
+    summary = folder / "summary.json"
+    recorded = None
+    if summary.is_file():
+        recorded = _as_float(json.loads(summary.read_text())["final_normalized_return"])
+    return Run(
+        folder=folder,
+        env=cfg.env.name,
+        env_id=cfg.env.get("id", ""),
+        algo=algo_name(cfg),
+        reward=cfg.reward.name,
+        experts=int(cfg.experts),
+        seed=int(cfg.seed),
+        total_steps=int(cfg.total_steps),
+        settings={key: value for key, value in settings.items() if _changes_results(key)},
+        demonstrations_root=OmegaConf.select(cfg, "demonstrations.root"),
+        steps=steps,
+        normalized=normalized,
+        recorded_final=recorded,
+    )
+
+
+def load_runs(folders: list[Path]) -> tuple[list[Run], list[tuple[Path, str]]]:
+    """The runs, and the folders that could not be read with why: listed rather than fatal, so
+    that one broken folder does not hide a whole sweep."""
+    runs, unreadable = [], []
+    for folder in folders:
+        try:
+            runs.append(load_run(folder))
+        except (OSError, KeyError, ValueError, yaml.YAMLError, OmegaConfBaseException) as err:
+            unreadable.append((folder, f"{type(err).__name__}: {err}".splitlines()[0]))
+    return runs, unreadable
+
+
+def input_listing(paths: list[Path]) -> list[dict]:
+    """Every run folder under `paths` (as `shown`) with the sha256 of each of INPUT_FILES, null
+    where absent: what inputs.json records, to check a report against the runs it came from."""
+    return [
+        {
+            "folder": shown(folder),
+            **{
+                name: sha256_of(folder / name) if (folder / name).is_file() else None
+                for name in INPUT_FILES
+            },
+        }
+        for folder in find_run_folders(paths)
+    ]
+
+
+# ------------------------------------------------------------------------------ cells
+
+
+def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
+    """The runs by cell, in the order of CellKey.order. A variant names the keys that differ
+    between the configs of some task, algorithm, reward and expert count (the same keys for
+    every cell, so that rows line up), and leaves out any of them a config does not have."""
+    configs = defaultdict(set)  # run.what -> the distinct configs run with it
+    for run in runs:
+        configs[run.what].add(tuple(sorted(run.settings.items())))
+    label_keys = set()
+    for group in configs.values():
+        if len(group) > 1:
+            as_dicts = [dict(config) for config in group]
+            keys = set().union(*as_dicts)
+            label_keys |= {k for k in keys if len({c.get(k, ABSENT) for c in as_dicts}) > 1}
+    cells = defaultdict(list)
+    for run in runs:
+        variant = tuple((k, run.settings[k]) for k in sorted(label_keys) if k in run.settings)
+        cells[CellKey(*run.what, variant, run.total_steps)].append(run)
+    return dict(sorted(cells.items(), key=lambda item: item[0].order))
+
+
+def finals_by_cell(cells: dict[CellKey, list[Run]], statistic: str) -> dict[CellKey, np.ndarray]:
+    """The finite numbers under `statistic` of each cell's finished runs; cells without any
+    are left out."""
+    finals = {}
+    for key, runs in cells.items():
+        values = [run.final(statistic) for run in runs if run.finished]
+        values = [value for value in values if math.isfinite(value)]
+        if values:
+            finals[key] = np.array(values)
+    return finals
+
+
+def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
+    """What a reader of the tables must know: runs of one task, algorithm, reward and expert
+    count kept apart because their configs differ; one seed counted twice; a summary.json whose
+    final normalized return is not its metrics.csv's."""
+    warnings = []
+    split = defaultdict(list)
+    for key in cells:
+        split[(key.env, key.algo, key.reward, key.experts)].append(key)
+    for (env, algo, reward, experts), keys in split.items():
+        if len(keys) > 1:
+            differing = sorted({k for key in keys for k, _ in key.variant})
+            parts = [
+                f"{key.variant_label or 'none of them set'} ({_runs(cells[key])})" for key in keys
+            ]
+            warnings.append(
+                f"{env} {algo} {shape_label(reward)} experts={experts}: configs differ in "
+                f"{', '.join(differing)}, so the runs are {len(keys)} cells: {'; '.join(parts)}"
+            )
+    for key, runs in cells.items():
+        folders_by_seed = defaultdict(list)
+        for run in runs:
+            if run.finished:
+                folders_by_seed[run.seed].append(shown(run.folder))
+        for seed, folders in folders_by_seed.items():
+            if len(folders) > 1:
+                warnings.append(
+                    f"{key.label}: seed {seed} is in {len(folders)} finished runs, all counted: "
+                    f"{', '.join(folders)}"
+                )
+    for runs in cells.values():
+        for run in runs:
+            if run.finished and not _same(run.recorded_final, run.final(LAST)):
+                warnings.append(
+                    f"{shown(run.folder)}: summary.json's final_normalized_return "
+                    f"{run.recorded_final} is not the mean of metrics.csv's last {FINAL_WINDOW} "
+                    f"evaluations ({run.final(LAST)}); the tables use metrics.csv"
+                )
+    return warnings
+
+
+def _runs(runs: list[Run]) -> str:
+    return f"{len(runs)} run{'' if len(runs) == 1 else 's'}"
+
+
+def _same(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+
+
+# ------------------------------------------------------------------------------ labels
+
+
+def shape_label(reward: str) -> str:
+    return f"{PAPER_IDS[reward]} {reward}" if reward in PAPER_IDS else reward
+
+
+def algo_label(algo: str) -> str:
+    return algo.upper().replace("_", "-")
+
+
+def setting_label(algo: str, experts: int) -> str:
+    return f"{algo_label(algo)}, {experts} expert trajector{'y' if experts == 1 else 'ies'}"
+
+
+def budget_label(keys) -> str:
+    """The budget of some cells: `12000 steps`, or the range when they differ."""
+    budgets = sorted({key.total_steps for key in keys})
+    if not budgets:
+        return "no budget"
+    if len(budgets) == 1:
+        return f"{budgets[0]} steps"
+    return f"{budgets[0]}-{budgets[-1]} steps"
+
+
+def shown(path: Path) -> str:
+    """A path relative to the working directory when it lies below it."""
+    path, here = Path(path).resolve(), Path.cwd().resolve()
+    return str(path.relative_to(here)) if path.is_relative_to(here) else str(path)
+
+
+def describe(run: Run) -> str:
+    last = f"step {run.steps[-1]}" if len(run.steps) else "no evaluation yet"
+    return (
+        f"{run.env} {run.algo} {shape_label(run.reward)} experts={run.experts} "
+        f"seed={run.seed}: {last} of {run.total_steps}"
+    )
+
+
+def reward_order(reward: str) -> int:
+    """Paper order, R1 to R8, then any other reward (the environment's)."""
+    return list(PAPER_IDS).index(reward) if reward in PAPER_IDS else len(PAPER_IDS)
+
+
+def variant_label(variant: tuple[tuple[str, str], ...]) -> str:
+    """`total_steps=2000, discriminator.lr=0.001`; empty for no variant."""
+    return ", ".join(f"{key}={value}" for key, value in variant)
+
+
+def variant_order(variant: tuple[tuple[str, str], ...]) -> tuple:
+    """Variants by their values, numbers as numbers (total_steps=4000 before 12000)."""
+    order = []
+    for name, value in variant:
+        try:
+            order.append((name, 0, float(value), ""))
+        except ValueError:
+            order.append((name, 1, 0.0, value))
+    return tuple(order)
+
+
+def in_paper_order(rewards) -> list[str]:
+    found = set(rewards)
+    return [reward for reward in PAPER_IDS if reward in found]

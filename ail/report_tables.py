@@ -1,0 +1,291 @@
+"""The report's tables: Table I (table1.md, table1.csv) and summary.md.
+
+table1.csv has a row per cell of Table I's setting, with the statistic and budget of its runs,
+our mean with its 95% interval and n, the paper's value where the paper has one and whether it
+lies inside our interval (`paper_in_ci`: true, false, or empty without a paper value); then a
+`zero_action` row per task, the normalized return of a policy that always outputs zeros.
+"""
+
+import csv
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from ail.report_references import (
+    PAPER_ALGO,
+    PAPER_EXPERTS,
+    ZERO_ACTION,
+    paper_value,
+    read_paper_results,
+    zero_action_scores,
+)
+from ail.report_runs import (
+    FINALS,
+    NOTHING_FINISHED,
+    CellKey,
+    Run,
+    budget_label,
+    describe,
+    reward_order,
+    setting_label,
+    shape_label,
+    shown,
+    variant_label,
+    variant_order,
+)
+from ail.rewards import PAPER_IDS
+from ail.statistics import (
+    RESAMPLES,
+    MeanCI,
+    mean_with_ci,
+    pooled_iqm,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+)
+
+BASELINE = "positive_log"  # R3, GAIL's usual reward: what the probability of improvement beats
+TABLE1_COLUMNS = (
+    "reward paper_id env algo experts variant total_steps statistic "
+    "mean ci_low ci_high n_seeds paper paper_in_ci"
+).split()
+NO_VALUE = "—"
+PAPER = (
+    "Wang & Li, *Reward function shape exploration in adversarial imitation learning*, Table I "
+    "(GAIL-PPO, 5 expert trajectories, five seeds; MuJoCo -v2 tasks and BipedalWalker-v3)"
+)
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    return lines + ["| " + " | ".join(map(str, row)) + " |" for row in rows]
+
+
+def row_label(reward: str, variant: tuple) -> str:
+    return f"{shape_label(reward)} ({variant_label(variant)})" if variant else shape_label(reward)
+
+
+# ------------------------------------------------------------------------------ Table I
+
+
+def table1_cells(finals: dict[CellKey, np.ndarray], setting) -> dict[CellKey, MeanCI]:
+    """{cell: mean and interval} of the cells of `setting` (algo, experts), in table order."""
+    keys = [key for key in finals if (key.algo, key.experts) == setting]
+    keys.sort(key=lambda key: (reward_order(key.reward), variant_order(key.variant), key.env))
+    return {key: mean_with_ci(finals[key]) for key in keys}
+
+
+def _in_ci(estimate: MeanCI, paper: float | None) -> str:
+    return "" if paper is None else str(estimate.contains(paper)).lower()
+
+
+def _cell_text(key: CellKey, estimate: MeanCI) -> str:
+    text = str(estimate)
+    paper = paper_value(key)
+    if paper is None:
+        return text
+    return f"{text}; paper {paper:.3f} {'inside' if estimate.contains(paper) else 'outside'}"
+
+
+def _scores_text(scores: list[float]) -> str:
+    return " / ".join(f"{score:.3f}" for score in scores) or NO_VALUE
+
+
+def write_table1(
+    estimates: dict[CellKey, MeanCI], setting, statistic: str, runs: list[Run], out_dir: Path
+) -> None:
+    """table1.csv and table1.md of `estimates` (see table1_cells); `runs` tell where each
+    task's expert metadata, with its zero-action score, lies."""
+    envs = sorted({key.env for key in estimates})
+    zero_action = {env: zero_action_scores(runs, env) for env in envs}
+    with open(out_dir / "table1.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(TABLE1_COLUMNS)
+        for key, c in estimates.items():
+            paper = paper_value(key)
+            writer.writerow(
+                [key.reward, PAPER_IDS[key.reward], key.env, key.algo, key.experts]
+                + [key.variant_label, key.total_steps, statistic]
+                + [f"{value:.6f}" for value in (c.mean, c.low, c.high)]
+                + [c.n, "" if paper is None else f"{paper:.3f}", _in_ci(c, paper)]
+            )
+        for env in envs:
+            for score in zero_action[env] or [None]:
+                value = "" if score is None else f"{score:.6f}"
+                writer.writerow(["zero_action", "", env, "", "", "", "", ZERO_ACTION, value])
+
+    heading = f"# Table I: {FINALS[statistic]} by reward shape"
+    if setting is None:
+        lines = [heading, "", f"No table: {NOTHING_FINISHED}."]
+        (out_dir / "table1.md").write_text("\n".join(lines) + "\n")
+        return
+    is_papers = setting == (PAPER_ALGO, PAPER_EXPERTS)
+    lines = [
+        f"{heading}, {budget_label(estimates)}",
+        "",
+        f"**{setting_label(*setting)}**"
+        + (
+            ", the setting of the paper's Table I."
+            if is_papers
+            else f"; no finished run has the paper's setting, "
+            f"{setting_label(PAPER_ALGO, PAPER_EXPERTS)}, so the paper's values are not shown: "
+            "not directly comparable."
+        ),
+        "",
+        f"Each cell: the mean over seeds of a run's {FINALS[statistic]}, [95% percentile-"
+        f"bootstrap interval of that mean, {RESAMPLES} resamples] (n = seeds)"
+        + (
+            "; then the paper's value and whether it lies inside our interval."
+            if is_papers
+            else "."
+        )
+        + f" Budget: each run's total_steps, in the first row. {NO_VALUE}: no finished run.",
+        "",
+    ]
+    variants = defaultdict(list)  # reward -> its variants, in order
+    for key in estimates:
+        if key.variant not in variants[key.reward]:
+            variants[key.reward].append(key.variant)
+    by_row = {(key.reward, key.variant, key.env): (key, c) for key, c in estimates.items()}
+    budgets = defaultdict(set)
+    for key in estimates:
+        budgets[key.env].add(key.total_steps)
+    rows = [["budget (total_steps)"] + [", ".join(map(str, sorted(budgets[e]))) for e in envs]]
+    for reward in PAPER_IDS:
+        for variant in variants.get(reward) or [()]:
+            cells = [by_row.get((reward, variant, env)) for env in envs]
+            rows.append(
+                [row_label(reward, variant)]
+                + [_cell_text(*cell) if cell else NO_VALUE for cell in cells]
+            )
+    rows.append(["zero-action policy"] + [_scores_text(zero_action[env]) for env in envs])
+    lines += markdown_table(["reward", *envs], rows)
+
+    paper_reacher = [value for (_, env), value in read_paper_results().items() if env == "reacher"]
+    env_ids = {run.env: run.env_id for run in runs if run.env_id}
+    tasks = ", ".join(f"{env} {env_ids[env]}" for env in envs if env in env_ids)
+    lines += [
+        "",
+        "zero-action policy: the normalized return of a policy that always outputs zeros "
+        f"(`{ZERO_ACTION}` in each task's expert metadata.json). On reacher it scores "
+        f"{_scores_text(zero_action_scores(runs, 'reacher'))}: a policy that does nothing is "
+        "already close to the expert, so reacher's column cannot separate the shapes, and "
+        f"neither could the paper's (every shape {min(paper_reacher):.3f} to "
+        f"{max(paper_reacher):.3f} there).",
+        "",
+        f"Paper: {PAPER}. Ours: {setting_label(*setting)}"
+        + (f"; tasks {tasks}." if tasks else "."),
+    ]
+    (out_dir / "table1.md").write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------ summary.md
+
+
+def aggregate_rows(finals: dict[CellKey, np.ndarray], setting) -> list[list[str]]:
+    """Per shape (and variant) over all tasks: runs, tasks, IQM and P(shape > R3 positive_log)
+    of the same variant, with 95% stratified-bootstrap intervals."""
+    by_row = defaultdict(dict)  # (reward, variant) -> {env: finals}
+    for key, values in finals.items():
+        if (key.algo, key.experts) == setting:
+            by_row[(key.reward, key.variant)][key.env] = values
+    rows = []
+    for reward, variant in sorted(by_row, key=lambda r: (reward_order(r[0]), variant_order(r[1]))):
+        scores = by_row[(reward, variant)]
+        baseline = by_row.get((BASELINE, variant), {})
+        value = float(pooled_iqm(list(scores.values())))
+        low, high = stratified_bootstrap_ci(pooled_iqm, list(scores.values()))
+        paired = [env for env in scores if env in baseline]
+        if reward == BASELINE:
+            improvement = "(the reference)"
+        elif not paired:
+            improvement = f"{NO_VALUE} (no task has runs of both)"
+        else:
+            x, y = [scores[env] for env in paired], [baseline[env] for env in paired]
+            p = float(probability_of_improvement(x, y))
+            p_low, p_high = stratified_bootstrap_ci(probability_of_improvement, x, y)
+            improvement = f"{p:.3f} [{p_low:.3f}, {p_high:.3f}] over {len(paired)} tasks"
+        runs = sum(map(len, scores.values()))
+        iqm_text = f"{value:.3f} [{low:.3f}, {high:.3f}]"
+        rows.append([row_label(reward, variant), runs, len(scores), iqm_text, improvement])
+    return rows
+
+
+def write_summary(
+    paths: list[Path],
+    runs: list[Run],
+    unreadable: list[tuple[Path, str]],
+    cells: dict[CellKey, list[Run]],
+    finals: dict[CellKey, np.ndarray],
+    setting,
+    statistic: str,
+    warnings: list[str],
+    notes: list[str],
+    written: list[str],
+    out_dir: Path,
+) -> None:
+    unfinished = [run for run in runs if not run.finished]
+    no_value = [run for run in runs if run.finished and not math.isfinite(run.final(statistic))]
+    table_keys = [key for key in finals if (key.algo, key.experts) == setting]
+    lines = [
+        "# Report",
+        "",
+        f"Folders read: {', '.join(shown(path) for path in paths)} (every run folder with the "
+        "sha256 of its files: inputs.json).",
+        "",
+        f"Runs found: {len(runs)} ({len(runs) - len(unfinished)} finished, {len(unfinished)} "
+        f"unfinished){f', and {len(unreadable)} unreadable (listed below)' if unreadable else ''}.",
+        "",
+        f"Statistic: each run's {FINALS[statistic]}. Runs are seeds of one cell only when their "
+        "whole config.yaml is equal but for seed, output_dir, logger.*, checkpoint.portable_dir, "
+        "device, threads and demonstrations.root.",
+        "",
+    ]
+    if unfinished:
+        lines += ["## Unfinished runs (no summary.json: not in the tables or figures)", ""]
+        lines += [f"- {shown(run.folder)}: {describe(run)}" for run in unfinished] + [""]
+    if no_value:
+        lines += ["## Finished runs without a normalized return (left out of statistics)", ""]
+        lines += [f"- {shown(run.folder)}: {describe(run)}" for run in no_value] + [""]
+    if unreadable:
+        lines += ["## Unreadable run folders", ""]
+        lines += [f"- {shown(folder)}: {why}" for folder, why in unreadable] + [""]
+
+    lines += ["## Over all tasks: Table I's runs", ""]
+    if setting is None:
+        lines += [f"Nothing to aggregate: {NOTHING_FINISHED}.", ""]
+    else:
+        lines += [
+            f"{setting_label(*setting)}, {budget_label(table_keys)}, each run's "
+            f"{FINALS[statistic]}. IQM: the interquartile mean of all runs, every task pooled. "
+            "P(> R3 positive_log): on each task run with both (and the same variant), the "
+            "probability that a run with the shape scores above a run with R3 (Mann-Whitney U "
+            "/ nm, ties counting 1/2), averaged over those tasks. Intervals: 95% stratified "
+            f"bootstrap, {RESAMPLES} resamples; as in rliable.",
+            "",
+        ]
+        header = ["reward", "runs", "tasks", "IQM [95% CI]", "P(> R3 positive_log) [95% CI]"]
+        lines += markdown_table(header, aggregate_rows(finals, setting)) + [""]
+
+    if warnings:
+        lines += ["## Warnings", ""] + [f"- {warning}" for warning in warnings] + [""]
+    lines += ["## Outputs", ""] + [f"- {name}" for name in written]
+    lines += [f"- {note}" for note in notes] + [""]
+
+    rows = []
+    for key, group in cells.items():
+        done = [run.seed for run in group if run.finished]
+        running = [run.seed for run in group if not run.finished]
+        rows.append(
+            [key.env, key.algo, shape_label(key.reward), key.experts]
+            + [key.variant_label or NO_VALUE, key.total_steps, _seeds(done), _seeds(running)]
+        )
+    lines += ["## Runs by config", ""]
+    header = ["task", "algorithm", "reward", "experts", "variant", "total_steps"]
+    lines += markdown_table(header + ["finished seeds", "unfinished seeds"], rows)
+    (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
+
+
+def _seeds(seeds: list[int]) -> str:
+    return ", ".join(map(str, sorted(seeds))) or NO_VALUE

@@ -1,0 +1,94 @@
+"""What makes a config runnable, and a run folder its own: checks that run before training.
+
+`validate` fails in one line on a config that cannot run. `check_folder_config` fails where a
+folder already holds a run (finished, or a checkpoint) of another config: a result is only ever
+reused for, or resumed into, the config that made it.
+"""
+
+import importlib
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from ail import demonstrations
+from ail.config import PPOConfig, TD3Config, differing_keys
+from ail.discriminator import CRITIC_SQUASHES
+from ail.envs import check_env_id
+
+RL_SCHEMAS = {"ppo": PPOConfig, "td3": TD3Config}
+EPOCHS_OVER = ("min", "expert", "policy")  # see DiscriminatorConfig.epoch_over
+
+
+class ConfigError(ValueError):
+    """A config that cannot run; raised before any training starts."""
+
+
+class FolderConflict(ConfigError):
+    """The output folder holds a run of another config; nothing in it was changed."""
+
+
+def validate(cfg: DictConfig) -> None:
+    for key in ("total_steps", "eval.interval", "eval.episodes", "threads", "checkpoint.interval"):
+        value = OmegaConf.select(cfg, key)
+        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+            raise ConfigError(f"{key} must be a positive integer, got {value!r}")
+    choices = {
+        "discriminator.epoch_over": EPOCHS_OVER,
+        "discriminator.critic_squash": tuple(CRITIC_SQUASHES),
+        "demonstrations.selection": demonstrations.SELECTIONS,
+    }
+    for key, allowed in choices.items():
+        value = OmegaConf.select(cfg, key)
+        if value not in allowed:
+            raise ConfigError(f"{key} must be one of {', '.join(allowed)}, got {value!r}")
+    if cfg.rl.name not in RL_SCHEMAS:
+        raise ConfigError(f"rl={cfg.rl.name!r} is not one of {sorted(RL_SCHEMAS)}")
+    try:  # `rl` options are typed by their own schema; `+rl.key=...` must not slip past it
+        OmegaConf.merge(
+            OmegaConf.structured(RL_SCHEMAS[cfg.rl.name]), OmegaConf.to_container(cfg.rl)
+        )
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"rl={cfg.rl.name}: {str(err).splitlines()[0]}") from None
+    if cfg.reward.shape is not None:
+        target = str(cfg.reward.shape.get("_target_"))
+        module, _, name = target.rpartition(".")
+        try:
+            callable(getattr(importlib.import_module(module), name))
+        except (ImportError, AttributeError, ValueError) as err:
+            raise ConfigError(
+                f"reward.shape._target_={target!r} does not resolve ({err})"
+            ) from None
+    try:
+        check_env_id(cfg.env.id)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    resolve_device(cfg.device)
+
+
+def resolve_device(name: str) -> torch.device:
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device=cuda, but no CUDA GPU is visible: use device=cpu")
+    return device
+
+
+def check_folder_config(saved: dict, requested: dict, what: Path) -> None:
+    """Raise FolderConflict naming the keys where `saved` (the config that made `what`)
+    differs from the `requested` config in anything that changes results."""
+    differing = differing_keys(saved, requested)
+    if differing:
+        raise FolderConflict(
+            f"{what} was made with another config (differs in {', '.join(differing)}): "
+            "use a new output folder or the same config"
+        )
+
+
+def check_finished_run(folder: Path, requested: dict) -> None:
+    """A folder's summary.json answers only for the config in its config.yaml."""
+    saved = Path(folder) / "config.yaml"
+    if not saved.exists():
+        raise FolderConflict(f"{folder} holds summary.json but no config.yaml: what ran is unknown")
+    config = OmegaConf.to_container(OmegaConf.load(saved), resolve=False)
+    check_folder_config(config, requested, Path(folder) / "summary.json")

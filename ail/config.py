@@ -124,8 +124,10 @@ class CheckpointConfig:
 class LoggerConfig:
     name: str = "csv"  # "csv" (metrics.csv only) or "wandb" (also a wandb run)
     project: str = "ail"
-    group: str | None = None  # wandb group; null = <env>/<algo>/<reward>
-    mode: str = "offline"  # wandb mode: offline | online | disabled
+    group: str | None = None  # wandb group; null = <sweep folder>/<what ran, but the seed>
+    mode: str | None = (
+        None  # wandb mode: offline | online | disabled; null = $WANDB_MODE or offline
+    )
     log_every: int = 10_000  # env steps between progress lines when not on a terminal
 
 

@@ -3,8 +3,11 @@
 """
 
 import csv
+import hashlib
 import json
+import logging
 import math
+import os
 import sys
 import time
 from collections import defaultdict
@@ -12,6 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from ail.config import NEUTRAL_KEYS, flatten
 from ail.files import atomic_write_bytes
 
 # Every column of metrics.csv, in order. Training signals are means since the previous row.
@@ -38,6 +42,8 @@ COLUMNS = (
 )
 WALL_CLOCK_COLUMNS = ("time", "steps_per_s")
 FINAL_WINDOW = 5  # the final normalized return is the mean of the last 5 evaluations
+
+log = logging.getLogger("ail.train")
 
 
 def algo_name(cfg: DictConfig) -> str:
@@ -82,6 +88,22 @@ class IntervalMeans:
         self.counts.update(state["counts"])
 
 
+def wandb_id(out_dir: Path) -> str:
+    """The run folder's wandb id: the same on every resume of the run in that folder."""
+    return hashlib.sha1(str(Path(out_dir).resolve()).encode()).hexdigest()[:16]
+
+
+def wandb_group(cfg: DictConfig, out_dir: Path) -> str:
+    """`<sweep>/<env>-<algo>-<reward>-experts<N>-<hash>`: the sweep folder the run belongs to,
+    and a hash of everything in its config but the seed, so a group holds only seeds."""
+    settings = flatten(OmegaConf.to_container(cfg, resolve=True))
+    identity = {k: v for k, v in settings.items() if k not in NEUTRAL_KEYS and k != "seed"}
+    text = json.dumps(identity, sort_keys=True, default=str)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:8]
+    what = f"{cfg.env.name}-{algo_name(cfg)}-{cfg.reward.name}-experts{cfg.experts}"
+    return f"{Path(out_dir).resolve().parent.name}/{what}-{digest}"
+
+
 class RunRecorder:
     def __init__(
         self, out_dir: Path, cfg: DictConfig, anchors: dict | None, resume_step: int | None = None
@@ -110,15 +132,18 @@ class RunRecorder:
     def _start_wandb(self):
         import wandb
 
-        name = f"{self.cfg.env.name}-{algo_name(self.cfg)}-{self.cfg.reward.name}-s{self.cfg.seed}"
+        cfg = self.cfg
+        what = f"{cfg.env.name}-{algo_name(cfg)}-{cfg.reward.name}-experts{cfg.experts}"
         return wandb.init(
-            project=self.cfg.logger.project,
-            group=self.cfg.logger.group
-            or f"{self.cfg.env.name}/{algo_name(self.cfg)}/{self.cfg.reward.name}",
-            name=name,
-            mode=self.cfg.logger.mode,
+            project=cfg.logger.project,
+            id=wandb_id(self.out_dir),  # a resumed run continues the same wandb run
+            resume="allow",
+            group=cfg.logger.group or wandb_group(cfg, self.out_dir),
+            name=f"{what}-s{cfg.seed}",
+            tags=[cfg.env.name, algo_name(cfg), cfg.reward.name, f"experts={cfg.experts}"],
+            mode=cfg.logger.mode or os.environ.get("WANDB_MODE") or "offline",
             dir=str(self.out_dir),
-            config=OmegaConf.to_container(self.cfg, resolve=True),
+            config=OmegaConf.to_container(cfg, resolve=True),
         )
 
     def log(self, step: int, eval_stats: dict[str, float], train_stats: dict[str, float]) -> dict:
@@ -178,39 +203,39 @@ def _mean(values: list[float]) -> float:
 
 
 class Progress:
-    """A tqdm bar on a terminal; plain periodic lines otherwise (multirun jobs, CI logs)."""
+    """Periodic progress lines through `logging` (so Hydra's <job>.log keeps them): steps, the
+    rate over the last interval (TD3's uniform warm-up is far faster than its learning), the
+    ETA at that rate, and the last evaluation's raw and normalized return."""
 
-    def __init__(self, total: int, every: int, label: str, initial: int = 0):
-        self.total, self.every, self.label = total, every, label
-        self.initial = initial
+    def __init__(self, total: int, every: int, label: str, anchors: dict | None, initial: int = 0):
+        self.total, self.every, self.label, self.anchors = total, every, label, anchors
         self.next_line = (initial // every + 1) * every
         self.last_return = math.nan
-        self.start = time.time()
-        self.bar = None
-        if sys.stdout.isatty():
-            from tqdm import tqdm
+        self.mark = (initial, time.time())  # (steps, time) at the previous line
 
-            self.bar = tqdm(
-                total=total, initial=initial, unit="step", desc=label, dynamic_ncols=True
-            )
-
-    def update(self, steps: int, added: int, eval_return: float | None = None) -> None:
+    def update(self, steps: int, eval_return: float | None = None) -> None:
         if eval_return is not None:
             self.last_return = eval_return
-        if self.bar is not None:
-            self.bar.update(added)
-            self.bar.set_postfix(eval_return=f"{self.last_return:.1f}")
-        elif steps >= self.next_line or steps >= self.total:
-            rate = (steps - self.initial) / max(time.time() - self.start, 1e-9)
-            eta = max(self.total - steps, 0) / max(rate, 1e-9)
-            print(
-                f"[{self.label}] step {steps}/{self.total} | {rate:.0f} steps/s | "
-                f"eval_return {self.last_return:.1f} | eta {eta / 60:.1f} min",
-                flush=True,
-            )
-            while self.next_line <= steps:
-                self.next_line += self.every
+        if steps < self.next_line and steps < self.total:
+            return
+        now = time.time()
+        rate = (steps - self.mark[0]) / max(now - self.mark[1], 1e-9)
+        self.mark = (steps, now)
+        eta = max(self.total - steps, 0) / max(rate, 1e-9)
+        log.info(
+            "[%s] step %d/%d | %.0f steps/s | eval_return %.1f (normalized %.3f) | eta %.1f min",
+            self.label, steps, self.total, rate, self.last_return,
+            normalized(self.last_return, self.anchors), eta / 60,
+        )  # fmt: skip
+        while self.next_line <= steps:
+            self.next_line += self.every
 
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+
+def console_logging() -> None:
+    """Show the `ail` loggers' lines on stdout where nobody configured logging (train() called
+    from a script, the experts CLI); under Hydra its own handlers write console and file."""
+    if not logging.getLogger().handlers and not logging.getLogger("ail").handlers:
+        handler = logging.StreamHandler(sys.stdout)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logging.getLogger("ail").addHandler(handler)
+    logging.getLogger("ail").setLevel(logging.INFO)

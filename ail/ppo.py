@@ -57,9 +57,10 @@ class PPO:
         self.device = device
         action_dim = action_space.shape[0]
         self.obs_normalizer = obs_normalizer
-        # Orthogonal init (gain sqrt 2; output layers 0.01 for the policy, 1 for the value).
+        # Orthogonal init as in Kostrikov's PPO: gain sqrt 2, output layers 1 for the policy's
+        # mean and sqrt 2 for the value.
         self.networks = StackedMLP([obs_dim, *cfg.hidden_sizes, action_dim], 2, "tanh")
-        self.networks.orthogonal_(math.sqrt(2), last_gains=[0.01, 1.0]).to(device)
+        self.networks.orthogonal_(math.sqrt(2), last_gains=[1.0, math.sqrt(2)]).to(device)
         self.log_std = nn.Parameter(torch.zeros(action_dim, device=device))
         self.bounds = ActionBounds(action_space, device)
         self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr, eps=1e-5, fused=True)

@@ -7,6 +7,7 @@ RL update -> every `eval.interval` steps evaluate the deterministic policy -> lo
 """
 
 import json
+import logging
 import math
 import shlex
 import sys
@@ -18,18 +19,19 @@ import gymnasium as gym
 import hydra
 import numpy as np
 import torch
+from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl import timeit
 
-from ail import demonstrations
+from ail import CONF_DIR, demonstrations
 from ail.config import register_configs
 from ail.discriminator import Discriminator
 from ail.envs import Collector, Policy, make_env
 from ail.files import atomic_copy, atomic_torch_save
-from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name
+from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name, console_logging
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
 from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
@@ -44,18 +46,11 @@ from ail.validation import (
 )
 
 LEARNERS = {"ppo": PPO, "td3": TD3}
+log = logging.getLogger("ail.train")
 
 
 class NumericalError(FloatingPointError):
     """A NaN or inf in the losses, rewards or parameters: the run stops before saving it."""
-
-
-class Interrupted(KeyboardInterrupt):
-    """Ctrl-C during a run: where it stopped, and the step its checkpoint keeps (or None)."""
-
-    def __init__(self, out_dir: Path, step: int, checkpoint_step: int | None):
-        super().__init__(f"{out_dir} at step {step}")
-        self.out_dir, self.step, self.checkpoint_step = out_dir, step, checkpoint_step
 
 
 def seed_everything(seed: int) -> None:
@@ -317,6 +312,8 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     if (out_dir / "summary.json").exists():
         check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True))
         return json.loads((out_dir / "summary.json").read_text())
+    console_logging()
+    log.info("[%s] %s into %s", _label(cfg), what_runs(cfg), out_dir)
     torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
     parts = build(cfg, device)
@@ -328,84 +325,108 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     if checkpoint is not None:
         counters = restore(checkpoint, cfg, parts, interval)
         resumed_from = counters.steps
-        print(f"[{_label(cfg)}] resuming from step {resumed_from} ({checkpoint})", flush=True)
+        log.info("[%s] resuming from step %d (%s)", _label(cfg), resumed_from, checkpoint)
     recorder = RunRecorder(out_dir, cfg, parts.anchors, resume_step=counters.steps or None)
-    progress = Progress(cfg.total_steps, cfg.logger.log_every, _label(cfg), counters.steps)
+    progress = Progress(
+        cfg.total_steps, cfg.logger.log_every, _label(cfg), parts.anchors, counters.steps
+    )
     d_cfg = cfg.discriminator
 
-    checkpoint_step = resumed_from
-    try:
-        for batch, ends_segment in collect(cfg, parts, counters):  # 1. collect
-            counters.steps += batch.numel()
-            learner.add(batch)
-            metrics = episode_stats(batch)
+    for batch, ends_segment in collect(cfg, parts, counters):  # 1. collect
+        counters.steps += batch.numel()
+        learner.add(batch)
+        metrics = episode_stats(batch)
 
-            # 2. update the discriminator on policy samples against expert samples
-            interval_index = counters.steps // d_cfg.update_every
-            if (
-                discriminator is not None
-                and counters.steps >= d_cfg.start_steps
-                and interval_index > counters.discriminator_interval
-            ):
-                size, count = discriminator_schedule(
-                    d_cfg, counters.discriminator_updates, len(experts)
+        # 2. update the discriminator on policy samples against expert samples
+        # at each multiple of update_every from start_steps on (DOIL: 20480 for 20000)
+        interval_index = counters.steps // d_cfg.update_every
+        first_index = (d_cfg.start_steps - 1) // d_cfg.update_every + 1
+        if (
+            discriminator is not None
+            and interval_index >= first_index
+            and interval_index > counters.discriminator_interval
+        ):
+            size, count = discriminator_schedule(
+                d_cfg, counters.discriminator_updates, len(experts)
+            )
+            with timeit("discriminator"):
+                metrics |= discriminator.update(
+                    learner.policy_batches(size, count), experts.batches(size, count)
                 )
-                with timeit("discriminator"):
-                    metrics |= discriminator.update(
-                        learner.policy_batches(size, count), experts.batches(size, count)
-                    )
-                counters.discriminator_interval = interval_index
-                counters.discriminator_updates += 1
+            counters.discriminator_interval = interval_index
+            counters.discriminator_updates += 1
 
-            # 3. relabel: the shaped reward's statistics follow the current discriminator
-            with timeit("relabel"):
-                metrics |= parts.reward_fn.observe(batch)
-            # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
-            with timeit("rl_update"):
-                metrics |= learner.update(parts.reward_fn, counters.steps)
-            # Statistics change between iterations only, so collection and update agree.
-            parts.obs_normalizer.update(batch["observation"])  # frozen after `obs_norm_steps`
-            check_finite(metrics, parts, counters.steps, out_dir)
-            interval.add(metrics)
+        # 3. relabel: the shaped reward's statistics follow the current discriminator
+        with timeit("relabel"):
+            metrics |= parts.reward_fn.observe(batch)
+        # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
+        with timeit("rl_update"):
+            metrics |= learner.update(parts.reward_fn, counters.steps)
+        # Statistics change between iterations only, so collection and update agree.
+        parts.obs_normalizer.update(batch["observation"])  # frozen after `obs_norm_steps`
+        check_finite(metrics, parts, counters.steps, out_dir)
+        interval.add(metrics)
 
-            # 5. evaluate, 6. log
-            eval_return = None
-            if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
-                with timeit("evaluation"):
-                    policy = learner.acting_policy(explore=False)
-                    stats = evaluate(parts.eval_env, policy, cfg.eval.episodes)
-                eval_return = stats["eval_return"]
-                counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
-                with timeit("logging"):
-                    recorder.log(counters.steps, stats, interval.pop())
-                    if eval_return > counters.best_return:  # the policy an expert is recorded from
-                        counters.best_return = eval_return
-                        best = best_state(cfg, parts, counters, stats)
-                        atomic_torch_save(best, out_dir / "best.pt")
-            if ends_segment:
-                counters.segment += 1
-                with timeit("logging"):
-                    save_checkpoint(cfg, parts, counters, interval, out_dir)
-                    checkpoint_step = counters.steps
-            progress.update(counters.steps, batch.numel(), eval_return)
+        # 5. evaluate, 6. log
+        eval_return = None
+        if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
+            with timeit("evaluation"):
+                policy = learner.acting_policy(explore=False)
+                stats = evaluate(parts.eval_env, policy, cfg.eval.episodes)
+            eval_return = stats["eval_return"]
+            counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
+            with timeit("logging"):
+                recorder.log(counters.steps, stats, interval.pop())
+                if eval_return > counters.best_return:  # the policy an expert is recorded from
+                    counters.best_return = eval_return
+                    best = best_state(cfg, parts, counters, stats)
+                    atomic_torch_save(best, out_dir / "best.pt")
+        if ends_segment:
+            counters.segment += 1
+            with timeit("logging"):
+                save_checkpoint(cfg, parts, counters, interval, out_dir)
+        progress.update(counters.steps, eval_return)
 
-    except KeyboardInterrupt:
-        progress.close()
-        raise Interrupted(out_dir, counters.steps, checkpoint_step) from None
-    progress.close()
     parts.collector.close()
     parts.eval_env.close()
     return recorder.finish(counters.steps, overrides or [], resumed_from)
 
 
-def interrupted_line(stop: Interrupted, overrides: list[str]) -> str:
-    """Where an interrupted run stopped, and the command that resumes it there."""
-    command = shlex.join(["python", "-m", "ail.train", *overrides, f"hydra.run.dir={stop.out_dir}"])
-    if stop.checkpoint_step is None:
-        return f"interrupted at step {stop.step} before a checkpoint; start it again: {command}"
+def run(*overrides: str, output_dir: str | Path | None = None) -> dict:
+    """Compose the config from command-line style overrides and train it; the summary.
+
+        from ail.train import run
+        summary = run("reward=sqrt", "env=walker2d", "seed=1", output_dir="runs/mine")
+
+    Without `output_dir` the run goes where the command line would put it,
+    runs/<env>/<reward>/<time>/ under the current folder."""
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        cfg = compose("config", overrides=list(overrides), return_hydra_config=True)
+    folder = output_dir if output_dir is not None else cfg.hydra.run.dir
+    del cfg.hydra
+    cfg.output_dir = str(folder)
+    return train(cfg, list(overrides))
+
+
+def interrupted_line(out_dir: Path, overrides: list[str]) -> str:
+    """Where an interrupted run stands, and the command that resumes it there."""
+    command = shlex.join(["python", "-m", "ail.train", *overrides, f"hydra.run.dir={out_dir}"])
+    checkpoint = out_dir / "checkpoint.pt"
+    if not checkpoint.exists():
+        return f"interrupted before the first checkpoint in {out_dir}; start again: {command}"
+    step = torch.load(checkpoint, weights_only=False, mmap=True)["counters"]["steps"]
+    return f"interrupted; {out_dir} keeps its checkpoint of step {step}. Resume: {command}"
+
+
+def what_runs(cfg: DictConfig) -> str:
+    """One line on what a run trains, e.g. `1000000 steps of gail_ppo (gan + ppo) with
+    R3 positive_log on Hopper-v5 from 5 expert trajectories, seed 0`."""
+    if cfg.reward.shape is None:
+        return f"{cfg.total_steps} steps of {cfg.rl.name} on {cfg.env.id}'s reward, seed {cfg.seed}"
+    reward = f"{cfg.reward.paper_id} {cfg.reward.name}".strip()
     return (
-        f"interrupted at step {stop.step}; {stop.out_dir} keeps step {stop.checkpoint_step}. "
-        f"Resume: {command}"
+        f"{cfg.total_steps} steps of {algo_name(cfg)} ({cfg.discriminator.name} + {cfg.rl.name}) "
+        f"with {reward} on {cfg.env.id} from {cfg.experts} expert trajectories, seed {cfg.seed}"
     )
 
 
@@ -421,10 +442,11 @@ def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     try:
         summary = train(cfg, list(hydra_cfg.overrides.task))
-    except Interrupted as stop:
+    except KeyboardInterrupt:
         if hydra_cfg.mode == RunMode.MULTIRUN:
-            raise KeyboardInterrupt from None  # ends the sweep; its summary counts the jobs
-        sys.exit(f"error: {interrupted_line(stop, list(hydra_cfg.overrides.task))}")
+            raise  # ends the sweep; its summary counts the jobs
+        overrides = list(hydra_cfg.overrides.task)
+        sys.exit(f"error: {interrupted_line(Path(cfg.output_dir), overrides)}")
     except FolderConflict as err:  # the folder is someone else's: write nothing into it
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from ail.metrics import WALL_CLOCK_COLUMNS
+from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
 from ail.train import ConfigError, train
 from tests.conftest import make_cfg
 
@@ -149,3 +149,22 @@ def test_finished_run_asked_for_with_another_config_fails_and_is_left_as_it_was(
     same = cli()
     assert same.returncode == 0
     assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == files
+
+
+def test_a_killed_and_resumed_run_continues_one_wandb_run(tmp_path, expert_root, monkeypatch):
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    args = overrides(
+        expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072",
+        "logger=wandb", "experts=3",
+    )  # fmt: skip
+    run_dir = tmp_path / "run"
+    kill_after_first_checkpoint(args, run_dir)
+    train(make_cfg(args, output_dir=run_dir))
+    runs = sorted((run_dir / "wandb").glob("offline-run-*"))
+    assert len(runs) == 2  # the first attempt and the resume
+    assert {folder.name.rsplit("-", 1)[1] for folder in runs} == {wandb_id(run_dir)}
+    cfg = make_cfg(args, output_dir=run_dir)
+    group = wandb_group(cfg, run_dir)
+    assert group.startswith(f"{tmp_path.name}/hopper-gail_ppo-positive_log-experts3-")
+    assert wandb_group(make_cfg([*args, "seed=4"], output_dir=run_dir), run_dir) == group
+    assert wandb_group(make_cfg([*args, "experts=5"], output_dir=run_dir), run_dir) != group

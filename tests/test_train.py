@@ -1,6 +1,8 @@
 import csv
 import json
 import math
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -9,7 +11,7 @@ from omegaconf import OmegaConf
 from ail.config import DiscriminatorConfig
 from ail.discriminator import Discriminator
 from ail.metrics import COLUMNS
-from ail.train import ConfigError, discriminator_schedule, train
+from ail.train import ConfigError, discriminator_schedule, run, train
 
 
 def read_metrics(run_dir):
@@ -140,3 +142,31 @@ def test_discriminator_schedule(epoch_over, experts, subsample, expected):
     samples = experts * (200 if subsample == 20 else 40) // subsample
     assert discriminator_schedule(d_cfg, updates_done=10, expert_samples=samples) == expected
     assert discriminator_schedule(d_cfg, 9, samples)[1] == expected[1] // 5 * 100  # warm-up
+
+
+def test_python_entry_point_composes_and_returns_the_summary(tmp_path, expert_root):
+    summary = run(
+        f"demonstrations.root={expert_root}", "reward=sqrt", "total_steps=512",
+        "rl.rollout_steps=256", "rl.minibatches=2", "eval.interval=256", "eval.episodes=1",
+        output_dir=tmp_path / "run",
+    )  # fmt: skip
+    assert summary["reward"] == "sqrt" and summary["steps"] == 512
+    assert json.loads((tmp_path / "run" / "summary.json").read_text()) == summary
+
+
+def test_the_run_log_says_what_runs_and_holds_the_progress_lines(tmp_path, expert_root):
+    result = subprocess.run(
+        [
+            sys.executable, "-m", "ail.train", f"demonstrations.root={expert_root}",
+            "total_steps=1024", "rl.rollout_steps=512", "rl.minibatches=2", "eval.episodes=1",
+            "logger.log_every=512", f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = (tmp_path / "run" / "train.log").read_text().splitlines()
+    assert "1024 steps of gail_ppo (gan + ppo) with R3 positive_log on Hopper-v5" in lines[0]
+    assert str(tmp_path / "run") in lines[0]
+    progress = [line for line in lines if "step 1024/1024" in line]
+    assert len(progress) == 1 and "(normalized " in progress[0]
+    assert not any("\x1b[" in line for line in lines)  # no terminal colours in the file

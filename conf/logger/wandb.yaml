@@ -1,4 +1,4 @@
 # Also log to Weights & Biases; offline by default (`logger.mode=online` to sync).
 name: wandb
 project: ail
-mode: offline
+mode: null  # $WANDB_MODE when set, else offline; `logger.mode=online` to sync

@@ -5,12 +5,20 @@ TORCH ?= torch==2.13.0
 RUNS ?= multirun
 EXPERT_ENVS ?= hopper halfcheetah walker2d ant reacher bipedalwalker
 OUT ?= report
+RENDER_PACKAGES = libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: install test test-slow train lint report bench experts
+.PHONY: install render-libs test test-slow train lint report bench experts results
 
-install:
+install: render-libs
 	$(PYTHON) -m pip install $(TORCH)
 	$(PYTHON) -m pip install -e ".[dev,slurm]"
+
+# MuJoCo renders videos offscreen through EGL (Mesa's software renderer where there is no GPU);
+# installed from the system's packages when missing and apt-get is there to do it.
+render-libs:
+	@if command -v apt-get >/dev/null && ! ldconfig -p | grep -q libEGL_mesa; then \
+		apt-get install -y -q $(RENDER_PACKAGES) || \
+		{ apt-get update -q && apt-get install -y -q $(RENDER_PACKAGES); }; fi
 
 test:
 	$(PYTHON) -m pytest -q

@@ -73,6 +73,27 @@ def zero_policy(action_space: gym.spaces.Box) -> Policy:
     return lambda obs: (zeros, {})
 
 
+def run_episodes(
+    env: gym.Env, policy: Policy, episodes: int, seed: int | None = None, frames: list | None = None
+) -> tuple[list[float], list[int]]:
+    """Returns and lengths of `episodes` full episodes of `policy`: a plain gymnasium loop (no
+    TensorDicts). Episode i starts from env seed `seed + i`, or where the env's generator is
+    when `seed` is None. With `frames`, the first episode's rendered frames are appended."""
+    returns, lengths = [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=None if seed is None else seed + i)
+        total, length, done = 0.0, 0, False
+        while not done:
+            if frames is not None and i == 0:
+                frames.append(env.render())
+            action, _ = policy(np.asarray(obs, dtype=np.float32))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total, length, done = total + float(reward), length + 1, terminated or truncated
+        returns.append(total)
+        lengths.append(length)
+    return returns, lengths
+
+
 class Collector:
     """Transitions of one env in time order, carried across calls (episodes span batches).
 

@@ -123,11 +123,15 @@ class RunRecorder:
         (self.out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
         text = ",".join(COLUMNS) + "\n"
         atomic_write_bytes(path, lambda f: f.write(text.encode()))
-        self._file = open(path, "a", newline="")
-        self._csv = csv.DictWriter(self._file, fieldnames=COLUMNS, restval="")
-        self._csv.writerows(self.rows)
-        self._file.flush()
+        self.path = path
+        self._append(self.rows)
         self.wandb = self._start_wandb() if cfg.logger.name == "wandb" else None
+
+    def _append(self, rows: list[dict]) -> None:
+        """Rows on disk as soon as they are written; no file stays open between evaluations,
+        so a run that stops on an error leaves nothing half-written or open."""
+        with open(self.path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=COLUMNS, restval="").writerows(rows)
 
     def _start_wandb(self):
         import wandb
@@ -159,15 +163,13 @@ class RunRecorder:
         unknown = set(row) - set(COLUMNS)
         if unknown:
             raise KeyError(f"metrics without a metrics.csv column: {sorted(unknown)}")
-        self._csv.writerow(row)
-        self._file.flush()
+        self._append([row])
         self.rows.append(row)
         if self.wandb is not None:
             self.wandb.log({k: v for k, v in row.items() if k != "step"}, step=step)
         return row
 
     def finish(self, steps: int, overrides: list[str], resumed_from: int | None = None) -> dict:
-        self._file.close()
         tail = [r["normalized_return"] for r in self.rows[-FINAL_WINDOW:]]
         all_norm = [r["normalized_return"] for r in self.rows]
         summary = {

@@ -29,7 +29,7 @@ from torchrl import timeit
 from ail import CONF_DIR, demonstrations
 from ail.config import register_configs
 from ail.discriminator import Discriminator
-from ail.envs import Collector, Policy, make_env
+from ail.envs import Collector, Policy, make_env, run_episodes
 from ail.files import atomic_copy, atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name, console_logging
 from ail.normalization import ObservationNormalizer
@@ -67,16 +67,7 @@ def evaluate(env: gym.Env, policy: Policy, episodes: int) -> dict[str, float]:
     """Mean/std return and mean length of `episodes` episodes of the deterministic `policy`.
     A plain gymnasium loop: evaluation steps as many transitions as training late in a run,
     and needs no TensorDicts."""
-    returns, lengths = [], []
-    for _ in range(episodes):
-        obs, _ = env.reset()
-        total, length, done = 0.0, 0, False
-        while not done:
-            action, _ = policy(np.asarray(obs, dtype=np.float32))
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total, length, done = total + float(reward), length + 1, terminated or truncated
-        returns.append(total)
-        lengths.append(length)
+    returns, lengths = run_episodes(env, policy, episodes)
     return {
         "eval_return": float(np.mean(returns)),
         "eval_return_std": float(np.std(returns)),

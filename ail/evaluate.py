@@ -1,0 +1,179 @@
+"""Watch what a run learned: its best (or last) policy's returns, and a video of an episode.
+
+    python -m ail.evaluate runs/hopper/positive_log/2026-12-14_21-00-00 episodes=5
+    python -m ail.evaluate multirun/table1/env=hopper,reward=sqrt,seed=0 policy=last video=true
+    python -m ail.evaluate experts/walker2d episodes=20       # a shipped expert
+
+Prints each episode's return and length, the mean, and the normalized return against the
+task's expert and random anchors. `video=true` writes the first episode as an mp4 (MuJoCo
+renders offscreen through EGL: MUJOCO_GL=egl is set unless another backend is chosen).
+"""
+
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig, OmegaConf
+
+from ail import CONF_DIR, demonstrations
+from ail.config import register_configs
+from ail.envs import Policy, run_episodes
+from ail.metrics import normalized
+from ail.normalization import ObservationNormalizer
+from ail.ppo import PPO
+from ail.td3 import TD3
+
+LEARNERS = {"ppo": PPO, "td3": TD3}
+EVAL_SEED = 30_000  # episodes use seeds no training or recording used
+
+
+class EvaluateError(ValueError):
+    """The folder holds no policy to evaluate, or an option is wrong."""
+
+
+@dataclass
+class Loaded:
+    cfg: DictConfig  # the run's config (for an expert: its task with the expert's TD3)
+    policy_state: dict  # what `load_policy_state_dict` takes
+    obs_normalizer: dict | None
+    what: str  # which policy, in words
+
+
+def load(folder: Path, which: str) -> Loaded:
+    """The policy of a run folder (best.pt, or checkpoint.pt for `last`) or of a shipped
+    expert folder (actor.pt)."""
+    folder = Path(folder)
+    if (folder / "actor.pt").exists() and (folder / demonstrations.METADATA_FILE).exists():
+        state = torch.load(folder / "actor.pt", weights_only=False)
+        meta = demonstrations.read_metadata(folder)
+        register_configs()
+        with initialize_config_dir(str(CONF_DIR), version_base=None):
+            cfg = compose("config", overrides=[f"env={meta['env_name']}", "rl=td3", "reward=env"])
+        OmegaConf.update(cfg, "rl", state["rl"], merge=True)
+        return Loaded(cfg, {"actor": state["actor"]}, None, f"the shipped {folder.name} expert")
+    if not (folder / "config.yaml").exists():
+        raise EvaluateError(f"{folder} is neither a run folder (config.yaml) nor an expert's")
+    cfg = OmegaConf.load(folder / "config.yaml")
+    if which == "best" and (folder / "best.pt").exists():
+        state = torch.load(folder / "best.pt", weights_only=False)
+        step = state["counters"]["steps"]
+        return Loaded(
+            cfg, state["policy"], state["obs_normalizer"], f"the best policy (step {step})"
+        )
+    if not (folder / "checkpoint.pt").exists():
+        raise EvaluateError(f"{folder} has no best.pt or checkpoint.pt to evaluate")
+    state = torch.load(folder / "checkpoint.pt", weights_only=False, mmap=True)
+    step = state["counters"]["steps"]
+    return Loaded(
+        cfg, state["learner"], state["obs_normalizer"], f"the last checkpoint (step {step})"
+    )
+
+
+def acting_policy(loaded: Loaded, env) -> Policy:
+    obs_dim = env.observation_space.shape[0]
+    normalizer = ObservationNormalizer(obs_dim)
+    if loaded.obs_normalizer is not None:
+        normalizer.load_state_dict(loaded.obs_normalizer)
+    cfg = loaded.cfg
+    learner = LEARNERS[cfg.rl.name](
+        cfg.rl, obs_dim, env.action_space, normalizer, cfg.total_steps, torch.device("cpu")
+    )
+    learner.load_policy_state_dict(loaded.policy_state)
+    return learner.acting_policy(explore=False)
+
+
+def anchors_for(cfg: DictConfig) -> dict | None:
+    try:
+        return demonstrations.read_metadata(
+            demonstrations.folder_for(cfg.env.name, OmegaConf.select(cfg, "demonstrations.root"))
+        )
+    except demonstrations.DemonstrationError:
+        return None
+
+
+def evaluate(
+    folder: Path, episodes: int = 5, which: str = "best", video: Path | None = None
+) -> dict:
+    """Run the policy for `episodes` deterministic episodes; returns the per-episode returns
+    and lengths, their mean, the normalized mean, and where the video went."""
+    import gymnasium as gym
+
+    loaded = load(folder, which)
+    cfg = loaded.cfg
+    render = {}
+    if video is not None:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        render = {"render_mode": "rgb_array"}
+        if "mujoco" in str(gym.spec(cfg.env.id).entry_point):
+            render["camera_name"] = "track"  # follows the body; the default camera stays put
+    env = gym.make(cfg.env.id, max_episode_steps=cfg.env.max_episode_steps, **render)
+    frames = [] if video is not None else None
+    returns, lengths = run_episodes(env, acting_policy(loaded, env), episodes, EVAL_SEED, frames)
+    if video is not None:
+        import imageio.v2 as imageio
+
+        video.parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(video, frames, fps=env.metadata.get("render_fps", 30), macro_block_size=1)
+    env.close()
+    mean = float(np.mean(returns))
+    return {
+        "what": loaded.what,
+        "env": cfg.env.id,
+        "returns": returns,
+        "lengths": lengths,
+        "mean_return": mean,
+        "normalized_return": normalized(mean, anchors_for(cfg)),
+        "video": video,
+    }
+
+
+OPTIONS = {"episodes": "5", "policy": "best", "video": "false"}
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0].startswith("-") or "=" in argv[0]:
+        print(f"usage: python -m ail.evaluate <run or expert folder> "
+              f"[{' '.join(f'{k}={v}' for k, v in OPTIONS.items())}]", file=sys.stderr)  # fmt: skip
+        return 1
+    folder, options = Path(argv[0]), dict(OPTIONS)
+    try:
+        for item in argv[1:]:
+            key, sep, value = item.partition("=")
+            if key not in OPTIONS or not sep:
+                raise EvaluateError(f"unknown option {item!r} (options: {', '.join(OPTIONS)})")
+            options[key] = value
+        if not options["episodes"].isdigit() or int(options["episodes"]) < 1:
+            raise EvaluateError(f"episodes must be a positive integer, got {options['episodes']!r}")
+        if options["policy"] not in ("best", "last"):
+            raise EvaluateError(f"policy must be best or last, got {options['policy']!r}")
+        if options["video"] not in ("true", "false"):
+            raise EvaluateError(f"video must be true or false, got {options['video']!r}")
+        if not folder.is_dir():
+            raise EvaluateError(f"{folder} is not a folder")
+        video = None
+        if options["video"] == "true":  # beside the run; an expert's outside experts/
+            is_run = (folder / "config.yaml").exists()
+            video = (
+                folder / "videos" / f"{options['policy']}.mp4"
+                if is_run
+                else Path("runs") / "videos" / f"{folder.name}-expert.mp4"
+            )
+        result = evaluate(folder, int(options["episodes"]), options["policy"], video)
+    except (EvaluateError, demonstrations.DemonstrationError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    print(f"{result['env']}: {result['what']} of {folder}")
+    for i, (ret, length) in enumerate(zip(result["returns"], result["lengths"], strict=True)):
+        print(f"episode {i}: return {ret:.1f}, length {length}")
+    print(f"mean_return={result['mean_return']:.2f} normalized={result['normalized_return']:.3f}")
+    if result["video"] is not None:
+        print(f"video: {result['video']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

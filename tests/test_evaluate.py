@@ -1,0 +1,81 @@
+"""`python -m ail.evaluate`: a run's or an expert's policy, its returns, and a video."""
+
+import subprocess
+import sys
+
+import imageio.v2 as imageio
+import pytest
+
+from ail import PROJECT_ROOT
+from ail.train import train
+from tests.conftest import make_cfg
+
+
+def evaluate_cli(*args, cwd=PROJECT_ROOT):
+    return subprocess.run(
+        [sys.executable, "-m", "ail.evaluate", *map(str, args)],
+        cwd=cwd, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory, expert_root):
+    folder = tmp_path_factory.mktemp("evaluate") / "run"
+    train(
+        make_cfg(
+            [f"demonstrations.root={expert_root}", "total_steps=1024", "rl.rollout_steps=512",
+             "rl.minibatches=4", "eval.interval=512", "eval.episodes=1"],
+            output_dir=folder,
+        )  # fmt: skip
+    )
+    return folder
+
+
+def test_prints_each_episode_the_mean_and_the_normalized_return(run_dir):
+    result = evaluate_cli(run_dir, "episodes=3", "policy=last")
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = result.stdout.strip().splitlines()
+    assert lines[0].startswith("Hopper-v5: the last checkpoint (step 1024)")
+    episodes = [line for line in lines if line.startswith("episode ")]
+    returns = [float(line.split("return ")[1].split(",")[0]) for line in episodes]
+    assert len(returns) == 3
+    mean = float(lines[-1].split("mean_return=")[1].split()[0])
+    assert mean == pytest.approx(sum(returns) / 3, abs=0.06)
+    # the fake demonstrations' anchors: random 20, expert 3000
+    normalized = float(lines[-1].split("normalized=")[1])
+    assert normalized == pytest.approx((mean - 20) / (3000 - 20), abs=1e-3)
+
+
+def test_writes_a_video_of_the_first_episode(run_dir):
+    result = evaluate_cli(run_dir, "episodes=1", "video=true")
+    assert result.returncode == 0, result.stderr[-2000:]
+    video = run_dir / "videos" / "best.mp4"
+    assert f"video: {video}" in result.stdout
+    length = int(result.stdout.split("length ")[1].split()[0])
+    reader = imageio.get_reader(video)
+    assert reader.count_frames() == length
+    assert reader.get_data(0).shape == (480, 480, 3)
+
+
+def test_evaluates_a_shipped_expert():
+    result = evaluate_cli(PROJECT_ROOT / "experts" / "hopper", "episodes=1")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "the shipped hopper expert" in result.stdout
+    assert float(result.stdout.split("normalized=")[1]) > 0.8
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["{tmp}"], "is neither a run folder (config.yaml) nor an expert's"),
+        (["{tmp}/nowhere"], "is not a folder"),
+        (["{run}", "episodes=0"], "episodes must be a positive integer"),
+        (["{run}", "policy=worst"], "policy must be best or last"),
+        (["{run}", "colour=red"], "unknown option 'colour=red'"),
+    ],
+)
+def test_bad_input_fails_with_one_line(tmp_path, run_dir, args, fragment):
+    result = evaluate_cli(*[a.format(tmp=tmp_path, run=run_dir) for a in args], cwd=tmp_path)
+    assert result.returncode == 1
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and fragment in errors[0] and "Traceback" not in result.stderr

@@ -23,8 +23,14 @@ def run_dir(tmp_path_factory, expert_root):
     folder = tmp_path_factory.mktemp("evaluate") / "run"
     train(
         make_cfg(
-            [f"demonstrations.root={expert_root}", "total_steps=1024", "rl.rollout_steps=512",
-             "rl.minibatches=4", "eval.interval=512", "eval.episodes=1"],
+            [
+                f"demonstrations.root={expert_root}",
+                "total_steps=1024",
+                "rl.rollout_steps=512",
+                "rl.minibatches=4",
+                "eval.interval=512",
+                "eval.episodes=1",
+            ],
             output_dir=folder,
         )  # fmt: skip
     )

@@ -36,6 +36,11 @@ lint:
 report:
 	$(PYTHON) -m ail.report $(RUNS) --out $(OUT)
 
+# The committed Table I record (finished jobs only) -> docs/results, the README's Results.
+results:
+	$(PYTHON) -m ail.report $$(git ls-files 'multirun/table1/*/summary.json' | xargs -n1 dirname) \
+		--out docs/results
+
 bench:
 	$(PYTHON) -m ail.bench --out bench.json
 

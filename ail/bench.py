@@ -6,12 +6,15 @@ same process, because the machines are noisy.
 On Hopper-v5 with one torch thread it measures the raw environment step rate (the ceiling),
 a bare PyTorch TD3 update loop at the paper's sizes (the compute bound), end-to-end training of
 the four algorithms with a breakdown of wall time by phase, two gail_ppo jobs in parallel
-against one (beside the same for raw stepping: the machine's own scaling), and the memory a
-1M-transition TD3 replay buffer on Ant takes.
+against one (beside the same for raw stepping: the machine's own scaling), the memory a
+1M-transition TD3 replay buffer on Ant takes, and (under "torchrl") the project's per-step paths
+against TorchRL's own pieces doing the same work: `ail.envs.Collector` against `GymEnv` +
+`Collector`, `PPO.update`'s minibatch step against `ClipPPOLoss`'s, `TD3.update` against
+`TD3Loss`'s, the README's reasons for writing those paths on plain arrays and tensors.
 
 Other tenants slow a shared machine in bursts, so the short measurements (raw steps, the PPO
-runs, the parallel pair) are repeated, alternating, and each keeps its best rate: the one least
-disturbed, as `timeit` keeps its fastest loop.
+runs, the parallel pair, the TorchRL pairs) are repeated, alternating, and each keeps its best
+rate: the one least disturbed, as `timeit` keeps its fastest loop.
 """
 
 import argparse
@@ -27,6 +30,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import torch
+from tensordict import TensorDict
 from torch import nn
 from torchrl import timeit
 
@@ -37,10 +41,14 @@ ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
 # Full-size and --quick budgets.
 SIZES = {
     False: {"raw": 10_000, "td3_updates": 1_000, "ppo_steps": 8192, "td3_start": 1000,
-            "td3_steps": 3000, "ant_steps": 1000, "repeats": 2, "extra": []},
+            "td3_steps": 3000, "ant_steps": 1000, "repeats": 2, "extra": [],
+            "collect": 4000, "ppo_rollout": 2048, "ppo_epochs": 10, "loss_td3_updates": 400},
     True: {"raw": 500, "td3_updates": 20, "ppo_steps": 768, "td3_start": 128, "td3_steps": 384,
-           "ant_steps": 200, "repeats": 1, "extra": ["eval.interval=256", "eval.episodes=1"]},
+           "ant_steps": 200, "repeats": 1, "extra": ["eval.interval=256", "eval.episodes=1"],
+           "collect": 100, "ppo_rollout": 256, "ppo_epochs": 1, "loss_td3_updates": 10},
 }  # fmt: skip
+# PPO's minibatch (2048-step rollouts in 32 minibatches) and TD3's batch.
+PPO_MINIBATCH, TD3_BATCH = 64, 256
 
 
 def raw_env_steps_per_s(steps: int) -> float:
@@ -93,6 +101,281 @@ def torch_td3_updates_per_s(updates: int, obs_dim: int = 11, act_dim: int = 3) -
                     for p, tp in zip(net.parameters(), target.parameters(), strict=True):
                         tp.lerp_(p, 0.005)
     return updates / (time.perf_counter() - start)
+
+
+# --- The project's per-step paths against TorchRL's own pieces doing the same work: the
+# README's reasons for writing them on plain arrays and tensors, re-measured. ---------------
+
+COLLECT_BATCHES = 4  # both collectors hand over their steps in this many batches
+TD3_BUFFER = 10_000  # transitions in both replay buffers
+CPU = torch.device("cpu")
+
+
+def env_spaces() -> tuple[int, gym.spaces.Box]:
+    """ENV_ID's observation size and action space."""
+    env = gym.make(ENV_ID)
+    spaces = env.observation_space.shape[0], env.action_space
+    env.close()
+    return spaces
+
+
+def random_transitions(frames: int, seed: int = 0) -> TensorDict:
+    """Random ENV_ID-shaped transitions in time order, with the keys both sides read (the
+    speed of an update does not depend on the values)."""
+    obs_dim, space = env_spaces()
+    generator = torch.Generator().manual_seed(seed)
+    terminated = torch.rand(frames, 1, generator=generator) < 0.01
+    return TensorDict(
+        {
+            "observation": torch.randn(frames, obs_dim, generator=generator),
+            "action": torch.rand(frames, space.shape[0], generator=generator) * 2 - 1,
+            "next": {
+                "observation": torch.randn(frames, obs_dim, generator=generator),
+                "reward": torch.randn(frames, 1, generator=generator),
+                "terminated": terminated,
+                "truncated": torch.zeros(frames, 1, dtype=torch.bool),
+                "done": terminated,
+            },
+        },
+        [frames],
+    )
+
+
+def ail_collector_steps_per_s(steps: int) -> float:
+    """Random-action steps/s of `ail.envs.Collector`: numpy stepping, one TensorDict a batch."""
+    from ail.envs import Collector, random_policy
+
+    env = gym.make(ENV_ID)
+    collector = Collector(env, CPU)
+    collector.reset(seed=0)
+    policy = random_policy(env.action_space)
+    batch = steps // COLLECT_BATCHES
+    start = time.perf_counter()
+    for _ in range(COLLECT_BATCHES):
+        collector.collect(batch, policy)
+    rate = COLLECT_BATCHES * batch / (time.perf_counter() - start)
+    collector.close()
+    return rate
+
+
+def torchrl_collector_steps_per_s(steps: int) -> float:
+    """The same with TorchRL's `GymEnv` and `Collector` (TensorDicts at every step) and its
+    `RandomPolicy`."""
+    from torchrl.collectors import Collector
+    from torchrl.envs import GymEnv
+    from torchrl.modules import RandomPolicy
+
+    env = GymEnv(ENV_ID)
+    env.set_seed(0)
+    batch = steps // COLLECT_BATCHES
+    collector = Collector(
+        env,
+        RandomPolicy(env.action_spec),
+        frames_per_batch=batch,
+        total_frames=COLLECT_BATCHES * batch,
+    )
+    start = time.perf_counter()
+    frames = sum(data.numel() for data in collector)
+    rate = frames / (time.perf_counter() - start)
+    collector.shutdown()
+    return rate
+
+
+def ail_ppo_minibatches_per_s(sizes: dict) -> float:
+    """Minibatch steps/s of `PPO.update` on one random rollout: GAE, then epochs of
+    64-sample minibatches (loss, backward, gradient clipping, Adam step)."""
+    from ail.config import PPOConfig
+    from ail.normalization import ObservationNormalizer
+    from ail.ppo import PPO
+
+    obs_dim, space = env_spaces()
+    frames = sizes["ppo_rollout"]
+    cfg = PPOConfig(
+        rollout_steps=frames, minibatches=frames // PPO_MINIBATCH, epochs=sizes["ppo_epochs"]
+    )
+    ppo = PPO(cfg, obs_dim, space, ObservationNormalizer(obs_dim), frames, CPU)
+    rollout = random_transitions(frames)
+    rollout["preactivation"] = torch.randn(frames, space.shape[0])
+    ppo.add(rollout)
+    start = time.perf_counter()
+    ppo.update(lambda batch: batch["next", "reward"], frames)
+    return cfg.epochs * cfg.minibatches / (time.perf_counter() - start)
+
+
+def torchrl_ppo_minibatches_per_s(sizes: dict) -> float:
+    """The same update as TorchRL's PPO recipe writes it: a `ProbabilisticActor` with a
+    `TanhNormal` and a state-independent scale, a value MLP, `GAE` over the rollout (the
+    advantage standardized once, as ours), then `ClipPPOLoss` (clipped value loss, no
+    entropy) on each minibatch, with the same gradient clipping and Adam."""
+    from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
+    from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+
+    from ail.config import PPOConfig
+
+    obs_dim, space = env_spaces()
+    action_dim, cfg = space.shape[0], PPOConfig()
+    policy = nn.Sequential(
+        MLP(obs_dim, action_dim, num_cells=cfg.hidden_sizes, activation_class=nn.Tanh),
+        AddStateIndependentNormalScale(action_dim),
+    )
+    actor = ProbabilisticActor(
+        TensorDictModule(policy, ["observation"], ["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        distribution_class=TanhNormal,
+        distribution_kwargs={
+            "low": torch.from_numpy(space.low),
+            "high": torch.from_numpy(space.high),
+        },
+        return_log_prob=True,
+    )
+    critic = ValueOperator(
+        MLP(obs_dim, 1, num_cells=cfg.hidden_sizes, activation_class=nn.Tanh), ["observation"]
+    )
+    loss = ClipPPOLoss(
+        actor,
+        critic,
+        clip_epsilon=cfg.clip_epsilon,
+        entropy_bonus=False,
+        critic_coeff=0.5 * cfg.value_coef,  # TorchRL's "l2" has no 1/2
+        loss_critic_type="l2",
+        clip_value=cfg.clip_value_loss,
+    )
+    gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic)
+    params = list(loss.parameters())
+    optimizer = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5, fused=True)
+    rollout = random_transitions(sizes["ppo_rollout"])
+    with torch.no_grad():  # the behaviour policy's actions and their log-probabilities
+        rollout.update(actor(rollout.select("observation")))
+    minibatches = len(rollout) // PPO_MINIBATCH
+    start = time.perf_counter()
+    with torch.no_grad():
+        gae(rollout)
+        advantage = rollout["advantage"]
+        rollout["advantage"] = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+    for _ in range(sizes["ppo_epochs"]):
+        for idx in torch.randperm(len(rollout)).chunk(minibatches):
+            out = loss(rollout[idx])
+            optimizer.zero_grad(set_to_none=True)
+            (out["loss_objective"] + out["loss_critic"]).backward()
+            nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True)
+            optimizer.step()
+    return sizes["ppo_epochs"] * minibatches / (time.perf_counter() - start)
+
+
+def ail_td3_updates_per_s(updates: int) -> float:
+    """Updates/s of `TD3.update` (batch 256; actor and targets every second step) on a
+    replay buffer of random transitions."""
+    from ail.config import TD3Config
+    from ail.normalization import ObservationNormalizer
+    from ail.td3 import STORED_KEYS, TD3
+
+    obs_dim, space = env_spaces()
+    cfg = TD3Config(batch_size=TD3_BATCH, buffer_size=TD3_BUFFER)
+    td3 = TD3(cfg, obs_dim, space, ObservationNormalizer(obs_dim), updates, CPU)
+    td3.buffer.extend(random_transitions(TD3_BUFFER).select(*STORED_KEYS))
+    td3.updates_owed = updates
+    start = time.perf_counter()
+    td3.update(lambda sample: sample["next", "reward"], updates)
+    return updates / (time.perf_counter() - start)
+
+
+def torchrl_td3_updates_per_s(updates: int) -> float:
+    """The same as TorchRL's TD3 recipe writes it: an MLP actor with a `TanhModule`, a
+    `ValueOperator` on (observation, action), `TD3Loss`'s value loss each step and its actor
+    loss and a `SoftUpdate` every second, with the same replay buffer and fused Adam."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.modules import MLP, TanhModule, ValueOperator
+    from torchrl.objectives import SoftUpdate, TD3Loss
+
+    from ail.config import TD3Config
+    from ail.td3 import STORED_KEYS
+
+    obs_dim, space = env_spaces()
+    action_dim, cfg = space.shape[0], TD3Config()
+    spec = Bounded(torch.from_numpy(space.low), torch.from_numpy(space.high), space.shape)
+    hidden = {"num_cells": cfg.hidden_sizes, "activation_class": nn.ReLU}
+    actor = TensorDictSequential(
+        TensorDictModule(MLP(obs_dim, action_dim, **hidden), ["observation"], ["param"]),
+        TanhModule(["param"], ["action"], spec=spec),
+    )
+    qvalue = ValueOperator(MLP(obs_dim + action_dim, 1, **hidden), ["observation", "action"])
+    half_range = float(((space.high - space.low) / 2).max())  # noise in action units, as ours
+    loss = TD3Loss(
+        actor,
+        qvalue,
+        action_spec=spec,
+        num_qvalue_nets=2,
+        policy_noise=cfg.policy_noise * half_range,
+        noise_clip=cfg.noise_clip * half_range,
+        loss_function="l2",
+    )
+    loss.make_value_estimator(gamma=cfg.gamma)
+    target_update = SoftUpdate(loss, tau=cfg.tau)
+    actor_params = list(loss.actor_network_params.values(True, True))
+    critic_params = list(loss.qvalue_network_params.values(True, True))
+    actor_optimizer = torch.optim.Adam(actor_params, lr=cfg.lr, fused=True)
+    critic_optimizer = torch.optim.Adam(critic_params, lr=cfg.lr, fused=True)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(TD3_BUFFER))
+    buffer.extend(random_transitions(TD3_BUFFER).select(*STORED_KEYS))
+    start = time.perf_counter()
+    for i in range(updates):
+        sample = buffer.sample(TD3_BATCH)
+        critic_loss, _ = loss.value_loss(sample)
+        critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        critic_optimizer.step()
+        if (i + 1) % cfg.actor_delay == 0:
+            actor_loss, _ = loss.actor_loss(sample)
+            actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            actor_optimizer.step()
+            target_update.step()
+    return updates / (time.perf_counter() - start)
+
+
+def torchrl_comparison(sizes: dict, raw: float, td3_bare: float) -> dict:
+    """Each of the project's per-step paths (collection, a PPO minibatch update, a TD3
+    update) against TorchRL's pieces doing the same, alternated `repeats` times, each side
+    keeping its best rate; with the collectors' cost per step beyond the raw env step, and
+    TorchRL's TD3 against the bare PyTorch loop."""
+    pairs = {  # name -> (unit, ours, TorchRL's)
+        "collector": (
+            "steps",
+            lambda: ail_collector_steps_per_s(sizes["collect"]),
+            lambda: torchrl_collector_steps_per_s(sizes["collect"]),
+        ),
+        "ppo_minibatch_update": (
+            "updates",
+            lambda: ail_ppo_minibatches_per_s(sizes),
+            lambda: torchrl_ppo_minibatches_per_s(sizes),
+        ),
+        "td3_update": (
+            "updates",
+            lambda: ail_td3_updates_per_s(sizes["loss_td3_updates"]),
+            lambda: torchrl_td3_updates_per_s(sizes["loss_td3_updates"]),
+        ),
+    }
+    best = {(name, side): 0.0 for name in pairs for side in ("ail", "torchrl")}
+    for _ in range(sizes["repeats"]):
+        for name, (_, ours, theirs) in pairs.items():
+            best[name, "ail"] = max(best[name, "ail"], ours())
+            best[name, "torchrl"] = max(best[name, "torchrl"], theirs())
+    result = {}
+    for name, (unit, _, _) in pairs.items():
+        ours, theirs = best[name, "ail"], best[name, "torchrl"]
+        result[name] = {
+            f"ail_{unit}_per_s": ours,
+            f"torchrl_{unit}_per_s": theirs,
+            "ail_over_torchrl": ours / theirs,
+        }
+    for side in ("ail", "torchrl"):
+        rate = best["collector", side]
+        result["collector"][f"{side}_ms_per_step_beyond_raw_env"] = 1000 * (1 / rate - 1 / raw)
+    result["td3_update"]["torchrl_ratio_to_torch_td3"] = best["td3_update", "torchrl"] / td3_bare
+    return result
 
 
 def expert_root(tmp: Path) -> Path:
@@ -277,6 +560,7 @@ def run(quick: bool) -> dict:
                 rate = parallel_rate(what, jobs, sizes, root, tmp / f"parallel{repeat}")
                 best[what, jobs] = max(best[what, jobs], rate)
         memory = td3_replay_memory_ant(sizes, tmp)
+        torchrl = torchrl_comparison(sizes, raw, td3_bare)
     return {
         "env": ENV_ID,
         "quick": quick,
@@ -290,6 +574,7 @@ def run(quick: bool) -> dict:
             "raw_env_speedup": best["raw", 2] / best["raw", 1],
         },
         "gail_td3_ant_memory": memory,
+        "torchrl": torchrl,
     }
 
 
@@ -314,6 +599,22 @@ def table(result: dict) -> str:
         f"(raw env stepping, two processes: {par['raw_env_speedup']:.2f}x)",
         f"TD3 on Ant, 1M replay buffer: peak RSS {mem['peak_rss_mb']:.0f} MB now, "
         f"{mem['projected_full_buffer_mb']:.0f} MB projected when full",
+        "",
+        "| against TorchRL | ours /s | TorchRL /s | ours / TorchRL |",
+        "| --- | --- | --- | --- |",
+    ]
+    for name, r in result["torchrl"].items():
+        ours, theirs = (
+            next(v for k, v in r.items() if k.startswith(side) and k.endswith("_per_s"))
+            for side in ("ail_", "torchrl_")
+        )
+        lines.append(f"| {name} | {ours:.0f} | {theirs:.0f} | {r['ail_over_torchrl']:.2f} |")
+    col, td3 = result["torchrl"]["collector"], result["torchrl"]["td3_update"]
+    lines += [
+        f"collection cost per step beyond the raw env step: ours "
+        f"{col['ail_ms_per_step_beyond_raw_env']:.2f} ms, TorchRL's "
+        f"{col['torchrl_ms_per_step_beyond_raw_env']:.2f} ms; TorchRL's TD3Loss update runs at "
+        f"{td3['torchrl_ratio_to_torch_td3']:.2f} of the bare PyTorch loop",
     ]
     return "\n".join(lines)
 

@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations
 from ail.config import register_configs
@@ -26,6 +28,7 @@ from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
 from ail.normalization import ObservationNormalizer
 from ail.td3 import TD3
+from ail.validation import one_line
 
 EPISODES = 20  # recorded expert trajectories per task
 RANDOM_EPISODES = 20  # random-policy episodes for the normalization anchor
@@ -232,21 +235,39 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
     return float(np.mean(returns))
 
 
-def main(argv: list[str]) -> None:
+def main(argv: list[str]) -> int:
+    """The command line; bad input ends in one `error:` line and exit code 1."""
     commands = ("train", "record", "anchors", "evaluate")
     if not argv or argv[0] not in commands:
-        sys.exit(
-            f"usage: python -m ail.experts {{{','.join(commands)}}} env=<name> [key=value ...]"
+        given = f" (got {argv[0]!r})" if argv else ""
+        usage = "python -m ail.experts <command> env=<name> [key=value ...]"
+        print(
+            f"error: the first argument is one of {', '.join(commands)}{given}; usage: {usage}",
+            file=sys.stderr,
         )
-    command, overrides = argv[0], argv[1:]
+        return 1
+    try:
+        run_command(argv[0], argv[1:])
+    except (FileNotFoundError, ValueError, HydraException, OmegaConfBaseException) as err:
+        print(f"error: {one_line(err)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def run_command(command: str, overrides: list[str]) -> None:
     episodes = 5
     for item in [o for o in overrides if o.startswith("episodes=")]:
-        episodes = int(item.split("=", 1)[1])
+        value = item.split("=", 1)[1]
+        if not value.isdigit() or int(value) < 1:
+            raise ValueError(f"episodes must be a positive integer, got {value!r}")
+        episodes = int(value)
         overrides.remove(item)
     cfg = expert_config(overrides)
     if command == "train":
         from ail.train import train
+        from ail.validation import validate
 
+        validate(cfg)
         summary = train(cfg, overrides)
         print(f"final_return={summary['final_return']:.1f}")
     elif command == "record":
@@ -271,4 +292,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(main(sys.argv[1:]))

@@ -8,26 +8,16 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import MissingConfigException, OverrideParseException
+from hydra.errors import OverrideParseException
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR
 from ail.config import job_folder_name
 from ail.sweep import list_jobs
-from ail.validation import ConfigError, check_finished_run, validate
+from ail.validation import ConfigError, check_finished_run, one_line, validate
 
 MULTIRUN_FLAGS = ("-m", "--multirun")
-
-
-def one_line(err: Exception) -> str:
-    """A composition error in one line: its first line, its cause, the valid options."""
-    message = str(err).splitlines()[0]
-    if err.__cause__ is not None:
-        message += f": {str(err.__cause__).splitlines()[0]}"
-    if isinstance(err, MissingConfigException) and err.options:
-        message += f" (valid: {', '.join(err.options)})"
-    return message
 
 
 def preflight(argv: list[str]) -> None:

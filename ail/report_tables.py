@@ -55,6 +55,7 @@ PAPER = (
     "Wang & Li, *Reward function shape exploration in adversarial imitation learning*, Table I "
     "(GAIL-PPO, 5 expert trajectories, five seeds; MuJoCo -v2 tasks and BipedalWalker-v3)"
 )
+PAPER_ROUNDING = 0.0005  # the paper prints 3 decimals
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -77,7 +78,7 @@ def table1_cells(finals: dict[CellKey, np.ndarray], setting) -> dict[CellKey, Me
 
 
 def _in_ci(estimate: MeanCI, paper: float | None) -> str:
-    return "" if paper is None else str(estimate.contains(paper)).lower()
+    return "" if paper is None else str(estimate.contains(paper, PAPER_ROUNDING)).lower()
 
 
 def _cell_text(key: CellKey, estimate: MeanCI) -> str:
@@ -85,7 +86,8 @@ def _cell_text(key: CellKey, estimate: MeanCI) -> str:
     paper = paper_value(key)
     if paper is None:
         return text
-    return f"{text}; paper {paper:.3f} {'inside' if estimate.contains(paper) else 'outside'}"
+    inside = estimate.contains(paper, PAPER_ROUNDING)
+    return f"{text}; paper {paper:.3f} {'inside' if inside else 'outside'}"
 
 
 def _scores_text(scores: list[float]) -> str:

@@ -21,8 +21,10 @@ class MeanCI:
     high: float
     n: int
 
-    def contains(self, value: float) -> bool:
-        return self.low <= value <= self.high
+    def contains(self, value: float, rounding: float = 0.0) -> bool:
+        """Whether the interval meets [value - rounding, value + rounding]: a value printed
+        to 3 decimals (the paper's) stands for everything within 0.0005 of it."""
+        return self.low - rounding <= value <= self.high + rounding
 
     def __str__(self) -> str:
         return f"{self.mean:.3f} [{self.low:.3f}, {self.high:.3f}] (n={self.n})"

@@ -12,11 +12,14 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
+from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR
 from ail.config import job_folder_name, register_configs
+from ail.validation import one_line
 
 
 def list_jobs(overrides: list[str]) -> list[list[str]]:
@@ -81,12 +84,20 @@ def report(sweep_dir: Path, jobs: list[Path]) -> None:
             print(f"  failed: {job} (see {job / 'error.txt'})", flush=True)
 
 
-def main(argv: list[str]) -> None:
-    jobs = list_jobs(argv)
+def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__.strip())
+        return 0
+    try:
+        jobs = list_jobs(argv)
+    except (HydraException, OmegaConfBaseException, ValueError) as err:
+        print(f"error: {one_line(err)}", file=sys.stderr)
+        return 1
     for job in jobs:
         print(" ".join(job))
     print(f"{len(jobs)} jobs")
+    return 0
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(main(sys.argv[1:]))

@@ -8,7 +8,6 @@ import gymnasium as gym
 import pytest
 import torch
 
-from ail import PROJECT_ROOT
 from ail.envs import check_env_id
 from ail.train import train
 from tests.conftest import fake_demonstrations, make_cfg
@@ -77,8 +76,11 @@ def test_bad_input_fails_with_one_line(roots, args, fragment):
     args = [a.format(**folders) for a in args]
     result = subprocess.run(
         [sys.executable, "-m", "ail.train", *args],
-        cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        cwd=roots,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )  # fmt: skip  (run from a temporary folder: a failed run's folder must not land in runs/)
     assert result.returncode == 1, result.stderr[-1500:]
     errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1, result.stderr[-1500:]
@@ -95,3 +97,40 @@ def test_missing_simulator_says_what_to_install(monkeypatch):
         ValueError, match="BipedalWalker-v3 needs a simulator .*: pip install box2d"
     ):
         check_env_id("BipedalWalker-v3")
+
+
+OTHER_CASES = [
+    ("ail.experts", [], "the first argument is one of train, record, anchors, evaluate"),
+    ("ail.experts", ["fly", "env=hopper"], "the first argument is one of train, record"),
+    ("ail.experts", ["train", "env=nosuch"], "Could not find 'env/nosuch' (valid: ant,"),
+    ("ail.experts", ["record", "env=hopper", "demonstrations.root={empty}"], "no trained expert in"),
+    ("ail.experts", ["evaluate", "env=hopper", "episodes=x"], "episodes must be a positive integer"),
+    ("ail.experts", ["train", "env=hopper", "total_steps=0", "demonstrations.root={empty}"], "total_steps must be a positive integer"),
+    ("ail.sweep", ["env=nosuch"], "Could not find 'env/nosuch'"),
+    ("ail.sweep", ["seed=[0"], "no viable alternative"),
+    ("ail.report", ["{empty}", "--out", "{empty}/report"], "no runs found under"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "module, args, fragment",
+    OTHER_CASES,
+    ids=[f"{m} {' '.join(a)}"[:40] for m, a, _ in OTHER_CASES],
+)
+def test_other_entry_points_fail_with_one_line(roots, module, args, fragment):
+    folders = {p.name: p for p in roots.iterdir()}
+    result = subprocess.run(
+        [sys.executable, "-m", module, *[a.format(**folders) for a in args]],
+        cwd=roots, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 1, result.stderr[-1500:]
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and fragment in errors[0], result.stderr[-1500:]
+    assert "Traceback" not in result.stderr
+
+
+def test_sweep_help_prints_the_usage():
+    result = subprocess.run(
+        [sys.executable, "-m", "ail.sweep", "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 0 and "python -m ail.sweep +experiment=table1" in result.stdout

@@ -1,6 +1,8 @@
 import json
 
-from ail.bench import ALGOS, main
+import pytest
+
+from ail.bench import ALGOS, SIZES, main, torchrl_comparison
 
 
 def test_quick_bench_writes_well_formed_json(tmp_path):
@@ -16,3 +18,20 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
     assert result["parallel_gail_ppo"]["speedup"] > 0
     assert result["parallel_gail_ppo"]["raw_env_speedup"] > 0
     assert result["gail_td3_ant_memory"]["projected_full_buffer_mb"] > 0
+    assert set(result["torchrl"]) == {"collector", "ppo_minibatch_update", "td3_update"}
+
+
+def test_torchrl_comparison_measures_both_sides_of_each_path():
+    """The project's collector and updates against TorchRL's, at the smallest sizes."""
+    sizes = {**SIZES[True], "collect": 8, "ppo_rollout": 128, "loss_td3_updates": 2}
+    result = torchrl_comparison(sizes, raw=1e4, td3_bare=1e3)
+    for name, unit in (("collector", "steps"), ("ppo_minibatch_update", "updates"),
+                       ("td3_update", "updates")):  # fmt: skip
+        ours, theirs = result[name][f"ail_{unit}_per_s"], result[name][f"torchrl_{unit}_per_s"]
+        assert ours > 0 and theirs > 0
+        assert result[name]["ail_over_torchrl"] == pytest.approx(ours / theirs)
+    for side in ("ail", "torchrl"):
+        rate = result["collector"][f"{side}_steps_per_s"]
+        beyond = result["collector"][f"{side}_ms_per_step_beyond_raw_env"]
+        assert beyond == pytest.approx(1000 / rate - 1000 / 1e4)
+    assert result["td3_update"]["torchrl_ratio_to_torch_td3"] > 0

@@ -40,3 +40,10 @@ def test_an_interval_says_whether_it_holds_a_value():
     assert estimate.n == 3 and estimate.mean == pytest.approx(1.0)
     assert estimate.contains(1.0) and estimate.contains(estimate.low)
     assert not estimate.contains(estimate.high + 1e-9) and not estimate.contains(0.5)
+
+
+def test_a_value_printed_to_three_decimals_is_inside_an_interval_it_rounds_into():
+    estimate = mean_with_ci(np.array([-0.00406, -0.00406]))
+    assert not estimate.contains(-0.004)
+    assert estimate.contains(-0.004, rounding=0.0005)
+    assert not estimate.contains(-0.005, rounding=0.0005)

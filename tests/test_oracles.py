@@ -1,0 +1,280 @@
+"""The hand-written PPO and TD3 losses against TorchRL's `ClipPPOLoss` and `TD3Loss` on the same
+weights and batch: values and gradients equal to float tolerance.
+
+Conventions converted here, each where it is used:
+- TorchRL's "l2" distance is the squared error without the 1/2: our value loss is
+  `value_coef * 0.5 * ...`, so TorchRL gets `critic_coeff = 0.5 * value_coef`.
+- PPO's "action" for TorchRL is our pre-squash sample and its distribution the Gaussian: our
+  ratio uses only that density, since the tanh's Jacobian at a stored sample cancels.
+- TD3's noise is in action units: ours scales the config's fractions by the largest half-range,
+  so TorchRL gets `td3.policy_noise` and `td3.noise_clip`; both draw it first, from one seed.
+No conversion is needed for TD3's critic loss: TorchRL sums the squared errors over the two
+critics and averages over the batch, as we do, and its TD(0) target bootstraps unless
+("next", "terminated"), as ours.
+"""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+from gymnasium.spaces import Box
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
+from torchrl.objectives import ClipPPOLoss, TD3Loss, ValueEstimators
+
+from ail.config import PPOConfig, TD3Config
+from ail.envs import ActionBounds
+from ail.networks import StackedMLP
+from ail.normalization import ObservationNormalizer
+from ail.ppo import POLICY, PPO, VALUE, scale_of
+from ail.td3 import TD3
+
+OBS, ACT, BATCH, HIDDEN = 5, 3, 64, [16, 16]
+# Bounds with different centers and half-ranges, so the squash and the clamps are exercised.
+SPACE = Box(np.array([-1.0, 0.0, -3.0], np.float32), np.array([1.0, 2.0, 1.0], np.float32))
+CPU = torch.device("cpu")
+
+
+def assert_close(ours, theirs):
+    torch.testing.assert_close(ours, theirs, rtol=1e-5, atol=1e-6)
+
+
+def gradients(loss: torch.Tensor, params) -> list[torch.Tensor]:
+    return list(torch.autograd.grad(loss, params, retain_graph=True, materialize_grads=True))
+
+
+# --- PPO -----------------------------------------------------------------------------------
+
+
+class GaussianHead(nn.Module):
+    """The policy member's mean and the state-independent std, as TorchRL's actor reads them."""
+
+    def __init__(self, ppo: PPO):
+        super().__init__()
+        self.networks, self.log_std = ppo.networks, ppo.log_std
+
+    def forward(self, obs):
+        loc = self.networks(obs)[POLICY]
+        return loc, scale_of(self.log_std).expand_as(loc)
+
+
+class ValueHead(nn.Module):
+    """The first output of the value member, [batch, 1]."""
+
+    def __init__(self, ppo: PPO):
+        super().__init__()
+        self.networks = ppo.networks
+
+    def forward(self, obs):
+        return self.networks(obs)[VALUE, :, :1]
+
+
+def clip_ppo_loss(ppo: PPO) -> ClipPPOLoss:
+    """TorchRL's loss over the PPO's own parameters (not functional: no copies)."""
+    cfg = ppo.cfg
+    actor = ProbabilisticActor(
+        TensorDictModule(GaussianHead(ppo), ["observation"], ["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        distribution_class=IndependentNormal,
+        return_log_prob=True,
+    )
+    critic = TensorDictModule(ValueHead(ppo), ["observation"], ["state_value"])
+    return ClipPPOLoss(
+        actor,
+        critic,
+        clip_epsilon=cfg.clip_epsilon,
+        entropy_bonus=False,
+        critic_coeff=0.5 * cfg.value_coef,  # TorchRL's "l2" has no 1/2
+        loss_critic_type="l2",
+        clip_value=cfg.clip_value_loss,  # True: clipped to clip_epsilon, as ours
+        normalize_advantage=False,
+        functional=False,
+    )
+
+
+@pytest.mark.parametrize("clip_value_loss", [True, False])
+def test_ppo_losses_match_torchrl_clip_ppo_loss(clip_value_loss):
+    torch.manual_seed(0)
+    cfg = OmegaConf.structured(
+        PPOConfig(hidden_sizes=HIDDEN, value_coef=0.7, clip_value_loss=clip_value_loss)
+    )
+    ppo = PPO(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, CPU)
+    obs = torch.randn(BATCH, OBS)  # already normalized, as `losses` takes them
+    with torch.no_grad():  # the behaviour policy's samples, then a policy change
+        out = ppo.networks(obs)
+        loc, old_value = out[POLICY], out[VALUE, :, 0]
+        preactivation = loc + scale_of(ppo.log_std) * torch.randn(BATCH, ACT)
+        old_log_prob = ppo.gaussian_log_prob(loc, preactivation)
+        for param in ppo.parameters():
+            param.add_(0.05 * torch.randn_like(param))
+        new_log_prob = ppo.gaussian_log_prob(ppo.networks(obs)[POLICY], preactivation)
+        value_change = ppo.networks(obs)[VALUE, :, 0] - old_value
+    advantage, target = torch.randn(BATCH), old_value + torch.randn(BATCH)
+    # Some ratios and (with clipping) some values leave the clip range, some stay inside.
+    ratio_clipped = ((new_log_prob - old_log_prob).exp() - 1).abs() > cfg.clip_epsilon
+    assert 0 < ratio_clipped.float().mean() < 1
+    value_clipped = value_change.abs() > cfg.clip_epsilon
+    assert 0 < value_clipped.float().mean() < 1
+
+    _, actor_loss, critic_loss, approx_kl = ppo.losses(
+        obs, preactivation, old_log_prob, advantage, target, old_value
+    )
+    loss = clip_ppo_loss(ppo)
+    theirs = loss(
+        TensorDict(
+            {
+                "observation": obs,
+                "action": preactivation,
+                loss.tensor_keys.sample_log_prob: old_log_prob,
+                "advantage": advantage.unsqueeze(-1),
+                "value_target": target.unsqueeze(-1),
+                "state_value": old_value.unsqueeze(-1),  # the rollout's value, for clipping
+            },
+            [BATCH],
+        )
+    )
+    assert_close(theirs["clip_fraction"], ratio_clipped.float().mean())
+    if clip_value_loss:
+        assert_close(theirs["value_clip_fraction"], value_clipped.float().mean())
+    assert_close(actor_loss, theirs["loss_objective"])
+    assert_close(critic_loss, theirs["loss_critic"])
+    assert_close(approx_kl, theirs["kl_approx"])
+    params = ppo.parameters()  # shared by both losses
+    for ours, torchrl_loss in ((actor_loss, "loss_objective"), (critic_loss, "loss_critic")):
+        for mine, its in zip(
+            gradients(ours, params), gradients(theirs[torchrl_loss], params), strict=True
+        ):
+            assert_close(mine, its)
+
+
+# --- TD3 -----------------------------------------------------------------------------------
+
+
+class Squashed(nn.Module):
+    """The actor's raw output mapped onto the bounds, as TorchRL's actor must output actions."""
+
+    def __init__(self, net: nn.Module, bounds: ActionBounds):
+        super().__init__()
+        self.net, self.bounds = net, bounds
+
+    def forward(self, obs):
+        return self.bounds.squash(self.net(obs))
+
+
+class QNetwork(nn.Module):
+    """Q(obs, action) on cat(obs, action), one critic: TorchRL holds the two as stacked params."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = MLP(OBS + ACT, 1, num_cells=HIDDEN, activation_class=nn.ReLU)
+
+    def forward(self, obs, action):
+        return self.net(torch.cat([obs, action], -1))
+
+
+def as_linears(weights, biases) -> dict:
+    """Stacked per-layer weights [2, in, out] and biases [2, 1, out] (parameters or their
+    gradients) under TorchRL's keys of the [2, ...] `QNetwork` params: nn.Linear is [out, in],
+    and each linear is followed by a ReLU in the MLP's sequence."""
+    linears = {}
+    for layer, (weight, bias) in enumerate(zip(weights, biases, strict=True)):
+        linears["module", "net", str(2 * layer), "weight"] = weight.transpose(1, 2)
+        linears["module", "net", str(2 * layer), "bias"] = bias[:, 0]
+    return linears
+
+
+@torch.no_grad()
+def copy_critics(stacked: StackedMLP, params) -> None:
+    for key, value in as_linears(stacked.weights, stacked.biases).items():
+        params.get(key).copy_(value)
+
+
+@torch.no_grad()
+def copy_actor(actor_net: nn.Module, params) -> None:
+    for name, value in actor_net.state_dict().items():
+        params.get(("module", "net", *name.split("."))).copy_(value)
+
+
+def td3_loss(td3: TD3) -> TD3Loss:
+    """TorchRL's loss on copies of the TD3's online and target weights."""
+    actor = TensorDictModule(
+        Squashed(copy.deepcopy(td3.actor_net), td3.bounds), ["observation"], ["action"]
+    )
+    qvalue = TensorDictModule(QNetwork(), ["observation", "action"], ["state_action_value"])
+    loss = TD3Loss(
+        actor,
+        qvalue,
+        bounds=(td3.bounds.low, td3.bounds.high),
+        num_qvalue_nets=2,
+        policy_noise=td3.policy_noise,  # action units, as ours
+        noise_clip=td3.noise_clip,
+        loss_function="l2",
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=td3.cfg.gamma)
+    copy_actor(td3.actor_net, loss.actor_network_params)
+    copy_actor(td3.target_actor_net, loss.target_actor_network_params)
+    copy_critics(td3.critic, loss.qvalue_network_params)
+    copy_critics(td3.target_critic, loss.target_qvalue_network_params)
+    return loss
+
+
+@pytest.mark.filterwarnings("ignore:No target network updater")
+def test_td3_losses_match_torchrl_td3_loss():
+    torch.manual_seed(0)
+    cfg = OmegaConf.structured(TD3Config(hidden_sizes=HIDDEN, gamma=0.9))
+    td3 = TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, CPU)
+    assert td3.policy_noise > 0
+    with torch.no_grad():  # targets that differ from the online networks
+        for param in td3.target_params:
+            param.add_(0.1 * torch.randn_like(param))
+    terminated = torch.arange(BATCH).reshape(-1, 1) % 4 == 0
+    truncated = torch.arange(BATCH).reshape(-1, 1) % 4 == 1  # bootstraps, though done
+    sample = TensorDict(
+        {
+            "observation": torch.randn(BATCH, OBS),
+            "action": td3.bounds.uniform(BATCH),
+            "next": {
+                "observation": torch.randn(BATCH, OBS),
+                "reward": torch.randn(BATCH, 1),
+                "terminated": terminated,
+                "done": terminated | truncated,
+            },
+        },
+        [BATCH],
+    )
+    reward = sample["next", "reward"]
+    loss = td3_loss(td3)
+
+    seed = 1  # the same target-smoothing noise on both sides: each draws it first
+    torch.manual_seed(seed)
+    target = td3.td_target(sample, reward)
+    torch.manual_seed(seed)
+    critic_loss = td3.critic_loss(sample, reward)
+    actor_loss = td3.actor_loss(sample["observation"])
+    torch.manual_seed(seed)
+    theirs = loss(sample.clone())
+
+    assert_close(target, theirs["target_value"])
+    assert_close(critic_loss, theirs["loss_qvalue"])
+    assert_close(actor_loss, theirs["loss_actor"])
+    # Critic gradients, ours converted to TorchRL's layout.
+    layers = len(td3.critic.weights)
+    ours = gradients(critic_loss, [*td3.critic.weights, *td3.critic.biases])
+    ours = as_linears(ours[:layers], ours[layers:])
+    its = gradients(theirs["loss_qvalue"], [loss.qvalue_network_params.get(k) for k in ours])
+    for mine, theirs_grad in zip(ours.values(), its, strict=True):
+        assert_close(mine, theirs_grad)
+    # Actor gradients (TorchRL's actor loss sees the critics detached; ours drops theirs).
+    names = list(dict(td3.actor_net.named_parameters()))
+    its = gradients(
+        theirs["loss_actor"],
+        [loss.actor_network_params.get(("module", "net", *n.split("."))) for n in names],
+    )
+    for mine, theirs_grad in zip(
+        gradients(actor_loss, td3.actor_net.parameters()), its, strict=True
+    ):
+        assert_close(mine, theirs_grad)

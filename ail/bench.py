@@ -516,7 +516,8 @@ def td3_replay_memory_ant(sizes: dict, tmp: Path) -> dict:
         "from ail.train import train\n"
         f"cfg = expert_config(['env=ant', 'total_steps={sizes['ant_steps']}', "
         f"'rl.start_steps={sizes['ant_steps'] // 2}', 'eval.interval=100000000', "
-        f"'output_dir={tmp / 'ant'}'])\n"
+        # Not the committed expert's state folder, which `expert_config` would resume from.
+        f"'output_dir={tmp / 'ant'}', 'checkpoint.portable_dir=null'])\n"
         "train(cfg)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
     )

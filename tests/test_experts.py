@@ -77,16 +77,17 @@ def test_every_task_ships_an_expert():
     assert SHIPPED == tasks
 
 
-def test_shipped_hopper_expert_reproduces_its_recorded_return():
-    meta = json.loads((EXPERTS_DIR / "hopper" / "metadata.json").read_text())
-    evaluated = experts_cli("evaluate", "env=hopper", "episodes=5")
+@pytest.mark.parametrize("name", ["hopper", "walker2d"])
+def test_shipped_expert_reproduces_its_recorded_return(name):
+    meta = json.loads((EXPERTS_DIR / name / "metadata.json").read_text())
+    evaluated = experts_cli("evaluate", f"env={name}", "episodes=5")
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
     mean_return = float(evaluated.stdout.strip().splitlines()[-1].split("=")[1])
     assert mean_return == pytest.approx(meta["expert_return_mean"], rel=0.10)
 
 
 # Experts still training toward their targets (see the README's experts table).
-SHORT_OF_TARGET = {"walker2d", "ant", "bipedalwalker"}
+SHORT_OF_TARGET = {"ant", "bipedalwalker"}
 
 
 @pytest.mark.parametrize(

@@ -52,3 +52,14 @@ def test_the_results_were_generated_from_exactly_the_committed_jobs(monkeypatch)
     relative = [job.relative_to(PROJECT_ROOT) for job in JOBS]
     assert written["runs"] == input_listing(relative)
     assert len(written["runs"]) == len(JOBS) > 0
+
+
+def test_the_record_holds_only_finished_jobs_files():
+    listed = subprocess.run(
+        ["git", "ls-files", "multirun/table1"], cwd=PROJECT_ROOT, capture_output=True, text=True
+    ).stdout.split()
+    folders = {(PROJECT_ROOT / path).parent for path in listed}
+    assert folders == set(JOBS)
+    assert {(PROJECT_ROOT / path).name for path in listed} == {
+        "config.yaml", "metrics.csv", "summary.json",
+    }  # fmt: skip

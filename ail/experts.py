@@ -65,8 +65,13 @@ TRAINING = {
     # RL Baselines3 Zoo's TD3 settings for this task (they walk to the end of the course): the
     # defaults stood still at 290k steps. Minibatch 100 as above.
     "bipedalwalker": {
-        "total_steps": 1_000_000, "rl.batch_size": 100, **START, "rl.gamma": 0.98,
-        "rl.lr": 1e-3, "rl.buffer_size": 200_000, "rl.hidden_sizes": [400, 300],
+        "total_steps": 1_000_000,
+        "rl.batch_size": 100,
+        **START,
+        "rl.gamma": 0.98,
+        "rl.lr": 1e-3,
+        "rl.buffer_size": 200_000,
+        "rl.hidden_sizes": [400, 300],
     },  # fmt: skip
 }
 

@@ -115,7 +115,8 @@ def write_table1(
         for env in envs:
             for score in zero_action[env] or [None]:
                 value = "" if score is None else f"{score:.6f}"
-                writer.writerow(["zero_action", "", env, "", "", "", "", ZERO_ACTION, value])
+                row = ["zero_action", "", env, "", "", "", "", ZERO_ACTION, value]
+                writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))  # every column
 
     heading = f"# Table I: {FINALS[statistic]} by reward shape"
     if setting is None:

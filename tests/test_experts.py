@@ -87,7 +87,7 @@ def test_shipped_expert_reproduces_its_recorded_return(name):
 
 
 # Experts still training toward their targets (see the README's experts table).
-SHORT_OF_TARGET = {"ant", "bipedalwalker"}
+SHORT_OF_TARGET = {"bipedalwalker"}
 
 
 @pytest.mark.parametrize(

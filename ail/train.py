@@ -200,6 +200,13 @@ def check_finite(metrics: dict[str, float], parts: Parts, step: int, out_dir: Pa
         )
 
 
+def discriminator_due(d_cfg, counters: Counters) -> bool:
+    """Once at each multiple of `update_every` from `start_steps` on (DOIL: 20480 for 20000)."""
+    index = counters.steps // d_cfg.update_every
+    first = (d_cfg.start_steps - 1) // d_cfg.update_every + 1
+    return index >= first and index > counters.discriminator_interval
+
+
 def discriminator_schedule(d_cfg, updates_done: int, expert_samples: int) -> tuple[int, int]:
     """(batch size, gradient steps) of the next discriminator update: `epochs` epochs
     (`warmup_epochs` for the first `warmup_updates` updates), each of as many batches as
@@ -329,14 +336,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
         metrics = episode_stats(batch)
 
         # 2. update the discriminator on policy samples against expert samples
-        # at each multiple of update_every from start_steps on (DOIL: 20480 for 20000)
-        interval_index = counters.steps // d_cfg.update_every
-        first_index = (d_cfg.start_steps - 1) // d_cfg.update_every + 1
-        if (
-            discriminator is not None
-            and interval_index >= first_index
-            and interval_index > counters.discriminator_interval
-        ):
+        if discriminator is not None and discriminator_due(d_cfg, counters):
             size, count = discriminator_schedule(
                 d_cfg, counters.discriminator_updates, len(experts)
             )
@@ -344,7 +344,7 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
                 metrics |= discriminator.update(
                     learner.policy_batches(size, count), experts.batches(size, count)
                 )
-            counters.discriminator_interval = interval_index
+            counters.discriminator_interval = counters.steps // d_cfg.update_every
             counters.discriminator_updates += 1
 
         # 3. relabel: the shaped reward's statistics follow the current discriminator

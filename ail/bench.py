@@ -213,6 +213,7 @@ def torchrl_ppo_minibatches_per_s(sizes: dict) -> float:
     from torchrl.objectives.value import GAE
 
     from ail.config import PPOConfig
+    from ail.ppo import clip_ppo_loss_kwargs
 
     obs_dim, space = env_spaces()
     action_dim, cfg = space.shape[0], PPOConfig()
@@ -233,15 +234,7 @@ def torchrl_ppo_minibatches_per_s(sizes: dict) -> float:
     critic = ValueOperator(
         MLP(obs_dim, 1, num_cells=cfg.hidden_sizes, activation_class=nn.Tanh), ["observation"]
     )
-    loss = ClipPPOLoss(
-        actor,
-        critic,
-        clip_epsilon=cfg.clip_epsilon,
-        entropy_bonus=False,
-        critic_coeff=0.5 * cfg.value_coef,  # TorchRL's "l2" has no 1/2
-        loss_critic_type="l2",
-        clip_value=cfg.clip_value_loss,
-    )
+    loss = ClipPPOLoss(actor, critic, **clip_ppo_loss_kwargs(cfg))
     gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic)
     params = list(loss.parameters())
     optimizer = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5, fused=True)

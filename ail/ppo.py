@@ -33,6 +33,18 @@ HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 POLICY, VALUE = 0, 1
 
 
+def clip_ppo_loss_kwargs(cfg: PPOConfig) -> dict:
+    """TorchRL `ClipPPOLoss` settings with this config's maths (the oracle in the tests, the
+    comparison in `make bench`)."""
+    return {
+        "clip_epsilon": cfg.clip_epsilon,
+        "entropy_bonus": False,
+        "critic_coeff": 0.5 * cfg.value_coef,  # TorchRL's "l2" has no 1/2
+        "loss_critic_type": "l2",
+        "clip_value": cfg.clip_value_loss,  # True: clipped to clip_epsilon, as here
+    }
+
+
 def scale_of(log_std: torch.Tensor) -> torch.Tensor:
     """The Gaussian's std, floored at MIN_SCALE."""
     return log_std.exp().clamp_min(MIN_SCALE)

@@ -30,7 +30,7 @@ from ail.config import PPOConfig, TD3Config
 from ail.envs import ActionBounds
 from ail.networks import StackedMLP
 from ail.normalization import ObservationNormalizer
-from ail.ppo import POLICY, PPO, VALUE, scale_of
+from ail.ppo import POLICY, PPO, VALUE, clip_ppo_loss_kwargs, scale_of
 from ail.td3 import TD3
 
 OBS, ACT, BATCH, HIDDEN = 5, 3, 64, [16, 16]
@@ -84,15 +84,7 @@ def clip_ppo_loss(ppo: PPO) -> ClipPPOLoss:
     )
     critic = TensorDictModule(ValueHead(ppo), ["observation"], ["state_value"])
     return ClipPPOLoss(
-        actor,
-        critic,
-        clip_epsilon=cfg.clip_epsilon,
-        entropy_bonus=False,
-        critic_coeff=0.5 * cfg.value_coef,  # TorchRL's "l2" has no 1/2
-        loss_critic_type="l2",
-        clip_value=cfg.clip_value_loss,  # True: clipped to clip_epsilon, as ours
-        normalize_advantage=False,
-        functional=False,
+        actor, critic, **clip_ppo_loss_kwargs(cfg), normalize_advantage=False, functional=False
     )
 
 

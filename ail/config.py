@@ -158,6 +158,9 @@ class Config:
 # committed state, and how it logs. Every other key is part of what a result belongs to.
 NEUTRAL_KEYS = {"output_dir", "checkpoint.portable_dir", "logger.name", "logger.mode",
                 "logger.project", "logger.group", "logger.log_every"}  # fmt: skip
+# Keys in which the seeds of one result may differ: the neutral keys, the seed, and where the
+# run computed and read its data (report cells, wandb groups).
+SEED_NEUTRAL_KEYS = NEUTRAL_KEYS | {"seed", "device", "threads", "demonstrations.root"}
 # Unused where a run learns from the environment's reward (training an expert).
 IMITATION_PREFIXES = ("discriminator.", "demonstrations.", "experts", "obs_norm_steps")
 

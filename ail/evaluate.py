@@ -24,10 +24,8 @@ from ail.config import register_configs
 from ail.envs import Policy, run_episodes
 from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
-from ail.ppo import PPO
-from ail.td3 import TD3
+from ail.train import LEARNERS
 
-LEARNERS = {"ppo": PPO, "td3": TD3}
 EVAL_SEED = 30_000  # episodes use seeds no training or recording used
 
 

@@ -26,6 +26,7 @@ from ail import CONF_DIR, demonstrations
 from ail.config import register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
+from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
 from ail.td3 import TD3
 from ail.validation import one_line
@@ -128,16 +129,18 @@ def measure_anchors(cfg: DictConfig, env, expert_return: float) -> dict:
     )  # fmt: skip
     random_returns = [episode_return(e) for e in random]
     zero_returns = [episode_return(e) for e in zero]
-    random_mean = float(np.mean(random_returns))
+    anchors = {
+        "random_return_mean": float(np.mean(random_returns)),
+        "expert_return_mean": expert_return,
+    }
     return {
-        "random_return_mean": random_mean,
+        "random_return_mean": anchors["random_return_mean"],
         "random_return_std": float(np.std(random_returns)),
         "random_episodes": RANDOM_EPISODES,
         "zero_action_return_mean": float(np.mean(zero_returns)),
         "zero_action_return_std": float(np.std(zero_returns)),
         "zero_action_episodes": ZERO_EPISODES,
-        "zero_action_normalized_return": (float(np.mean(zero_returns)) - random_mean)
-        / (expert_return - random_mean),
+        "zero_action_normalized_return": normalized(float(np.mean(zero_returns)), anchors),
     }
 
 

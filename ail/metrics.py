@@ -15,7 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from ail.config import NEUTRAL_KEYS, flatten
+from ail.config import SEED_NEUTRAL_KEYS, flatten
 from ail.files import atomic_write_bytes
 
 # Every column of metrics.csv, in order. Training signals are means since the previous row.
@@ -97,7 +97,7 @@ def wandb_group(cfg: DictConfig, out_dir: Path) -> str:
     """`<sweep>/<env>-<algo>-<reward>-experts<N>-<hash>`: the sweep folder the run belongs to,
     and a hash of everything in its config but the seed, so a group holds only seeds."""
     settings = flatten(OmegaConf.to_container(cfg, resolve=True))
-    identity = {k: v for k, v in settings.items() if k not in NEUTRAL_KEYS and k != "seed"}
+    identity = {k: v for k, v in settings.items() if k not in SEED_NEUTRAL_KEYS}
     text = json.dumps(identity, sort_keys=True, default=str)
     digest = hashlib.sha1(text.encode()).hexdigest()[:8]
     what = f"{cfg.env.name}-{algo_name(cfg)}-{cfg.reward.name}-experts{cfg.experts}"

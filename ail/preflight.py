@@ -70,14 +70,15 @@ def preflight(argv: list[str]) -> None:
 
 def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> None:
     """Each job folder that holds a finished run must hold it for the job's config."""
-    for overrides in jobs:
-        job_dir = folder / job_folder_name(overrides) if multirun else folder
-        if not (job_dir / "summary.json").exists():
-            continue
-        with initialize_config_dir(str(CONF_DIR), version_base=None):
+    dirs = [folder / job_folder_name(o) if multirun else folder for o in jobs]
+    finished = [(o, d) for o, d in zip(jobs, dirs, strict=True) if (d / "summary.json").exists()]
+    if not finished:
+        return
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        for overrides, job_dir in finished:
             cfg = compose("config", overrides=overrides)
-        cfg.output_dir = str(job_dir)  # a path full of `=` and `,`: not an override
-        check_finished_run(job_dir, OmegaConf.to_container(cfg, resolve=True))
+            cfg.output_dir = str(job_dir)  # a path full of `=` and `,`: not an override
+            check_finished_run(job_dir, OmegaConf.to_container(cfg, resolve=True))
 
 
 def multirun_flag_first(argv: list[str]) -> list[str]:

@@ -2,7 +2,7 @@
 
 A run folder holds `config.yaml` (the resolved config) beside `metrics.csv`; `summary.json`
 marks it finished. Runs share a cell, as seeds of one result, only when their whole config is
-equal except for the keys that do not change results (`IGNORED_KEYS`, `IGNORED_PREFIXES`).
+equal except for the keys that do not change results (`IGNORED_KEYS`).
 Where the runs of one task, algorithm, reward and expert count differ in other keys, each config
 is a cell of its own, told apart by its variant: the values of the keys that differ (for
 example `total_steps=2000` and `total_steps=20000`).
@@ -20,14 +20,12 @@ import yaml
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail.config import NEUTRAL_KEYS, flatten
+from ail.config import SEED_NEUTRAL_KEYS, flatten
 from ail.files import sha256_of
 from ail.metrics import FINAL_WINDOW, algo_name
 from ail.rewards import PAPER_IDS
 
-# Config keys in which the seeds of one cell may differ: those that leave results as they are,
-# the seed, and where the run computed and read its data.
-IGNORED_KEYS = NEUTRAL_KEYS | {"seed", "device", "threads", "demonstrations.root"}
+IGNORED_KEYS = SEED_NEUTRAL_KEYS  # the seeds of one cell may differ in these
 LAST = f"last{FINAL_WINDOW}"
 # What a run's single number can be (`--final`), and how tables and figures name it.
 FINALS = {

@@ -146,8 +146,8 @@ def ail_collector_steps_per_s(steps: int) -> float:
     from ail.envs import Collector, random_policy
 
     env = gym.make(ENV_ID)
-    collector = Collector(env, CPU)
-    collector.reset(seed=0)
+    collector = Collector([env], CPU)
+    collector.reset([0])
     policy = random_policy(env.action_space)
     batch = steps // COLLECT_BATCHES
     start = time.perf_counter()
@@ -194,8 +194,8 @@ def ail_ppo_minibatches_per_s(sizes: dict) -> float:
         rollout_steps=frames, minibatches=frames // PPO_MINIBATCH, epochs=sizes["ppo_epochs"]
     )
     ppo = PPO(cfg, obs_dim, space, ObservationNormalizer(obs_dim), frames, CPU)
-    rollout = random_transitions(frames)
-    rollout["preactivation"] = torch.randn(frames, space.shape[0])
+    rollout = random_transitions(frames).unsqueeze(0)  # a population of one
+    rollout["preactivation"] = torch.randn(1, frames, space.shape[0])
     ppo.add(rollout)
     start = time.perf_counter()
     ppo.update(lambda batch: batch["next", "reward"], frames)

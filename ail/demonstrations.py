@@ -53,18 +53,28 @@ class Demonstrations:
             self.observations.to(device), self.actions.to(device), self.metadata, self.trajectories
         )
 
-    def batches(self, batch_size: int, count: int):
+    def batches(self, batch_size: int, count: int, generator: torch.Generator | None = None):
         """`count` batches of (obs, action) from shuffled passes over the data, each pass
         without replacement and without its short last batch (a data loader's epochs)."""
         per_pass = len(self) // batch_size
         given = 0
         while given < count:
-            order = torch.randperm(len(self)).to(self.observations.device)
+            order = torch.randperm(len(self), generator=generator).to(self.observations.device)
             for idx in order[: per_pass * batch_size].split(batch_size):
                 if given == count:
                     return
                 given += 1
                 yield self.observations[idx], self.actions[idx]
+
+
+def member_batches(
+    members: list[Demonstrations], batch_size: int, count: int, gens: list[torch.Generator]
+):
+    """Each member's `batches` from its own data and generator, stacked: [members, batch, ...]."""
+    streams = [m.batches(batch_size, count, g) for m, g in zip(members, gens, strict=True)]
+    for parts in zip(*streams, strict=True):
+        obs, act = zip(*parts, strict=True)
+        yield torch.stack(obs), torch.stack(act)
 
 
 def save(folder: Path, arrays: dict[str, np.ndarray], metadata: dict) -> dict:

@@ -18,8 +18,9 @@ from ail.config import EnvConfig
 # What to install when a simulator is missing, by the module gymnasium fails to import.
 SIMULATOR_EXTRAS = {"Box2D": "box2d pygame", "mujoco": "'gymnasium[mujoco]' mujoco"}
 
-# One observation [obs_dim] -> (action [action_dim], extra per-step arrays to keep), in numpy:
-# the env speaks numpy, and at one observation a step numpy is cheaper than torch.
+# One observation per member [members, obs_dim] -> (actions [members, action_dim], extra
+# per-step arrays to keep, each [members, ...]), in numpy: the envs speak numpy, and at one
+# observation a member numpy is cheaper than torch.
 Policy = Callable[[np.ndarray], tuple[np.ndarray, dict[str, np.ndarray]]]
 
 
@@ -64,100 +65,120 @@ class ActionBounds:
 
 def random_policy(action_space: gym.spaces.Box) -> Policy:
     bounds = ActionBounds(action_space, torch.device("cpu"))
-    return lambda obs: (bounds.uniform(1)[0].numpy(), {})
+    return lambda obs: (bounds.uniform(len(obs)).numpy(), {})
 
 
 def zero_policy(action_space: gym.spaces.Box) -> Policy:
     """Always the zero action: what doing nothing scores."""
-    zeros = np.zeros(action_space.shape, dtype=np.float32)
-    return lambda obs: (zeros, {})
+    return lambda obs: (np.zeros((len(obs), *action_space.shape), dtype=np.float32), {})
 
 
 def run_episodes(
-    env: gym.Env, policy: Policy, episodes: int, seed: int | None = None, frames: list | None = None
-) -> tuple[list[float], list[int]]:
-    """Returns and lengths of `episodes` full episodes of `policy`: a plain gymnasium loop (no
-    TensorDicts). Episode i starts from env seed `seed + i`, or where the env's generator is
-    when `seed` is None. With `frames`, the first episode's rendered frames are appended."""
-    returns, lengths = [], []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=None if seed is None else seed + i)
-        total, length, done = 0.0, 0, False
-        while not done:
-            if frames is not None and i == 0:
-                frames.append(env.render())
-            action, _ = policy(np.asarray(obs, dtype=np.float32))
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total, length, done = total + float(reward), length + 1, terminated or truncated
-        returns.append(total)
-        lengths.append(length)
+    envs: list[gym.Env],
+    policy: Policy,
+    episodes: int,
+    seed: int | None = None,
+    frames: list | None = None,
+) -> tuple[list[list[float]], list[list[int]]]:
+    """Each member's returns and lengths of `episodes` full episodes in its own env, all
+    members stepped together (one policy call per step): a plain gymnasium loop, no
+    TensorDicts. Episode i starts from env seed `seed + i`, or where the env's generator is
+    when `seed` is None. With `frames`, member 0's first episode's frames are appended."""
+    members = len(envs)
+    returns: list[list[float]] = [[] for _ in envs]
+    lengths: list[list[int]] = [[] for _ in envs]
+    first_obs = [env.reset(seed=None if seed is None else seed)[0] for env in envs]
+    obs = np.asarray(first_obs, dtype=np.float32)
+    totals, steps = np.zeros(members), np.zeros(members, dtype=np.int64)
+    running = list(range(members))
+    while running:
+        if frames is not None and 0 in running and not returns[0]:
+            frames.append(envs[0].render())
+        actions, _ = policy(obs)
+        for m in list(running):
+            next_obs, reward, terminated, truncated, _ = envs[m].step(actions[m])
+            totals[m] += float(reward)
+            steps[m] += 1
+            if terminated or truncated:
+                returns[m].append(float(totals[m]))
+                lengths[m].append(int(steps[m]))
+                totals[m], steps[m] = 0.0, 0
+                if len(returns[m]) == episodes:
+                    running.remove(m)
+                    continue
+                episode = len(returns[m])
+                next_obs, _ = envs[m].reset(seed=None if seed is None else seed + episode)
+            obs[m] = next_obs
     return returns, lengths
 
 
 class Collector:
-    """Transitions of one env in time order, carried across calls (episodes span batches).
+    """Transitions of each member's env in time order, carried across calls (episodes span
+    batches); all envs step together, one policy call per step.
 
-    A batch holds "observation", "action", the policy's extras, and under "next":
-    "observation", "reward", "terminated", "truncated", "done", "episode_reward" (the true
-    return so far) and "step_count"; per-step scalars have a trailing dim of 1.
+    A batch [members, frames] holds "observation", "action", the policy's extras, and under
+    "next": "observation", "reward", "terminated", "truncated", "done", "episode_reward" (the
+    true return so far) and "step_count"; per-step scalars have a trailing dim of 1.
     """
 
-    def __init__(self, env: gym.Env, device: torch.device):
-        self.env = env
+    def __init__(self, envs: list[gym.Env], device: torch.device):
+        self.envs = envs
         self.device = device
         self.policy_seconds = 0.0  # time inside the policy, for the benchmark's breakdown
         self.obs: np.ndarray | None = None
 
-    def reset(self, seed: int | None = None) -> None:
-        """Start a new episode (seeding the env's generator when `seed` is given)."""
-        obs, _ = self.env.reset(seed=seed)
-        self.obs = np.asarray(obs, dtype=np.float32)
-        self.episode_return = 0.0
-        self.episode_length = 0
+    def reset(self, seeds: list[int | None] | None = None) -> None:
+        """Start a new episode in every env (seeding member m's generator with `seeds[m]`)."""
+        seeds = seeds or [None] * len(self.envs)
+        first = [env.reset(seed=s)[0] for env, s in zip(self.envs, seeds, strict=True)]
+        self.obs = np.asarray(first, dtype=np.float32)
+        self.episode_return = np.zeros(len(self.envs))
+        self.episode_length = np.zeros(len(self.envs), dtype=np.int64)
 
-    def collect(self, frames: int, policy: Policy, until_done: bool = False) -> TensorDict:
-        """The next `frames` transitions (fewer if `until_done` and the episode ends)."""
+    def collect(self, frames: int, policy: Policy) -> TensorDict:
+        """The next `frames` transitions of every member."""
         if self.obs is None:
             self.reset()
-        obs_dim, action_dim = self.obs.shape[0], self.env.action_space.shape[0]
-        obs = np.empty((frames, obs_dim), np.float32)
-        next_obs = np.empty((frames, obs_dim), np.float32)
-        actions = np.empty((frames, action_dim), np.float32)
-        rewards = np.empty(frames, np.float32)
-        returns = np.empty(frames, np.float32)
-        lengths = np.empty(frames, np.int64)
-        terminated = np.zeros(frames, bool)
-        truncated = np.zeros(frames, bool)
+        members, obs_dim = self.obs.shape
+        action_dim = self.envs[0].action_space.shape[0]
+        obs = np.empty((members, frames, obs_dim), np.float32)
+        next_obs = np.empty((members, frames, obs_dim), np.float32)
+        actions = np.empty((members, frames, action_dim), np.float32)
+        rewards = np.empty((members, frames), np.float32)
+        returns = np.empty((members, frames), np.float32)
+        lengths = np.empty((members, frames), np.int64)
+        terminated = np.zeros((members, frames), bool)
+        truncated = np.zeros((members, frames), bool)
         extras: dict[str, list[np.ndarray]] = {}
         for t in range(frames):
             start = time.perf_counter()
-            actions[t], extra = policy(self.obs)
+            actions[:, t], extra = policy(self.obs)
             self.policy_seconds += time.perf_counter() - start
             for key, value in extra.items():
                 extras.setdefault(key, []).append(value)
-            obs[t] = self.obs
-            step_obs, reward, terminated[t], truncated[t], _ = self.env.step(actions[t])
-            next_obs[t] = step_obs
-            self.episode_return += float(reward)
-            self.episode_length += 1
-            rewards[t], returns[t], lengths[t] = reward, self.episode_return, self.episode_length
-            if terminated[t] or truncated[t]:
-                self.reset()
-                if until_done:
-                    frames = t + 1
-                    break
-            else:
-                self.obs = next_obs[t]
+            obs[:, t] = self.obs
+            for m, env in enumerate(self.envs):
+                step_obs, reward, terminated[m, t], truncated[m, t], _ = env.step(actions[m, t])
+                next_obs[m, t] = step_obs
+                self.episode_return[m] += float(reward)
+                self.episode_length[m] += 1
+                rewards[m, t] = reward
+                returns[m, t], lengths[m, t] = self.episode_return[m], self.episode_length[m]
+                if terminated[m, t] or truncated[m, t]:
+                    self.obs[m] = env.reset()[0]
+                    self.episode_return[m], self.episode_length[m] = 0.0, 0
+                else:
+                    self.obs[m] = step_obs
 
-        def column(array):  # [frames, 1] scalars, as TorchRL writes them
-            return torch.from_numpy(array[:frames]).unsqueeze(-1)
+        def column(array):  # [members, frames, 1] scalars, as TorchRL writes them
+            return torch.from_numpy(array).unsqueeze(-1)
 
         return TensorDict(
             {
-                "observation": torch.from_numpy(obs[:frames]),
-                "action": torch.from_numpy(actions[:frames]),
+                "observation": torch.from_numpy(obs),
+                "action": torch.from_numpy(actions),
                 "next": {
-                    "observation": torch.from_numpy(next_obs[:frames]),
+                    "observation": torch.from_numpy(next_obs),
                     "reward": column(rewards),
                     "terminated": column(terminated),
                     "truncated": column(truncated),
@@ -165,10 +186,11 @@ class Collector:
                     "episode_reward": column(returns),
                     "step_count": column(lengths),
                 },
-                **{key: torch.from_numpy(np.stack(values)) for key, values in extras.items()},
+                **{key: torch.from_numpy(np.stack(values, 1)) for key, values in extras.items()},
             },
-            batch_size=[frames],
+            batch_size=[members, frames],
         ).to(self.device)
 
     def close(self) -> None:
-        self.env.close()
+        for env in self.envs:
+            env.close()

@@ -110,7 +110,9 @@ def evaluate(
             render["camera_name"] = "track"  # follows the body; the default camera stays put
     env = gym.make(cfg.env.id, max_episode_steps=cfg.env.max_episode_steps, **render)
     frames = [] if video is not None else None
-    returns, lengths = run_episodes(env, acting_policy(loaded, env), episodes, EVAL_SEED, frames)
+    (returns,), (lengths,) = run_episodes(
+        [env], acting_policy(loaded, env), episodes, EVAL_SEED, frames
+    )
     if video is not None:
         import imageio.v2 as imageio
 

@@ -5,9 +5,9 @@ per-operator overhead, not arithmetic. Storing `members` networks as stacked wei
 layer one `baddbmm` for all of them, forward and backward, and gives the optimizer one tensor
 per layer instead of one per network per layer.
 
-Acting runs one observation at a time, where torch's per-operator overhead (~7 us here) is
-most of the cost: `numpy_member` evaluates one member in numpy instead, 26 vs 104 us for a PPO
-policy step (measured).
+Acting runs one observation per member at a time, where torch's per-operator overhead (~7 us
+here) is most of the cost: `numpy_members` evaluates members in numpy instead, 26 vs 104 us
+for a PPO policy step (measured).
 """
 
 import math
@@ -38,24 +38,32 @@ class StackedMLP(nn.Module):
     """`members` independent MLPs with layer sizes `sizes` ([in, *hidden, out]).
 
     Weights are [members, fan_in, fan_out], biases [members, 1, fan_out]; each member is
-    initialized like `nn.Linear` (uniform in +-1/sqrt(fan_in))."""
+    initialized like `nn.Linear` (uniform in +-1/sqrt(fan_in)), from `generators[m]` when
+    given (one per member), else from torch's global generator."""
 
-    def __init__(self, sizes: list[int], members: int, activation: str):
+    def __init__(
+        self,
+        sizes: list[int],
+        members: int,
+        activation: str,
+        generators: list[torch.Generator | None] | None = None,
+    ):
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         self.members = members
         self.activation, self.numpy_activation = ACTIVATIONS[activation]
+        gens = generators or [None] * members
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
             bound = 1 / math.sqrt(fan_in)
-            self.weights.append(
-                nn.Parameter(torch.empty(members, fan_in, fan_out).uniform_(-bound, bound))
-            )
-            self.biases.append(
-                nn.Parameter(torch.empty(members, 1, fan_out).uniform_(-bound, bound))
-            )
+            weight, bias = torch.empty(members, fan_in, fan_out), torch.empty(members, 1, fan_out)
+            for m, g in enumerate(gens):
+                weight[m].uniform_(-bound, bound, generator=g)
+                bias[m].uniform_(-bound, bound, generator=g)
+            self.weights.append(nn.Parameter(weight))
+            self.biases.append(nn.Parameter(bias))
         # After the whole load: an assigning load replaces the parameters in the child lists.
         self.register_load_state_dict_post_hook(_refresh_after_load)
         self._refresh()
@@ -75,10 +83,11 @@ class StackedMLP(nn.Module):
         self._refresh()
 
     def forward(self, x: torch.Tensor, members: int | None = None) -> torch.Tensor:
-        """All members (or the first `members`) on the same input [batch, in]:
-        output [members, batch, out]."""
+        """All members (or the first `members`) on the same input [batch, in], or each member
+        on its own input [members, batch, in]: output [members, batch, out]."""
         members = members or self.members
-        x = x.expand(members, *x.shape)
+        if x.dim() == 2:
+            x = x.expand(members, *x.shape)
         last = len(self._layers) - 1
         for i, (weight, bias) in enumerate(self._layers):
             if members < self.members:  # a slice would cost a backward op per layer
@@ -88,28 +97,36 @@ class StackedMLP(nn.Module):
                 x = self.activation(x)
         return x
 
-    def numpy_member(self, member: int) -> Callable[[np.ndarray], np.ndarray]:
-        """Member `member` as a numpy function of one input [in] -> [out], over the current
-        weights (`host_array`: on a CPU, in-place updates show through)."""
-        layers = [(host_array(w)[member], host_array(b)[member, 0]) for w, b in self._layers]
+    def numpy_members(self, members: slice) -> Callable[[np.ndarray], np.ndarray]:
+        """The members `members` selects, each on its own input, as a numpy function
+        [k, in] -> [k, out] over the current weights (`host_array`: on a CPU, in-place
+        updates show through)."""
+        layers = [(host_array(w)[members], host_array(b)[members]) for w, b in self._layers]
         activation = self.numpy_activation
         *hidden, (last_weight, last_bias) = layers
 
         def forward(x: np.ndarray) -> np.ndarray:
+            x = x[:, None, :]
             for weight, bias in hidden:
                 x = activation(x @ weight + bias)
-            return x @ last_weight + last_bias
+            return (x @ last_weight + last_bias)[:, 0, :]
 
         return forward
 
     @torch.no_grad()
-    def orthogonal_(self, hidden_gain: float, last_gains: list[float]) -> "StackedMLP":
+    def orthogonal_(
+        self,
+        hidden_gain: float,
+        last_gains: list[float],
+        generators: list[torch.Generator | None] | None = None,
+    ) -> "StackedMLP":
         """Orthogonal weights (`hidden_gain`, and `last_gains[m]` for member m's output layer),
-        zero biases: the PPO initialization."""
+        zero biases: the PPO initialization; member m's from `generators[m]` when given."""
+        gens = generators or [None] * self.members
         last = len(self._layers) - 1
         for i, (weight, bias) in enumerate(self._layers):
             for member in range(self.members):
                 gain = last_gains[member] if i == last else hidden_gain
-                nn.init.orthogonal_(weight[member], gain)
+                nn.init.orthogonal_(weight[member], gain, generator=gens[member])
             bias.zero_()
         return self

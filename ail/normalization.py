@@ -10,32 +10,37 @@ from ail.networks import host_array
 
 
 class RunningMeanStd(nn.Module):
-    """Mean and variance of everything seen so far (parallel-variance merge of batches).
+    """Each member's mean and variance of everything it has seen (parallel-variance merge of
+    batches): statistics [members, *shape].
 
     Kept in float64 buffers so long runs do not lose precision; buffers travel with
     `state_dict`, so checkpoints hold them.
     """
 
-    def __init__(self, shape: tuple[int, ...] | int):
+    def __init__(self, shape: tuple[int, ...] | int, members: int = 1):
         super().__init__()
+        shape = (members, *((shape,) if isinstance(shape, int) else shape))
         self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
         self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
-        self.register_buffer("count", torch.tensor(0.0, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros(members, dtype=torch.float64))
 
     @torch.no_grad()
     def update(self, batch: torch.Tensor) -> None:
-        batch = batch.to(self.mean.device, torch.float64).reshape(-1, *self.mean.shape)
-        n = batch.shape[0]
+        """`batch`: [members, ..., *shape], each member's own samples."""
+        members, *shape = self.mean.shape
+        batch = batch.to(self.mean.device, torch.float64).reshape(members, -1, *shape)
+        n = batch.shape[1]
         if n == 0:
             return
-        batch_mean = batch.mean(0)
-        batch_var = batch.var(0, unbiased=False)
-        total = self.count + n
+        batch_mean = batch.mean(1)
+        batch_var = batch.var(1, unbiased=False)
+        count = self.count.view(members, *[1] * len(shape))
+        total = count + n
         delta = batch_mean - self.mean
-        m2 = self.var * self.count + batch_var * n + delta.square() * self.count * n / total
+        m2 = self.var * count + batch_var * n + delta.square() * count * n / total
         self.mean.add_(delta * n / total)
         self.var.copy_(m2 / total)
-        self.count.copy_(total)
+        self.count.add_(n)
 
 
 class ObservationNormalizer(RunningMeanStd):
@@ -43,17 +48,22 @@ class ObservationNormalizer(RunningMeanStd):
     the discriminator all see, so expert and policy observations are scaled alike."""
 
     def __init__(
-        self, obs_dim: int, clip: float = 10.0, eps: float = 1e-8, max_count: int | None = None
+        self,
+        obs_dim: int,
+        clip: float = 10.0,
+        eps: float = 1e-8,
+        max_count: int | None = None,
+        members: int = 1,
     ):
         """`max_count`: the statistics learn from that many observations, then freeze."""
-        super().__init__(obs_dim)
+        super().__init__(obs_dim, members)
         self.clip = clip
         self.eps = eps
         self.max_count = max_count
         # float32 copies of the statistics, refreshed when they change: the policy applies
         # the normalizer at every env step, where float64 conversions would cost more than it.
-        self.register_buffer("offset", torch.zeros(obs_dim), persistent=False)
-        self.register_buffer("inv_scale", torch.ones(obs_dim), persistent=False)
+        self.register_buffer("offset", torch.zeros(members, obs_dim), persistent=False)
+        self.register_buffer("inv_scale", torch.ones(members, obs_dim), persistent=False)
         self._refresh()
 
     @torch.no_grad()
@@ -62,20 +72,30 @@ class ObservationNormalizer(RunningMeanStd):
         self.inv_scale.copy_(torch.rsqrt(self.var + self.eps))
 
     def update(self, batch: torch.Tensor) -> None:
+        """`batch`: [members, ..., obs_dim]; members count in lockstep."""
         if self.max_count is not None:
-            batch = batch.reshape(-1, batch.shape[-1])[: max(self.max_count - int(self.count), 0)]
+            batch = batch.reshape(len(self.count), -1, batch.shape[-1])
+            batch = batch[:, : max(self.max_count - int(self.count[0]), 0)]
         super().update(batch)
         self._refresh()
 
-    def _load_from_state_dict(self, *args, **kwargs) -> None:
-        super()._load_from_state_dict(*args, **kwargs)
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        # Statistics saved before they had a member dimension (committed expert training
+        # states) are one member's.
+        if state_dict.get(prefix + "count", torch.zeros(1)).dim() == 0:
+            for name in ("mean", "var", "count"):
+                state_dict[prefix + name] = state_dict[prefix + name].unsqueeze(0)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
         self._refresh()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return ((obs - self.offset) * self.inv_scale).clamp(-self.clip, self.clip)
+        """Each member's observations [members, ..., obs_dim] by its own statistics."""
+        view = (obs.shape[0], *[1] * (obs.dim() - 2), obs.shape[-1])
+        offset, inv_scale = self.offset.view(view), self.inv_scale.view(view)
+        return ((obs - offset) * inv_scale).clamp(-self.clip, self.clip)
 
     def numpy_forward(self) -> Callable[[np.ndarray], np.ndarray]:
-        """`forward` in numpy, for acting on one observation at a time (see `ail.networks`),
-        over the current statistics (on a CPU, their updates show through)."""
+        """`forward` in numpy for one observation per member [members, obs_dim], for acting
+        (see `ail.networks`), over the current statistics (on a CPU, updates show through)."""
         offset, inv_scale, clip = host_array(self.offset), host_array(self.inv_scale), self.clip
         return lambda obs: np.minimum(np.maximum((obs - offset) * inv_scale, -clip), clip)

@@ -7,9 +7,14 @@ the next state; one that is only truncated (the time limit) bootstraps from V(ne
 Written on plain tensors for speed on a CPU, where per-operator overhead dominates at these
 sizes: the policy runs once per env step (TorchRL's `ProbabilisticActor` + `TanhNormal` measured
 about 1 ms a call; acting here is numpy, see `acting_policy`), and an update is 320 minibatch
-steps per rollout. The policy and value MLPs are one `StackedMLP` (one batched matmul per layer
-for both), and the tanh-Gaussian keeps its pre-squash sample with each transition (no atanh), at
-which the tanh's Jacobian does not depend on the policy and cancels in PPO's ratio.
+steps per rollout. The policy and value MLPs of every member are one `StackedMLP` (one batched
+matmul per layer for all), and the tanh-Gaussian keeps its pre-squash sample with each
+transition (no atanh), at which the tanh's Jacobian does not depend on the policy and cancels
+in PPO's ratio.
+
+A population's members (see `ail.members`) each have their own rows of every tensor, their own
+minibatch order and exploration noise, advantage normalization and gradient-norm clipping; the
+loss is the sum of the members' losses, so each member's gradient is its own.
 """
 
 import math
@@ -21,6 +26,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.objectives.value.functional import vec_generalized_advantage_estimate
 
+from ail import members as members_
 from ail.config import PPOConfig
 from ail.envs import ActionBounds, Policy
 from ail.networks import StackedMLP, host_array
@@ -28,8 +34,8 @@ from ail.normalization import ObservationNormalizer
 
 MIN_SCALE = 1e-4
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
-# Members of the stacked network: the policy is member 0, the value is the first output of
-# member 1.
+# Each member has two networks in the stack, at rows 2m (its policy) and 2m + 1 (its value,
+# the first output).
 POLICY, VALUE = 0, 1
 
 
@@ -62,8 +68,12 @@ class PPO:
         obs_normalizer: ObservationNormalizer,
         total_steps: int,
         device: torch.device,
+        generators: list[torch.Generator] | None = None,
     ):
+        """`generators`: one per member (a population of one without them)."""
         self.cfg = cfg
+        self.generators = generators or members_.generators([0])
+        self.members = members = len(self.generators)
         self.total_steps = total_steps
         self.frames_per_batch = cfg.rollout_steps
         self.device = device
@@ -71,9 +81,13 @@ class PPO:
         self.obs_normalizer = obs_normalizer
         # Orthogonal init as in Kostrikov's PPO: gain sqrt 2, output layers 1 for the policy's
         # mean and sqrt 2 for the value.
-        self.networks = StackedMLP([obs_dim, *cfg.hidden_sizes, action_dim], 2, "tanh")
-        self.networks.orthogonal_(math.sqrt(2), last_gains=[1.0, math.sqrt(2)]).to(device)
-        self.log_std = nn.Parameter(torch.zeros(action_dim, device=device))
+        self.networks = StackedMLP([obs_dim, *cfg.hidden_sizes, action_dim], 2 * members, "tanh")
+        self.networks.orthogonal_(
+            math.sqrt(2),
+            last_gains=[1.0, math.sqrt(2)] * members,
+            generators=[g for g in self.generators for _ in (POLICY, VALUE)],
+        ).to(device)
+        self.log_std = nn.Parameter(torch.zeros(members, 1, action_dim, device=device))
         self.bounds = ActionBounds(action_space, device)
         self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr, eps=1e-5, fused=True)
         self.rollout: TensorDict | None = None
@@ -82,13 +96,20 @@ class PPO:
         """The trained parameters: policy and value layers, log-std."""
         return [*self.networks.parameters(), self.log_std]
 
+    def forward(self, normalized_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each member's pre-squash mean [members, batch, action_dim] and value
+        [members, batch] for its normalized observations [members, batch, obs_dim]."""
+        out = self.networks(normalized_obs.repeat_interleave(2, dim=0))
+        out = out.view(self.members, 2, *out.shape[1:])
+        return out[:, POLICY], out[:, VALUE, :, 0]
+
     def loc(self, obs: torch.Tensor) -> torch.Tensor:
-        """The policy's pre-squash mean for raw observations [batch, obs_dim]."""
-        return self.networks(self.obs_normalizer(obs), members=1)[POLICY]
+        """The policy's pre-squash mean for raw observations [members, batch, obs_dim]."""
+        return self.forward(self.obs_normalizer(obs))[0]
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        """V(s) for raw observations, [batch]."""
-        return self.networks(self.obs_normalizer(obs))[VALUE, :, 0]
+        """V(s) for raw observations [members, batch, obs_dim], [members, batch]."""
+        return self.forward(self.obs_normalizer(obs))[1]
 
     def gaussian_log_prob(self, loc: torch.Tensor, preactivation: torch.Tensor) -> torch.Tensor:
         """log Normal(preactivation; loc, std), summed over action dims."""
@@ -107,21 +128,23 @@ class PPO:
         return self.gaussian_log_prob(loc, preactivation) - self.log_jacobian(preactivation)
 
     def acting_policy(self, explore: bool) -> Policy:
-        """The policy on one observation at a time, in numpy over the current weights (see
-        `ail.networks`; the weights do not change while it acts). Exploring samples the
-        tanh-Gaussian (noise from torch's generator) and keeps the pre-squash sample with the
-        transition, whose log-probability `add` computes for the whole rollout; otherwise the
-        action is the squashed mean."""
+        """Every member's policy on its one observation, in numpy over the current weights
+        (see `ail.networks`; the weights do not change while it acts). Exploring samples the
+        tanh-Gaussian (noise from each member's generator) and keeps the pre-squash sample with
+        the transition, whose log-probability `add` computes for the whole rollout; otherwise
+        the action is the squashed mean."""
         normalize = self.obs_normalizer.numpy_forward()
-        policy = self.networks.numpy_member(POLICY)
+        policy = self.networks.numpy_members(slice(POLICY, None, 2))
         center, half_range = host_array(self.bounds.center), host_array(self.bounds.half_range)
-        scale = host_array(scale_of(self.log_std))
+        scale = host_array(scale_of(self.log_std))[:, 0]
+        action_dim = scale.shape[-1]
 
         def squash(preactivation: np.ndarray) -> np.ndarray:  # `ActionBounds.squash`
             return center + half_range * np.tanh(preactivation)
 
         def explore_step(obs: np.ndarray):
-            preactivation = policy(normalize(obs)) + scale * torch.randn(scale.shape).numpy()
+            noise = members_.randn(self.generators, action_dim).numpy()
+            preactivation = policy(normalize(obs)) + scale * noise
             return squash(preactivation), {"preactivation": preactivation}
 
         def act_step(obs: np.ndarray):
@@ -144,70 +167,76 @@ class PPO:
         self.rollout = batch
 
     def policy_batches(self, batch_size: int, count: int):
-        """`count` (obs, action) minibatches from shuffled passes over the rollout."""
-        obs = self.rollout["observation"].reshape(-1, self.rollout["observation"].shape[-1])
-        act = self.rollout["action"].reshape(-1, self.rollout["action"].shape[-1])
+        """`count` (obs, action) minibatches [members, batch_size, ...] from shuffled passes
+        over each member's rollout."""
+        obs, act = self.rollout["observation"], self.rollout["action"]
         given = 0
         while given < count:
-            for idx in torch.randperm(obs.shape[0], device=obs.device).split(batch_size):
-                if given == count or len(idx) < batch_size:
+            order = members_.randperm(self.generators, obs.shape[1])
+            for idx in order.split(batch_size, dim=1):
+                if given == count or idx.shape[1] < batch_size:
                     break
                 given += 1
-                yield obs[idx], act[idx]
+                yield members_.gather_rows(obs, idx), members_.gather_rows(act, idx)
 
     @torch.no_grad()
     def advantages(self, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
-        """GAE advantages and value targets of a time-ordered rollout, each [time, 1]."""
+        """GAE advantages and value targets of each member's time-ordered rollout, each
+        [members, time, 1]."""
         obs, next_obs = batch["observation"], batch["next", "observation"]
-        values = self.value(torch.cat([obs, next_obs])).unsqueeze(-1)  # one forward for both
+        time_steps = obs.shape[1]
+        values = self.value(torch.cat([obs, next_obs], dim=1)).unsqueeze(-1)  # one forward
         return vec_generalized_advantage_estimate(
             self.cfg.gamma,
             self.cfg.gae_lambda,
-            state_value=values[: len(obs)],
-            next_state_value=values[len(obs) :],
+            state_value=values[:, :time_steps],
+            next_state_value=values[:, time_steps:],
             reward=batch["next", "reward"],
             done=batch["next", "done"],
             terminated=batch["next", "terminated"],
         )
 
     def losses(self, normalized_obs, preactivation, old_log_prob, advantage, target, old_value):
-        """Clipped surrogate, value and (sample-estimated) entropy losses of one minibatch;
-        the log-probabilities are the Gaussian parts (see `add`). The value loss is half the
-        squared error, with `clip_value_loss` the larger of it and that of the value clipped
-        to within clip_epsilon of the rollout's (Kostrikov's and baselines' PPO)."""
+        """Each member's clipped surrogate, value and (sample-estimated) entropy losses of one
+        minibatch [members, batch, ...], as [members] tensors; the log-probabilities are the
+        Gaussian parts (see `add`). The value loss is half the squared error, with
+        `clip_value_loss` the larger of it and that of the value clipped to within
+        clip_epsilon of the rollout's (Kostrikov's and baselines' PPO)."""
         cfg = self.cfg
-        out = self.networks(normalized_obs)
-        loc, value = out[POLICY], out[VALUE, :, 0]
+        loc, value = self.forward(normalized_obs)
         log_prob = self.gaussian_log_prob(loc, preactivation)
         ratio = (log_prob - old_log_prob).exp()
         clipped = ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon)
-        actor_loss = -torch.min(ratio * advantage, clipped * advantage).mean()
+        actor_loss = -torch.min(ratio * advantage, clipped * advantage).mean(-1)
         value_error = (value - target).square()
         if cfg.clip_value_loss:
             clipped_value = old_value + (value - old_value).clamp(
                 -cfg.clip_epsilon, cfg.clip_epsilon
             )
             value_error = torch.max(value_error, (clipped_value - target).square())
-        critic_loss = cfg.value_coef * 0.5 * value_error.mean()
+        critic_loss = cfg.value_coef * 0.5 * value_error.mean(-1)
         total = actor_loss + critic_loss
         if cfg.entropy_coef > 0:  # a tanh-Gaussian has no closed-form entropy
-            sample = torch.addcmul(loc, scale_of(self.log_std), torch.randn_like(loc))
-            total = total + cfg.entropy_coef * self.log_prob(loc, sample).mean()
-        approx_kl = (old_log_prob - log_prob.detach()).mean()
+            noise = members_.randn(self.generators, *loc.shape[1:]).to(loc.device)
+            sample = torch.addcmul(loc, scale_of(self.log_std), noise)
+            total = total + cfg.entropy_coef * self.log_prob(loc, sample).mean(-1)
+        approx_kl = (old_log_prob - log_prob.detach()).mean(-1)
         return total, actor_loss, critic_loss, approx_kl
 
-    def update(self, reward_fn, steps_done: int) -> dict[str, float]:
-        """Relabel the rollout's rewards, compute GAE, then epochs x minibatches of clipped PPO."""
+    def update(self, reward_fn, steps_done: int) -> list[dict[str, float]]:
+        """Relabel the rollout's rewards, compute GAE, then epochs x minibatches of clipped PPO;
+        each member's mean losses."""
         cfg, batch = self.cfg, self.rollout
         if cfg.anneal_lr:
             for group in self.optimizer.param_groups:
                 # Kostrikov: the first update uses the full rate, the last ~lr / updates.
-                done_before = steps_done - batch.numel()
+                done_before = steps_done - batch.shape[1]
                 group["lr"] = cfg.lr * max(1.0 - done_before / self.total_steps, 0.0)
         batch["next", "reward"] = reward_fn(batch)
         advantage, value_target = self.advantages(batch)
         old_value = value_target - advantage  # GAE's target is advantage + V(s)
-        advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        mean, std = advantage.mean(1, keepdim=True), advantage.std(1, keepdim=True)
+        advantage = (advantage - mean) / (std + 1e-8)
         with torch.no_grad():
             columns = [  # all fixed during the update: one table, one gather per minibatch
                 self.obs_normalizer(batch["observation"]),
@@ -219,20 +248,27 @@ class PPO:
             ]
         widths = [column.shape[-1] for column in columns]
         table = torch.cat(columns, dim=-1)
-        sums = torch.zeros(3, device=self.device)
+        sums = torch.zeros(3, self.members, device=self.device)
         updates = 0
         for _ in range(cfg.epochs):
-            for idx in torch.randperm(len(table), device=self.device).chunk(cfg.minibatches):
-                obs, pre, *scalars = table[idx].split(widths, dim=-1)
+            order = members_.randperm(self.generators, table.shape[1])
+            for idx in order.chunk(cfg.minibatches, dim=1):
+                minibatch = members_.gather_rows(table, idx)
+                obs, pre, *scalars = minibatch.split(widths, dim=-1)
                 total, *parts = self.losses(obs, pre, *(x.squeeze(-1) for x in scalars))
                 self.optimizer.zero_grad(set_to_none=True)
-                total.backward()
-                nn.utils.clip_grad_norm_(self.parameters(), cfg.max_grad_norm, foreach=True)
+                total.sum().backward()
+                members_.clip_grad_norm_per_member_(
+                    self.parameters(), cfg.max_grad_norm, self.members
+                )
                 self.optimizer.step()
                 sums += torch.stack(parts).detach()
                 updates += 1
         actor, critic, kl = (sums / updates).tolist()
-        return {"rl/actor_loss": actor, "rl/critic_loss": critic, "rl/approx_kl": kl}
+        return [
+            {"rl/actor_loss": a, "rl/critic_loss": c, "rl/approx_kl": k}
+            for a, c, k in zip(actor, critic, kl, strict=True)
+        ]
 
     def policy_state_dict(self) -> dict:
         """What acting needs: the policy (stacked with the value) and its log-std."""

@@ -8,8 +8,6 @@ A new shape is a function `logit -> reward` plus a YAML file in conf/reward/ who
 `shape._target_` names it.
 """
 
-import math
-
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -78,53 +76,66 @@ PAPER_IDS = {name: f"R{i}" for i, name in enumerate(SHAPES, start=1)}
 
 
 class ReturnScaler:
-    """Divides rewards by the running std of their discounted return, as in Kostrikov's GAIL.
+    """Divides each member's rewards by the running std of their discounted return, as in
+    Kostrikov's GAIL.
 
     The mean is not subtracted: the sign of the reward is what the study is about. The running
-    return is kept per environment and reset at episode ends, so `update` must see transitions
-    in time order (shape [T] or [T, num_envs]).
+    return is kept per member and reset at episode ends, so `update` must see transitions in
+    time order ([members, T, 1]).
     """
 
-    def __init__(self, gamma: float, eps: float = 1e-8):
+    def __init__(self, gamma: float, members: int = 1, eps: float = 1e-8):
         self.gamma = gamma
         self.eps = eps
-        self.stats = RunningMeanStd(shape=())
-        self.running_return: torch.Tensor | None = None
+        self.stats = RunningMeanStd(shape=(), members=members)
+        self.running_return = np.zeros(members)
 
     def update(self, rewards: torch.Tensor, done: torch.Tensor) -> None:
-        # A plain Python loop over numpy rows: far cheaper than per-step torch ops.
-        rewards_np = rewards.detach().cpu().to(torch.float64).numpy()
-        keep = (~done.detach().cpu().bool()).numpy().astype(np.float64)
-        if self.running_return is None:
-            self.running_return = np.zeros_like(rewards_np[0])
+        # A plain Python loop over numpy columns: far cheaper than per-step torch ops.
+        members = len(self.running_return)
+        rewards_np = rewards.detach().cpu().to(torch.float64).reshape(members, -1).numpy()
+        keep = (~done.detach().cpu().bool()).reshape(members, -1).numpy().astype(np.float64)
         returns = np.empty_like(rewards_np)
         running = self.running_return
-        for t in range(rewards_np.shape[0]):
-            running = running * self.gamma + rewards_np[t]
-            returns[t] = running
-            running = running * keep[t]
+        for t in range(rewards_np.shape[1]):
+            running = running * self.gamma + rewards_np[:, t]
+            returns[:, t] = running
+            running = running * keep[:, t]
         self.running_return = running
-        self.stats.update(torch.from_numpy(returns).reshape(-1))
+        self.stats.update(torch.from_numpy(returns))
 
     @property
-    def std(self) -> float:
-        return math.sqrt(float(self.stats.var) + self.eps)
+    def std(self) -> torch.Tensor:
+        """Each member's std, [members]."""
+        return (self.stats.var + self.eps).sqrt().float()
 
     def __call__(self, rewards: torch.Tensor) -> torch.Tensor:
-        return rewards / self.std
+        """Member m's rewards [members, ...] divided by its std."""
+        std = self.std.to(rewards.device)
+        return rewards / std.view(-1, *[1] * (rewards.dim() - 1))
 
     def state_dict(self) -> dict:
-        return {"stats": self.stats.state_dict(), "running_return": self.running_return}
+        return {
+            "stats": self.stats.state_dict(),
+            "running_return": torch.from_numpy(self.running_return.copy()),
+        }
 
     def load_state_dict(self, state: dict) -> None:
         self.stats.load_state_dict(state["stats"])
-        self.running_return = state["running_return"]
+        self.running_return = state["running_return"].numpy().astype(np.float64)
+
+
+def member_metrics(values: dict[str, torch.Tensor]) -> list[dict[str, float]]:
+    """{name: [members]} -> one {name: value} per member."""
+    columns = {name: value.reshape(-1).tolist() for name, value in values.items()}
+    members = len(next(iter(columns.values())))
+    return [{name: column[m] for name, column in columns.items()} for m in range(members)]
 
 
 class DiscriminatorReward:
     """The learner's reward: shape(discriminator logit of (obs, action)), optionally divided by
     the running std of its discounted return. Computed with the current discriminator whenever
-    it is called, so relabelled rewards are never stale."""
+    it is called, so relabelled rewards are never stale. Transitions are [members, ...]."""
 
     def __init__(self, shape, discriminator, scaler: ReturnScaler | None):
         self.shape = shape
@@ -135,15 +146,17 @@ class DiscriminatorReward:
     def shaped(self, td) -> torch.Tensor:
         return self.shape(self.discriminator(td["observation"], td["action"]))
 
-    def observe(self, batch) -> dict[str, float]:
-        """Update the return statistics from a time-ordered batch; returns reward metrics."""
+    def observe(self, batch) -> list[dict[str, float]]:
+        """Update the return statistics from a time-ordered batch; each member's metrics."""
         rewards = self.shaped(batch)
-        metrics = {"reward/shaped_mean": rewards.mean().item()}
+        members = rewards.shape[0]
+        metrics = {"reward/shaped_mean": rewards.reshape(members, -1).mean(1)}
         if self.scaler is not None:
             self.scaler.update(rewards, batch["next", "done"])
-            metrics["reward/return_std"] = self.scaler.std
-            metrics["reward/normalized_mean"] = metrics["reward/shaped_mean"] / self.scaler.std
-        return metrics
+            std = self.scaler.std.to(rewards.device)
+            metrics["reward/return_std"] = std
+            metrics["reward/normalized_mean"] = metrics["reward/shaped_mean"] / std
+        return member_metrics(metrics)
 
     def __call__(self, td) -> torch.Tensor:
         with timeit("relabel_in_update"):
@@ -154,8 +167,8 @@ class DiscriminatorReward:
 class EnvironmentReward:
     """The environment's own reward, for plain RL (training experts)."""
 
-    def observe(self, batch) -> dict[str, float]:
-        return {}
+    def observe(self, batch) -> list[dict[str, float]]:
+        return [{} for _ in range(batch.shape[0])]
 
     def __call__(self, td) -> torch.Tensor:
         return td["next", "reward"]

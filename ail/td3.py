@@ -9,6 +9,9 @@ The update avoids TensorDict plumbing on purpose: it runs once per env step, and
 measured TorchRL's `TD3Loss` at about half the rate of the same maths on plain tensors. The
 twin critics are one `StackedMLP` (each layer a single batched matmul for both), the
 optimizers are fused, and the soft target update is one foreach call.
+
+TD3 trains one member at a time (a population of one, drawing from torch's global generator):
+at the loop's boundary its transitions carry the member dimension of size 1.
 """
 
 import copy
@@ -50,7 +53,10 @@ class TD3:
         obs_normalizer: ObservationNormalizer,  # unused by the networks, see module docstring
         total_steps: int,
         device: torch.device,
+        generators: list[torch.Generator] | None = None,
     ):
+        if generators is not None and len(generators) != 1:
+            raise ValueError(f"TD3 trains one member at a time, not {len(generators)}")
         self.cfg = cfg
         self.frames_per_batch = cfg.steps_per_batch
         self.device = device
@@ -88,21 +94,21 @@ class TD3:
         return self.bounds.squash(self.actor_net(obs.to(self.device)))
 
     def acting_policy(self, explore: bool) -> Policy:
-        """The policy on one observation at a time (numpy in and out). Exploring: uniform
+        """The policy on one observation [1, obs_dim] (numpy in and out). Exploring: uniform
         actions for the first `start_steps`, then the actor's action plus Gaussian noise,
         clamped to the bounds; otherwise the actor's action."""
 
         def explore_step(obs: np.ndarray):
             if self.env_steps < self.cfg.start_steps:
-                return self.bounds.uniform(1).cpu().numpy()[0], {}
+                return self.bounds.uniform(1).cpu().numpy(), {}
             noise = self.exploration_noise * torch.randn_like(self.bounds.low)
-            action = (self.act(torch.from_numpy(obs[None])) + noise).clamp(
+            action = (self.act(torch.from_numpy(obs)) + noise).clamp(
                 self.bounds.low, self.bounds.high
             )
-            return action.cpu().numpy()[0], {}
+            return action.cpu().numpy(), {}
 
         def act_step(obs: np.ndarray):
-            return self.act(torch.from_numpy(obs[None])).cpu().numpy()[0], {}
+            return self.act(torch.from_numpy(obs)).cpu().numpy(), {}
 
         return explore_step if explore else act_step
 
@@ -111,6 +117,7 @@ class TD3:
         return self.cfg.gamma
 
     def add(self, batch: TensorDict) -> None:
+        """Store a batch [1, frames] of transitions."""
         self.buffer.extend(batch.reshape(-1).select(*STORED_KEYS))
         self.env_steps += batch.numel()
         # Learning waits for `start_steps` stored transitions: from a fresh start these are
@@ -119,10 +126,11 @@ class TD3:
             self.updates_owed += batch.numel() * self.cfg.updates_per_step
 
     def policy_batches(self, batch_size: int, count: int):
-        """`count` (obs, action) batches sampled uniformly from the replay buffer."""
+        """`count` (obs, action) batches [1, batch_size, ...] sampled uniformly from the replay
+        buffer."""
         for _ in range(count):
             sample = self.buffer.sample(batch_size)
-            yield sample["observation"], sample["action"]
+            yield sample["observation"][None], sample["action"][None]
 
     @torch.no_grad()
     def td_target(self, sample: TensorDict, reward: torch.Tensor) -> torch.Tensor:
@@ -153,7 +161,7 @@ class TD3:
         action = self.bounds.squash(self.actor_net(obs))
         return -q_values(self.critic, obs, action, members=1).mean()
 
-    def update(self, reward_fn, steps_done: int) -> dict[str, float]:
+    def update(self, reward_fn, steps_done: int) -> list[dict[str, float]]:
         """One TD3 step per env step owed: relabel each minibatch, critic step, and every
         `actor_delay` steps an actor step and a soft target update."""
         sums = {"rl/critic_loss": 0.0, "rl/actor_loss": 0.0}
@@ -161,7 +169,7 @@ class TD3:
         while self.updates_owed >= 1:
             self.updates_owed -= 1
             sample = self.buffer.sample(self.cfg.batch_size)
-            critic_loss = self.critic_loss(sample, reward_fn(sample))
+            critic_loss = self.critic_loss(sample, reward_fn(sample.unsqueeze(0))[0])
             self.critic_optimizer.zero_grad(set_to_none=True)
             critic_loss.backward()
             self.critic_optimizer.step()
@@ -183,7 +191,7 @@ class TD3:
             metrics["rl/critic_loss"] = float(sums["rl/critic_loss"]) / critic_steps
         if actor_steps:
             metrics["rl/actor_loss"] = float(sums["rl/actor_loss"]) / actor_steps
-        return metrics
+        return [metrics]
 
     def policy_state_dict(self) -> dict:
         """What acting needs: the actor."""

@@ -4,6 +4,10 @@
 
 Each iteration: collect -> update the discriminator -> relabel rewards with the chosen shape ->
 RL update -> every `eval.interval` steps evaluate the deterministic policy -> log.
+
+The loop trains a population: members that differ only in their seed, stacked in every network
+and statistic (`ail.members`) and stepped in lockstep, each writing its own run folder. A
+single run is a population of one; `hydra/launcher=population` makes a sweep's seeds one.
 """
 
 import json
@@ -12,7 +16,7 @@ import math
 import shlex
 import sys
 import traceback
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
@@ -27,7 +31,8 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl import timeit
 
 from ail import CONF_DIR, demonstrations
-from ail.config import register_configs
+from ail import members as members_
+from ail.config import NEUTRAL_KEYS, differing_keys, register_configs
 from ail.discriminator import Discriminator
 from ail.envs import Collector, Policy, make_env, run_episodes
 from ail.files import atomic_copy, atomic_torch_save
@@ -46,11 +51,18 @@ from ail.validation import (
 )
 
 LEARNERS = {"ppo": PPO, "td3": TD3}
+# What the members of one population may differ in.
+MEMBER_KEYS = NEUTRAL_KEYS | {"seed"}
 log = logging.getLogger("ail.train")
 
 
 class NumericalError(FloatingPointError):
-    """A NaN or inf in the losses, rewards or parameters: the run stops before saving it."""
+    """A NaN or inf in the losses, rewards or parameters: the run stops before saving it.
+    `member` is the population member it happened in."""
+
+    def __init__(self, message: str, member: int = 0):
+        super().__init__(message)
+        self.member = member
 
 
 def seed_everything(seed: int) -> None:
@@ -63,61 +75,96 @@ def segment_seed(seed: int, segment: int, stream: int) -> int:
     return int(np.random.SeedSequence([seed, segment, stream]).generate_state(1)[0])
 
 
-def evaluate(env: gym.Env, policy: Policy, episodes: int) -> dict[str, float]:
-    """Mean/std return and mean length of `episodes` episodes of the deterministic `policy`.
-    A plain gymnasium loop: evaluation steps as many transitions as training late in a run,
-    and needs no TensorDicts."""
-    returns, lengths = run_episodes(env, policy, episodes)
-    return {
-        "eval_return": float(np.mean(returns)),
-        "eval_return_std": float(np.std(returns)),
-        "eval_length": float(np.mean(lengths)),
-    }
+def evaluate(envs: list[gym.Env], policy: Policy, episodes: int) -> list[dict[str, float]]:
+    """Each member's mean/std return and mean length of `episodes` episodes of its
+    deterministic policy, all members stepped together. A plain gymnasium loop: evaluation
+    steps as many transitions as training late in a run, and needs no TensorDicts."""
+    returns, lengths = run_episodes(envs, policy, episodes)
+    return [
+        {
+            "eval_return": float(np.mean(r)),
+            "eval_return_std": float(np.std(r)),
+            "eval_length": float(np.mean(n)),
+        }
+        for r, n in zip(returns, lengths, strict=True)
+    ]
 
 
-def episode_stats(batch) -> dict[str, float]:
-    """True return and length of the episodes that ended in this batch."""
-    done = batch["next", "done"]
-    if not done.any():
-        return {}
-    return {
-        "train_return": batch["next", "episode_reward"][done].mean().item(),
-        "train_length": batch["next", "step_count"][done].float().mean().item(),
-    }
+def episode_stats(batch) -> list[dict[str, float]]:
+    """Each member's true return and length of the episodes that ended in this batch."""
+    stats = []
+    for member in batch.unbind(0):
+        done = member["next", "done"]
+        stats.append(
+            {
+                "train_return": member["next", "episode_reward"][done].mean().item(),
+                "train_length": member["next", "step_count"][done].float().mean().item(),
+            }
+            if done.any()
+            else {}
+        )
+    return stats
+
+
+def merge(metrics: list[dict], more: list[dict]) -> list[dict]:
+    """Each member's metrics with its `more`."""
+    return [a | b for a, b in zip(metrics, more, strict=True)]
+
+
+@dataclass
+class Member:
+    """One run of a population: its config, folder, and what only it reads or writes."""
+
+    cfg: DictConfig
+    overrides: list[str]
+    out_dir: Path
+    interval: IntervalMeans = field(default_factory=IntervalMeans)
+    best_return: float = -math.inf
+    recorder: RunRecorder | None = None
+    progress: Progress | None = None
 
 
 @dataclass
 class Parts:
-    """Everything a run builds from its config; what a checkpoint saves and restores."""
+    """Everything a population builds from its members' configs, stacked over the members;
+    what a checkpoint saves and restores (one member's rows in each member's folder)."""
 
     collector: Collector
-    eval_env: gym.Env
+    eval_envs: list[gym.Env]
     obs_normalizer: ObservationNormalizer
     learner: PPO | TD3
     discriminator: Discriminator | None
-    experts: demonstrations.Demonstrations | None
+    experts: list[demonstrations.Demonstrations] | None
     reward_fn: DiscriminatorReward | EnvironmentReward
     anchors: dict | None
+    generators: list[torch.Generator]
 
 
 @dataclass
 class Counters:
+    """Where the population stands (its members step in lockstep)."""
+
     steps: int = 0
     segment: int = 0  # checkpoint segments completed
     discriminator_updates: int = 0
     discriminator_interval: int = 0  # steps // update_every at the last discriminator update
     next_eval: int = 0
-    best_return: float = -math.inf
 
 
-def build(cfg: DictConfig, device: torch.device) -> Parts:
-    env, eval_env = make_env(cfg.env), make_env(cfg.env)
-    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    obs_normalizer = ObservationNormalizer(obs_dim, max_count=cfg.obs_norm_steps).to(device)
+def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
+    """The population's parts; `cfgs` differ only in MEMBER_KEYS."""
+    cfg, members = cfgs[0], len(cfgs)
+    gens = members_.generators([c.seed for c in cfgs])
+    envs = [make_env(cfg.env) for _ in cfgs]
+    eval_envs = [make_env(cfg.env) for _ in cfgs]
+    obs_dim, action_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
+    obs_normalizer = ObservationNormalizer(
+        obs_dim, max_count=cfg.obs_norm_steps, members=members
+    ).to(device)
     learner = LEARNERS[cfg.rl.name](
-        cfg.rl, obs_dim, env.action_space, obs_normalizer, cfg.total_steps, device
+        cfg.rl, obs_dim, envs[0].action_space, obs_normalizer, cfg.total_steps, device, gens
     )
-    collector = Collector(env, device)
+    collector = Collector(envs, device)
     if cfg.reward.shape is None:  # the environment's reward: no discriminator, no experts
         folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
         try:
@@ -125,52 +172,54 @@ def build(cfg: DictConfig, device: torch.device) -> Parts:
         except demonstrations.DemonstrationError:
             anchors = None
         return Parts(
-            collector, eval_env, obs_normalizer, learner, None, None, EnvironmentReward(), anchors
-        )
+            collector, eval_envs, obs_normalizer, learner, None, None, EnvironmentReward(),
+            anchors, gens,
+        )  # fmt: skip
 
-    experts = demonstrations.load(
-        cfg.env.name,
-        cfg.env.id,
-        obs_dim,
-        action_dim,
-        cfg.experts,
-        cfg.demonstrations.subsample,
-        cfg.demonstrations.root,
-        cfg.demonstrations.selection,
-        cfg.seed,
-    ).to(device)
+    experts = [
+        demonstrations.load(
+            c.env.name, c.env.id, obs_dim, action_dim, c.experts, c.demonstrations.subsample,
+            c.demonstrations.root, c.demonstrations.selection, c.seed,
+        ).to(device)
+        for c in cfgs
+    ]  # fmt: skip
+    schedules = {discriminator_schedules(cfg.discriminator, len(e)) for e in experts}
+    if len(schedules) > 1:  # members step in lockstep
+        raise ConfigError(
+            f"the members' expert data ({sorted({len(e) for e in experts})} samples) give them "
+            "different discriminator schedules: train them in separate populations"
+        )
     d_cfg = cfg.discriminator
     discriminator = Discriminator(
         obs_dim, action_dim, obs_normalizer if d_cfg.normalize_observations else None,
         d_cfg.name, d_cfg.hidden_sizes, d_cfg.lr, d_cfg.gradient_penalty, d_cfg.critic_squash,
+        gens,
     ).to(device)  # fmt: skip
-    scaler = ReturnScaler(learner.gamma) if cfg.reward.normalize else None
+    scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None
     reward_fn = DiscriminatorReward(instantiate(cfg.reward.shape), discriminator, scaler)
     return Parts(
-        collector,
-        eval_env,
-        obs_normalizer,
-        learner,
-        discriminator,
-        experts,
-        reward_fn,
-        experts.metadata,
-    )
+        collector, eval_envs, obs_normalizer, learner, discriminator, experts, reward_fn,
+        experts[0].metadata, gens,
+    )  # fmt: skip
 
 
-def collect(cfg: DictConfig, parts: Parts, counters: Counters):
-    """Training batches from `counters.steps` to `total_steps`, as (batch, ends_segment).
+def collect(cfgs: list[DictConfig], parts: Parts, counters: Counters):
+    """Training batches [members, frames] from `counters.steps` to `total_steps`, as
+    (batch, ends_segment).
 
-    The run is cut into checkpoint segments. Each segment starts a new episode in the training
-    env reseeded from (seed, segment), and reseeds the evaluation env too, so a run resumed from
-    a segment's checkpoint sees exactly the episodes an uninterrupted run sees. The cut episode
-    is not a termination: its last transition keeps its next state and bootstraps.
+    The run is cut into checkpoint segments. Each segment starts a new episode in every
+    member's training env reseeded from (its seed, segment), and reseeds its evaluation env
+    too, so a run resumed from a segment's checkpoint sees exactly the episodes an
+    uninterrupted run sees. The cut episode is not a termination: its last transition keeps its
+    next state and bootstraps.
     """
+    cfg = cfgs[0]
     per_batch = parts.learner.frames_per_batch
     batches_per_segment = math.ceil(cfg.checkpoint.interval / per_batch)
     while counters.steps < cfg.total_steps:
-        parts.collector.reset(seed=segment_seed(cfg.seed, counters.segment, 0))
-        parts.eval_env.reset(seed=segment_seed(cfg.seed, counters.segment, 1))
+        parts.collector.reset([segment_seed(c.seed, counters.segment, 0) for c in cfgs])
+        for c, env in zip(cfgs, parts.eval_envs, strict=True):
+            env.reset(seed=segment_seed(c.seed, counters.segment, 1))
         batches = min(
             batches_per_segment, math.ceil((cfg.total_steps - counters.steps) / per_batch)
         )
@@ -181,23 +230,31 @@ def collect(cfg: DictConfig, parts: Parts, counters: Counters):
             yield batch, index == batches - 1
 
 
-def check_finite(metrics: dict[str, float], parts: Parts, step: int, out_dir: Path) -> None:
+def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Member]) -> None:
     """Stop within one update of a NaN/inf, pointing at the last checkpoint (which predates it)."""
-    bad = [name for name, value in metrics.items() if not math.isfinite(value)]
+    count = len(members)
     modules = {"learner": parts.learner, "discriminator": parts.discriminator}
-    for owner, module in modules.items():
-        if module is not None and not all(p.isfinite().all() for p in module.parameters()):
-            bad.append(f"{owner} parameters")
-    if bad:
-        checkpoint = out_dir / "checkpoint.pt"
-        last = (
-            f"{checkpoint} (step {torch.load(checkpoint, weights_only=False)['counters']['steps']})"
-            if checkpoint.exists()
-            else "none yet"
-        )
-        raise NumericalError(
-            f"non-finite {', '.join(bad)} at step {step}; last good checkpoint: {last}"
-        )
+    finite = {
+        owner: torch.stack(
+            [p.detach().reshape(count, -1).isfinite().all(1) for p in module.parameters()]
+        ).all(0)
+        for owner, module in modules.items()
+        if module is not None
+    }
+    for index, member in enumerate(members):
+        bad = [name for name, value in metrics[index].items() if not math.isfinite(value)]
+        bad += [f"{owner} parameters" for owner, ok in finite.items() if not ok[index]]
+        if bad:
+            checkpoint = member.out_dir / "checkpoint.pt"
+            last = (
+                f"{checkpoint} (step "
+                f"{torch.load(checkpoint, weights_only=False)['counters']['steps']})"
+                if checkpoint.exists()
+                else "none yet"
+            )
+            raise NumericalError(
+                f"non-finite {', '.join(bad)} at step {step}; last good checkpoint: {last}", index
+            )
 
 
 def discriminator_due(d_cfg, counters: Counters) -> bool:
@@ -221,25 +278,50 @@ def discriminator_schedule(d_cfg, updates_done: int, expert_samples: int) -> tup
     return batch, max(per_epoch, 1) * epochs
 
 
-def best_state(cfg: DictConfig, parts: Parts, counters: Counters, stats: dict) -> dict:
-    """The best-evaluated policy so far, for recording an expert or watching the run: what
-    acting needs, not what training needs."""
+def discriminator_schedules(d_cfg, expert_samples: int) -> tuple:
+    """The schedules of warm-up and later updates, for `expert_samples` expert samples."""
+    return tuple(
+        discriminator_schedule(d_cfg, done, expert_samples) for done in (0, d_cfg.warmup_updates)
+    )
+
+
+def expert_samples(cfg: DictConfig) -> int | None:
+    """How many expert samples a run's discriminator learns from; None without experts."""
+    if cfg.reward.shape is None:
+        return None
+    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
+    metadata = demonstrations.read_metadata(folder)
+    return len(
+        demonstrations.load(
+            cfg.env.name, cfg.env.id, metadata.get("obs_dim"), metadata.get("action_dim"),
+            cfg.experts, cfg.demonstrations.subsample, cfg.demonstrations.root,
+            cfg.demonstrations.selection, cfg.seed,
+        )
+    )  # fmt: skip
+
+
+def best_state(member: Member, index: int, parts: Parts, counters: Counters, stats: dict) -> dict:
+    """A member's best-evaluated policy so far, for recording an expert or watching the run:
+    what acting needs, not what training needs."""
+    count = len(parts.generators)
     return {
-        "config": OmegaConf.to_container(cfg, resolve=True),
-        "counters": asdict(counters),
-        "policy": parts.learner.policy_state_dict(),
-        "obs_normalizer": parts.obs_normalizer.state_dict(),
+        "config": OmegaConf.to_container(member.cfg, resolve=True),
+        "counters": asdict(counters) | {"best_return": member.best_return},
+        "policy": members_.member_state(parts.learner.policy_state_dict(), index, count),
+        "obs_normalizer": members_.member_state(parts.obs_normalizer.state_dict(), index, count),
         **stats,
     }
 
 
-def save_checkpoint(cfg: DictConfig, parts: Parts, counters: Counters, interval, out_dir: Path):
-    """checkpoint.pt in the run folder and, with `checkpoint.portable_dir`, a copy without the
-    replay buffer beside the run's best.pt and metrics.csv."""
-    atomic_torch_save(checkpoint_state(cfg, parts, counters, interval), out_dir / "checkpoint.pt")
-    if cfg.checkpoint.portable_dir:
-        portable = Path(cfg.checkpoint.portable_dir)
-        state = checkpoint_state(cfg, parts, counters, interval, with_data=False)
+def save_checkpoint(member: Member, index: int, parts: Parts, counters: Counters):
+    """checkpoint.pt in the member's run folder and, with `checkpoint.portable_dir`, a copy
+    without the replay buffer beside the run's best.pt and metrics.csv."""
+    out_dir = member.out_dir
+    state = checkpoint_state(member, index, parts, counters)
+    atomic_torch_save(state, out_dir / "checkpoint.pt")
+    if member.cfg.checkpoint.portable_dir:
+        portable = Path(member.cfg.checkpoint.portable_dir)
+        state = checkpoint_state(member, index, parts, counters, with_data=False)
         atomic_torch_save(state, portable / "checkpoint.pt")
         for name in ("best.pt", "metrics.csv"):
             if (out_dir / name).exists():
@@ -247,40 +329,71 @@ def save_checkpoint(cfg: DictConfig, parts: Parts, counters: Counters, interval,
 
 
 def checkpoint_state(
-    cfg: DictConfig, parts: Parts, counters: Counters, interval, with_data: bool = True
+    member: Member, index: int, parts: Parts, counters: Counters, with_data: bool = True
 ) -> dict:
-    """Everything a resume needs; `with_data=False` leaves out TD3's replay buffer."""
-    disc = parts.discriminator
+    """Everything a resume of the member needs, the layout of a one-member population's;
+    `with_data=False` leaves out TD3's replay buffer."""
+    count = len(parts.generators)
+
+    def own(state):
+        return members_.member_state(state, index, count)
+
+    cfg, disc = member.cfg, parts.discriminator
     scaler = getattr(parts.reward_fn, "scaler", None)
+    with_data = with_data and cfg.checkpoint.replay_buffer
     return {
         "config": OmegaConf.to_container(cfg, resolve=True),
-        "counters": asdict(counters),
-        "learner": parts.learner.state_dict(with_data=with_data and cfg.checkpoint.replay_buffer),
-        "obs_normalizer": parts.obs_normalizer.state_dict(),
+        "counters": asdict(counters) | {"best_return": member.best_return},
+        "learner": own(parts.learner.state_dict(with_data=with_data)),
+        "obs_normalizer": own(parts.obs_normalizer.state_dict()),
         "discriminator": None
         if disc is None
-        else {"net": disc.state_dict(), "optimizer": disc.optimizer.state_dict()},
-        "reward_scaler": None if scaler is None else scaler.state_dict(),
-        "interval": interval.state_dict(),
-        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+        else {"net": own(disc.state_dict()), "optimizer": own(disc.optimizer.state_dict())},
+        "reward_scaler": None if scaler is None else own(scaler.state_dict()),
+        "interval": member.interval.state_dict(),
+        "rng": {
+            "member": parts.generators[index].get_state(),
+            "torch": torch.get_rng_state(),
+            "numpy": np.random.get_state(),
+        },
     }
 
 
-def restore(checkpoint: Path, cfg: DictConfig, parts: Parts, interval) -> Counters:
-    """Load a checkpoint into freshly built parts; refuses one made with another config."""
-    state = torch.load(checkpoint, weights_only=False)
-    check_folder_config(state["config"], OmegaConf.to_container(cfg, resolve=True), checkpoint)
-    parts.learner.load_state_dict(state["learner"])
-    parts.obs_normalizer.load_state_dict(state["obs_normalizer"])
+def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters:
+    """Load the members' checkpoints into freshly built parts; refuses one made with another
+    config, or a population whose members stopped at different steps."""
+    for state, member in zip(states, members, strict=True):
+        current = OmegaConf.to_container(member.cfg, resolve=True)
+        check_folder_config(state["config"], current, member.out_dir / "checkpoint.pt")
+    steps = sorted({state["counters"]["steps"] for state in states})
+    if len(steps) > 1:
+        raise ConfigError(
+            f"the members' checkpoints are at different steps {steps}: resume them as "
+            "separate populations"
+        )
+
+    def stacked(*keys):
+        parts_of = []
+        for state in states:
+            for key in keys:
+                state = state[key]
+            parts_of.append(state)
+        return members_.stack_member_states(parts_of)
+
+    parts.learner.load_state_dict(stacked("learner"))
+    parts.obs_normalizer.load_state_dict(stacked("obs_normalizer"))
     if parts.discriminator is not None:
-        parts.discriminator.load_state_dict(state["discriminator"]["net"])
-        parts.discriminator.optimizer.load_state_dict(state["discriminator"]["optimizer"])
-    if state["reward_scaler"] is not None:
-        parts.reward_fn.scaler.load_state_dict(state["reward_scaler"])
-    interval.load_state_dict(state["interval"])
-    torch.set_rng_state(state["rng"]["torch"])
-    np.random.set_state(state["rng"]["numpy"])
-    return Counters(**state["counters"])
+        parts.discriminator.load_state_dict(stacked("discriminator", "net"))
+        parts.discriminator.optimizer.load_state_dict(stacked("discriminator", "optimizer"))
+    if states[0]["reward_scaler"] is not None:
+        parts.reward_fn.scaler.load_state_dict(stacked("reward_scaler"))
+    for state, member, generator in zip(states, members, parts.generators, strict=True):
+        member.interval.load_state_dict(state["interval"])
+        member.best_return = state["counters"].pop("best_return")
+        generator.set_state(state["rng"]["member"])
+    torch.set_rng_state(states[0]["rng"]["torch"])
+    np.random.set_state(states[0]["rng"]["numpy"])
+    return Counters(**states[0]["counters"])
 
 
 def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
@@ -298,89 +411,148 @@ def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
     return portable / "checkpoint.pt"
 
 
+def check_members(cfgs: list[DictConfig]) -> None:
+    """A population's members may differ only in MEMBER_KEYS, and not share a folder."""
+    first = OmegaConf.to_container(cfgs[0], resolve=True)
+    for cfg in cfgs[1:]:
+        other = [
+            k
+            for k in differing_keys(first, OmegaConf.to_container(cfg, resolve=True))
+            if k not in MEMBER_KEYS
+        ]
+        if other:
+            raise ConfigError(f"population members differ in {', '.join(other)}, not only seed")
+    folders = [str(Path(c.output_dir).resolve()) for c in cfgs]
+    if len(set(folders)) < len(folders):
+        raise ConfigError("population members share a run folder")
+
+
 def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
     """Run one experiment into `cfg.output_dir`; returns its summary (also in summary.json).
+    See `train_population`."""
+    return train_population([cfg], [overrides or []])[0]
 
-    Re-running into a folder with a finished run of the same config returns its summary; with
-    a checkpoint of the same config, the run resumes from it. A folder holding a run of another
-    config raises FolderConflict and is left as it was."""
-    validate(cfg)
+
+def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list[dict]:
+    """Train the members `cfgs` (differing only in seed and folder) as one population, each
+    into its `output_dir`; returns their summaries (also in each summary.json).
+
+    A member whose folder holds a finished run of the same config returns that summary and is
+    not trained; members with checkpoints of the same config resume from them. A folder
+    holding a run of another config raises FolderConflict and is left as it was."""
+    for cfg in cfgs:
+        validate(cfg)
+    check_members(cfgs)
+    summaries: list[dict | None] = [None] * len(cfgs)
+    members = []
+    for index, (cfg, job_overrides) in enumerate(zip(cfgs, overrides, strict=True)):
+        out_dir = Path(cfg.output_dir)
+        if (out_dir / "summary.json").exists():
+            check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True))
+            summaries[index] = json.loads((out_dir / "summary.json").read_text())
+        else:
+            members.append((index, Member(cfg, job_overrides, out_dir)))
+    if members:
+        trained = run_population([member for _, member in members])
+        for (index, _), summary in zip(members, trained, strict=True):
+            summaries[index] = summary
+    return summaries
+
+
+def run_population(members: list[Member]) -> list[dict]:
+    """The loop, for members that have not finished."""
+    cfgs = [member.cfg for member in members]
+    cfg = cfgs[0]
     device = resolve_device(cfg.device)
-    out_dir = Path(cfg.output_dir)
-    if (out_dir / "summary.json").exists():
-        check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True))
-        return json.loads((out_dir / "summary.json").read_text())
     console_logging()
-    log.info("[%s] %s into %s", _label(cfg), what_runs(cfg), out_dir)
+    for member in members:
+        log.info("[%s] %s into %s", _label(member.cfg), what_runs(member.cfg), member.out_dir)
     torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
-    parts = build(cfg, device)
+    parts = build(cfgs, device)
     learner, discriminator, experts = parts.learner, parts.discriminator, parts.experts
-    interval = IntervalMeans()
     counters = Counters(next_eval=cfg.eval.interval)
     resumed_from = None
-    checkpoint = resume_checkpoint(cfg, out_dir)
-    if checkpoint is not None:
-        counters = restore(checkpoint, cfg, parts, interval)
+    checkpoints = [resume_checkpoint(m.cfg, m.out_dir) for m in members]
+    if any(c is not None for c in checkpoints):
+        if any(c is None for c in checkpoints):
+            raise ConfigError(
+                "some members have checkpoints and some do not: resume them as separate populations"
+            )
+        states = [torch.load(c, weights_only=False) for c in checkpoints]
+        counters = restore(states, members, parts)
         resumed_from = counters.steps
-        log.info("[%s] resuming from step %d (%s)", _label(cfg), resumed_from, checkpoint)
-    recorder = RunRecorder(out_dir, cfg, parts.anchors, resume_step=counters.steps or None)
-    progress = Progress(
-        cfg.total_steps, cfg.logger.log_every, _label(cfg), parts.anchors, counters.steps
-    )
+        for member, checkpoint in zip(members, checkpoints, strict=True):
+            label = _label(member.cfg)
+            log.info("[%s] resuming from step %d (%s)", label, resumed_from, checkpoint)
+    for member in members:
+        member.recorder = RunRecorder(
+            member.out_dir, member.cfg, parts.anchors, resume_step=counters.steps or None
+        )
+        member.progress = Progress(
+            cfg.total_steps, cfg.logger.log_every, _label(member.cfg), parts.anchors,
+            counters.steps,
+        )  # fmt: skip
     d_cfg = cfg.discriminator
 
-    for batch, ends_segment in collect(cfg, parts, counters):  # 1. collect
-        counters.steps += batch.numel()
+    for batch, ends_segment in collect(cfgs, parts, counters):  # 1. collect
+        counters.steps += batch.shape[1]
         learner.add(batch)
         metrics = episode_stats(batch)
 
         # 2. update the discriminator on policy samples against expert samples
         if discriminator is not None and discriminator_due(d_cfg, counters):
             size, count = discriminator_schedule(
-                d_cfg, counters.discriminator_updates, len(experts)
+                d_cfg, counters.discriminator_updates, len(experts[0])
             )
+            expert_batches = demonstrations.member_batches(experts, size, count, parts.generators)
             with timeit("discriminator"):
-                metrics |= discriminator.update(
-                    learner.policy_batches(size, count), experts.batches(size, count)
-                )
+                update = discriminator.update(learner.policy_batches(size, count), expert_batches)
+            metrics = merge(metrics, update)
             counters.discriminator_interval = counters.steps // d_cfg.update_every
             counters.discriminator_updates += 1
 
         # 3. relabel: the shaped reward's statistics follow the current discriminator
         with timeit("relabel"):
-            metrics |= parts.reward_fn.observe(batch)
+            metrics = merge(metrics, parts.reward_fn.observe(batch))
         # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
         with timeit("rl_update"):
-            metrics |= learner.update(parts.reward_fn, counters.steps)
+            metrics = merge(metrics, learner.update(parts.reward_fn, counters.steps))
         # Statistics change between iterations only, so collection and update agree.
         parts.obs_normalizer.update(batch["observation"])  # frozen after `obs_norm_steps`
-        check_finite(metrics, parts, counters.steps, out_dir)
-        interval.add(metrics)
+        check_finite(metrics, parts, counters.steps, members)
+        for member, member_metrics in zip(members, metrics, strict=True):
+            member.interval.add(member_metrics)
 
         # 5. evaluate, 6. log
-        eval_return = None
+        eval_stats = None
         if counters.steps >= counters.next_eval or counters.steps >= cfg.total_steps:
             with timeit("evaluation"):
                 policy = learner.acting_policy(explore=False)
-                stats = evaluate(parts.eval_env, policy, cfg.eval.episodes)
-            eval_return = stats["eval_return"]
+                eval_stats = evaluate(parts.eval_envs, policy, cfg.eval.episodes)
             counters.next_eval = (counters.steps // cfg.eval.interval + 1) * cfg.eval.interval
             with timeit("logging"):
-                recorder.log(counters.steps, stats, interval.pop())
-                if eval_return > counters.best_return:  # the policy an expert is recorded from
-                    counters.best_return = eval_return
-                    best = best_state(cfg, parts, counters, stats)
-                    atomic_torch_save(best, out_dir / "best.pt")
+                for index, (member, stats) in enumerate(zip(members, eval_stats, strict=True)):
+                    member.recorder.log(counters.steps, stats, member.interval.pop())
+                    if stats["eval_return"] > member.best_return:  # what an expert records
+                        member.best_return = stats["eval_return"]
+                        best = best_state(member, index, parts, counters, stats)
+                        atomic_torch_save(best, member.out_dir / "best.pt")
         if ends_segment:
             counters.segment += 1
             with timeit("logging"):
-                save_checkpoint(cfg, parts, counters, interval, out_dir)
-        progress.update(counters.steps, eval_return)
+                for index, member in enumerate(members):
+                    save_checkpoint(member, index, parts, counters)
+        for index, member in enumerate(members):
+            eval_return = None if eval_stats is None else eval_stats[index]["eval_return"]
+            member.progress.update(counters.steps, eval_return)
 
     parts.collector.close()
-    parts.eval_env.close()
-    return recorder.finish(counters.steps, overrides or [], resumed_from)
+    for env in parts.eval_envs:
+        env.close()
+    return [
+        member.recorder.finish(counters.steps, member.overrides, resumed_from) for member in members
+    ]
 
 
 def run(*overrides: str, output_dir: str | Path | None = None) -> dict:

@@ -7,21 +7,22 @@ import torch
 from ail.envs import Collector, random_policy
 
 
-def pendulum_collector(max_steps: int = 30) -> Collector:
-    return Collector(gym.make("Pendulum-v1", max_episode_steps=max_steps), torch.device("cpu"))
+def pendulum_collector(max_steps: int = 30, members: int = 1) -> Collector:
+    envs = [gym.make("Pendulum-v1", max_episode_steps=max_steps) for _ in range(members)]
+    return Collector(envs, torch.device("cpu"))
 
 
 def test_a_batch_holds_time_ordered_transitions_across_episode_ends():
     collector = pendulum_collector(max_steps=30)
-    collector.reset(seed=0)
-    policy = random_policy(collector.env.action_space)
+    collector.reset([0])
+    policy = random_policy(collector.envs[0].action_space)
 
-    def with_extras(obs):  # one observation in, one action and its per-step extras out
-        assert obs.shape == (3,) and obs.dtype == np.float32
+    def with_extras(obs):  # one observation per member in, actions and per-step extras out
+        assert obs.shape == (1, 3) and obs.dtype == np.float32
         action, _ = policy(obs)
-        return action, {"tag": np.float32(obs[0]), "pair": np.array([1.0, 2.0], np.float32)}
+        return action, {"tag": obs[:, 0].copy(), "pair": np.array([[1.0, 2.0]], np.float32)}
 
-    batch = collector.collect(70, with_extras)
+    batch = collector.collect(70, with_extras)[0]  # the one member's transitions
     assert batch.batch_size == (70,)
     assert batch["observation"].shape == (70, 3) and batch["observation"].dtype == torch.float32
     assert batch["action"].shape == (70, 1)
@@ -39,7 +40,7 @@ def test_a_batch_holds_time_ordered_transitions_across_episode_ends():
     assert torch.allclose(batch["next", "episode_reward"][29, 0], rewards[:30].sum())
     assert batch["next", "step_count"][30, 0] == 1
     # the next call continues the running episode
-    more = collector.collect(5, with_extras)
+    more = collector.collect(5, with_extras)[0]
     assert more["next", "step_count"][0, 0] == 11
 
 
@@ -48,18 +49,25 @@ def test_the_same_seed_collects_the_same_transitions():
     for _ in range(2):
         torch.manual_seed(1)
         collector = pendulum_collector()
-        collector.reset(seed=3)
-        batches.append(collector.collect(40, random_policy(collector.env.action_space)))
+        collector.reset([3])
+        batches.append(collector.collect(40, random_policy(collector.envs[0].action_space)))
     assert torch.equal(batches[0]["observation"], batches[1]["observation"])
     assert torch.equal(batches[0]["next", "reward"], batches[1]["next", "reward"])
 
 
-def test_until_done_stops_at_the_end_of_the_episode():
-    collector = pendulum_collector(max_steps=12)
-    collector.reset(seed=0)
-    episode = collector.collect(100, random_policy(collector.env.action_space), until_done=True)
-    assert episode.batch_size == (12,)
-    assert episode["next", "done"][-1, 0] and not episode["next", "done"][:-1].any()
+def test_each_member_steps_its_own_env_as_a_collector_of_its_own_would():
+    def zero(obs):  # deterministic actions: the envs' own seeds decide everything
+        return np.zeros((len(obs), 1), np.float32), {}
+
+    population = pendulum_collector(max_steps=12, members=2)
+    population.reset([5, 6])
+    together = population.collect(30, zero)
+    assert together.batch_size == (2, 30)
+    for m, seed in enumerate([5, 6]):
+        alone = pendulum_collector(max_steps=12)
+        alone.reset([seed])
+        assert torch.equal(alone.collect(30, zero)[0]["observation"], together[m]["observation"])
+    assert not torch.equal(together[0]["observation"], together[1]["observation"])
 
 
 def test_the_observation_normalizer_matches_its_float64_statistics():
@@ -67,9 +75,9 @@ def test_the_observation_normalizer_matches_its_float64_statistics():
 
     normalizer = ObservationNormalizer(3)
     data = torch.randn(500, 3, dtype=torch.float64) * torch.tensor([1.0, 10.0, 0.1]) + 5
-    normalizer.update(data)
+    normalizer.update(data[None])
     expected = ((data - data.mean(0)) / data.var(0, unbiased=False).add(1e-8).sqrt()).clamp(-10, 10)
-    assert torch.allclose(normalizer(data.float()), expected.float(), atol=1e-4)
+    assert torch.allclose(normalizer(data.float()[None])[0], expected.float(), atol=1e-4)
     restored = ObservationNormalizer(3)
     restored.load_state_dict(normalizer.state_dict())
-    assert torch.equal(restored(data.float()), normalizer(data.float()))
+    assert torch.equal(restored(data.float()[None]), normalizer(data.float()[None]))

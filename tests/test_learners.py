@@ -38,12 +38,13 @@ def transitions(terminated, truncated, reward=0.0):
 
 
 def explore(ppo, obs: torch.Tensor):
-    """The behaviour policy's actions and extras for a batch of observations, one at a time as
-    the collector steps it."""
+    """The behaviour policy's actions and extras for one member's observations [1, n, obs],
+    one at a time as the collector steps it."""
     policy = ppo.acting_policy(explore=True)
-    actions, extras = zip(*(policy(o) for o in obs.numpy()), strict=True)
-    preactivation = np.stack([e["preactivation"] for e in extras])
-    return torch.from_numpy(np.stack(actions)), {"preactivation": torch.from_numpy(preactivation)}
+    actions, extras = zip(*(policy(o[None]) for o in obs[0].numpy()), strict=True)
+    preactivation = np.stack([e["preactivation"][0] for e in extras])[None]
+    actions = np.stack([a[0] for a in actions])[None]
+    return torch.from_numpy(actions), {"preactivation": torch.from_numpy(preactivation)}
 
 
 @pytest.fixture
@@ -61,10 +62,10 @@ def test_ppo_truncation_bootstraps_and_termination_does_not(ppo):
             bias[VALUE].zero_()
         ppo.networks.biases[-1][VALUE].fill_(2.0)
     batch = transitions(terminated=[False, True, False], truncated=[False, False, True])
-    advantage, value_target = ppo.advantages(batch)
-    assert advantage.shape == value_target.shape == (3, 1)
+    advantage, value_target = ppo.advantages(batch.unsqueeze(0))
+    assert advantage.shape == value_target.shape == (1, 3, 1)
     assert torch.allclose(value_target, advantage + 2.0)
-    advantage = advantage.squeeze(-1)
+    advantage = advantage.reshape(-1)
     # step 0 -> continues: 0 + 0.9 * (advantage chain) ; step 1 terminates: 0 - 2
     assert advantage[1] == pytest.approx(-2.0)
     # step 2 is truncated: r + gamma * V(next) - V(s) = 0 + 0.9 * 2 - 2
@@ -74,7 +75,7 @@ def test_ppo_truncation_bootstraps_and_termination_does_not(ppo):
 
 
 def test_ppo_update_relabels_rewards(ppo):
-    batch = transitions([False] * 63 + [True], [False] * 64)
+    batch = transitions([False] * 63 + [True], [False] * 64).unsqueeze(0)
     _, extras = explore(ppo, batch["observation"])  # the behaviour policy's sample
     batch.update(extras)
     ppo.add(batch)
@@ -128,14 +129,14 @@ def test_stacked_orthogonal_init_gives_each_member_its_output_gain():
 
 
 def test_td3_relabels_each_minibatch_at_update_time(td3):
-    td3.add(transitions([False] * 16, [False] * 16, reward=-1.0))
+    td3.add(transitions([False] * 16, [False] * 16, reward=-1.0).unsqueeze(0))
     seen = []
 
     def reward_fn(td):
         seen.append(td["next", "reward"].clone())
         return torch.full_like(td["next", "reward"], 3.0)
 
-    metrics = td3.update(reward_fn, steps_done=16)
+    (metrics,) = td3.update(reward_fn, steps_done=16)
     assert len(seen) == 16  # one update per env step
     assert all(torch.all(r == -1.0) for r in seen), "the buffer keeps the env reward"
     assert "rl/critic_loss" in metrics and "rl/actor_loss" in metrics
@@ -148,13 +149,13 @@ def test_changing_the_discriminator_changes_the_relabelled_rewards(td3):
     normalizer = ObservationNormalizer(OBS)
     discriminator = Discriminator(OBS, ACT, normalizer, "gan")
     reward_fn = DiscriminatorReward(SHAPES["positive_log"], discriminator, scaler=None)
-    td3.add(transitions([False] * 32, [False] * 32))
-    sample = td3.buffer.sample(4)
+    td3.add(transitions([False] * 32, [False] * 32).unsqueeze(0))
+    sample = td3.buffer.sample(4).unsqueeze(0)
     before = reward_fn(sample)
-    expert = [(torch.randn(16, OBS) + 2, torch.zeros(16, ACT)) for _ in range(20)]
+    expert = [(torch.randn(1, 16, OBS) + 2, torch.zeros(1, 16, ACT)) for _ in range(20)]
     discriminator.update(td3.policy_batches(16, 20), expert)
     after = reward_fn(sample)
-    assert before.shape == after.shape == (4, 1)
+    assert before.shape == after.shape == (1, 4, 1)
     assert not torch.allclose(before, after)
 
 
@@ -165,25 +166,25 @@ def test_ppo_log_prob_is_the_tanh_normal_density_of_the_squashed_action():
     cfg = OmegaConf.structured(PPOConfig())
     ppo = PPO(cfg, OBS, space, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
     with torch.no_grad():
-        ppo.log_std.copy_(torch.tensor([-0.5, 0.3]))
-    obs = torch.randn(64, OBS)
+        ppo.log_std.copy_(torch.tensor([[[-0.5, 0.3]]]))
+    obs = torch.randn(1, 64, OBS)
     action, extras = explore(ppo, obs)
-    assert action.shape == (64, ACT) and extras["preactivation"].shape == (64, ACT)
+    assert action.shape == (1, 64, ACT) and extras["preactivation"].shape == (1, 64, ACT)
     assert torch.all(action >= -2.0) and torch.all(action <= 0.5)
     with torch.no_grad():
         loc = ppo.loc(obs)
         log_prob = ppo.log_prob(loc, extras["preactivation"])
         reference = TanhNormal(loc, ppo.log_std.exp().expand_as(loc), low=-2.0, high=0.5)
         expected = reference.log_prob(action)
-    assert log_prob.shape == (64,)
+    assert log_prob.shape == (1, 64)
     assert torch.allclose(log_prob, expected, atol=1e-3)
     act = ppo.acting_policy(explore=False)
-    deterministic = torch.from_numpy(np.stack([act(o)[0] for o in obs.numpy()]))
+    deterministic = torch.from_numpy(np.stack([act(o[None])[0][0] for o in obs[0].numpy()]))[None]
     assert torch.allclose(deterministic, ppo.bounds.squash(loc), atol=1e-6)
 
 
 def test_ppo_ratio_of_the_kept_gaussian_log_probabilities_is_the_squashed_density_ratio(ppo):
-    batch = transitions([False] * 8, [False] * 8)
+    batch = transitions([False] * 8, [False] * 8).unsqueeze(0)
     _, extras = explore(ppo, batch["observation"])
     batch.update(extras)
     ppo.add(batch)
@@ -195,7 +196,7 @@ def test_ppo_ratio_of_the_kept_gaussian_log_probabilities_is_the_squashed_densit
         new_loc = ppo.loc(obs)
         expected = (ppo.log_prob(new_loc, preactivation) - old).exp()
         ratio = (ppo.gaussian_log_prob(new_loc, preactivation) - batch["gaussian_log_prob"]).exp()
-    assert not torch.allclose(expected, torch.ones(8)), "the policy changed"
+    assert not torch.allclose(expected, torch.ones(1, 8)), "the policy changed"
     assert torch.allclose(ratio, expected, rtol=1e-4)
 
 
@@ -218,21 +219,23 @@ def test_stacked_forward_uses_its_own_parameters_after_copies_moves_and_assignin
     assert torch.allclose(net(x), other(x), atol=1e-6)
 
 
-def test_numpy_member_matches_the_torch_forward_and_follows_optimizer_steps():
+def test_numpy_members_match_the_torch_forward_and_follow_optimizer_steps():
     from ail.networks import StackedMLP
 
-    x = torch.randn(4, OBS)
+    x = torch.randn(3, 4, OBS)  # each of 3 members on its own inputs
     for activation in ("tanh", "relu"):
-        net = StackedMLP([OBS, 8, 8, ACT], 2, activation)
-        members = [net.numpy_member(m) for m in range(2)]
+        net = StackedMLP([OBS, 8, 8, ACT], 3, activation)
+        odd = net.numpy_members(slice(1, None, 2))  # member 1 alone, as PPO picks its policies
+        every = net.numpy_members(slice(None))
         optimizer = torch.optim.Adam(net.parameters(), lr=0.1, fused=True)
-        before = members[1](x[0].numpy()).copy()
+        before = odd(x[1:2, 0].numpy()).copy()
         net(x).square().sum().backward()
         optimizer.step()  # in place: the numpy views see it
         expected = net(x).detach().numpy()
-        for m, member in enumerate(members):
-            assert np.allclose(np.stack([member(row) for row in x.numpy()]), expected[m], atol=1e-6)
-        assert not np.allclose(before, members[1](x[0].numpy()))
+        for row in range(4):
+            assert np.allclose(every(x[:, row].numpy()), expected[:, row], atol=1e-6)
+        assert np.allclose(odd(x[1:2, 0].numpy()), expected[1:2, 0], atol=1e-6)
+        assert not np.allclose(before, odd(x[1:2, 0].numpy()))
     with pytest.raises(ValueError, match="activation must be one of"):
         StackedMLP([OBS, 1], 1, "gelu")
 
@@ -240,8 +243,10 @@ def test_numpy_member_matches_the_torch_forward_and_follows_optimizer_steps():
 def test_numpy_normalizer_matches_the_torch_one_and_follows_its_updates():
     normalizer = ObservationNormalizer(OBS, clip=2.0)
     numpy_forward = normalizer.numpy_forward()
-    normalizer.update(torch.randn(100, OBS) * 3 + 1)
-    obs = torch.randn(8, OBS) * 5
+    normalizer.update(torch.randn(1, 100, OBS) * 3 + 1)
+    obs = torch.randn(1, 8, OBS) * 5
     expected = normalizer(obs).numpy()
     assert np.abs(expected).max() == pytest.approx(2.0), "some values are clipped"
-    assert np.allclose(np.stack([numpy_forward(o) for o in obs.numpy()]), expected, atol=1e-6)
+    assert np.allclose(
+        np.stack([numpy_forward(o[None])[0] for o in obs[0].numpy()])[None], expected, atol=1e-6
+    )

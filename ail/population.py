@@ -1,0 +1,197 @@
+"""Populations: a sweep's jobs that differ only in their seed, trained as one process.
+
+    python -m ail.train reward=sqrt -m seed=0,1,2,3,4 hydra/launcher=population
+    python -m ail.train -m +experiment=table1 hydra/launcher=population hydra.launcher.processes=2
+
+The launcher composes every job's config as Hydra's own launcher would, leaves finished jobs
+as they are, and groups the others into populations of at most `size` members: jobs whose
+configs are equal but for the seed (and folder), and whose checkpoints (if any) stopped at the
+same step. Each population is one call of `ail.train.train_population`, `processes` of them at
+a time. Every member writes its own job folder, as a separate job would.
+
+TD3 trains one member at a time (see `ail.td3`): its jobs run as populations of one.
+"""
+
+import json
+import logging
+import multiprocessing
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides
+from omegaconf import DictConfig, OmegaConf, open_dict, read_write
+
+from ail.config import flatten
+from ail.train import (
+    MEMBER_KEYS,
+    NumericalError,
+    _label,
+    discriminator_schedules,
+    expert_samples,
+    resume_checkpoint,
+    train_population,
+)
+
+log = logging.getLogger("ail.population")
+LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log
+
+
+def identity(cfg: DictConfig) -> str:
+    """What the members of one population share: the config but for MEMBER_KEYS."""
+    flat = flatten(OmegaConf.to_container(cfg, resolve=True))
+    return json.dumps({k: v for k, v in flat.items() if k not in MEMBER_KEYS}, sort_keys=True)
+
+
+def checkpoint_step(cfg: DictConfig) -> int | None:
+    checkpoint = resume_checkpoint(cfg, Path(cfg.output_dir))
+    if checkpoint is None:
+        return None
+    return torch.load(checkpoint, weights_only=False, mmap=True)["counters"]["steps"]
+
+
+def schedules(cfg: DictConfig) -> tuple | None:
+    """The discriminator's schedules, which depend on the seed's expert sample count."""
+    samples = expert_samples(cfg)
+    return None if samples is None else discriminator_schedules(cfg.discriminator, samples)
+
+
+def group(cfgs: list[DictConfig], size: int) -> list[list[int]]:
+    """Indices of `cfgs` in populations of at most `size` (1 for TD3), in the jobs' order;
+    finished jobs are in none. Members share their config but for the seed, the step their
+    checkpoints stopped at, and their discriminator schedules."""
+    groups: dict[tuple, list[int]] = {}
+    for index, cfg in enumerate(cfgs):
+        if (Path(cfg.output_dir) / "summary.json").exists():
+            continue
+        key = (identity(cfg), checkpoint_step(cfg), schedules(cfg))
+        groups.setdefault(key, []).append(index)
+    populations = []
+    for indices in groups.values():
+        limit = 1 if cfgs[indices[0]].rl.name == "td3" else size
+        populations += [indices[i : i + limit] for i in range(0, len(indices), limit)]
+    return populations
+
+
+class MemberLog(logging.Filter):
+    """A member's own lines, for its train.log: they start with its label."""
+
+    def __init__(self, label: str):
+        super().__init__()
+        self.prefix = f"[{label}]"
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.getMessage().startswith(self.prefix)
+
+
+def train_members(cfgs: list[DictConfig], overrides: list[list[str]]) -> list:
+    """Train one population; each member's summary, or the error that stopped it. A member that
+    hits a NaN leaves its error.txt and the others go on from their last checkpoints."""
+    handlers = []
+    for cfg in cfgs:
+        Path(cfg.output_dir).mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(Path(cfg.output_dir) / "train.log")
+        handler.setFormatter(
+            logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+        )
+        handler.addFilter(MemberLog(_label(cfg)))
+        logging.getLogger("ail").addHandler(handler)
+        handlers.append(handler)
+    try:
+        return _train_members(cfgs, overrides)
+    finally:
+        for handler in handlers:
+            logging.getLogger("ail").removeHandler(handler)
+            handler.close()
+
+
+def _train_members(cfgs: list[DictConfig], overrides: list[list[str]]) -> list:
+    try:
+        return train_population(cfgs, overrides)
+    except NumericalError as err:
+        failed = err.member
+        Path(cfgs[failed].output_dir, "error.txt").write_text(traceback.format_exc())
+        log.error("%s: %s", cfgs[failed].output_dir, err)
+        rest = [i for i in range(len(cfgs)) if i != failed]
+        results = _train_members([cfgs[i] for i in rest], [overrides[i] for i in rest])
+        out: list = list(results)
+        out.insert(failed, err)
+        return out
+    except Exception as err:
+        for cfg in cfgs:
+            Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
+        return [err] * len(cfgs)
+
+
+def job_config(hydra_context, config: DictConfig, overrides: list[str], index: int) -> DictConfig:
+    """A job's config as Hydra's launcher composes it, with its folder resolved."""
+    sweep_config = hydra_context.config_loader.load_sweep_config(config, list(overrides))
+    with open_dict(sweep_config):
+        sweep_config.hydra.job.id = index
+        sweep_config.hydra.job.num = index
+    HydraConfig.instance().set_config(sweep_config)
+    folder = Path(str(sweep_config.hydra.sweep.dir)) / str(sweep_config.hydra.sweep.subdir)
+    with read_write(sweep_config.hydra.runtime):
+        sweep_config.hydra.runtime.output_dir = str(folder.absolute())
+    HydraConfig.instance().set_config(sweep_config)
+    task = OmegaConf.create(OmegaConf.to_container(sweep_config, resolve=False))
+    with open_dict(task):
+        del task["hydra"]
+    task.output_dir = str(folder.absolute())
+    OmegaConf.resolve(task)
+    return task
+
+
+def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
+    """The launcher's work (see `PopulationLauncher` in hydra_plugins)."""
+    config = launcher.config
+    configure_log(config.hydra.hydra_logging, config.hydra.verbose)
+    Path(str(config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
+    overrides = [list(o) for o in job_overrides]
+    cfgs = [
+        job_config(launcher.hydra_context, config, o, initial_job_idx + i)
+        for i, o in enumerate(overrides)
+    ]
+    populations = group(cfgs, launcher.size)
+    log.info(
+        "Launching %d jobs as %d populations (%d finished)",
+        len(cfgs), len(populations), len(cfgs) - sum(map(len, populations)),
+    )  # fmt: skip
+    for number, members in enumerate(populations):
+        seeds = ", ".join(str(cfgs[i].seed) for i in members)
+        lst = " ".join(filter_overrides(overrides[members[0]]))
+        log.info("\tpopulation #%d: %s (seeds %s)", number, lst, seeds)
+    results: dict[int, object] = {}
+    work = [([cfgs[i] for i in m], [overrides[i] for i in m]) for m in populations]
+    if launcher.processes > 1:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(launcher.processes, mp_context=context) as pool:
+            done = list(pool.map(_train_in_worker, work))
+    else:
+        done = [train_members(*item) for item in work]
+    for members, outcomes in zip(populations, done, strict=True):
+        results.update(zip(members, outcomes, strict=True))
+    return [job_return(cfgs[i], overrides[i], results.get(i)) for i in range(len(cfgs))]
+
+
+def _train_in_worker(item) -> list:
+    from ail.config import register_configs
+    from ail.metrics import console_logging
+
+    register_configs()
+    console_logging()
+    return train_members(*item)
+
+
+def job_return(cfg: DictConfig, overrides: list[str], outcome) -> JobReturn:
+    """What Hydra's sweeper reads of a job: finished before (None), a summary or an error."""
+    ret = JobReturn(overrides=overrides, cfg=cfg, working_dir=cfg.output_dir, task_name="train")
+    if isinstance(outcome, BaseException):
+        ret.status, ret.return_value = JobStatus.FAILED, outcome
+    else:
+        if outcome is None:
+            outcome = json.loads((Path(cfg.output_dir) / "summary.json").read_text())
+        ret.status, ret.return_value = JobStatus.COMPLETED, outcome["final_normalized_return"]
+    return ret

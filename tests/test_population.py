@@ -1,0 +1,191 @@
+"""Populations: seeds trained as one stacked computation, each member writing its own run
+folder as a separate job would."""
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from ail.members import clip_grad_norm_per_member_
+from ail.metrics import WALL_CLOCK_COLUMNS
+from ail.train import ConfigError, FolderConflict, train, train_population
+from tests.conftest import make_cfg
+
+SMALL = [
+    "rl.rollout_steps=256",
+    "rl.minibatches=4",
+    "rl.epochs=2",
+    "eval.interval=512",
+    "eval.episodes=1",
+    "checkpoint.interval=1024",
+    "discriminator.warmup_updates=1",
+    "discriminator.update_every=512",
+    "discriminator.epochs=1",
+]
+
+
+def rows(run_dir):
+    with open(run_dir / "metrics.csv") as f:
+        return [
+            {k: v for k, v in r.items() if k not in WALL_CLOCK_COLUMNS} for r in csv.DictReader(f)
+        ]
+
+
+def member_cfgs(expert_root, folder, seeds, *extra):
+    args = [f"demonstrations.root={expert_root}", *SMALL, *extra]
+    return [make_cfg([*args, f"seed={s}"], output_dir=folder / f"seed={s}") for s in seeds]
+
+
+def test_a_population_is_deterministic_and_its_members_differ(tmp_path, expert_root):
+    runs = []
+    for attempt in ("a", "b"):
+        cfgs = member_cfgs(expert_root, tmp_path / attempt, [0, 1], "total_steps=1024")
+        summaries = train_population(cfgs, [[], []])
+        assert [s["seed"] for s in summaries] == [0, 1]
+        runs.append([rows(tmp_path / attempt / f"seed={s}") for s in (0, 1)])
+    assert runs[0] == runs[1]
+    assert runs[0][0] != runs[0][1]
+    assert len(runs[0][0]) == 2  # evaluations at 512 and 1024
+
+
+def test_a_member_learns_what_a_separate_run_of_its_seed_learns(tmp_path, expert_root):
+    # Each member draws from its own generator and owns its rows of every tensor: the same
+    # computation as alone, up to the rounding of batched kernels.
+    together = member_cfgs(expert_root, tmp_path / "pop", [0, 1], "total_steps=1024")
+    train_population(together, [[], []])
+    (alone,) = member_cfgs(expert_root, tmp_path / "alone", [1], "total_steps=1024")
+    train(alone)
+    member, separate = rows(tmp_path / "pop" / "seed=1"), rows(tmp_path / "alone" / "seed=1")
+    assert [r["step"] for r in member] == [r["step"] for r in separate]
+    for a, b in zip(member, separate, strict=True):
+        for key in ("eval_return", "discriminator/loss", "rl/critic_loss"):
+            assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-3, abs=1e-4), key
+
+
+def test_each_member_gradient_is_clipped_by_its_own_norm():
+    weight = torch.nn.Parameter(torch.zeros(2, 3, 4))  # 2 members, one stacked layer
+    log_std = torch.nn.Parameter(torch.zeros(2, 1, 4))
+    weight.grad = torch.stack([torch.full((3, 4), 10.0), torch.full((3, 4), 0.01)])
+    log_std.grad = torch.stack([torch.full((1, 4), 10.0), torch.full((1, 4), 0.01)])
+    expected = []
+    for m in range(2):  # what torch's clipping does to each member alone
+        alone = [torch.nn.Parameter(p[m].detach().clone()) for p in (weight, log_std)]
+        for own, p in zip(alone, (weight, log_std), strict=True):
+            own.grad = p.grad[m].clone()
+        torch.nn.utils.clip_grad_norm_(alone, 0.5)
+        expected.append([own.grad for own in alone])
+    norms = clip_grad_norm_per_member_([weight, log_std], 0.5, members=2)
+    assert norms.tolist() == pytest.approx([10.0 * 4, 0.01 * 4])  # sqrt(16 entries) = 4
+    for m in range(2):
+        assert torch.allclose(weight.grad[m], expected[m][0])
+        assert torch.allclose(log_std.grad[m], expected[m][1])
+    assert torch.equal(weight.grad[1], torch.full((3, 4), 0.01)), "a small norm is untouched"
+    total = math.sqrt(weight.grad[0].square().sum() + log_std.grad[0].square().sum())
+    assert total == pytest.approx(0.5, rel=1e-4)
+
+
+def test_members_must_differ_only_in_seed(tmp_path, expert_root):
+    cfgs = member_cfgs(expert_root, tmp_path, [0], "total_steps=512")
+    cfgs += member_cfgs(expert_root, tmp_path / "other", [1], "total_steps=512", "reward=sqrt")
+    with pytest.raises(ConfigError, match="reward"):
+        train_population(cfgs, [[], []])
+
+
+def sweep(folder, expert_root, *extra, launcher="population"):
+    args = [f"demonstrations.root={expert_root}", *SMALL, "total_steps=2048", *extra]
+    return [
+        sys.executable, "-m", "ail.train", "-m", *args, f"hydra.sweep.dir={folder}",
+        f"hydra/launcher={launcher}", "seed=0,1",
+    ]  # fmt: skip
+
+
+def job(folder, seed):
+    """The sweep job folder of `seed` (named by the job's overrides, here ending in a hash)."""
+    configs = folder.glob("*/config.yaml")
+    return next(c.parent for c in configs if yaml.safe_load(c.read_text())["seed"] == seed)
+
+
+def test_a_killed_population_resumes_every_member_to_identical_metrics(tmp_path, expert_root):
+    whole = tmp_path / "whole"
+    subprocess.run(sweep(whole, expert_root), check=True, capture_output=True, cwd=tmp_path)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        sweep(killed, expert_root), cwd=tmp_path, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    deadline = time.time() + 300
+    while (
+        not all(p.exists() for p in killed.glob("*/checkpoint.pt"))
+        or len(list(killed.glob("*/checkpoint.pt"))) < 2
+    ):
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not list(killed.glob("*/summary.json"))
+    done = subprocess.run(sweep(killed, expert_root), capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    for seed in (0, 1):
+        assert rows(job(killed, seed)) == rows(job(whole, seed))
+        summary = json.loads((job(killed, seed) / "summary.json").read_text())
+        assert summary["resumed_from_step"] == 1024
+
+
+def test_member_folders_pass_the_checks_and_report_of_separate_jobs(tmp_path, expert_root):
+    folder = tmp_path / "sweep"
+    subprocess.run(sweep(folder, expert_root), check=True, capture_output=True, cwd=tmp_path)
+    for seed in (0, 1):
+        run = job(folder, seed)
+        assert {"config.yaml", "metrics.csv", "summary.json", "checkpoint.pt"} <= {
+            p.name for p in run.iterdir()
+        }
+        assert f"[hopper/gail_ppo/positive_log/s{seed}]" in (run / "train.log").read_text()
+    # the basic launcher finds both jobs finished for their configs: nothing trains again
+    again = subprocess.run(
+        sweep(folder, expert_root, launcher="basic"), capture_output=True, text=True, cwd=tmp_path
+    )
+    assert again.returncode == 0, again.stderr
+    assert "2 jobs, 2 finished" in again.stdout
+    # a member's folder answers only for its own config
+    (other,) = member_cfgs(expert_root, tmp_path, [0], "total_steps=2048", "reward=sqrt")
+    other.output_dir = str(job(folder, 0))
+    with pytest.raises(FolderConflict, match="reward"):
+        train(other)
+    report = subprocess.run(
+        [sys.executable, "-m", "ail.report", str(folder), "--out", str(tmp_path / "report")],
+        capture_output=True, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    assert report.returncode == 0, report.stderr
+    with open(tmp_path / "report" / "table1.csv") as f:
+        (cell,) = [r for r in csv.DictReader(f) if r["reward"] == "positive_log"]
+    assert cell["n_seeds"] == "2", "both members land in one cell, as two separate seeds would"
+
+
+@pytest.mark.slow
+def test_a_member_on_hopper_scores_within_the_spread_of_separate_runs(tmp_path):
+    """A short Hopper run with the shipped expert: the members' normalized returns lie within
+    the range separate runs of other seeds span (with a margin of their spread)."""
+    args = ["total_steps=30000", "eval.interval=10000", "eval.episodes=3"]
+    cfgs = [make_cfg([*args, f"seed={s}"], output_dir=tmp_path / f"pop{s}") for s in (0, 1, 2)]
+    members = [s["final_normalized_return"] for s in train_population(cfgs, [[]] * 3)]
+    separate = [
+        train(make_cfg([*args, f"seed={s}"], output_dir=tmp_path / f"alone{s}"))[
+            "final_normalized_return"
+        ]
+        for s in (3, 4, 5)
+    ]
+    spread = max(np.std(separate), 0.02)
+    for value in members:
+        assert min(separate) - 2 * spread <= value <= max(separate) + 2 * spread, (
+            members,
+            separate,
+        )

@@ -390,7 +390,8 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     for state, member, generator in zip(states, members, parts.generators, strict=True):
         member.interval.load_state_dict(state["interval"])
         member.best_return = state["counters"].pop("best_return")
-        generator.set_state(state["rng"]["member"])
+        if "member" in state["rng"]:  # expert training states committed before populations
+            generator.set_state(state["rng"]["member"])
     torch.set_rng_state(states[0]["rng"]["torch"])
     np.random.set_state(states[0]["rng"]["numpy"])
     return Counters(**states[0]["counters"])

@@ -34,7 +34,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl import timeit
 
-from ail import EXPERTS_DIR, PROJECT_ROOT
+from ail import EXPERTS_DIR, PROJECT_ROOT, bench_population
 
 ENV_ID = "Hopper-v5"
 ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
@@ -42,10 +42,12 @@ ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
 SIZES = {
     False: {"raw": 10_000, "td3_updates": 1_000, "ppo_steps": 8192, "td3_start": 1000,
             "td3_steps": 3000, "ant_steps": 1000, "repeats": 2, "extra": [],
-            "collect": 4000, "ppo_rollout": 2048, "ppo_epochs": 10, "loss_td3_updates": 400},
+            "collect": 4000, "ppo_rollout": 2048, "ppo_epochs": 10, "loss_td3_updates": 400,
+            "pop_ppo_steps": 8192, "pop_td3_steps": 2048, "pop_eval_episodes": 5},
     True: {"raw": 500, "td3_updates": 20, "ppo_steps": 768, "td3_start": 128, "td3_steps": 384,
            "ant_steps": 200, "repeats": 1, "extra": ["eval.interval=256", "eval.episodes=1"],
-           "collect": 100, "ppo_rollout": 256, "ppo_epochs": 1, "loss_td3_updates": 10},
+           "collect": 100, "ppo_rollout": 256, "ppo_epochs": 1, "loss_td3_updates": 10,
+           "pop_ppo_steps": 2048, "pop_td3_steps": 300, "pop_eval_episodes": 1},
 }  # fmt: skip
 # PPO's minibatch (2048-step rollouts in 32 minibatches) and TD3's batch.
 PPO_MINIBATCH, TD3_BATCH = 64, 256
@@ -555,6 +557,7 @@ def run(quick: bool) -> dict:
                 best[what, jobs] = max(best[what, jobs], rate)
         memory = td3_replay_memory_ant(sizes, tmp)
         torchrl = torchrl_comparison(sizes, raw, td3_bare)
+        whole_run = bench_population.measure(sizes, root, tmp)
     return {
         "env": ENV_ID,
         "quick": quick,
@@ -569,6 +572,7 @@ def run(quick: bool) -> dict:
         },
         "gail_td3_ant_memory": memory,
         "torchrl": torchrl,
+        **whole_run,  # "population", "projected_hours", "raw_full_length_steps_per_s"
     }
 
 
@@ -603,6 +607,24 @@ def table(result: dict) -> str:
             for side in ("ail_", "torchrl_")
         )
         lines.append(f"| {name} | {ours:.0f} | {theirs:.0f} | {r['ail_over_torchrl']:.2f} |")
+    lines += [
+        "",
+        "late in a run (every episode 1000 steps, 5 evaluation episodes every 2000 steps):",
+        "| algorithm | members | member steps/s | wall / physics time | per-member speedup |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for algo, pop in result["population"].items():
+        for key in ("single", "five"):
+            r = pop[key]
+            speedup = f"{pop['per_member_speedup']:.2f}x" if key == "five" else "1 (baseline)"
+            lines.append(
+                f"| {algo} | {r['members']} | {r['member_steps_per_s']:.0f} | "
+                f"{r['wall_over_physics']:.2f} | {speedup} |"
+            )
+    lines.append(
+        f"Table I (240 gail_ppo runs) projected on this machine as populations of 5: "
+        f"{result['projected_hours']['table1']:.1f} h"
+    )
     col, td3 = result["torchrl"]["collector"], result["torchrl"]["td3_update"]
     lines += [
         f"collection cost per step beyond the raw env step: ours "

@@ -19,6 +19,14 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
     assert result["parallel_gail_ppo"]["raw_env_speedup"] > 0
     assert result["gail_td3_ant_memory"]["projected_full_buffer_mb"] > 0
     assert set(result["torchrl"]) == {"collector", "ppo_minibatch_update", "td3_update"}
+    for algo in ("gail_ppo", "gail_td3"):
+        population = result["population"][algo]
+        assert population["five"]["members"] == 5 and population["single"]["members"] == 1
+        assert population["per_member_speedup"] == pytest.approx(
+            population["five"]["member_steps_per_s"] / population["single"]["member_steps_per_s"]
+        )
+        assert population["five"]["wall_over_physics"] > 1, "nothing runs faster than physics"
+    assert result["projected_hours"]["table1"] > 0
 
 
 def test_torchrl_comparison_measures_both_sides_of_each_path():

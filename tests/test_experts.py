@@ -12,8 +12,7 @@ import torch
 
 from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts
 from ail.files import sha256_of
-from ail.metrics import IntervalMeans
-from ail.train import build, restore, resume_checkpoint, train
+from ail.train import Member, build, restore, resume_checkpoint, train
 
 
 def experts_cli(*args):
@@ -141,8 +140,9 @@ def test_training_continues_from_the_committed_state_without_the_buffer(tmp_path
 
     cfg = experts.expert_config(args)
     out_dir = Path(cfg.output_dir)
-    parts = build(cfg, torch.device("cpu"))
-    counters = restore(resume_checkpoint(cfg, out_dir), cfg, parts, IntervalMeans())
+    parts = build([cfg], torch.device("cpu"))
+    state = torch.load(resume_checkpoint(cfg, out_dir), weights_only=False)
+    counters = restore([state], [Member(cfg, [], out_dir)], parts)
     assert counters.steps == saved["counters"]["steps"] >= 1024
     resumed = parts.learner.state_dict(with_data=False)
     for key in ("actor", "critic", "target_actor", "target_critic"):

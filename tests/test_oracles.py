@@ -59,7 +59,7 @@ class GaussianHead(nn.Module):
 
     def forward(self, obs):
         loc = self.networks(obs)[POLICY]
-        return loc, scale_of(self.log_std).expand_as(loc)
+        return loc, scale_of(self.log_std)[0].expand_as(loc)  # member 0 of a population of 1
 
 
 class ValueHead(nn.Module):
@@ -95,36 +95,37 @@ def test_ppo_losses_match_torchrl_clip_ppo_loss(clip_value_loss):
         PPOConfig(hidden_sizes=HIDDEN, value_coef=0.7, clip_value_loss=clip_value_loss)
     )
     ppo = PPO(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, CPU)
-    obs = torch.randn(BATCH, OBS)  # already normalized, as `losses` takes them
+    # One member's minibatch [1, BATCH, ...], already normalized, as `losses` takes them.
+    obs = torch.randn(1, BATCH, OBS)
     with torch.no_grad():  # the behaviour policy's samples, then a policy change
-        out = ppo.networks(obs)
-        loc, old_value = out[POLICY], out[VALUE, :, 0]
-        preactivation = loc + scale_of(ppo.log_std) * torch.randn(BATCH, ACT)
+        loc, old_value = ppo.forward(obs)
+        preactivation = loc + scale_of(ppo.log_std) * torch.randn(1, BATCH, ACT)
         old_log_prob = ppo.gaussian_log_prob(loc, preactivation)
         for param in ppo.parameters():
             param.add_(0.05 * torch.randn_like(param))
-        new_log_prob = ppo.gaussian_log_prob(ppo.networks(obs)[POLICY], preactivation)
-        value_change = ppo.networks(obs)[VALUE, :, 0] - old_value
-    advantage, target = torch.randn(BATCH), old_value + torch.randn(BATCH)
+        new_loc, new_value = ppo.forward(obs)
+        new_log_prob = ppo.gaussian_log_prob(new_loc, preactivation)
+        value_change = new_value - old_value
+    advantage, target = torch.randn(1, BATCH), old_value + torch.randn(1, BATCH)
     # Some ratios and (with clipping) some values leave the clip range, some stay inside.
     ratio_clipped = ((new_log_prob - old_log_prob).exp() - 1).abs() > cfg.clip_epsilon
     assert 0 < ratio_clipped.float().mean() < 1
     value_clipped = value_change.abs() > cfg.clip_epsilon
     assert 0 < value_clipped.float().mean() < 1
 
-    _, actor_loss, critic_loss, approx_kl = ppo.losses(
-        obs, preactivation, old_log_prob, advantage, target, old_value
+    _, actor_loss, critic_loss, approx_kl = (
+        x[0] for x in ppo.losses(obs, preactivation, old_log_prob, advantage, target, old_value)
     )
     loss = clip_ppo_loss(ppo)
     theirs = loss(
         TensorDict(
             {
-                "observation": obs,
-                "action": preactivation,
-                loss.tensor_keys.sample_log_prob: old_log_prob,
-                "advantage": advantage.unsqueeze(-1),
-                "value_target": target.unsqueeze(-1),
-                "state_value": old_value.unsqueeze(-1),  # the rollout's value, for clipping
+                "observation": obs[0],
+                "action": preactivation[0],
+                loss.tensor_keys.sample_log_prob: old_log_prob[0],
+                "advantage": advantage[0].unsqueeze(-1),
+                "value_target": target[0].unsqueeze(-1),
+                "state_value": old_value[0].unsqueeze(-1),  # the rollout's value, for clipping
             },
             [BATCH],
         )

@@ -86,8 +86,8 @@ def test_nan_stops_the_run_naming_step_and_checkpoint(small_run, tmp_path, monke
     update = ppo.PPO.update
 
     def update_then_nan(self, reward_fn, steps_done):
-        metrics = update(self, reward_fn, steps_done)
-        return metrics | ({"rl/critic_loss": math.nan} if steps_done > 1024 else {})
+        (metrics,) = update(self, reward_fn, steps_done)
+        return [metrics | ({"rl/critic_loss": math.nan} if steps_done > 1024 else {})]
 
     monkeypatch.setattr(ppo.PPO, "update", update_then_nan)
     cfg = small_run("rl.rollout_steps=256", "rl.minibatches=2", "checkpoint.interval=512",

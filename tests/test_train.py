@@ -108,7 +108,7 @@ def test_discriminator_takes_the_documented_gradient_steps(small_run, monkeypatc
 
     def counting(self, policy_batches, expert_batches):
         pairs = list(zip(policy_batches, expert_batches, strict=True))
-        steps.append((len(pairs), {p[0].shape[0] for pair in pairs for p in pair}))
+        steps.append((len(pairs), {p[0].shape[1] for pair in pairs for p in pair}))
         return update(self, iter(p for p, _ in pairs), iter(e for _, e in pairs))
 
     monkeypatch.setattr(Discriminator, "update", counting)

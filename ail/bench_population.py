@@ -1,0 +1,147 @@
+"""The whole-run part of `make bench`: populations against a single job, late in a run, and the
+Table I grid's projected wall time on this machine.
+
+Late in a run a good policy's episodes last the full 1000 steps, so the paper's evaluation
+(5 episodes every 2000 steps) steps the simulator 2.5x as often as training does. The late-run
+regime is measured on Hopper-v5 registered without its unhealthy termination: every episode,
+training and evaluation, runs to the time limit.
+
+Every rate is in member steps per second of wall time: a population of 5 that takes one
+second for 1000 steps has advanced 5000 member steps.
+"""
+
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from ail import demonstrations
+
+FULL_LENGTH_ID = "ail-bench/HopperFullLength-v5"
+ALGOS = ("gail_ppo", "gail_td3")
+# Table I: gail_ppo, 8 shapes x 5 seeds on each task at its preset budget.
+TABLE1_TASKS = {
+    "Ant-v5": 1_000_000,
+    "BipedalWalker-v3": 1_000_000,
+    "HalfCheetah-v5": 1_000_000,
+    "Hopper-v5": 1_000_000,
+    "Reacher-v5": 500_000,
+    "Walker2d-v5": 1_000_000,
+}
+TABLE1_RUNS_PER_TASK = 8 * 5
+CORES = 2  # populations run side by side, one per core
+EVAL_EPISODES, EVAL_INTERVAL = 5, 2000
+
+
+def register_full_length() -> None:
+    if FULL_LENGTH_ID not in gym.registry:
+        gym.register(
+            FULL_LENGTH_ID,
+            entry_point=gym.spec("Hopper-v5").entry_point,
+            max_episode_steps=1000,
+            kwargs={"terminate_when_unhealthy": False},
+        )
+
+
+def full_length_demonstrations(root: Path, tmp: Path) -> Path:
+    """The hopper demonstrations under the full-length task's id (the run checks it)."""
+    folder = demonstrations.folder_for("hopper", root)
+    metadata = demonstrations.read_metadata(folder)
+    arrays = demonstrations.load_arrays(folder, metadata)
+    demonstrations.save(tmp / "hopper", arrays, {**metadata, "env_id": FULL_LENGTH_ID})
+    return tmp
+
+
+def raw_rate(env_id: str, steps: int) -> float:
+    """Random-action steps/s of the bare gymnasium env (the simulator's ceiling)."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    return steps / (time.perf_counter() - start)
+
+
+def population_rate(algo: str, members: int, sizes: dict, root: Path, out: Path) -> dict:
+    """Member steps/s of a population of `members` (the launcher's grouping: TD3 members
+    train one after another), late-run regime, with the paper's evaluation protocol."""
+    from hydra import compose, initialize_config_dir
+
+    from ail import CONF_DIR
+    from ail.config import register_configs
+    from ail.population import group
+    from ail.train import train_population
+
+    td3 = algo.endswith("td3")
+    steps = sizes["pop_td3_steps"] if td3 else sizes["pop_ppo_steps"]
+    overrides = [
+        f"algo={algo}", "env=hopper", f"env.id={FULL_LENGTH_ID}", f"demonstrations.root={root}",
+        f"total_steps={steps}", "logger.log_every=100000000", "discriminator.warmup_updates=0",
+        f"eval.interval={EVAL_INTERVAL}", f"eval.episodes={sizes['pop_eval_episodes']}",
+    ]  # fmt: skip
+    if td3:  # past the uniform start, the discriminator learning from the start
+        overrides += ["rl.start_steps=256", "discriminator.start_steps=0"]
+    register_configs()
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        cfgs = [compose("config", overrides=[*overrides, f"seed={s}"]) for s in range(members)]
+    for seed, cfg in enumerate(cfgs):
+        cfg.output_dir = str(out / f"seed={seed}")
+    start = time.perf_counter()
+    for population in group(cfgs, members):
+        train_population([cfgs[i] for i in population], [[] for _ in population])
+    wall = time.perf_counter() - start
+    eval_steps = (steps // EVAL_INTERVAL) * sizes["pop_eval_episodes"] * 1000
+    return {
+        "members": members,
+        "steps_per_member": steps,
+        "wall_s": round(wall, 2),
+        "member_steps_per_s": members * steps / wall,
+        "env_steps_per_member": steps + eval_steps,
+    }
+
+
+def measure(sizes: dict, root: Path, tmp: Path) -> dict:
+    """Populations of 1 and 5 per algorithm, their physics time, and the Table I projection."""
+    register_full_length()
+    root = full_length_demonstrations(root, tmp / "full_length_experts")
+    raw = max(raw_rate(FULL_LENGTH_ID, sizes["raw"]) for _ in range(sizes["repeats"]))
+    result: dict = {"raw_full_length_steps_per_s": raw, "population": {}}
+    for algo in ALGOS:
+        runs = {n: population_rate(algo, n, sizes, root, tmp / f"{algo}-{n}") for n in (1, 5)}
+        single, five = runs[1], runs[5]
+        for run in runs.values():
+            physics = run["members"] * run["env_steps_per_member"] / raw
+            run["physics_s"] = round(physics, 2)
+            run["wall_over_physics"] = run["wall_s"] / physics
+        result["population"][algo] = {
+            "single": single,
+            "five": five,
+            "per_member_speedup": five["member_steps_per_s"] / single["member_steps_per_s"],
+        }
+    result["projected_hours"] = {"table1": project_table1(result, sizes)}
+    return result
+
+
+def project_table1(result: dict, sizes: dict) -> float:
+    """Hours for Table I's 240 gail_ppo runs as populations of 5 on this machine's cores.
+
+    Per member step: the population's cost beyond the simulator (measured on Hopper, late in
+    a run) plus the task's own simulator time for that step and its share of evaluation,
+    every evaluation episode at the task's time limit (an upper bound: failing policies'
+    episodes end early)."""
+    five = result["population"]["gail_ppo"]["five"]
+    per_step = 1 / five["member_steps_per_s"]
+    hopper_eval = EVAL_EPISODES * 1000 / EVAL_INTERVAL
+    overhead = per_step - (1 + hopper_eval) / result["raw_full_length_steps_per_s"]
+    seconds = 0.0
+    for env_id, budget in TABLE1_TASKS.items():
+        limit = gym.spec(env_id).max_episode_steps
+        eval_per_step = EVAL_EPISODES * limit / EVAL_INTERVAL
+        physics = (1 + eval_per_step) / raw_rate(env_id, sizes["raw"] // 5)
+        seconds += TABLE1_RUNS_PER_TASK * budget * (max(overhead, 0.0) + physics)
+    return float(np.round(seconds / CORES / 3600, 2))

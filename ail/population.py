@@ -1,13 +1,13 @@
-"""Populations: a sweep's jobs that differ only in their seed, trained as one process.
+"""Populations: a sweep's jobs that differ only in seed and reward shape, trained as one process.
 
     python -m ail.train reward=sqrt -m seed=0,1,2,3,4 hydra/launcher=population
     python -m ail.train -m +experiment=table1 hydra/launcher=population hydra.launcher.processes=2
 
 The launcher composes every job's config as Hydra's own launcher would, leaves finished jobs
 as they are, and groups the others into populations of at most `size` members: jobs whose
-configs are equal but for the seed (and folder), and whose checkpoints (if any) stopped at the
-same step. Each population is one call of `ail.train.train_population`, `processes` of them at
-a time. Every member writes its own job folder, as a separate job would.
+configs are equal but for seed, reward shape and folder, and whose checkpoints (if any) stopped
+at the same step. Each population is one call of `ail.train.train_population`, `processes` of
+them at a time. Every member writes its own job folder, as a separate job would.
 
 TD3 trains one member at a time (see `ail.td3`): its jobs run as populations of one.
 """
@@ -26,11 +26,11 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 from ail.config import flatten
 from ail.train import (
-    MEMBER_KEYS,
     NumericalError,
     _label,
     discriminator_schedules,
     expert_samples,
+    member_key,
     resume_checkpoint,
     train_population,
 )
@@ -40,9 +40,11 @@ LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's j
 
 
 def identity(cfg: DictConfig) -> str:
-    """What the members of one population share: the config but for MEMBER_KEYS."""
+    """What the members of one population share: the config but for seed, reward shape and
+    folder (`ail.train.member_key`)."""
     flat = flatten(OmegaConf.to_container(cfg, resolve=True))
-    return json.dumps({k: v for k, v in flat.items() if k not in MEMBER_KEYS}, sort_keys=True)
+    shared = {k: v for k, v in flat.items() if not member_key(k)}
+    return json.dumps([shared, cfg.reward.shape is None], sort_keys=True, default=str)
 
 
 def checkpoint_step(cfg: DictConfig) -> int | None:

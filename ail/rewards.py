@@ -135,16 +135,20 @@ def member_metrics(values: dict[str, torch.Tensor]) -> list[dict[str, float]]:
 class DiscriminatorReward:
     """The learner's reward: shape(discriminator logit of (obs, action)), optionally divided by
     the running std of its discounted return. Computed with the current discriminator whenever
-    it is called, so relabelled rewards are never stale. Transitions are [members, ...]."""
+    it is called, so relabelled rewards are never stale. Transitions are [members, ...]; member
+    m's rewards come from shapes[m] (one shape may serve all)."""
 
-    def __init__(self, shape, discriminator, scaler: ReturnScaler | None):
-        self.shape = shape
+    def __init__(self, shapes: list, discriminator, scaler: ReturnScaler | None):
+        self.shapes = shapes
         self.discriminator = discriminator
         self.scaler = scaler
 
     @torch.no_grad()
     def shaped(self, td) -> torch.Tensor:
-        return self.shape(self.discriminator(td["observation"], td["action"]))
+        logits = self.discriminator(td["observation"], td["action"])
+        if len(set(self.shapes)) == 1:
+            return self.shapes[0](logits)
+        return torch.stack([shape(x) for shape, x in zip(self.shapes, logits, strict=True)])
 
     def observe(self, batch) -> list[dict[str, float]]:
         """Update the return statistics from a time-ordered batch; each member's metrics."""

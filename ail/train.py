@@ -5,9 +5,10 @@
 Each iteration: collect -> update the discriminator -> relabel rewards with the chosen shape ->
 RL update -> every `eval.interval` steps evaluate the deterministic policy -> log.
 
-The loop trains a population: members that differ only in their seed, stacked in every network
-and statistic (`ail.members`) and stepped in lockstep, each writing its own run folder. A
-single run is a population of one; `hydra/launcher=population` makes a sweep's seeds one.
+The loop trains a population: members that differ only in their seed and reward shape, stacked
+in every network and statistic (`ail.members`) and stepped in lockstep, each writing its own run
+folder. A single run is a population of one; `hydra/launcher=population` makes a sweep's jobs
+populations.
 """
 
 import json
@@ -51,8 +52,16 @@ from ail.validation import (
 )
 
 LEARNERS = {"ppo": PPO, "td3": TD3}
-# What the members of one population may differ in.
+# What the members of one population may differ in: the seed, and the reward shape (which
+# only maps each member's logits to its rewards).
 MEMBER_KEYS = NEUTRAL_KEYS | {"seed"}
+MEMBER_PREFIXES = ("reward.",)
+SHARED_KEYS = {"reward.normalize"}
+
+
+def member_key(key: str) -> bool:
+    """Whether the members of one population may differ in `key` of their flattened configs."""
+    return key in MEMBER_KEYS or (key.startswith(MEMBER_PREFIXES) and key not in SHARED_KEYS)
 log = logging.getLogger("ail.train")
 
 
@@ -196,7 +205,12 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
         gens,
     ).to(device)  # fmt: skip
     scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None
-    reward_fn = DiscriminatorReward(instantiate(cfg.reward.shape), discriminator, scaler)
+    instances: dict[str, object] = {}  # one function per distinct shape config
+    shapes = [
+        instances.setdefault(OmegaConf.to_yaml(c.reward.shape), instantiate(c.reward.shape))
+        for c in cfgs
+    ]
+    reward_fn = DiscriminatorReward(shapes, discriminator, scaler)
     return Parts(
         collector, eval_envs, obs_normalizer, learner, discriminator, experts, reward_fn,
         experts[0].metadata, gens,
@@ -413,16 +427,19 @@ def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
 
 
 def check_members(cfgs: list[DictConfig]) -> None:
-    """A population's members may differ only in MEMBER_KEYS, and not share a folder."""
+    """A population's members may differ only in seed and reward shape (`member_key`), and
+    not share a folder."""
     first = OmegaConf.to_container(cfgs[0], resolve=True)
     for cfg in cfgs[1:]:
-        other = [
-            k
-            for k in differing_keys(first, OmegaConf.to_container(cfg, resolve=True))
-            if k not in MEMBER_KEYS
-        ]
+        current = OmegaConf.to_container(cfg, resolve=True)
+        other = [k for k in differing_keys(first, current) if not member_key(k)]
+        if (cfg.reward.shape is None) != (cfgs[0].reward.shape is None):
+            other.append("reward.shape (the environment's reward or a discriminator's)")
         if other:
-            raise ConfigError(f"population members differ in {', '.join(other)}, not only seed")
+            raise ConfigError(
+                f"population members differ in {', '.join(other)}, not only in seed and "
+                "reward shape"
+            )
     folders = [str(Path(c.output_dir).resolve()) for c in cfgs]
     if len(set(folders)) < len(folders):
         raise ConfigError("population members share a run folder")
@@ -435,8 +452,8 @@ def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
 
 
 def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list[dict]:
-    """Train the members `cfgs` (differing only in seed and folder) as one population, each
-    into its `output_dir`; returns their summaries (also in each summary.json).
+    """Train the members `cfgs` (differing only in seed, reward shape and folder) as one
+    population, each into its `output_dir`; returns their summaries (also in summary.json).
 
     A member whose folder holds a finished run of the same config returns that summary and is
     not trained; members with checkpoints of the same config resume from them. A folder

@@ -148,7 +148,7 @@ def test_changing_the_discriminator_changes_the_relabelled_rewards(td3):
 
     normalizer = ObservationNormalizer(OBS)
     discriminator = Discriminator(OBS, ACT, normalizer, "gan")
-    reward_fn = DiscriminatorReward(SHAPES["positive_log"], discriminator, scaler=None)
+    reward_fn = DiscriminatorReward([SHAPES["positive_log"]], discriminator, scaler=None)
     td3.add(transitions([False] * 32, [False] * 32).unsqueeze(0))
     sample = td3.buffer.sample(4).unsqueeze(0)
     before = reward_fn(sample)

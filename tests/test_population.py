@@ -57,12 +57,13 @@ def test_a_population_is_deterministic_and_its_members_differ(tmp_path, expert_r
     assert len(runs[0][0]) == 2  # evaluations at 512 and 1024
 
 
-def test_a_member_learns_what_a_separate_run_of_its_seed_learns(tmp_path, expert_root):
-    # Each member draws from its own generator and owns its rows of every tensor: the same
-    # computation as alone, up to the rounding of batched kernels.
-    together = member_cfgs(expert_root, tmp_path / "pop", [0, 1], "total_steps=1024")
-    train_population(together, [[], []])
-    (alone,) = member_cfgs(expert_root, tmp_path / "alone", [1], "total_steps=1024")
+def test_a_member_learns_what_a_separate_run_of_its_seed_and_shape_learns(tmp_path, expert_root):
+    # Each member draws from its own generator, owns its rows of every tensor and reads its own
+    # reward shape: the same computation as alone, up to the rounding of batched kernels.
+    (first,) = member_cfgs(expert_root, tmp_path / "pop", [0], "total_steps=1024", "reward=prob")
+    (second,) = member_cfgs(expert_root, tmp_path / "pop", [1], "total_steps=1024", "reward=sqrt")
+    train_population([first, second], [[], []])
+    (alone,) = member_cfgs(expert_root, tmp_path / "alone", [1], "total_steps=1024", "reward=sqrt")
     train(alone)
     member, separate = rows(tmp_path / "pop" / "seed=1"), rows(tmp_path / "alone" / "seed=1")
     assert [r["step"] for r in member] == [r["step"] for r in separate]
@@ -93,10 +94,13 @@ def test_each_member_gradient_is_clipped_by_its_own_norm():
     assert total == pytest.approx(0.5, rel=1e-4)
 
 
-def test_members_must_differ_only_in_seed(tmp_path, expert_root):
+def test_members_must_differ_only_in_seed_and_shape(tmp_path, expert_root):
     cfgs = member_cfgs(expert_root, tmp_path, [0], "total_steps=512")
-    cfgs += member_cfgs(expert_root, tmp_path / "other", [1], "total_steps=512", "reward=sqrt")
-    with pytest.raises(ConfigError, match="reward"):
+    cfgs += member_cfgs(expert_root, tmp_path / "other", [1], "total_steps=512", "rl.lr=1e-3")
+    with pytest.raises(ConfigError, match="rl.lr"):
+        train_population(cfgs, [[], []])
+    cfgs[1] = member_cfgs(expert_root, tmp_path / "env", [1], "total_steps=512", "reward=env")[0]
+    with pytest.raises(ConfigError, match="reward.shape"):
         train_population(cfgs, [[], []])
 
 

@@ -109,8 +109,20 @@ def test_discriminator_reward_uses_the_current_discriminator():
             return torch.full((obs.shape[0], 1), self.value)
 
     disc = Constant()
-    reward = DiscriminatorReward(SHAPES["prob"], disc, scaler=None)
+    reward = DiscriminatorReward([SHAPES["prob"]], disc, scaler=None)
     td = {"observation": torch.zeros(4, 2), "action": torch.zeros(4, 1)}
     assert torch.allclose(reward(td), torch.full((4, 1), 0.5))
     disc.value = 100.0
     assert torch.allclose(reward(td), torch.ones(4, 1))
+
+
+def test_each_member_reads_its_own_shape():
+    class Zero(torch.nn.Module):
+        def forward(self, obs, action):
+            return torch.zeros(*obs.shape[:-1], 1)
+
+    reward = DiscriminatorReward([SHAPES["prob"], SHAPES["positive_log"]], Zero(), scaler=None)
+    td = {"observation": torch.zeros(2, 3, 2), "action": torch.zeros(2, 3, 1)}
+    rewards = reward(td)
+    assert torch.allclose(rewards[0], torch.full((3, 1), 0.5))  # D = sigmoid(0)
+    assert torch.allclose(rewards[1], torch.full((3, 1), math.log(2)))  # -log(1 - D)

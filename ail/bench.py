@@ -621,9 +621,11 @@ def table(result: dict) -> str:
                 f"| {algo} | {r['members']} | {r['member_steps_per_s']:.0f} | "
                 f"{r['wall_over_physics']:.2f} | {speedup} |"
             )
+    hours = result["projected_hours"]
     lines.append(
         f"Table I (240 gail_ppo runs) projected on this machine as populations of 5: "
-        f"{result['projected_hours']['table1']:.1f} h"
+        f"{hours['table1']:.1f} h (its simulator steps alone: "
+        f"{hours['table1_simulator_alone']:.1f} h)"
     )
     col, td3 = result["torchrl"]["collector"], result["torchrl"]["td3_update"]
     lines += [

@@ -123,12 +123,14 @@ def measure(sizes: dict, root: Path, tmp: Path) -> dict:
             "five": five,
             "per_member_speedup": five["member_steps_per_s"] / single["member_steps_per_s"],
         }
-    result["projected_hours"] = {"table1": project_table1(result, sizes)}
+    table1, floor = project_table1(result, sizes)
+    result["projected_hours"] = {"table1": table1, "table1_simulator_alone": floor}
     return result
 
 
-def project_table1(result: dict, sizes: dict) -> float:
-    """Hours for Table I's 240 gail_ppo runs as populations of 5 on this machine's cores.
+def project_table1(result: dict, sizes: dict) -> tuple[float, float]:
+    """Hours for Table I's 240 gail_ppo runs as populations of 5 on this machine's cores, and
+    the hours its simulator steps alone take (no run can be faster).
 
     Per member step: the population's cost beyond the simulator (measured on Hopper, late in
     a run) plus the task's own simulator time for that step and its share of evaluation,
@@ -137,11 +139,18 @@ def project_table1(result: dict, sizes: dict) -> float:
     five = result["population"]["gail_ppo"]["five"]
     per_step = 1 / five["member_steps_per_s"]
     hopper_eval = EVAL_EPISODES * 1000 / EVAL_INTERVAL
-    overhead = per_step - (1 + hopper_eval) / result["raw_full_length_steps_per_s"]
-    seconds = 0.0
+    overhead = max(per_step - (1 + hopper_eval) / result["raw_full_length_steps_per_s"], 0.0)
+    seconds = physics_seconds = 0.0
     for env_id, budget in TABLE1_TASKS.items():
         limit = gym.spec(env_id).max_episode_steps
         eval_per_step = EVAL_EPISODES * limit / EVAL_INTERVAL
-        physics = (1 + eval_per_step) / raw_rate(env_id, sizes["raw"] // 5)
-        seconds += TABLE1_RUNS_PER_TASK * budget * (max(overhead, 0.0) + physics)
-    return float(np.round(seconds / CORES / 3600, 2))
+        physics = (
+            TABLE1_RUNS_PER_TASK
+            * budget
+            * (1 + eval_per_step)
+            / raw_rate(env_id, sizes["raw"] // 5)
+        )
+        physics_seconds += physics
+        seconds += physics + TABLE1_RUNS_PER_TASK * budget * overhead
+    hours = [float(np.round(x / CORES / 3600, 2)) for x in (seconds, physics_seconds)]
+    return hours[0], hours[1]

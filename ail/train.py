@@ -62,6 +62,8 @@ SHARED_KEYS = {"reward.normalize"}
 def member_key(key: str) -> bool:
     """Whether the members of one population may differ in `key` of their flattened configs."""
     return key in MEMBER_KEYS or (key.startswith(MEMBER_PREFIXES) and key not in SHARED_KEYS)
+
+
 log = logging.getLogger("ail.train")
 
 

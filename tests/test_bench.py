@@ -26,7 +26,8 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
             population["five"]["member_steps_per_s"] / population["single"]["member_steps_per_s"]
         )
         assert population["five"]["wall_over_physics"] > 1, "nothing runs faster than physics"
-    assert result["projected_hours"]["table1"] > 0
+    hours = result["projected_hours"]
+    assert hours["table1"] >= hours["table1_simulator_alone"] > 0
 
 
 def test_torchrl_comparison_measures_both_sides_of_each_path():

@@ -135,7 +135,9 @@ OPTIONS = {"episodes": "5", "policy": "best", "video": "false"}
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0].startswith("-") or "=" in argv[0]:
+    # A sweep's job folders hold `=` in their names (env=hopper,seed=0): only an option's
+    # name before the `=` makes the first argument an option.
+    if not argv or argv[0].startswith("-") or argv[0].partition("=")[0] in OPTIONS:
         print(f"usage: python -m ail.evaluate <run or expert folder> "
               f"[{' '.join(f'{k}={v}' for k, v in OPTIONS.items())}]", file=sys.stderr)  # fmt: skip
         return 1

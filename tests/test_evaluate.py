@@ -20,7 +20,8 @@ def evaluate_cli(*args, cwd=PROJECT_ROOT):
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory, expert_root):
-    folder = tmp_path_factory.mktemp("evaluate") / "run"
+    # named as a sweep names its job folders: `=` in a folder is not an option
+    folder = tmp_path_factory.mktemp("evaluate") / "env=hopper,seed=0"
     train(
         make_cfg(
             [

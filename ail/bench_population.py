@@ -15,20 +15,13 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from omegaconf import OmegaConf
 
-from ail import demonstrations
+from ail import CONF_DIR, demonstrations
 
 FULL_LENGTH_ID = "ail-bench/HopperFullLength-v5"
 ALGOS = ("gail_ppo", "gail_td3")
-# Table I: gail_ppo, 8 shapes x 5 seeds on each task at its preset budget.
-TABLE1_TASKS = {
-    "Ant-v5": 1_000_000,
-    "BipedalWalker-v3": 1_000_000,
-    "HalfCheetah-v5": 1_000_000,
-    "Hopper-v5": 1_000_000,
-    "Reacher-v5": 500_000,
-    "Walker2d-v5": 1_000_000,
-}
+# Table I: gail_ppo, 8 shapes x 5 seeds on each task of conf/env/ at its budget.
 TABLE1_RUNS_PER_TASK = 8 * 5
 CORES = 2  # populations run side by side, one per core
 EVAL_EPISODES, EVAL_INTERVAL = 5, 2000
@@ -74,7 +67,7 @@ def population_rate(algo: str, members: int, sizes: dict, root: Path, out: Path)
 
     from ail import CONF_DIR
     from ail.config import register_configs
-    from ail.population import group
+    from ail.population import checked_keys, group
     from ail.train import train_population
 
     td3 = algo.endswith("td3")
@@ -92,10 +85,13 @@ def population_rate(algo: str, members: int, sizes: dict, root: Path, out: Path)
     for seed, cfg in enumerate(cfgs):
         cfg.output_dir = str(out / f"seed={seed}")
     start = time.perf_counter()
-    for population in group(cfgs, members):
+    keys, failures = checked_keys(cfgs)
+    assert not failures, failures
+    for population in group(keys, cfgs, members):
         train_population([cfgs[i] for i in population], [[] for _ in population])
     wall = time.perf_counter() - start
-    eval_steps = (steps // EVAL_INTERVAL) * sizes["pop_eval_episodes"] * 1000
+    evaluations = len((out / "seed=0" / "metrics.csv").read_text().splitlines()) - 1
+    eval_steps = evaluations * sizes["pop_eval_episodes"] * 1000  # every episode at the limit
     return {
         "members": members,
         "steps_per_member": steps,
@@ -138,19 +134,15 @@ def project_table1(result: dict, sizes: dict) -> tuple[float, float]:
     episodes end early)."""
     five = result["population"]["gail_ppo"]["five"]
     per_step = 1 / five["member_steps_per_s"]
-    hopper_eval = EVAL_EPISODES * 1000 / EVAL_INTERVAL
-    overhead = max(per_step - (1 + hopper_eval) / result["raw_full_length_steps_per_s"], 0.0)
+    measured_env_steps = five["env_steps_per_member"] / five["steps_per_member"]
+    overhead = max(per_step - measured_env_steps / result["raw_full_length_steps_per_s"], 0.0)
     seconds = physics_seconds = 0.0
-    for env_id, budget in TABLE1_TASKS.items():
-        limit = gym.spec(env_id).max_episode_steps
-        eval_per_step = EVAL_EPISODES * limit / EVAL_INTERVAL
-        physics = (
-            TABLE1_RUNS_PER_TASK
-            * budget
-            * (1 + eval_per_step)
-            / raw_rate(env_id, sizes["raw"] // 5)
-        )
+    for task in sorted((CONF_DIR / "env").glob("*.yaml")):
+        env = OmegaConf.load(task)
+        steps = TABLE1_RUNS_PER_TASK * env.budget
+        eval_per_step = EVAL_EPISODES * env.max_episode_steps / EVAL_INTERVAL
+        physics = steps * (1 + eval_per_step) / raw_rate(env.id, sizes["raw"] // 5)
         physics_seconds += physics
-        seconds += physics + TABLE1_RUNS_PER_TASK * budget * overhead
+        seconds += physics + steps * overhead
     hours = [float(np.round(x / CORES / 3600, 2)) for x in (seconds, physics_seconds)]
     return hours[0], hours[1]

@@ -68,10 +68,11 @@ class Demonstrations:
 
 
 def member_batches(
-    members: list[Demonstrations], batch_size: int, count: int, gens: list[torch.Generator]
+    datasets: list[Demonstrations], batch_size: int, count: int, gens: list[torch.Generator]
 ):
-    """Each member's `batches` from its own data and generator, stacked: [members, batch, ...]."""
-    streams = [m.batches(batch_size, count, g) for m, g in zip(members, gens, strict=True)]
+    """Each member's `batches` from its own data (`datasets[m]`) and generator, stacked:
+    [members, batch, ...]."""
+    streams = [d.batches(batch_size, count, g) for d, g in zip(datasets, gens, strict=True)]
     for parts in zip(*streams, strict=True):
         obs, act = zip(*parts, strict=True)
         yield torch.stack(obs), torch.stack(act)

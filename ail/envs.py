@@ -135,8 +135,11 @@ class Collector:
         self.episode_return = np.zeros(len(self.envs))
         self.episode_length = np.zeros(len(self.envs), dtype=np.int64)
 
-    def collect(self, frames: int, policy: Policy) -> TensorDict:
-        """The next `frames` transitions of every member."""
+    def collect(self, frames: int, policy: Policy, until_done: bool = False) -> TensorDict:
+        """The next `frames` transitions of every member; with `until_done` (a population of
+        one), fewer if the episode ends first."""
+        if until_done and len(self.envs) != 1:
+            raise ValueError("until_done stops one member's episode, not a population's")
         if self.obs is None:
             self.reset()
         members, obs_dim = self.obs.shape
@@ -169,16 +172,19 @@ class Collector:
                     self.episode_return[m], self.episode_length[m] = 0.0, 0
                 else:
                     self.obs[m] = step_obs
+            if until_done and (terminated[0, t] or truncated[0, t]):
+                frames = t + 1
+                break
 
         def column(array):  # [members, frames, 1] scalars, as TorchRL writes them
-            return torch.from_numpy(array).unsqueeze(-1)
+            return torch.from_numpy(array[:, :frames]).unsqueeze(-1)
 
         return TensorDict(
             {
-                "observation": torch.from_numpy(obs),
-                "action": torch.from_numpy(actions),
+                "observation": torch.from_numpy(obs[:, :frames]),
+                "action": torch.from_numpy(actions[:, :frames]),
                 "next": {
-                    "observation": torch.from_numpy(next_obs),
+                    "observation": torch.from_numpy(next_obs[:, :frames]),
                     "reward": column(rewards),
                     "terminated": column(terminated),
                     "truncated": column(truncated),

@@ -102,20 +102,13 @@ def build_actor(cfg: DictConfig, env) -> TD3:
     return TD3(cfg.rl, obs_dim, env.action_space, normalizer, cfg.total_steps, torch.device("cpu"))
 
 
-EPISODE_CHUNK = 100
-
-
 def rollout_episodes(cfg: DictConfig, env, policy: Policy, episodes: int, seed: int) -> list:
     """`episodes` full episodes as TensorDicts, episode i from env seed `seed + i`."""
     collector = Collector([env], torch.device("cpu"))
     out = []
     for i in range(episodes):
         collector.reset([seed + i])
-        chunks = []  # collected in chunks until the episode ends; the rest is dropped
-        while not any(chunk["next", "done"].any() for chunk in chunks):
-            chunks.append(collector.collect(EPISODE_CHUNK, policy)[0])
-        episode = torch.cat(chunks)
-        out.append(episode[: int(episode["next", "done"].reshape(-1).nonzero()[0]) + 1])
+        out.append(collector.collect(cfg.env.max_episode_steps, policy, until_done=True)[0])
     return out
 
 

@@ -12,7 +12,8 @@ from torch import nn
 
 
 def generators(seeds: list[int]) -> list[torch.Generator]:
-    """One generator per member, seeded with the member's seed (mixed off the global stream)."""
+    """One generator per member, seeded from the member's seed (a stream apart from torch's
+    global one, which the seed also seeds)."""
     return [torch.Generator().manual_seed(int(seed) * 1_000_003 + 17) for seed in seeds]
 
 
@@ -45,7 +46,9 @@ def member_state(state, member: int, members: int):
     if isinstance(state, (list, tuple)):
         return type(state)(member_state(value, member, members) for value in state)
     if isinstance(state, torch.Tensor) and state.dim() > 0 and members > 1:
-        rows = state.shape[0] // members
+        rows, rest = divmod(state.shape[0], members)
+        if rest:
+            raise ValueError(f"a state tensor of {state.shape[0]} rows is not {members} members'")
         return state[member * rows : (member + 1) * rows].clone()
     return state
 

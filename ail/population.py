@@ -14,6 +14,7 @@ TD3 trains one member at a time (see `ail.td3`): its jobs run as populations of 
 
 import json
 import logging
+import math
 import multiprocessing
 import traceback
 from concurrent.futures import ProcessPoolExecutor
@@ -30,10 +31,11 @@ from ail.train import (
     _label,
     discriminator_schedules,
     expert_samples,
+    find_checkpoint,
     member_key,
-    resume_checkpoint,
     train_population,
 )
+from ail.validation import FolderConflict, check_finished_run, check_folder_config, validate
 
 log = logging.getLogger("ail.population")
 LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log
@@ -47,29 +49,33 @@ def identity(cfg: DictConfig) -> str:
     return json.dumps([shared, cfg.reward.shape is None], sort_keys=True, default=str)
 
 
-def checkpoint_step(cfg: DictConfig) -> int | None:
-    checkpoint = resume_checkpoint(cfg, Path(cfg.output_dir))
-    if checkpoint is None:
+def job_key(cfg: DictConfig) -> tuple | None:
+    """The population a job can join, after the checks a separate job makes first (None: it
+    finished before, for this config). Members share their config but for seed, reward shape
+    and folder, the step their checkpoints stopped at, and their discriminator schedules
+    (which depend on the seed's expert sample count)."""
+    validate(cfg)
+    out_dir, current = Path(cfg.output_dir), OmegaConf.to_container(cfg, resolve=True)
+    if (out_dir / "summary.json").exists():
+        check_finished_run(out_dir, current)
         return None
-    return torch.load(checkpoint, weights_only=False, mmap=True)["counters"]["steps"]
-
-
-def schedules(cfg: DictConfig) -> tuple | None:
-    """The discriminator's schedules, which depend on the seed's expert sample count."""
+    checkpoint, step = find_checkpoint(cfg, out_dir), None
+    if checkpoint is not None:
+        state = torch.load(checkpoint, weights_only=False, mmap=True)
+        check_folder_config(state["config"], current, checkpoint)
+        step = state["counters"]["steps"]
     samples = expert_samples(cfg)
-    return None if samples is None else discriminator_schedules(cfg.discriminator, samples)
+    schedules = None if samples is None else discriminator_schedules(cfg.discriminator, samples)
+    return identity(cfg), step, schedules
 
 
-def group(cfgs: list[DictConfig], size: int) -> list[list[int]]:
-    """Indices of `cfgs` in populations of at most `size` (1 for TD3), in the jobs' order;
-    finished jobs are in none. Members share their config but for the seed, the step their
-    checkpoints stopped at, and their discriminator schedules."""
+def group(keys: dict[int, tuple | None], cfgs: list[DictConfig], size: int) -> list[list[int]]:
+    """Job indices in populations of at most `size` (1 for TD3), in the jobs' order, from
+    their `job_key`s; finished jobs (None) are in none."""
     groups: dict[tuple, list[int]] = {}
-    for index, cfg in enumerate(cfgs):
-        if (Path(cfg.output_dir) / "summary.json").exists():
-            continue
-        key = (identity(cfg), checkpoint_step(cfg), schedules(cfg))
-        groups.setdefault(key, []).append(index)
+    for index, key in keys.items():
+        if key is not None:
+            groups.setdefault(key, []).append(index)
     populations = []
     for indices in groups.values():
         limit = 1 if cfgs[indices[0]].rl.name == "td3" else size
@@ -95,9 +101,7 @@ def train_members(cfgs: list[DictConfig], overrides: list[list[str]]) -> list:
     for cfg in cfgs:
         Path(cfg.output_dir).mkdir(parents=True, exist_ok=True)
         handler = logging.FileHandler(Path(cfg.output_dir) / "train.log")
-        handler.setFormatter(
-            logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
-        )
+        handler.setFormatter(logging.Formatter(LOG_FORMAT))
         handler.addFilter(MemberLog(_label(cfg)))
         logging.getLogger("ail").addHandler(handler)
         handlers.append(handler)
@@ -115,12 +119,14 @@ def _train_members(cfgs: list[DictConfig], overrides: list[list[str]]) -> list:
     except NumericalError as err:
         failed = err.member
         Path(cfgs[failed].output_dir, "error.txt").write_text(traceback.format_exc())
-        log.error("%s: %s", cfgs[failed].output_dir, err)
+        log.error("[%s] %s", _label(cfgs[failed]), err)
         rest = [i for i in range(len(cfgs)) if i != failed]
         results = _train_members([cfgs[i] for i in rest], [overrides[i] for i in rest])
         out: list = list(results)
         out.insert(failed, err)
         return out
+    except FolderConflict as err:  # someone else's folder: nothing is written into it
+        return [err] * len(cfgs)
     except Exception as err:
         for cfg in cfgs:
             Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
@@ -133,17 +139,31 @@ def job_config(hydra_context, config: DictConfig, overrides: list[str], index: i
     with open_dict(sweep_config):
         sweep_config.hydra.job.id = index
         sweep_config.hydra.job.num = index
-    HydraConfig.instance().set_config(sweep_config)
     folder = Path(str(sweep_config.hydra.sweep.dir)) / str(sweep_config.hydra.sweep.subdir)
     with read_write(sweep_config.hydra.runtime):
         sweep_config.hydra.runtime.output_dir = str(folder.absolute())
-    HydraConfig.instance().set_config(sweep_config)
+    HydraConfig.instance().set_config(sweep_config)  # for `${hydra:...}` in the job's config
     task = OmegaConf.create(OmegaConf.to_container(sweep_config, resolve=False))
     with open_dict(task):
         del task["hydra"]
-    task.output_dir = str(folder.absolute())
-    OmegaConf.resolve(task)
+    OmegaConf.resolve(task)  # output_dir: ${hydra:runtime.output_dir}, as in a separate job
     return task
+
+
+def checked_keys(cfgs: list[DictConfig]) -> tuple[dict, dict]:
+    """Each job's `job_key`, or the error that stops it alone (FolderConflict: someone else's
+    folder, left as it was; any other: written to the job's error.txt)."""
+    keys, failures = {}, {}
+    for index, cfg in enumerate(cfgs):
+        try:
+            keys[index] = job_key(cfg)
+        except FolderConflict as err:
+            failures[index] = err
+        except Exception as err:
+            Path(cfg.output_dir).mkdir(parents=True, exist_ok=True)
+            Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
+            failures[index] = err
+    return keys, failures
 
 
 def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
@@ -156,26 +176,38 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
         job_config(launcher.hydra_context, config, o, initial_job_idx + i)
         for i, o in enumerate(overrides)
     ]
-    populations = group(cfgs, launcher.size)
+    keys, results = checked_keys(cfgs)
+    populations = group(keys, cfgs, launcher.size)
+    finished = sum(key is None for key in keys.values())
     log.info(
-        "Launching %d jobs as %d populations (%d finished)",
-        len(cfgs), len(populations), len(cfgs) - sum(map(len, populations)),
+        "Launching %d jobs as %d populations (%d finished, %d failed their checks)",
+        len(cfgs), len(populations), finished, len(results),
     )  # fmt: skip
     for number, members in enumerate(populations):
         seeds = ", ".join(str(cfgs[i].seed) for i in members)
         lst = " ".join(filter_overrides(overrides[members[0]]))
         log.info("\tpopulation #%d: %s (seeds %s)", number, lst, seeds)
-    results: dict[int, object] = {}
     work = [([cfgs[i] for i in m], [overrides[i] for i in m]) for m in populations]
     if launcher.processes > 1:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(launcher.processes, mp_context=context) as pool:
-            done = list(pool.map(_train_in_worker, work))
+            futures = [pool.submit(_train_in_worker, item) for item in work]
+            done = [
+                _outcomes(future, len(item[0])) for future, item in zip(futures, work, strict=True)
+            ]
     else:
         done = [train_members(*item) for item in work]
     for members, outcomes in zip(populations, done, strict=True):
         results.update(zip(members, outcomes, strict=True))
     return [job_return(cfgs[i], overrides[i], results.get(i)) for i in range(len(cfgs))]
+
+
+def _outcomes(future, members: int) -> list:
+    """A worker's outcomes, or its crash as every member's (the others' still count)."""
+    try:
+        return future.result()
+    except Exception as err:
+        return [err] * members
 
 
 def _train_in_worker(item) -> list:
@@ -192,8 +224,10 @@ def job_return(cfg: DictConfig, overrides: list[str], outcome) -> JobReturn:
     ret = JobReturn(overrides=overrides, cfg=cfg, working_dir=cfg.output_dir, task_name="train")
     if isinstance(outcome, BaseException):
         ret.status, ret.return_value = JobStatus.FAILED, outcome
-    else:
-        if outcome is None:
-            outcome = json.loads((Path(cfg.output_dir) / "summary.json").read_text())
-        ret.status, ret.return_value = JobStatus.COMPLETED, outcome["final_normalized_return"]
+        return ret
+    if outcome is None:
+        outcome = json.loads((Path(cfg.output_dir) / "summary.json").read_text())
+    value = outcome["final_normalized_return"]  # as `ail.train.main` returns it
+    ret.status = JobStatus.COMPLETED
+    ret.return_value = value if not math.isnan(value) else outcome["final_return"]
     return ret

@@ -81,11 +81,11 @@ class PPO:
         self.obs_normalizer = obs_normalizer
         # Orthogonal init as in Kostrikov's PPO: gain sqrt 2, output layers 1 for the policy's
         # mean and sqrt 2 for the value.
-        self.networks = StackedMLP([obs_dim, *cfg.hidden_sizes, action_dim], 2 * members, "tanh")
+        per_network = [g for g in self.generators for _ in (POLICY, VALUE)]
+        sizes = [obs_dim, *cfg.hidden_sizes, action_dim]
+        self.networks = StackedMLP(sizes, 2 * members, "tanh", per_network)
         self.networks.orthogonal_(
-            math.sqrt(2),
-            last_gains=[1.0, math.sqrt(2)] * members,
-            generators=[g for g in self.generators for _ in (POLICY, VALUE)],
+            math.sqrt(2), last_gains=[1.0, math.sqrt(2)] * members, generators=per_network
         ).to(device)
         self.log_std = nn.Parameter(torch.zeros(members, 1, action_dim, device=device))
         self.bounds = ActionBounds(action_space, device)

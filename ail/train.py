@@ -413,14 +413,21 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     return Counters(**states[0]["counters"])
 
 
+def find_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
+    """The checkpoint a run resumes from: its folder's checkpoint.pt (an exact resume), else
+    the portable copy (TD3's replay buffer then refills from the policy), else None."""
+    for folder in (out_dir, Path(cfg.checkpoint.portable_dir or out_dir)):
+        if (folder / "checkpoint.pt").exists():
+            return folder / "checkpoint.pt"
+    return None
+
+
 def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
-    """The run folder's checkpoint.pt (an exact resume); else the portable copy, whose
-    metrics.csv then seeds the run folder's (TD3's replay buffer refills from the policy)."""
-    if (out_dir / "checkpoint.pt").exists():
-        return out_dir / "checkpoint.pt"
-    portable = Path(cfg.checkpoint.portable_dir or out_dir)
-    if not (portable / "checkpoint.pt").exists():
-        return None
+    """`find_checkpoint`; a portable copy's best.pt and metrics.csv then seed the run folder."""
+    checkpoint = find_checkpoint(cfg, out_dir)
+    if checkpoint is None or checkpoint.parent == out_dir:
+        return checkpoint
+    portable = checkpoint.parent
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in ("best.pt", "metrics.csv"):
         if (portable / name).exists() and not (out_dir / name).exists():
@@ -442,9 +449,11 @@ def check_members(cfgs: list[DictConfig]) -> None:
                 f"population members differ in {', '.join(other)}, not only in seed and "
                 "reward shape"
             )
-    folders = [str(Path(c.output_dir).resolve()) for c in cfgs]
-    if len(set(folders)) < len(folders):
-        raise ConfigError("population members share a run folder")
+    for key in ("output_dir", "checkpoint.portable_dir"):
+        folders = [OmegaConf.select(c, key) for c in cfgs]
+        folders = [str(Path(f).resolve()) for f in folders if f]
+        if len(set(folders)) < len(folders):
+            raise ConfigError(f"population members share a folder ({key})")
 
 
 def train(cfg: DictConfig, overrides: list[str] | None = None) -> dict:
@@ -473,7 +482,11 @@ def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list
         else:
             members.append((index, Member(cfg, job_overrides, out_dir)))
     if members:
-        trained = run_population([member for _, member in members])
+        try:
+            trained = run_population([member for _, member in members])
+        except NumericalError as err:  # name the member among the configs given
+            err.member = members[err.member][0]
+            raise
         for (index, _), summary in zip(members, trained, strict=True):
             summaries[index] = summary
     return summaries
@@ -510,7 +523,7 @@ def run_population(members: list[Member]) -> list[dict]:
             member.out_dir, member.cfg, parts.anchors, resume_step=counters.steps or None
         )
         member.progress = Progress(
-            cfg.total_steps, cfg.logger.log_every, _label(member.cfg), parts.anchors,
+            cfg.total_steps, member.cfg.logger.log_every, _label(member.cfg), parts.anchors,
             counters.steps,
         )  # fmt: skip
     d_cfg = cfg.discriminator

@@ -81,3 +81,11 @@ def test_the_observation_normalizer_matches_its_float64_statistics():
     restored = ObservationNormalizer(3)
     restored.load_state_dict(normalizer.state_dict())
     assert torch.equal(restored(data.float()[None]), normalizer(data.float()[None]))
+
+
+def test_until_done_stops_at_the_end_of_the_episode():
+    collector = pendulum_collector(max_steps=12)
+    collector.reset([0])
+    episode = collector.collect(100, random_policy(collector.envs[0].action_space), True)[0]
+    assert episode.batch_size == (12,)
+    assert episode["next", "done"][-1, 0] and not episode["next", "done"][:-1].any()

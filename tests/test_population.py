@@ -15,8 +15,11 @@ import pytest
 import torch
 import yaml
 
+from ail import ppo
+from ail import train as train_module
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
+from ail.population import checked_keys, train_members
 from ail.train import ConfigError, FolderConflict, train, train_population
 from tests.conftest import make_cfg
 
@@ -127,10 +130,7 @@ def test_a_killed_population_resumes_every_member_to_identical_metrics(tmp_path,
         stderr=subprocess.DEVNULL,
     )  # fmt: skip
     deadline = time.time() + 300
-    while (
-        not all(p.exists() for p in killed.glob("*/checkpoint.pt"))
-        or len(list(killed.glob("*/checkpoint.pt"))) < 2
-    ):
+    while len(list(killed.glob("*/checkpoint.pt"))) < 2:
         assert proc.poll() is None and time.time() < deadline
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
@@ -193,3 +193,64 @@ def test_a_member_on_hopper_scores_within_the_spread_of_separate_runs(tmp_path):
             members,
             separate,
         )
+
+
+def test_a_member_checkpoint_resumes_as_a_population_of_one(tmp_path, expert_root, monkeypatch):
+    whole = member_cfgs(expert_root, tmp_path / "whole", [0, 1], "total_steps=2048")
+    train_population(whole, [[], []])
+    save = train_module.save_checkpoint
+
+    def save_then_stop(member, index, parts, counters):
+        save(member, index, parts, counters)
+        if index == 1:  # both members saved their first checkpoint (step 1024)
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module, "save_checkpoint", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        train_population(
+            member_cfgs(expert_root, tmp_path / "split", [0, 1], "total_steps=2048"), [[], []]
+        )
+    monkeypatch.undo()
+    (alone,) = member_cfgs(expert_root, tmp_path / "split", [1], "total_steps=2048")
+    summary = train(alone)
+    assert summary["resumed_from_step"] == 1024
+    resumed, uninterrupted = (
+        rows(tmp_path / "split" / "seed=1"),
+        rows(tmp_path / "whole" / "seed=1"),
+    )
+    assert [r["step"] for r in resumed] == [r["step"] for r in uninterrupted]
+    for a, b in zip(resumed, uninterrupted, strict=True):
+        assert float(a["eval_return"]) == pytest.approx(float(b["eval_return"]), rel=1e-3)
+
+
+def test_a_member_that_hits_a_nan_fails_alone_and_the_others_finish(
+    tmp_path, expert_root, monkeypatch
+):
+    update = ppo.PPO.update
+
+    def nan_for_seed_1(self, reward_fn, steps_done):
+        metrics = update(self, reward_fn, steps_done)
+        if steps_done > 1024 and len(metrics) == 2:  # while seed 1 is a member
+            metrics[1] = metrics[1] | {"rl/critic_loss": math.nan}
+        return metrics
+
+    monkeypatch.setattr(ppo.PPO, "update", nan_for_seed_1)
+    cfgs = member_cfgs(expert_root, tmp_path, [0, 1], "total_steps=2048")
+    outcomes = train_members(cfgs, [[], []])
+    assert outcomes[0]["steps"] >= 2048 and outcomes[0]["resumed_from_step"] == 1024
+    assert isinstance(outcomes[1], FloatingPointError)
+    assert "non-finite rl/critic_loss" in (tmp_path / "seed=1" / "error.txt").read_text()
+    assert not (tmp_path / "seed=1" / "summary.json").exists()
+    assert "non-finite" in (tmp_path / "seed=1" / "train.log").read_text()
+
+
+def test_the_launcher_leaves_a_folder_of_another_config_as_it_was(tmp_path, expert_root):
+    (cfg,) = member_cfgs(expert_root, tmp_path, [0], "total_steps=512")
+    train(cfg)
+    before = {p.name: p.read_bytes() for p in (tmp_path / "seed=0").iterdir()}
+    (other,) = member_cfgs(expert_root, tmp_path, [0], "total_steps=1024")
+    (same,) = member_cfgs(expert_root, tmp_path, [0], "total_steps=512")
+    keys, failures = checked_keys([other, same])
+    assert isinstance(failures[0], FolderConflict) and "total_steps" in str(failures[0])
+    assert keys == {1: None}, "the same config's finished job is skipped"
+    assert {p.name: p.read_bytes() for p in (tmp_path / "seed=0").iterdir()} == before

@@ -254,3 +254,16 @@ def test_the_launcher_leaves_a_folder_of_another_config_as_it_was(tmp_path, expe
     assert isinstance(failures[0], FolderConflict) and "total_steps" in str(failures[0])
     assert keys == {1: None}, "the same config's finished job is skipped"
     assert {p.name: p.read_bytes() for p in (tmp_path / "seed=0").iterdir()} == before
+
+
+def test_each_member_logs_its_own_wandb_run(tmp_path, expert_root, monkeypatch):
+    from ail.metrics import wandb_id
+
+    monkeypatch.delenv("WANDB_MODE", raising=False)  # offline, the logger's default
+    cfgs = member_cfgs(expert_root, tmp_path, [0, 1], "total_steps=512", "logger=wandb")
+    train_population(cfgs, [[], []])
+    for seed in (0, 1):
+        run_dir = tmp_path / f"seed={seed}"
+        (run,) = (run_dir / "wandb").glob("offline-run-*")
+        assert run.name.rsplit("-", 1)[1] == wandb_id(run_dir)
+        assert (run / f"run-{wandb_id(run_dir)}.wandb").stat().st_size > 0

@@ -142,7 +142,9 @@ class RunRecorder:
             project=cfg.logger.project,
             id=wandb_id(self.out_dir),  # a resumed run continues the same wandb run
             resume="allow",
-            reinit="create_new",  # a population's members each log into their own run
+            # A population's later members each get a run of their own (wandb would return
+            # the active one); a lone run keeps wandb's default.
+            reinit="create_new" if wandb.run is not None else "default",
             group=cfg.logger.group or wandb_group(cfg, self.out_dir),
             name=f"{what}-s{cfg.seed}",
             tags=[cfg.env.name, algo_name(cfg), cfg.reward.name, f"experts={cfg.experts}"],

@@ -39,9 +39,11 @@ def overrides(expert_root, *extra):
 
 def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL):
     """Start a run, send `sig` once its first checkpoint exists; returns its stderr."""
+    # As from a shell: not attached to a wandb service an earlier test started in this process.
+    env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "ail.train", *args, f"hydra.run.dir={run_dir}"],
-        cwd=run_dir.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        cwd=run_dir.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
     deadline = time.time() + timeout
     while not (run_dir / "checkpoint.pt").exists():

@@ -54,15 +54,7 @@ PPO_MINIBATCH, TD3_BATCH = 64, 256
 
 
 def raw_env_steps_per_s(steps: int) -> float:
-    env = gym.make(ENV_ID)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    start = time.perf_counter()
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-        if terminated or truncated:
-            env.reset()
-    return steps / (time.perf_counter() - start)
+    return bench_population.raw_rate(ENV_ID, steps)
 
 
 def torch_td3_updates_per_s(updates: int, obs_dim: int = 11, act_dim: int = 3) -> float:

@@ -251,10 +251,11 @@ def torchrl_ppo_minibatches_per_s(sizes: dict) -> float:
     return sizes["ppo_epochs"] * minibatches / (time.perf_counter() - start)
 
 
-def ail_td3_updates_per_s(updates: int) -> float:
+def ail_td3_updates_per_s(updates: int, precision: str = "fp32") -> float:
     """Updates/s of `TD3.update` (batch 256; actor and targets every second step) on a
-    replay buffer of random transitions."""
+    replay buffer of random transitions, its matmuls in `precision`."""
     from ail.config import TD3Config
+    from ail.networks import autocast
     from ail.normalization import ObservationNormalizer
     from ail.td3 import STORED_KEYS, TD3
 
@@ -264,7 +265,8 @@ def ail_td3_updates_per_s(updates: int) -> float:
     td3.buffer.extend(random_transitions(TD3_BUFFER).select(*STORED_KEYS))
     td3.updates_owed = updates
     start = time.perf_counter()
-    td3.update(lambda sample: sample["next", "reward"], updates)
+    with autocast(CPU, precision):
+        td3.update(lambda sample: sample["next", "reward"], updates)
     return updates / (time.perf_counter() - start)
 
 
@@ -531,6 +533,7 @@ def run(quick: bool) -> dict:
                 runs.append(training_rate(algo, sizes, root, tmp / f"{algo}{repeat}"))
         raw = max(raw_rates)
         td3_bare = torch_td3_updates_per_s(sizes["td3_updates"])
+        td3_rates = {p: ail_td3_updates_per_s(sizes["td3_updates"], p) for p in ("fp32", "bf16")}
         algos = {}
         for algo in ALGOS:
             if algo in ppo_runs:
@@ -555,6 +558,11 @@ def run(quick: bool) -> dict:
         "quick": quick,
         "raw_env_steps_per_s": raw,
         "torch_td3_updates_per_s": td3_bare,
+        "td3_update_precision": {
+            "fp32_updates_per_s": td3_rates["fp32"],
+            "bf16_updates_per_s": td3_rates["bf16"],
+            "bf16_speedup": td3_rates["bf16"] / td3_rates["fp32"],
+        },
         "algorithms": algos,
         "parallel_gail_ppo": {
             "one_job_steps_per_s": best["gail_ppo", 1],
@@ -572,6 +580,8 @@ def table(result: dict) -> str:
     lines = [
         f"raw env steps/s ({result['env']}, random actions): {result['raw_env_steps_per_s']:.0f}",
         f"bare PyTorch TD3 updates/s: {result['torch_td3_updates_per_s']:.0f}",
+        f"TD3.update with precision=bf16: {result['td3_update_precision']['bf16_speedup']:.2f}x "
+        "its fp32 rate",
         "",
         "| algorithm | steps/s | ratio | " + " | ".join(PHASE_COLUMNS) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in PHASE_COLUMNS) + " |",

@@ -147,6 +147,9 @@ class Config:
     seed: int = 0
     total_steps: int = 1_000_000
     device: str = "cpu"
+    # The networks' matmuls in the updates: "fp32", or "bf16" under autocast (CPU AMX, CUDA),
+    # with parameters, optimizer state, losses and statistics kept in fp32. Acting stays fp32.
+    precision: str = "fp32"
     threads: int = 1  # torch intra-op threads; 1 lets parallel jobs use one core each
     # Observations the normalizer's statistics learn from before they freeze (Kostrikov's
     # GAIL: 11 rollouts of 2048 = 22528); null = every observation of the run.
@@ -176,10 +179,15 @@ def flatten(tree: dict, prefix: str = "") -> dict:
     return flat
 
 
+# Keys added after runs were saved, with the value those runs had: a saved config without one
+# ran with that value.
+ADDED_KEYS = {"precision": "fp32"}
+
+
 def differing_keys(saved: dict, current: dict) -> list[str]:
     """The keys that change results and differ between two resolved configs (plain dicts)."""
     unused = IMITATION_PREFIXES if current["reward"]["shape"] is None else ()
-    saved, current = flatten(saved), flatten(current)
+    saved, current = {**ADDED_KEYS, **flatten(saved)}, flatten(current)
     return sorted(
         key
         for key in saved.keys() | current.keys()

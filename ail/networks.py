@@ -8,8 +8,13 @@ per layer instead of one per network per layer.
 Acting runs one observation per member at a time, where torch's per-operator overhead (~7 us
 here) is most of the cost: `numpy_members` evaluates members in numpy instead, 26 vs 104 us
 for a PPO policy step (measured).
+
+`precision="bf16"` runs the updates' matmuls in bfloat16 under autocast (AMX units on CPU,
+tensor cores on CUDA). A stacked MLP returns fp32 whatever its matmuls ran in, so losses,
+targets and statistics stay in fp32: a Q-value of 300 is only resolved to about 2 in bf16.
 """
 
+import contextlib
 import math
 from collections.abc import Callable
 
@@ -22,6 +27,20 @@ ACTIVATIONS = {
     "tanh": (torch.tanh, np.tanh),
     "relu": (torch.relu, lambda x: np.maximum(x, 0)),
 }
+
+
+PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}  # name -> autocast dtype
+
+
+def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:
+    """The context the updates run in: autocast to `precision`'s dtype, or nothing for fp32.
+
+    Without autocast's cache of cast weights: one context spans many optimizer steps, and a
+    cached copy would keep the weights of the first."""
+    dtype = PRECISIONS[precision]
+    if dtype is None:
+        return contextlib.nullcontext()
+    return torch.autocast(device.type, dtype=dtype, cache_enabled=False)
 
 
 def host_array(tensor: torch.Tensor) -> np.ndarray:
@@ -95,7 +114,7 @@ class StackedMLP(nn.Module):
             x = torch.baddbmm(bias, x, weight)
             if i < last:
                 x = self.activation(x)
-        return x
+        return x.float()  # a no-op in fp32; under autocast, see the module docstring
 
     def numpy_members(self, members: slice) -> Callable[[np.ndarray], np.ndarray]:
         """The members `members` selects, each on its own input, as a numpy function

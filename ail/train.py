@@ -11,6 +11,7 @@ folder. A single run is a population of one; `hydra/launcher=population` makes a
 populations.
 """
 
+import functools
 import json
 import logging
 import math
@@ -38,6 +39,7 @@ from ail.discriminator import Discriminator
 from ail.envs import Collector, Policy, make_env, run_episodes
 from ail.files import atomic_copy, atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name, console_logging
+from ail.networks import autocast
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
 from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
@@ -527,6 +529,7 @@ def run_population(members: list[Member]) -> list[dict]:
             counters.steps,
         )  # fmt: skip
     d_cfg = cfg.discriminator
+    updates_precision = functools.partial(autocast, device, cfg.precision)
 
     for batch, ends_segment in collect(cfgs, parts, counters):  # 1. collect
         counters.steps += batch.shape[1]
@@ -539,17 +542,17 @@ def run_population(members: list[Member]) -> list[dict]:
                 d_cfg, counters.discriminator_updates, len(experts[0])
             )
             expert_batches = demonstrations.member_batches(experts, size, count, parts.generators)
-            with timeit("discriminator"):
+            with updates_precision(), timeit("discriminator"):
                 update = discriminator.update(learner.policy_batches(size, count), expert_batches)
             metrics = merge(metrics, update)
             counters.discriminator_interval = counters.steps // d_cfg.update_every
             counters.discriminator_updates += 1
 
         # 3. relabel: the shaped reward's statistics follow the current discriminator
-        with timeit("relabel"):
+        with updates_precision(), timeit("relabel"):
             metrics = merge(metrics, parts.reward_fn.observe(batch))
         # 4. RL update on relabelled rewards (PPO: the rollout; TD3: each sampled minibatch)
-        with timeit("rl_update"):
+        with updates_precision(), timeit("rl_update"):
             metrics = merge(metrics, learner.update(parts.reward_fn, counters.steps))
         # Statistics change between iterations only, so collection and update agree.
         parts.obs_normalizer.update(batch["observation"])  # frozen after `obs_norm_steps`

@@ -17,6 +17,7 @@ from ail import demonstrations
 from ail.config import PPOConfig, TD3Config, differing_keys
 from ail.discriminator import CRITIC_SQUASHES
 from ail.envs import check_env_id
+from ail.networks import PRECISIONS
 
 RL_SCHEMAS = {"ppo": PPOConfig, "td3": TD3Config}
 EPOCHS_OVER = ("min", "expert", "policy")  # see DiscriminatorConfig.epoch_over
@@ -39,6 +40,7 @@ def validate(cfg: DictConfig) -> None:
         "discriminator.epoch_over": EPOCHS_OVER,
         "discriminator.critic_squash": tuple(CRITIC_SQUASHES),
         "demonstrations.selection": demonstrations.SELECTIONS,
+        "precision": tuple(PRECISIONS),
     }
     for key, allowed in choices.items():
         value = OmegaConf.select(cfg, key)

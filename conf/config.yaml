@@ -14,6 +14,7 @@ seed: 0
 experts: 5  # the first N of the 20 recorded trajectories (paper: 1, 5, 10, 20)
 total_steps: 1000000
 device: cpu
+precision: fp32  # bf16: the updates' matmuls under autocast (opt-in, see README)
 threads: 1
 eval:
   interval: 2000

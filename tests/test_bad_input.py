@@ -58,6 +58,7 @@ CASES = [
     (["demonstrations.root={corrupt}"], "demonstrations.npz is corrupt: sha256"),
     (["env=walker2d", "demonstrations.root={wrong}"], "is for 'Hopper-v5', but the run's task is 'Walker2d-v5'"),
     (["device=cuda"], "device=cuda, but no CUDA GPU is visible"),
+    (["precision=fp16"], "precision must be one of fp32, bf16, got 'fp16'"),
     (["hydra.run.dir={a_file}/run"], "cannot create the output folder"),
     (["reward.shape._target_=ail.rewards.nosuch"], "reward.shape._target_='ail.rewards.nosuch' does not resolve"),
     (["env.id=Nope-v0"], "unknown gymnasium environment 'Nope-v0'"),

@@ -11,6 +11,10 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
     result = json.loads(out.read_text())
     assert result["raw_env_steps_per_s"] > 0 and result["torch_td3_updates_per_s"] > 0
     assert set(result["algorithms"]) == set(ALGOS)
+    precision = result["td3_update_precision"]
+    assert precision["bf16_speedup"] == pytest.approx(
+        precision["bf16_updates_per_s"] / precision["fp32_updates_per_s"]
+    )
     for algo, entry in result["algorithms"].items():
         ratio = "ratio_to_torch_td3" if algo.endswith("td3") else "ratio_to_raw"
         assert entry[ratio] > 0 and entry["steps_per_s"] > 0

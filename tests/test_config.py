@@ -7,6 +7,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
 from ail import CONF_DIR
+from ail.config import differing_keys
 from ail.metrics import algo_name
 from ail.rewards import SHAPES
 from tests.conftest import make_cfg
@@ -72,3 +73,9 @@ def test_cli_unknown_reward_exits_nonzero_listing_shapes():
     assert result.returncode != 0
     for name in SHAPES:
         assert name in result.stderr
+
+
+def test_a_config_saved_before_a_key_existed_ran_with_the_keys_old_value():
+    saved = {"reward": {"shape": "x"}, "seed": 0}  # written before `precision` existed
+    assert differing_keys(saved, {**saved, "precision": "fp32"}) == []
+    assert differing_keys(saved, {**saved, "precision": "bf16"}) == ["precision"]

@@ -9,6 +9,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from ail.config import PPOConfig, TD3Config
+from ail.networks import StackedMLP, autocast
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
 from ail.td3 import TD3
@@ -250,3 +251,34 @@ def test_numpy_normalizer_matches_the_torch_one_and_follows_its_updates():
     assert np.allclose(
         np.stack([numpy_forward(o[None])[0] for o in obs[0].numpy()])[None], expected, atol=1e-6
     )
+
+
+def test_bf16_runs_the_matmuls_in_bf16_and_returns_fp32():
+    net = StackedMLP([OBS, 64, 1], 2, "relu")
+    x = torch.randn(32, OBS)
+    exact = net(x)
+    with autocast(torch.device("cpu"), "fp32"):
+        assert torch.equal(net(x), exact)
+    with autocast(torch.device("cpu"), "bf16"):
+        low = net(x)
+    assert low.dtype == torch.float32
+    error = (low - exact).abs().max()
+    assert 0 < error < 0.02 * exact.abs().max()  # bf16 keeps 8 bits of mantissa
+
+
+def test_td3_update_under_bf16_keeps_fp32_state_and_the_fp32_losses():
+    losses = {}
+    for precision in ("fp32", "bf16"):
+        torch.manual_seed(0)
+        cfg = OmegaConf.structured(TD3Config(start_steps=0, batch_size=64))
+        td3 = TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+        td3.add(transitions([False] * 256, [False] * 256, reward=1.0).unsqueeze(0))
+        with autocast(torch.device("cpu"), precision):
+            (metrics,) = td3.update(lambda sample: sample["next", "reward"], steps_done=256)
+        state = [*td3.parameters(), *td3.target_params]
+        for optimizer in (td3.actor_optimizer, td3.critic_optimizer):
+            state += [v for s in optimizer.state.values() for v in s.values() if v.dim() > 0]
+        assert {t.dtype for t in state} == {torch.float32}
+        losses[precision] = metrics["rl/critic_loss"], metrics["rl/actor_loss"]
+    assert losses["bf16"] != losses["fp32"]  # the matmuls did run in bf16
+    assert losses["bf16"] == pytest.approx(losses["fp32"], rel=0.05)

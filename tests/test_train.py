@@ -44,6 +44,17 @@ def test_td3_smoke_run_writes_metrics(small_run, tmp_path, algo):
     assert rows[-1]["rl/critic_loss"] != "" and rows[-1]["discriminator/loss"] != ""
 
 
+@pytest.mark.parametrize("algo", ["gail_td3", "wgail_ppo"])
+def test_bf16_run_trains_and_records_its_precision(small_run, tmp_path, algo):
+    extra = ["rl.start_steps=512"] if algo.endswith("td3") else ["rl.rollout_steps=512"]
+    train(small_run(f"algo={algo}", "precision=bf16", *extra))
+    rows = read_metrics(tmp_path / "run")
+    assert [int(r["step"]) for r in rows] == [1024, 2048]
+    assert all(math.isfinite(float(r["eval_return"])) for r in rows)
+    assert math.isfinite(float(rows[-1]["discriminator/loss"]))
+    assert OmegaConf.load(tmp_path / "run" / "config.yaml").precision == "bf16"
+
+
 def test_env_reward_trains_without_demonstrations(small_run, tmp_path):
     cfg = small_run("reward=env", "rl.rollout_steps=512", "demonstrations.root=/nonexistent")
     summary = train(cfg)

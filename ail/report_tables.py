@@ -28,6 +28,7 @@ from ail.report_runs import (
     Run,
     budget_label,
     describe,
+    finals_by_cell,
     reward_order,
     setting_label,
     shape_label,
@@ -276,17 +277,21 @@ def write_summary(
     lines += ["## Outputs", ""] + [f"- {name}" for name in written]
     lines += [f"- {note}" for note in notes] + [""]
 
-    rows = []
+    rows, every_final = [], finals_by_cell(cells, statistic)  # the environment's reward too
     for key, group in cells.items():
         done = [run.seed for run in group if run.finished]
         running = [run.seed for run in group if not run.finished]
+        final = str(mean_with_ci(every_final[key])) if key in every_final else NO_VALUE
         rows.append(
             [key.env, key.algo, shape_label(key.reward), key.experts]
             + [key.variant_label or NO_VALUE, key.total_steps, _seeds(done), _seeds(running)]
+            + [final]
         )
     lines += ["## Runs by config", ""]
+    lines += [f"Final: the mean over finished seeds of each run's {FINALS[statistic]}, 95% "
+              "bootstrap interval; every cell, Table I's or not (e.g. fp32 against bf16).", ""]  # fmt: skip
     header = ["task", "algorithm", "reward", "experts", "variant", "total_steps"]
-    lines += markdown_table(header + ["finished seeds", "unfinished seeds"], rows)
+    lines += markdown_table(header + ["finished seeds", "unfinished seeds", "final [95% CI]"], rows)
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
 
 

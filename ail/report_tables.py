@@ -288,8 +288,11 @@ def write_summary(
             + [final]
         )
     lines += ["## Runs by config", ""]
-    lines += [f"Final: the mean over finished seeds of each run's {FINALS[statistic]}, 95% "
-              "bootstrap interval; every cell, Table I's or not (e.g. fp32 against bf16).", ""]  # fmt: skip
+    lines += [
+        f"Final: the mean over finished seeds of each run's {FINALS[statistic]}, 95% "
+        "bootstrap interval; every cell, Table I's or not (e.g. fp32 against bf16).",
+        "",
+    ]
     header = ["task", "algorithm", "reward", "experts", "variant", "total_steps"]
     lines += markdown_table(header + ["finished seeds", "unfinished seeds", "final [95% CI]"], rows)
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")

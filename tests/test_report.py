@@ -400,11 +400,12 @@ def test_unfinished_and_unnormalized_runs_are_listed_not_dropped(tmp_path, capsy
 def test_every_cell_gets_its_final_in_the_runs_by_config_table(tmp_path):
     """Cells outside Table I (here the environment's reward, in two precisions) are compared
     there too."""
+    env_reward = ["reward.name=env", "reward.shape=null"]
     for seed, value in enumerate([0.5, 0.7]):
         write_run(tmp_path / "runs" / f"fp32_{seed}", "hopper", "gail_ppo", "prob", 5, seed,
-                  value, overrides=["reward.name=env", "reward.shape=null", "precision=fp32"])  # fmt: skip
+                  value, overrides=[*env_reward, "precision=fp32"])  # fmt: skip
     write_run(tmp_path / "runs" / "bf16_0", "hopper", "gail_ppo", "prob", 5, 0, 0.4,
-              overrides=["reward.name=env", "reward.shape=null", "precision=bf16"])  # fmt: skip
+              overrides=[*env_reward, "precision=bf16"])  # fmt: skip
     build_report([tmp_path / "runs"], tmp_path / "out")
     table = (tmp_path / "out" / "summary.md").read_text().split("## Runs by config")[1]
     rows = {line.split(" | ")[4]: line for line in table.splitlines() if "precision=" in line}

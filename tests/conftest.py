@@ -72,3 +72,18 @@ def small_run(tmp_path, expert_root):
         return make_cfg([*base, *overrides], output_dir=tmp_path / "run")
 
     return build
+
+
+def checkpointed_overrides(expert_root, *extra) -> list[str]:
+    """Overrides of a short run that evaluates every 512 steps, checkpoints every 1024 and
+    updates its discriminator every 512 (one epoch), reading `expert_root`'s demonstrations."""
+    return [
+        f"demonstrations.root={expert_root}",
+        "eval.interval=512",
+        "eval.episodes=1",
+        "checkpoint.interval=1024",
+        "discriminator.warmup_updates=1",
+        "discriminator.update_every=512",
+        "discriminator.epochs=1",
+        *extra,
+    ]

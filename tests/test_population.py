@@ -21,19 +21,9 @@ from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
 from ail.population import checked_keys, train_members
 from ail.train import ConfigError, FolderConflict, train, train_population
-from tests.conftest import make_cfg
+from tests.conftest import checkpointed_overrides, make_cfg
 
-SMALL = [
-    "rl.rollout_steps=256",
-    "rl.minibatches=4",
-    "rl.epochs=2",
-    "eval.interval=512",
-    "eval.episodes=1",
-    "checkpoint.interval=1024",
-    "discriminator.warmup_updates=1",
-    "discriminator.update_every=512",
-    "discriminator.epochs=1",
-]
+SMALL_PPO = ["rl.rollout_steps=256", "rl.minibatches=4", "rl.epochs=2"]
 
 
 def rows(run_dir):
@@ -44,7 +34,7 @@ def rows(run_dir):
 
 
 def member_cfgs(expert_root, folder, seeds, *extra):
-    args = [f"demonstrations.root={expert_root}", *SMALL, *extra]
+    args = checkpointed_overrides(expert_root, *SMALL_PPO, *extra)
     return [make_cfg([*args, f"seed={s}"], output_dir=folder / f"seed={s}") for s in seeds]
 
 
@@ -108,7 +98,7 @@ def test_members_must_differ_only_in_seed_and_shape(tmp_path, expert_root):
 
 
 def sweep(folder, expert_root, *extra, launcher="population"):
-    args = [f"demonstrations.root={expert_root}", *SMALL, "total_steps=2048", *extra]
+    args = checkpointed_overrides(expert_root, *SMALL_PPO, "total_steps=2048", *extra)
     return [
         sys.executable, "-m", "ail.train", "-m", *args, f"hydra.sweep.dir={folder}",
         f"hydra/launcher={launcher}", "seed=0,1",

@@ -14,7 +14,7 @@ import pytest
 
 from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
 from ail.train import ConfigError, train
-from tests.conftest import make_cfg
+from tests.conftest import checkpointed_overrides, make_cfg
 
 
 def metrics_without_wall_clock(run_dir):
@@ -22,19 +22,6 @@ def metrics_without_wall_clock(run_dir):
         return [
             {k: v for k, v in r.items() if k not in WALL_CLOCK_COLUMNS} for r in csv.DictReader(f)
         ]
-
-
-def overrides(expert_root, *extra):
-    return [
-        f"demonstrations.root={expert_root}",
-        "eval.interval=512",
-        "eval.episodes=1",
-        "checkpoint.interval=1024",
-        "discriminator.warmup_updates=1",
-        "discriminator.update_every=512",
-        "discriminator.epochs=1",
-        *extra,
-    ]
 
 
 def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL):
@@ -74,7 +61,7 @@ def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL):
     ids=["gail_ppo", "gail_td3"],
 )
 def test_killed_run_resumes_to_identical_metrics(tmp_path, expert_root, algo_args):
-    args = overrides(expert_root, *algo_args)
+    args = checkpointed_overrides(expert_root, *algo_args)
     whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
     kill_after_first_checkpoint(args, tmp_path / "killed")
     assert not (tmp_path / "killed" / "summary.json").exists()
@@ -89,7 +76,7 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path, expert_root, algo_arg
 
 
 def test_finished_run_is_not_run_again(tmp_path, expert_root):
-    args = overrides(expert_root, "rl.rollout_steps=256", "total_steps=512")
+    args = checkpointed_overrides(expert_root, "rl.rollout_steps=256", "total_steps=512")
     first = train(make_cfg(args, output_dir=tmp_path))
     mtime = (tmp_path / "metrics.csv").stat().st_mtime
     assert train(make_cfg(args, output_dir=tmp_path)) == first
@@ -97,7 +84,7 @@ def test_finished_run_is_not_run_again(tmp_path, expert_root):
 
 
 def test_checkpoint_of_another_config_is_refused(tmp_path, expert_root):
-    args = overrides(expert_root, "rl.rollout_steps=256", "total_steps=1024")
+    args = checkpointed_overrides(expert_root, "rl.rollout_steps=256", "total_steps=1024")
     train(make_cfg(args, output_dir=tmp_path))
     (tmp_path / "summary.json").unlink()  # as if it had been killed after its last checkpoint
     with pytest.raises(
@@ -107,7 +94,9 @@ def test_checkpoint_of_another_config_is_refused(tmp_path, expert_root):
 
 
 def test_ctrl_c_prints_the_command_that_resumes_the_run(tmp_path, expert_root):
-    args = overrides(expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072")
+    args = checkpointed_overrides(
+        expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
+    )
     whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
     stderr = kill_after_first_checkpoint(args, tmp_path / "stopped", sig=signal.SIGINT)
     errors = [line for line in stderr.splitlines() if line.startswith("error: interrupted")]
@@ -130,7 +119,9 @@ def test_ctrl_c_prints_the_command_that_resumes_the_run(tmp_path, expert_root):
 def test_finished_run_asked_for_with_another_config_fails_and_is_left_as_it_was(
     tmp_path, expert_root
 ):
-    args = overrides(expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=512")
+    args = checkpointed_overrides(
+        expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=512"
+    )
     run_dir = tmp_path / "run"
 
     def cli(*extra):
@@ -155,7 +146,7 @@ def test_finished_run_asked_for_with_another_config_fails_and_is_left_as_it_was(
 
 def test_a_killed_and_resumed_run_continues_one_wandb_run(tmp_path, expert_root, monkeypatch):
     monkeypatch.delenv("WANDB_MODE", raising=False)
-    args = overrides(
+    args = checkpointed_overrides(
         expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072",
         "logger=wandb", "experts=3",
     )  # fmt: skip

@@ -79,8 +79,22 @@ def group(keys: dict[int, tuple | None], cfgs: list[DictConfig], size: int) -> l
     populations = []
     for indices in groups.values():
         limit = 1 if cfgs[indices[0]].rl.name == "td3" else size
-        populations += [indices[i : i + limit] for i in range(0, len(indices), limit)]
+        filling: list[list[int]] = []
+        for index in indices:  # first fit; members of one population never share a label
+            label = _label(cfgs[index])
+            room = (p for p in filling if len(p) < limit and label not in labels(p, cfgs))
+            population = next(room, None)
+            if population is None:
+                filling.append(population := [])
+            population.append(index)
+        populations += filling
     return populations
+
+
+def labels(population: list[int], cfgs: list[DictConfig]) -> set[str]:
+    """The log labels of a population's members: a member's train.log takes the lines that
+    start with its own, so two members with one label would mix their logs."""
+    return {_label(cfgs[index]) for index in population}
 
 
 class MemberLog(logging.Filter):

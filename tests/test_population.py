@@ -19,7 +19,7 @@ from ail import ppo
 from ail import train as train_module
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
-from ail.population import checked_keys, train_members
+from ail.population import checked_keys, group, train_members
 from ail.train import ConfigError, FolderConflict, train, train_population
 from tests.conftest import checkpointed_overrides, make_cfg
 
@@ -85,6 +85,19 @@ def test_each_member_gradient_is_clipped_by_its_own_norm():
     assert torch.equal(weight.grad[1], torch.full((3, 4), 0.01)), "a small norm is untouched"
     total = math.sqrt(weight.grad[0].square().sum() + log_std.grad[0].square().sum())
     assert total == pytest.approx(0.5, rel=1e-4)
+
+
+def test_populations_fill_to_their_size_and_never_hold_two_members_of_one_label():
+    cfgs = [make_cfg([f"seed={seed}"]) for seed in range(5)]
+    same_key = dict.fromkeys(range(5), ("one config",))
+    assert group(same_key, cfgs, size=2) == [[0, 1], [2, 3], [4]]
+    assert group({**same_key, 3: None}, cfgs, size=5) == [[0, 1, 2, 4]]  # 3 is finished
+    td3 = [make_cfg(["algo=gail_td3", f"seed={seed}"]) for seed in range(2)]
+    assert group(dict.fromkeys(range(2), ("td3",)), td3, size=5) == [[0], [1]]
+    # Seed 0's R2 twice, with another formula: both log as hopper/gail_ppo/prob/s0.
+    twins = [make_cfg(["reward=prob", "seed=0"]), make_cfg(["reward=prob", "seed=0",
+             "reward.formula=D again"]), make_cfg(["reward=prob", "seed=1"])]  # fmt: skip
+    assert group(dict.fromkeys(range(3), ("prob",)), twins, size=5) == [[0, 2], [1]]
 
 
 def test_members_must_differ_only_in_seed_and_shape(tmp_path, expert_root):

@@ -97,6 +97,68 @@ def torch_td3_updates_per_s(updates: int, obs_dim: int = 11, act_dim: int = 3) -
     return updates / (time.perf_counter() - start)
 
 
+def stacked_td3_member_updates_per_s(
+    updates: int, members: int, precision: str, obs_dim: int = 11, act_dim: int = 3
+) -> float:
+    """Member-updates/s of the same TD3 update for `members` stacked members (actors as one
+    `StackedMLP`, twin critics as another of 2 x members), one batched step for all, its
+    matmuls in `precision`: what stacking TD3 into populations would gain."""
+    from ail.networks import StackedMLP, autocast
+
+    sizes = [256, 256]
+    actor = StackedMLP([obs_dim, *sizes, act_dim], members, "relu")
+    critic = StackedMLP([obs_dim + act_dim, *sizes, 1], 2 * members, "relu")
+    target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+    online, targets = [*actor.parameters(), *critic.parameters()], [
+        *target_actor.parameters(), *target_critic.parameters()]  # fmt: skip
+    actor_opt = torch.optim.Adam(actor.parameters(), 3e-4, fused=True)
+    critic_opt = torch.optim.Adam(critic.parameters(), 3e-4, fused=True)
+    shape = (members, TD3_BATCH)
+    obs, act, rew = (
+        torch.randn(*shape, obs_dim),
+        torch.rand(*shape, act_dim) * 2 - 1,
+        torch.randn(*shape),
+    )
+    next_obs = torch.randn(*shape, obs_dim)
+
+    def q(net, o, a):  # each member's input to both of its critics: [2 x members, batch]
+        return net(torch.cat([o, a], -1).repeat_interleave(2, 0)).view(members, 2, TD3_BATCH)
+
+    start = time.perf_counter()
+    for i in range(updates):
+        with autocast(CPU, precision):
+            with torch.no_grad():
+                noise = (torch.randn_like(act) * 0.2).clamp(-0.5, 0.5)
+                next_act = (torch.tanh(target_actor(next_obs)) + noise).clamp(-1, 1)
+                y = rew + 0.99 * q(target_critic, next_obs, next_act).min(1).values
+            critic_loss = (q(critic, obs, act) - y[:, None]).square().mean(-1).sum()
+        critic_opt.zero_grad()
+        critic_loss.backward()
+        critic_opt.step()
+        if i % 2 == 0:
+            with autocast(CPU, precision):
+                actor_loss = -q(critic, obs, torch.tanh(actor(obs)))[:, 0].mean()
+            actor_opt.zero_grad()
+            actor_loss.backward()
+            actor_opt.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(targets, online, 0.005)
+    return updates * members / (time.perf_counter() - start)
+
+
+def td3_stacking(updates: int, members: int = 5) -> dict:
+    """Per-member update rates of `members` stacked TD3 members, fp32 and bf16, against one
+    fp32 member in the same run."""
+    single = stacked_td3_member_updates_per_s(updates, 1, "fp32")
+    rates = {p: stacked_td3_member_updates_per_s(updates, members, p) for p in ("fp32", "bf16")}
+    return {
+        "members": members,
+        "single_fp32_updates_per_s": single,
+        "fp32_per_member_speedup": rates["fp32"] / single,
+        "bf16_per_member_speedup": rates["bf16"] / single,
+    }
+
+
 # --- The project's per-step paths against TorchRL's own pieces doing the same work: the
 # README's reasons for writing them on plain arrays and tensors, re-measured. ---------------
 
@@ -534,6 +596,7 @@ def run(quick: bool) -> dict:
         raw = max(raw_rates)
         td3_bare = torch_td3_updates_per_s(sizes["td3_updates"])
         td3_rates = {p: ail_td3_updates_per_s(sizes["td3_updates"], p) for p in ("fp32", "bf16")}
+        stacking = td3_stacking(sizes["td3_updates"])
         algos = {}
         for algo in ALGOS:
             if algo in ppo_runs:
@@ -563,6 +626,7 @@ def run(quick: bool) -> dict:
             "bf16_updates_per_s": td3_rates["bf16"],
             "bf16_speedup": td3_rates["bf16"] / td3_rates["fp32"],
         },
+        "td3_stacking": stacking,
         "algorithms": algos,
         "parallel_gail_ppo": {
             "one_job_steps_per_s": best["gail_ppo", 1],
@@ -582,6 +646,9 @@ def table(result: dict) -> str:
         f"bare PyTorch TD3 updates/s: {result['torch_td3_updates_per_s']:.0f}",
         f"TD3.update with precision=bf16: {result['td3_update_precision']['bf16_speedup']:.2f}x "
         "its fp32 rate",
+        f"TD3 update stacked for {result['td3_stacking']['members']} members, per member: "
+        f"{result['td3_stacking']['fp32_per_member_speedup']:.2f}x one fp32 member in fp32, "
+        f"{result['td3_stacking']['bf16_per_member_speedup']:.2f}x in bf16",
         "",
         "| algorithm | steps/s | ratio | " + " | ".join(PHASE_COLUMNS) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in PHASE_COLUMNS) + " |",

@@ -11,6 +11,9 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
     result = json.loads(out.read_text())
     assert result["raw_env_steps_per_s"] > 0 and result["torch_td3_updates_per_s"] > 0
     assert set(result["algorithms"]) == set(ALGOS)
+    stacking = result["td3_stacking"]
+    assert stacking["members"] == 5 and stacking["single_fp32_updates_per_s"] > 0
+    assert stacking["fp32_per_member_speedup"] > 0 and stacking["bf16_per_member_speedup"] > 0
     precision = result["td3_update_precision"]
     assert precision["bf16_speedup"] == pytest.approx(
         precision["bf16_updates_per_s"] / precision["fp32_updates_per_s"]

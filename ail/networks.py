@@ -10,8 +10,9 @@ here) is most of the cost: `numpy_members` evaluates members in numpy instead, 2
 for a PPO policy step (measured).
 
 `precision="bf16"` runs the updates' matmuls in bfloat16 under autocast (AMX units on CPU,
-tensor cores on CUDA). A stacked MLP returns fp32 whatever its matmuls ran in, so losses,
-targets and statistics stay in fp32: a Q-value of 300 is only resolved to about 2 in bf16.
+tensor cores on CUDA). A stacked MLP returns its parameters' dtype (fp32) whatever its matmuls
+ran in, so losses, targets and statistics stay in fp32: a Q-value of 300 is only resolved to
+about 2 in bf16.
 """
 
 import contextlib
@@ -114,7 +115,8 @@ class StackedMLP(nn.Module):
             x = torch.baddbmm(bias, x, weight)
             if i < last:
                 x = self.activation(x)
-        return x.float()  # a no-op in fp32; under autocast, see the module docstring
+        # The parameters' dtype: a no-op outside autocast; under it, see the module docstring.
+        return x.to(self._layers[-1][1].dtype)
 
     def numpy_members(self, members: slice) -> Callable[[np.ndarray], np.ndarray]:
         """The members `members` selects, each on its own input, as a numpy function

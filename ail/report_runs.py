@@ -20,7 +20,7 @@ import yaml
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail.config import SEED_NEUTRAL_KEYS, flatten
+from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
 from ail.files import sha256_of
 from ail.metrics import FINAL_WINDOW, algo_name
 from ail.rewards import PAPER_IDS
@@ -149,8 +149,10 @@ def read_evaluations(metrics_csv: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _flatten(tree: dict) -> dict[str, str]:
-    """{"discriminator.lr": "0.0003", ...}: every leaf of a nested config, its value as text."""
-    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in flatten(tree).items()}
+    """{"discriminator.lr": "0.0003", ...}: every leaf of a nested config, its value as text,
+    and the keys added since it was saved at the value it ran with (`ADDED_KEYS`)."""
+    leaves = {**ADDED_KEYS, **flatten(tree)}
+    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in leaves.items()}
 
 
 def _changes_results(key: str) -> bool:

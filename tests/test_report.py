@@ -299,13 +299,18 @@ def test_composed_configs_are_one_cell_but_for_a_key_that_changes_results(tmp_pa
         "seed0": ["seed=0"],
         "seed1": ["seed=1", "logger=wandb", "device=cuda", "threads=2"],
         "seed2": ["seed=2", f"demonstrations.root={tmp_path}", "checkpoint.portable_dir=p"],
+        "seed3_saved_before_precision_existed": ["seed=3"],
         "subsample": ["seed=0", "demonstrations.subsample=1"],
     }
     for name, overrides in runs.items():
         folder = tmp_path / "runs" / name
         folder.mkdir(parents=True)
-        cfg = make_cfg(["total_steps=4000", *overrides], output_dir=folder)
-        (folder / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        cfg = OmegaConf.to_container(
+            make_cfg(["total_steps=4000", *overrides], output_dir=folder), resolve=True
+        )
+        if "before_precision" in name:
+            del cfg["precision"]
+        (folder / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
         with open(folder / "metrics.csv", "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=COLUMNS, restval="")
             writer.writeheader()
@@ -314,7 +319,7 @@ def test_composed_configs_are_one_cell_but_for_a_key_that_changes_results(tmp_pa
     build_report([tmp_path / "runs"], tmp_path / "out")
     rows = [r for r in read_table(tmp_path / "out" / "table1.csv") if r["reward"] != "zero_action"]
     assert {r["variant"]: r["n_seeds"] for r in rows} == {
-        "demonstrations.subsample=20": "3",
+        "demonstrations.subsample=20": "4",
         "demonstrations.subsample=1": "1",
     }
 

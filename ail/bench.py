@@ -102,31 +102,28 @@ def stacked_td3_member_updates_per_s(
 ) -> float:
     """Member-updates/s of the same TD3 update for `members` stacked members (actors as one
     `StackedMLP`, twin critics as another of 2 x members), one batched step for all, its
-    matmuls in `precision`: what stacking TD3 into populations would gain."""
-    from ail.networks import StackedMLP, autocast
+    hidden matmuls in `precision`: what stacking TD3 into populations would gain. The
+    networks' maths only (no replay sampling or relabelling, and the actor loss reads both
+    critics), so it bounds the gain from above."""
+    from ail.networks import StackedMLP, matmul_precision
 
     sizes = [256, 256]
     actor = StackedMLP([obs_dim, *sizes, act_dim], members, "relu")
     critic = StackedMLP([obs_dim + act_dim, *sizes, 1], 2 * members, "relu")
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
-    online, targets = [*actor.parameters(), *critic.parameters()], [
-        *target_actor.parameters(), *target_critic.parameters()]  # fmt: skip
+    online = [*actor.parameters(), *critic.parameters()]
+    targets = [*target_actor.parameters(), *target_critic.parameters()]
     actor_opt = torch.optim.Adam(actor.parameters(), 3e-4, fused=True)
     critic_opt = torch.optim.Adam(critic.parameters(), 3e-4, fused=True)
     shape = (members, TD3_BATCH)
-    obs, act, rew = (
-        torch.randn(*shape, obs_dim),
-        torch.rand(*shape, act_dim) * 2 - 1,
-        torch.randn(*shape),
-    )
-    next_obs = torch.randn(*shape, obs_dim)
+    obs, next_obs = torch.randn(*shape, obs_dim), torch.randn(*shape, obs_dim)
+    act, rew = torch.rand(*shape, act_dim) * 2 - 1, torch.randn(*shape)
 
-    def q(net, o, a):  # each member's input to both of its critics: [2 x members, batch]
+    def q(net, o, a):  # each member's input to both of its critics: [members, 2, batch]
         return net(torch.cat([o, a], -1).repeat_interleave(2, 0)).view(members, 2, TD3_BATCH)
 
-    start = time.perf_counter()
-    for i in range(updates):
-        with autocast(CPU, precision):
+    def update(i: int) -> None:
+        with matmul_precision(precision):
             with torch.no_grad():
                 noise = (torch.randn_like(act) * 0.2).clamp(-0.5, 0.5)
                 next_act = (torch.tanh(target_actor(next_obs)) + noise).clamp(-1, 1)
@@ -136,13 +133,19 @@ def stacked_td3_member_updates_per_s(
         critic_loss.backward()
         critic_opt.step()
         if i % 2 == 0:
-            with autocast(CPU, precision):
+            with matmul_precision(precision):
                 actor_loss = -q(critic, obs, torch.tanh(actor(obs)))[:, 0].mean()
             actor_opt.zero_grad()
             actor_loss.backward()
             actor_opt.step()
             with torch.no_grad():
                 torch._foreach_lerp_(targets, online, 0.005)
+
+    for i in range(2):  # warm-up: first-call allocations
+        update(i)
+    start = time.perf_counter()
+    for i in range(updates):
+        update(i)
     return updates * members / (time.perf_counter() - start)
 
 
@@ -317,7 +320,7 @@ def ail_td3_updates_per_s(updates: int, precision: str = "fp32") -> float:
     """Updates/s of `TD3.update` (batch 256; actor and targets every second step) on a
     replay buffer of random transitions, its matmuls in `precision`."""
     from ail.config import TD3Config
-    from ail.networks import autocast
+    from ail.networks import matmul_precision
     from ail.normalization import ObservationNormalizer
     from ail.td3 import STORED_KEYS, TD3
 
@@ -327,7 +330,7 @@ def ail_td3_updates_per_s(updates: int, precision: str = "fp32") -> float:
     td3.buffer.extend(random_transitions(TD3_BUFFER).select(*STORED_KEYS))
     td3.updates_owed = updates
     start = time.perf_counter()
-    with autocast(CPU, precision):
+    with matmul_precision(precision):
         td3.update(lambda sample: sample["next", "reward"], updates)
     return updates / (time.perf_counter() - start)
 

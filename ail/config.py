@@ -147,8 +147,9 @@ class Config:
     seed: int = 0
     total_steps: int = 1_000_000
     device: str = "cpu"
-    # The networks' matmuls in the updates: "fp32", or "bf16" under autocast (CPU AMX, CUDA),
-    # with parameters, optimizer state, losses and statistics kept in fp32. Acting stays fp32.
+    # The stacked networks' hidden-layer matmuls in the updates: "fp32", or "bf16" (CPU AMX,
+    # CUDA tensor cores); outputs, parameters, optimizer state, losses and statistics stay
+    # fp32, and so do acting, evaluation and TD3's actor (see ail.networks).
     precision: str = "fp32"
     threads: int = 1  # torch intra-op threads; 1 lets parallel jobs use one core each
     # Observations the normalizer's statistics learn from before they freeze (Kostrikov's
@@ -181,7 +182,7 @@ def flatten(tree: dict, prefix: str = "") -> dict:
 
 # Keys added after runs were saved, with the value those runs had: a saved config without one
 # ran with that value.
-ADDED_KEYS = {"precision": "fp32"}
+ADDED_KEYS = {"precision": Config.precision}
 
 
 def differing_keys(saved: dict, current: dict) -> list[str]:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from ail.config import SEED_NEUTRAL_KEYS, flatten
+from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
 from ail.files import atomic_write_bytes
 
 # Every column of metrics.csv, in order. Training signals are means since the previous row.
@@ -98,6 +98,9 @@ def wandb_group(cfg: DictConfig, out_dir: Path) -> str:
     and a hash of everything in its config but the seed, so a group holds only seeds."""
     settings = flatten(OmegaConf.to_container(cfg, resolve=True))
     identity = {k: v for k, v in settings.items() if k not in SEED_NEUTRAL_KEYS}
+    for key, old_value in ADDED_KEYS.items():  # the groups of runs from before the key stay
+        if identity.get(key) == old_value:
+            del identity[key]
     text = json.dumps(identity, sort_keys=True, default=str)
     digest = hashlib.sha1(text.encode()).hexdigest()[:8]
     what = f"{cfg.env.name}-{algo_name(cfg)}-{cfg.reward.name}-experts{cfg.experts}"

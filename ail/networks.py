@@ -9,13 +9,16 @@ Acting runs one observation per member at a time, where torch's per-operator ove
 here) is most of the cost: `numpy_members` evaluates members in numpy instead, 26 vs 104 us
 for a PPO policy step (measured).
 
-`precision="bf16"` runs the updates' matmuls in bfloat16 under autocast (AMX units on CPU,
-tensor cores on CUDA). A stacked MLP returns its parameters' dtype (fp32) whatever its matmuls
-ran in, so losses, targets and statistics stay in fp32: a Q-value of 300 is only resolved to
-about 2 in bf16.
+`precision="bf16"` runs the hidden layers' matmuls of the updates in bfloat16 (AMX units on
+CPU, tensor cores on CUDA) by explicit casts inside `StackedMLP.forward`, never by a global
+autocast, which would also reach third-party code (TorchRL's GAE runs a conv1d). The output
+layer runs in fp32: a bf16 output would resolve a Q-value of 300 only to about 2, and the
+outputs feed losses, targets, rewards and statistics, all in fp32. Parameters and their
+gradients and optimizer state stay fp32.
 """
 
 import contextlib
+import contextvars
 import math
 from collections.abc import Callable
 
@@ -30,18 +33,20 @@ ACTIVATIONS = {
 }
 
 
-PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}  # name -> autocast dtype
+# name -> the hidden layers' matmul dtype; None: the parameters' own
+PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
+_HIDDEN_DTYPE = contextvars.ContextVar("hidden_dtype", default=None)
 
 
-def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:
-    """The context the updates run in: autocast to `precision`'s dtype, or nothing for fp32.
-
-    Without autocast's cache of cast weights: one context spans many optimizer steps, and a
-    cached copy would keep the weights of the first."""
-    dtype = PRECISIONS[precision]
-    if dtype is None:
-        return contextlib.nullcontext()
-    return torch.autocast(device.type, dtype=dtype, cache_enabled=False)
+@contextlib.contextmanager
+def matmul_precision(precision: str):
+    """Within it, stacked MLPs run their hidden layers' matmuls in `precision` (the updates);
+    outside it, in their parameters' dtype (acting, evaluation)."""
+    token = _HIDDEN_DTYPE.set(PRECISIONS[precision])
+    try:
+        yield
+    finally:
+        _HIDDEN_DTYPE.reset(token)
 
 
 def host_array(tensor: torch.Tensor) -> np.ndarray:
@@ -108,15 +113,17 @@ class StackedMLP(nn.Module):
         members = members or self.members
         if x.dim() == 2:
             x = x.expand(members, *x.shape)
-        last = len(self._layers) - 1
-        for i, (weight, bias) in enumerate(self._layers):
+        hidden_dtype = _HIDDEN_DTYPE.get()
+        *hidden, (last_weight, last_bias) = self._layers
+        for weight, bias in hidden:
             if members < self.members:  # a slice would cost a backward op per layer
                 weight, bias = weight[:members], bias[:members]
-            x = torch.baddbmm(bias, x, weight)
-            if i < last:
-                x = self.activation(x)
-        # The parameters' dtype: a no-op outside autocast; under it, see the module docstring.
-        return x.to(self._layers[-1][1].dtype)
+            if hidden_dtype is not None:  # differentiable casts: the gradients reach fp32
+                x, weight, bias = x.to(hidden_dtype), weight.to(hidden_dtype), bias.to(hidden_dtype)
+            x = self.activation(torch.baddbmm(bias, x, weight))
+        if members < self.members:
+            last_weight, last_bias = last_weight[:members], last_bias[:members]
+        return torch.baddbmm(last_bias, x.to(last_bias.dtype), last_weight)
 
     def numpy_members(self, members: slice) -> Callable[[np.ndarray], np.ndarray]:
         """The members `members` selects, each on its own input, as a numpy function

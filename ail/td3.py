@@ -88,14 +88,10 @@ class TD3:
         """The trained (online) parameters, actor first."""
         return self.online_params
 
-    def action(self, actor: nn.Module, obs: torch.Tensor) -> torch.Tensor:
-        """`actor`'s squashed action in fp32 (under autocast its matmuls may run in bf16)."""
-        return self.bounds.squash(actor(obs).float())
-
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action (no exploration noise)."""
-        return self.action(self.actor_net, obs.to(self.device))
+        return self.bounds.squash(self.actor_net(obs.to(self.device)))
 
     def acting_policy(self, explore: bool) -> Policy:
         """The policy on one observation [1, obs_dim] (numpy in and out). Exploring: uniform
@@ -143,7 +139,7 @@ class TD3:
         noise = (torch.randn_like(sample["action"]) * self.policy_noise).clamp(
             -self.noise_clip, self.noise_clip
         )
-        next_action = (self.action(self.target_actor_net, next_obs) + noise).clamp(
+        next_action = (self.bounds.squash(self.target_actor_net(next_obs)) + noise).clamp(
             self.bounds.low, self.bounds.high
         )
         next_q = q_values(self.target_critic, next_obs, next_action).min(0).values
@@ -162,7 +158,7 @@ class TD3:
 
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
         """-Q1(s, pi(s)): the first critic scores the actor, as in Fujimoto et al."""
-        action = self.action(self.actor_net, obs)
+        action = self.bounds.squash(self.actor_net(obs))
         return -q_values(self.critic, obs, action, members=1).mean()
 
     def update(self, reward_fn, steps_done: int) -> list[dict[str, float]]:

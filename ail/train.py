@@ -39,7 +39,7 @@ from ail.discriminator import Discriminator
 from ail.envs import Collector, Policy, make_env, run_episodes
 from ail.files import atomic_copy, atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name, console_logging
-from ail.networks import autocast
+from ail.networks import matmul_precision
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
 from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
@@ -529,7 +529,7 @@ def run_population(members: list[Member]) -> list[dict]:
             counters.steps,
         )  # fmt: skip
     d_cfg = cfg.discriminator
-    updates_precision = functools.partial(autocast, device, cfg.precision)
+    updates_precision = functools.partial(matmul_precision, cfg.precision)
 
     for batch, ends_segment in collect(cfgs, parts, counters):  # 1. collect
         counters.steps += batch.shape[1]

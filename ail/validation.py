@@ -67,7 +67,9 @@ def validate(cfg: DictConfig) -> None:
         check_env_id(cfg.env.id)
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    resolve_device(cfg.device)
+    device = resolve_device(cfg.device)
+    if cfg.precision == "bf16" and device.type == "cuda" and not torch.cuda.is_bf16_supported():
+        raise ConfigError("precision=bf16, but this GPU has no bf16 matmuls: use precision=fp32")
 
 
 def resolve_device(name: str) -> torch.device:

@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from ail.config import PPOConfig, TD3Config
-from ail.networks import StackedMLP, autocast
+from ail.networks import StackedMLP, matmul_precision
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
 from ail.td3 import TD3
@@ -253,17 +253,22 @@ def test_numpy_normalizer_matches_the_torch_one_and_follows_its_updates():
     )
 
 
-def test_bf16_runs_the_matmuls_in_bf16_and_returns_fp32():
+def test_bf16_runs_the_hidden_matmuls_in_bf16_and_keeps_the_outputs_fp32():
     net = StackedMLP([OBS, 64, 1], 2, "relu")
+    with torch.no_grad():
+        net.biases[-1].fill_(300.0)  # a Q-value's size, where bf16 resolves only about 2
     x = torch.randn(32, OBS)
     exact = net(x)
-    with autocast(torch.device("cpu"), "fp32"):
+    with matmul_precision("fp32"):
         assert torch.equal(net(x), exact)
-    with autocast(torch.device("cpu"), "bf16"):
+    with matmul_precision("bf16"):
         low = net(x)
+        low.sum().backward()
     assert low.dtype == torch.float32
+    assert {p.grad.dtype for p in net.parameters()} == {torch.float32}
     error = (low - exact).abs().max()
-    assert 0 < error < 0.02 * exact.abs().max()  # bf16 keeps 8 bits of mantissa
+    assert 0 < error < 0.01  # the hidden layer ran in bf16, the output layer in fp32
+    assert exact.max() - exact.min() > 10 * error  # sub-unit differences between rows survive
 
 
 def test_td3_update_under_bf16_keeps_fp32_state_and_the_fp32_losses():
@@ -273,12 +278,12 @@ def test_td3_update_under_bf16_keeps_fp32_state_and_the_fp32_losses():
         cfg = OmegaConf.structured(TD3Config(start_steps=0, batch_size=64))
         td3 = TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
         td3.add(transitions([False] * 256, [False] * 256, reward=1.0).unsqueeze(0))
-        with autocast(torch.device("cpu"), precision):
+        with matmul_precision(precision):
             (metrics,) = td3.update(lambda sample: sample["next", "reward"], steps_done=256)
         state = [*td3.parameters(), *td3.target_params]
         for optimizer in (td3.actor_optimizer, td3.critic_optimizer):
             state += [v for s in optimizer.state.values() for v in s.values() if v.dim() > 0]
         assert {t.dtype for t in state} == {torch.float32}
         losses[precision] = metrics["rl/critic_loss"], metrics["rl/actor_loss"]
-    assert losses["bf16"] != losses["fp32"]  # the matmuls did run in bf16
+    assert losses["bf16"] != losses["fp32"]  # the critics' hidden matmuls did run in bf16
     assert losses["bf16"] == pytest.approx(losses["fp32"], rel=0.05)

@@ -11,6 +11,7 @@ import sys
 import time
 
 import pytest
+from omegaconf import OmegaConf
 
 from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
 from ail.train import ConfigError, train
@@ -161,3 +162,14 @@ def test_a_killed_and_resumed_run_continues_one_wandb_run(tmp_path, expert_root,
     assert group.startswith(f"{tmp_path.name}/hopper-gail_ppo-positive_log-experts3-")
     assert wandb_group(make_cfg([*args, "seed=4"], output_dir=run_dir), run_dir) == group
     assert wandb_group(make_cfg([*args, "experts=5"], output_dir=run_dir), run_dir) != group
+
+
+def test_a_wandb_group_stays_when_a_key_is_added_at_its_old_value(tmp_path):
+    """A run from before `precision` existed and its fp32 rerun are seeds of one group."""
+    cfg = make_cfg(["precision=fp32"], output_dir=tmp_path / "run")
+    before = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    del before["precision"]
+    group = wandb_group(cfg, tmp_path / "run")
+    assert wandb_group(before, tmp_path / "run") == group
+    other = make_cfg(["precision=bf16"], output_dir=tmp_path / "run")
+    assert wandb_group(other, tmp_path / "run") != group

@@ -45,14 +45,22 @@ def test_td3_smoke_run_writes_metrics(small_run, tmp_path, algo):
 
 
 @pytest.mark.parametrize("algo", ["gail_td3", "wgail_ppo"])
-def test_bf16_run_trains_and_records_its_precision(small_run, tmp_path, algo):
+def test_bf16_run_trains_records_its_precision_and_differs_from_fp32(small_run, tmp_path, algo):
     extra = ["rl.start_steps=512"] if algo.endswith("td3") else ["rl.rollout_steps=512"]
-    train(small_run(f"algo={algo}", "precision=bf16", *extra))
-    rows = read_metrics(tmp_path / "run")
-    assert [int(r["step"]) for r in rows] == [1024, 2048]
-    assert all(math.isfinite(float(r["eval_return"])) for r in rows)
-    assert math.isfinite(float(rows[-1]["discriminator/loss"]))
-    assert OmegaConf.load(tmp_path / "run" / "config.yaml").precision == "bf16"
+    runs = {}
+    for precision in ("fp32", "bf16"):
+        cfg = small_run(f"algo={algo}", f"precision={precision}", *extra)
+        cfg.output_dir = str(tmp_path / precision)
+        train(cfg)
+        runs[precision] = read_metrics(tmp_path / precision)
+        saved = OmegaConf.load(tmp_path / precision / "config.yaml")
+        assert saved.precision == precision
+    low, exact = runs["bf16"], runs["fp32"]
+    assert [int(r["step"]) for r in low] == [1024, 2048]
+    assert all(math.isfinite(float(r["eval_return"])) for r in low)
+    loss = "discriminator/loss"
+    assert float(low[-1][loss]) != float(exact[-1][loss])  # the updates ran in bf16
+    assert float(low[-1][loss]) == pytest.approx(float(exact[-1][loss]), rel=0.2)
 
 
 def test_env_reward_trains_without_demonstrations(small_run, tmp_path):
@@ -92,6 +100,13 @@ def test_cuda_without_gpu_is_a_clear_error(small_run):
         pytest.skip("a GPU is present")
     with pytest.raises(ConfigError, match="no CUDA GPU"):
         train(small_run("device=cuda"))
+
+
+def test_bf16_on_a_gpu_without_bf16_is_a_clear_error(small_run, monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: False)
+    with pytest.raises(ConfigError, match="no bf16 matmuls: use precision=fp32"):
+        train(small_run("device=cuda", "precision=bf16"))
 
 
 def test_wandb_logger_writes_an_offline_run(small_run, tmp_path, monkeypatch):

@@ -97,6 +97,22 @@ def labels(population: list[int], cfgs: list[DictConfig]) -> set[str]:
     return {_label(cfgs[index]) for index in population}
 
 
+def describe(member_overrides: list[list[str]], member_seeds: list[int]) -> str:
+    """A population in one line: the overrides its members share, then the seeds of each
+    other set of overrides, e.g. `env=walker2d | reward=logit seeds 0, 1, 2 | reward=prob
+    seeds 0, 1, 2`."""
+    common = [
+        o for o in member_overrides[0]
+        if not o.startswith("seed=") and all(o in other for other in member_overrides)
+    ]  # fmt: skip
+    seeds: dict[str, list[str]] = {}
+    for overrides, seed in zip(member_overrides, member_seeds, strict=True):
+        rest = [o for o in overrides if o not in common and not o.startswith("seed=")]
+        seeds.setdefault(" ".join(rest), []).append(str(seed))
+    parts = [f"{rest} seeds {', '.join(s)}".strip() for rest, s in seeds.items()]
+    return " | ".join([" ".join(common), *parts] if common else parts)
+
+
 class MemberLog(logging.Filter):
     """A member's own lines, for its train.log: they start with its label."""
 
@@ -198,9 +214,9 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
         len(cfgs), len(populations), finished, len(results),
     )  # fmt: skip
     for number, members in enumerate(populations):
-        seeds = ", ".join(str(cfgs[i].seed) for i in members)
-        lst = " ".join(filter_overrides(overrides[members[0]]))
-        log.info("\tpopulation #%d: %s (seeds %s)", number, lst, seeds)
+        lists = [filter_overrides(overrides[i]) for i in members]
+        seeds = [cfgs[i].seed for i in members]
+        log.info("\tpopulation #%d, %d members: %s", number, len(members), describe(lists, seeds))
     work = [([cfgs[i] for i in m], [overrides[i] for i in m]) for m in populations]
     if launcher.processes > 1:
         context = multiprocessing.get_context("spawn")

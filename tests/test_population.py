@@ -19,7 +19,7 @@ from ail import ppo
 from ail import train as train_module
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
-from ail.population import checked_keys, group, train_members
+from ail.population import checked_keys, describe, group, train_members
 from ail.train import ConfigError, FolderConflict, train, train_population
 from tests.conftest import checkpointed_overrides, make_cfg
 
@@ -98,6 +98,17 @@ def test_populations_fill_to_their_size_and_never_hold_two_members_of_one_label(
     twins = [make_cfg(["reward=prob", "seed=0"]), make_cfg(["reward=prob", "seed=0",
              "reward.formula=D again"]), make_cfg(["reward=prob", "seed=1"])]  # fmt: skip
     assert group(dict.fromkeys(range(3), ("prob",)), twins, size=5) == [[0, 2], [1]]
+
+
+def test_a_population_is_described_by_its_shared_overrides_and_seeds_per_shape():
+    table1 = [
+        ["env=walker2d", f"reward={r}", f"seed={s}"] for r in ("logit", "prob") for s in (0, 1)
+    ]
+    assert describe(table1, [0, 1, 0, 1]) == (
+        "env=walker2d | reward=logit seeds 0, 1 | reward=prob seeds 0, 1"
+    )
+    assert describe([["seed=3"], ["seed=4"]], [3, 4]) == "seeds 3, 4"
+    assert describe([["reward=sqrt"]], [0]) == "reward=sqrt | seeds 0"  # the config's seed
 
 
 def test_members_must_differ_only_in_seed_and_shape(tmp_path, expert_root):

@@ -36,10 +36,10 @@ lint:
 report:
 	$(PYTHON) -m ail.report $(RUNS) --out $(OUT)
 
-# The committed Table I record (finished jobs only) -> docs/results, the README's Results.
+# The committed Table I record (finished jobs only) -> docs/results and the README's table.
 results:
 	$(PYTHON) -m ail.report $$(git ls-files 'multirun/table1/*/summary.json' | xargs -n1 dirname) \
-		--out docs/results
+		--out docs/results --readme README.md
 
 bench:
 	$(PYTHON) -m ail.bench --out bench.json

@@ -10,6 +10,9 @@ threads and demonstrations.root. Runs of one task, algorithm, reward and expert 
 configs differ in another key (total_steps, discriminator.lr, ...) are separate cells, labelled
 by the keys that differ (`ail.report_runs`). Into --out go:
 
+- table1_brief.md: the same in brief (mean, n, the paper's value, ✓/✗, and per task how many
+  cells hold the paper's value), which `--readme README.md` writes into the README between its
+  `<!-- table1 -->` markers (`make results` does);
 - table1.md, table1.csv: Table I, each shape on each task: the mean over seeds of a run's final
   normalized return with a 95% percentile-bootstrap interval and n, the paper's value and
   whether it lies inside our interval, the budget of the runs, and a zero-action-policy row
@@ -106,7 +109,7 @@ def build_report(
     setting = choose_setting(finals)
     shape_runs = [run for group in shape_cells.values() for run in group]
     write_table1(table1_cells(finals, setting), setting, final, shape_runs, out_dir)
-    written, notes = ["table1.md", "table1.csv"], []
+    written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
 
     figures = {
         "fig2": draw_fig2(finals, setting[0], final) if setting else NOTHING_FINISHED,
@@ -142,6 +145,20 @@ def build_report(
     }
 
 
+README_BEGIN = "<!-- table1: written by `make results` from docs/results/table1_brief.md -->"
+README_END = "<!-- /table1 -->"
+
+
+def write_into_readme(readme: Path, block: str) -> None:
+    """Replace what lies between the README's table1 markers with `block`."""
+    text = readme.read_text()
+    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1:
+        raise ReportError(f"{readme} needs one line {README_BEGIN} and, below it, one {README_END}")
+    head, rest = text.split(README_BEGIN)
+    _, tail = rest.split(README_END)
+    readme.write_text(f"{head}{README_BEGIN}\n{block}{README_END}{tail}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m ail.report",
@@ -156,9 +173,14 @@ def main(argv: list[str] | None = None) -> int:
         default=LAST,
         help=f"a run's number: {'; '.join(f'{k}: {v}' for k, v in FINALS.items())}",
     )
+    parser.add_argument(
+        "--readme", type=Path, help="also write table1_brief.md between this file's table1 markers"
+    )
     args = parser.parse_args(argv)
     try:
         report = build_report(args.paths, args.out, args.fig3_env, args.final)
+        if args.readme is not None:
+            write_into_readme(args.readme, (args.out / "table1_brief.md").read_text())
     except ReportError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
@@ -179,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     for note in report["notes"]:
         print(f"note: {note}")
     print(f"wrote {', '.join(report['files'])} to {shown(args.out)}")
+    if args.readme is not None:
+        print(f"wrote table1_brief.md into {shown(args.readme)}")
     return 0
 
 

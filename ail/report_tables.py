@@ -91,6 +91,14 @@ def _cell_text(key: CellKey, estimate: MeanCI) -> str:
     return f"{text}; paper {paper:.3f} {'inside' if inside else 'outside'}"
 
 
+def _brief_text(key: CellKey, estimate: MeanCI) -> str:
+    paper = paper_value(key)
+    text = f"{estimate.mean:.3f} ({estimate.n})"
+    if paper is None:
+        return text
+    return f"{text} / {paper:.3f} {'✓' if estimate.contains(paper, PAPER_ROUNDING) else '✗'}"
+
+
 def _scores_text(scores: list[float]) -> str:
     return " / ".join(f"{score:.3f}" for score in scores) or NO_VALUE
 
@@ -156,6 +164,10 @@ def write_table1(
     for key in estimates:
         budgets[key.env].add(key.total_steps)
     rows = [["budget (total_steps)"] + [", ".join(map(str, sorted(budgets[e]))) for e in envs]]
+    brief = [
+        ["budget (steps)"] + [", ".join(f"{b // 1000}k" for b in sorted(budgets[e])) for e in envs]
+    ]
+    inside = dict.fromkeys(envs, 0)
     for reward in PAPER_IDS:
         for variant in variants.get(reward) or [()]:
             cells = [by_row.get((reward, variant, env)) for env in envs]
@@ -163,8 +175,32 @@ def write_table1(
                 [row_label(reward, variant)]
                 + [_cell_text(*cell) if cell else NO_VALUE for cell in cells]
             )
-    rows.append(["zero-action policy"] + [_scores_text(zero_action[env]) for env in envs])
+            brief.append(
+                [row_label(reward, variant)]
+                + [_brief_text(*cell) if cell else NO_VALUE for cell in cells]
+            )
+            for env, cell in zip(envs, cells, strict=True):
+                paper = paper_value(cell[0]) if cell else None
+                inside[env] += paper is not None and cell[1].contains(paper, PAPER_ROUNDING)
+    zero_row = ["zero-action policy"] + [_scores_text(zero_action[env]) for env in envs]
+    rows.append(zero_row)
     lines += markdown_table(["reward", *envs], rows)
+    if is_papers:
+        compared = defaultdict(int)  # cells with a paper value, per task
+        for key in estimates:
+            compared[key.env] += paper_value(key) is not None
+        brief.append(
+            ["paper inside our interval"]
+            + [f"{inside[e]} of {compared[e]}" if compared[e] else NO_VALUE for e in envs]
+        )
+    brief.append(zero_row)
+    legend = (
+        f"Each cell: our mean (seeds) / the paper's value, ✓ where the paper's value lies "
+        f"inside our 95% bootstrap interval; {setting_label(*setting)}, each run's "
+        f"{FINALS[statistic]}."
+    )
+    brief_lines = markdown_table(["reward", *envs], brief) + ["", legend]
+    (out_dir / "table1_brief.md").write_text("\n".join(brief_lines) + "\n")
 
     paper_reacher = [value for (_, env), value in read_paper_results().items() if env == "reacher"]
     env_ids = {run.env: run.env_id for run in runs if run.env_id}

@@ -54,6 +54,14 @@ def test_the_results_were_generated_from_exactly_the_committed_jobs(monkeypatch)
     assert len(written["runs"]) == len(JOBS) > 0
 
 
+def test_the_readme_shows_the_brief_table_of_exactly_these_results():
+    from ail.report import README_BEGIN, README_END
+
+    readme = (PROJECT_ROOT / "README.md").read_text()
+    block = readme.split(README_BEGIN)[1].split(README_END)[0]
+    assert block == "\n" + (RESULTS / "table1_brief.md").read_text()
+
+
 def test_the_record_holds_only_finished_jobs_files():
     listed = subprocess.run(
         ["git", "ls-files", "multirun/table1"], cwd=PROJECT_ROOT, capture_output=True, text=True

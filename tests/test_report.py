@@ -14,7 +14,7 @@ from ail import PROJECT_ROOT
 from ail.demonstrations import write_metadata
 from ail.files import sha256_of
 from ail.metrics import COLUMNS, FINAL_WINDOW
-from ail.report import build_report, main
+from ail.report import README_BEGIN, README_END, build_report, main
 from ail.report_figures import draw_fig2, draw_fig3
 from ail.report_references import read_paper_results
 from ail.report_runs import FINALS, CellKey, ReportError, input_listing
@@ -186,6 +186,29 @@ def test_paper_in_ci_and_the_zero_action_row(tmp_path):
     assert "| R2 prob | 1.000 [0.950, 1.050] (n=2); paper 1.007 inside | 0.500" in text
     assert "paper 1.005 outside" in text
     assert "| zero-action policy | 0.123 | — |" in text
+    brief = (tmp_path / "out" / "table1_brief.md").read_text()
+    assert "| reward | hopper | pendulum |" in brief
+    assert "| R2 prob | 1.000 (2) / 1.007 ✓ | 0.500 (2) |" in brief
+    assert "| R8 sqrt | 0.250 (2) / 1.005 ✗ | — |" in brief
+    assert "| paper inside our interval | 1 of 2 | — |" in brief  # the paper ran no pendulum
+    assert "| zero-action policy | 0.123 | — |" in brief
+
+
+def test_the_brief_table_goes_between_the_readme_markers_and_nowhere_else(tmp_path):
+    for seed in (0, 1):
+        write_run(tmp_path / "runs" / f"p{seed}", "hopper", "gail_ppo", "prob", 5, seed, 0.9)
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Title\n\nbefore\n{README_BEGIN}\nan old table\n{README_END}\nafter\n")
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--readme", str(readme)]) == 0
+    brief = (out / "table1_brief.md").read_text()
+    assert readme.read_text() == f"# Title\n\nbefore\n{README_BEGIN}\n{brief}{README_END}\nafter\n"
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--readme", str(readme)]) == 0
+    assert readme.read_text().count("| R2 prob | 0.900 (2) / 1.007 ✗ |") == 1  # replaced, not added
+
+    readme.write_text("# A README without the markers\n")
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--readme", str(readme)]) == 1
+    assert readme.read_text() == "# A README without the markers\n"
 
 
 def test_without_the_papers_setting_the_table_says_which_it_shows(tmp_path):
@@ -511,7 +534,7 @@ def test_report_of_a_real_multirun(tmp_path):
     assert report["warnings"] == []  # seeds of one config: one cell per shape
     for name in report["files"]:
         assert (tmp_path / "report" / name).stat().st_size > 0, name
-    assert len(report["files"]) == 9  # two tables, five figure files, inputs.json, summary.md
+    assert len(report["files"]) == 10  # 3 tables, 5 figure files, inputs.json, summary.md
     rows = read_table(tmp_path / "report" / "table1.csv")
     assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [
         ("prob", "hopper", "2", "1024"),

@@ -167,7 +167,6 @@ def write_table1(
     brief = [
         ["budget (steps)"] + [", ".join(f"{b // 1000}k" for b in sorted(budgets[e])) for e in envs]
     ]
-    inside = dict.fromkeys(envs, 0)
     for reward in PAPER_IDS:
         for variant in variants.get(reward) or [()]:
             cells = [by_row.get((reward, variant, env)) for env in envs]
@@ -179,16 +178,16 @@ def write_table1(
                 [row_label(reward, variant)]
                 + [_brief_text(*cell) if cell else NO_VALUE for cell in cells]
             )
-            for env, cell in zip(envs, cells, strict=True):
-                paper = paper_value(cell[0]) if cell else None
-                inside[env] += paper is not None and cell[1].contains(paper, PAPER_ROUNDING)
     zero_row = ["zero-action policy"] + [_scores_text(zero_action[env]) for env in envs]
     rows.append(zero_row)
     lines += markdown_table(["reward", *envs], rows)
     if is_papers:
-        compared = defaultdict(int)  # cells with a paper value, per task
-        for key in estimates:
-            compared[key.env] += paper_value(key) is not None
+        compared, inside = defaultdict(int), defaultdict(int)  # per task
+        for key, estimate in estimates.items():
+            paper = paper_value(key)
+            if paper is not None:
+                compared[key.env] += 1
+                inside[key.env] += estimate.contains(paper, PAPER_ROUNDING)
         brief.append(
             ["paper inside our interval"]
             + [f"{inside[e]} of {compared[e]}" if compared[e] else NO_VALUE for e in envs]

@@ -198,6 +198,20 @@ def differing_keys(saved: dict, current: dict) -> list[str]:
     )
 
 
+# Learners whose updates never read `total_steps` (PPO's learning rate anneals over it).
+BUDGET_FREE_LEARNERS = {"td3"}
+
+
+def lengthens(saved: dict, current: dict) -> bool:
+    """`current` is `saved` run on to a larger budget, and its first `saved` steps are what
+    `saved` ran: they differ only in `total_steps`, and the learner never reads the budget."""
+    return (
+        differing_keys(saved, current) == ["total_steps"]
+        and current["total_steps"] > saved["total_steps"]
+        and current["rl"]["name"] in BUDGET_FREE_LEARNERS
+    )
+
+
 # Overrides that do not say what a job is: where it reads or writes, how it logs, the launcher.
 NAMELESS_KEYS = ("experiment", "hydra", "logger", "demonstrations.root", "threads", "device")
 MAX_FOLDER_NAME = 200  # bytes; filesystems allow 255

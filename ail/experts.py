@@ -64,9 +64,10 @@ TRAINING = {
     "walker2d": {"total_steps": 1_000_000, "rl.batch_size": 100, **START},
     "ant": {"total_steps": 1_000_000, "rl.batch_size": 100, **START},
     # RL Baselines3 Zoo's TD3 settings for this task (they walk to the end of the course): the
-    # defaults stood still at 290k steps. Minibatch 100 as above.
+    # defaults stood still at 290k steps. Minibatch 100 as above. At 1M steps the best policy
+    # still fell in 3 of 20 episodes (246.8), so it trains on to 1.5M.
     "bipedalwalker": {
-        "total_steps": 1_000_000,
+        "total_steps": 1_500_000,
         "rl.batch_size": 100,
         **START,
         "rl.gamma": 0.98,

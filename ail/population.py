@@ -32,10 +32,11 @@ from ail.train import (
     discriminator_schedules,
     expert_samples,
     find_checkpoint,
+    finished,
     member_key,
     train_population,
 )
-from ail.validation import FolderConflict, check_finished_run, check_folder_config, validate
+from ail.validation import FolderConflict, check_folder_config, validate
 
 log = logging.getLogger("ail.population")
 LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log
@@ -56,8 +57,7 @@ def job_key(cfg: DictConfig) -> tuple | None:
     (which depend on the seed's expert sample count)."""
     validate(cfg)
     out_dir, current = Path(cfg.output_dir), OmegaConf.to_container(cfg, resolve=True)
-    if (out_dir / "summary.json").exists():
-        check_finished_run(out_dir, current)
+    if finished(cfg, out_dir):
         return None
     checkpoint, step = find_checkpoint(cfg, out_dir), None
     if checkpoint is not None:

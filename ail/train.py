@@ -437,6 +437,22 @@ def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
     return portable / "checkpoint.pt"
 
 
+def finished(cfg: DictConfig, out_dir: Path) -> bool:
+    """Whether `out_dir` holds the finished run of `cfg`. False where it holds none, or one
+    that `cfg` runs on to a larger budget from its checkpoint; a FolderConflict where it holds
+    another config's, or one to run on with no checkpoint left."""
+    if not (out_dir / "summary.json").exists():
+        return False
+    if check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True)):
+        return True
+    if find_checkpoint(cfg, out_dir) is None:
+        raise FolderConflict(
+            f"{out_dir} finished a shorter budget and holds no checkpoint.pt to run on from: "
+            "use a new output folder"
+        )
+    return False
+
+
 def check_members(cfgs: list[DictConfig]) -> None:
     """A population's members may differ only in seed and reward shape (`member_key`), and
     not share a folder."""
@@ -478,8 +494,7 @@ def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list
     members = []
     for index, (cfg, job_overrides) in enumerate(zip(cfgs, overrides, strict=True)):
         out_dir = Path(cfg.output_dir)
-        if (out_dir / "summary.json").exists():
-            check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True))
+        if finished(cfg, out_dir):
             summaries[index] = json.loads((out_dir / "summary.json").read_text())
         else:
             members.append((index, Member(cfg, job_overrides, out_dir)))

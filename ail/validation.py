@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import demonstrations
-from ail.config import PPOConfig, TD3Config, differing_keys
+from ail.config import PPOConfig, TD3Config, differing_keys, lengthens
 from ail.discriminator import CRITIC_SQUASHES
 from ail.envs import check_env_id
 from ail.networks import PRECISIONS
@@ -91,19 +91,27 @@ def one_line(err: Exception) -> str:
 
 def check_folder_config(saved: dict, requested: dict, what: Path) -> None:
     """Raise FolderConflict naming the keys where `saved` (the config that made `what`)
-    differs from the `requested` config in anything that changes results."""
+    differs from the `requested` config in anything that changes results, unless `requested`
+    only runs `saved` on to a larger budget (`lengthens`)."""
     differing = differing_keys(saved, requested)
-    if differing:
+    if differing and not lengthens(saved, requested):
         raise FolderConflict(
             f"{what} was made with another config (differs in {', '.join(differing)}): "
             "use a new output folder or the same config"
         )
 
 
-def check_finished_run(folder: Path, requested: dict) -> None:
-    """A folder's summary.json answers only for the config in its config.yaml."""
+def finished_config(folder: Path) -> dict:
+    """The config that made a folder's summary.json."""
     saved = Path(folder) / "config.yaml"
     if not saved.exists():
         raise FolderConflict(f"{folder} holds summary.json but no config.yaml: what ran is unknown")
-    config = OmegaConf.to_container(OmegaConf.load(saved), resolve=False)
-    check_folder_config(config, requested, Path(folder) / "summary.json")
+    return OmegaConf.to_container(OmegaConf.load(saved), resolve=False)
+
+
+def check_finished_run(folder: Path, requested: dict) -> bool:
+    """A folder's summary.json answers only for the config in its config.yaml. True: it
+    answers for `requested`; False: `requested` runs it on to a larger budget (`lengthens`)."""
+    saved = finished_config(folder)
+    check_folder_config(saved, requested, Path(folder) / "summary.json")
+    return not lengthens(saved, requested)

@@ -5,9 +5,10 @@ import sys
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException, MissingConfigException
+from omegaconf import OmegaConf
 
 from ail import CONF_DIR
-from ail.config import differing_keys
+from ail.config import differing_keys, lengthens
 from ail.metrics import algo_name
 from ail.rewards import SHAPES
 from tests.conftest import make_cfg
@@ -79,3 +80,16 @@ def test_a_config_saved_before_a_key_existed_ran_with_the_keys_old_value():
     saved = {"reward": {"shape": "x"}, "seed": 0}  # written before `precision` existed
     assert differing_keys(saved, {**saved, "precision": "fp32"}) == []
     assert differing_keys(saved, {**saved, "precision": "bf16"}) == ["precision"]
+
+
+def test_only_a_budget_free_learner_runs_on_to_a_larger_budget():
+    def resolved(*overrides):
+        return OmegaConf.to_container(make_cfg(overrides, output_dir="run"), resolve=True)
+
+    td3, ppo = resolved("algo=gail_td3", "total_steps=1000"), resolved("total_steps=1000")
+    assert lengthens(td3, {**td3, "total_steps": 2000})
+    assert not lengthens(td3, {**td3, "total_steps": 500})  # a shorter run is another run
+    assert not lengthens(td3, td3)  # the same run is finished, not lengthened
+    assert not lengthens(td3, {**td3, "total_steps": 2000, "seed": 1})
+    # PPO's learning rate anneals over the budget: its first 1000 steps would differ
+    assert not lengthens(ppo, {**ppo, "total_steps": 2000})

@@ -84,6 +84,26 @@ def test_finished_run_is_not_run_again(tmp_path, expert_root):
     assert (tmp_path / "metrics.csv").stat().st_mtime == mtime
 
 
+@pytest.mark.slow
+def test_a_finished_td3_run_runs_on_to_a_larger_budget_as_if_run_whole(tmp_path, expert_root):
+    args = checkpointed_overrides(
+        expert_root, "algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32"
+    )
+    whole = train(make_cfg([*args, "total_steps=2048"], output_dir=tmp_path / "whole"))
+    run_dir = tmp_path / "lengthened"
+    assert train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))["steps"] == 1024
+    lengthened = train(make_cfg([*args, "total_steps=2048"], output_dir=run_dir))
+    assert lengthened["steps"] == whole["steps"] == 2048
+    assert metrics_without_wall_clock(run_dir) == metrics_without_wall_clock(tmp_path / "whole")
+    assert OmegaConf.load(run_dir / "config.yaml").total_steps == 2048
+
+    (run_dir / "checkpoint.pt").unlink()
+    with pytest.raises(ConfigError, match=r"holds no checkpoint.pt to run on from"):
+        train(make_cfg([*args, "total_steps=3072"], output_dir=run_dir))
+    with pytest.raises(ConfigError, match=r"differs in total_steps"):
+        train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))
+
+
 def test_checkpoint_of_another_config_is_refused(tmp_path, expert_root):
     args = checkpointed_overrides(expert_root, "rl.rollout_steps=256", "total_steps=1024")
     train(make_cfg(args, output_dir=tmp_path))

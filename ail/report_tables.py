@@ -78,25 +78,27 @@ def table1_cells(finals: dict[CellKey, np.ndarray], setting) -> dict[CellKey, Me
     return {key: mean_with_ci(finals[key]) for key in keys}
 
 
-def _in_ci(estimate: MeanCI, paper: float | None) -> str:
-    return "" if paper is None else str(estimate.contains(paper, PAPER_ROUNDING)).lower()
+def compared_with_paper(key: CellKey, estimate: MeanCI) -> tuple[float, bool] | None:
+    """(the paper's value, whether it lies inside our interval); None without a paper value."""
+    paper = paper_value(key)
+    return None if paper is None else (paper, estimate.contains(paper, PAPER_ROUNDING))
 
 
 def _cell_text(key: CellKey, estimate: MeanCI) -> str:
-    text = str(estimate)
-    paper = paper_value(key)
-    if paper is None:
-        return text
-    inside = estimate.contains(paper, PAPER_ROUNDING)
-    return f"{text}; paper {paper:.3f} {'inside' if inside else 'outside'}"
+    compared = compared_with_paper(key, estimate)
+    if compared is None:
+        return str(estimate)
+    paper, inside = compared
+    return f"{estimate}; paper {paper:.3f} {'inside' if inside else 'outside'}"
 
 
 def _brief_text(key: CellKey, estimate: MeanCI) -> str:
-    paper = paper_value(key)
     text = f"{estimate.mean:.3f} ({estimate.n})"
-    if paper is None:
+    compared = compared_with_paper(key, estimate)
+    if compared is None:
         return text
-    return f"{text} / {paper:.3f} {'✓' if estimate.contains(paper, PAPER_ROUNDING) else '✗'}"
+    paper, inside = compared
+    return f"{text} / {paper:.3f} {'✓' if inside else '✗'}"
 
 
 def _scores_text(scores: list[float]) -> str:
@@ -114,12 +116,13 @@ def write_table1(
         writer = csv.writer(f)
         writer.writerow(TABLE1_COLUMNS)
         for key, c in estimates.items():
-            paper = paper_value(key)
+            compared = compared_with_paper(key, c)
+            paper, inside = ("", "") if compared is None else (f"{compared[0]:.3f}", compared[1])
             writer.writerow(
                 [key.reward, PAPER_IDS[key.reward], key.env, key.algo, key.experts]
                 + [key.variant_label, key.total_steps, statistic]
                 + [f"{value:.6f}" for value in (c.mean, c.low, c.high)]
-                + [c.n, "" if paper is None else f"{paper:.3f}", _in_ci(c, paper)]
+                + [c.n, paper, str(inside).lower()]
             )
         for env in envs:
             for score in zero_action[env] or [None]:
@@ -184,10 +187,9 @@ def write_table1(
     if is_papers:
         compared, inside = defaultdict(int), defaultdict(int)  # per task
         for key, estimate in estimates.items():
-            paper = paper_value(key)
-            if paper is not None:
+            if (comparison := compared_with_paper(key, estimate)) is not None:
                 compared[key.env] += 1
-                inside[key.env] += estimate.contains(paper, PAPER_ROUNDING)
+                inside[key.env] += comparison[1]
         brief.append(
             ["paper inside our interval"]
             + [f"{inside[e]} of {compared[e]}" if compared[e] else NO_VALUE for e in envs]

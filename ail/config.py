@@ -108,6 +108,9 @@ class DemonstrationsConfig:
 class EvalConfig:
     interval: int = 2000  # env steps between evaluations
     episodes: int = 5  # deterministic-policy episodes per evaluation
+    # Also save each evaluated policy (as best.pt holds the best) to policies/<step>.pt: the
+    # candidates an expert is chosen from (ail.experts turns it on).
+    keep_policies: bool = False
 
 
 @dataclass
@@ -159,9 +162,10 @@ class Config:
 
 
 # Keys of a resolved config that do not change a run's results: where it writes and reads its
-# committed state, and how it logs. Every other key is part of what a result belongs to.
-NEUTRAL_KEYS = {"output_dir", "checkpoint.portable_dir", "logger.name", "logger.mode",
-                "logger.project", "logger.group", "logger.log_every"}  # fmt: skip
+# committed state, which extra files it keeps, and how it logs. Every other key is part of
+# what a result belongs to.
+NEUTRAL_KEYS = {"output_dir", "checkpoint.portable_dir", "eval.keep_policies", "logger.name",
+                "logger.mode", "logger.project", "logger.group", "logger.log_every"}  # fmt: skip
 # Keys in which the seeds of one result may differ: the neutral keys, the seed, and where the
 # run computed and read its data (report cells, wandb groups).
 SEED_NEUTRAL_KEYS = NEUTRAL_KEYS | {"seed", "device", "threads", "demonstrations.root"}

@@ -29,7 +29,8 @@ from ail.files import atomic_torch_save
 from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
 from ail.td3 import TD3
-from ail.validation import one_line
+from ail.train import POLICIES_DIR, train
+from ail.validation import one_line, validate
 
 EPISODES = 20  # recorded expert trajectories per task
 RANDOM_EPISODES = 20  # random-policy episodes for the normalization anchor
@@ -37,6 +38,12 @@ ZERO_EPISODES = 20  # zero-action episodes: what doing nothing scores, a sanity 
 STATE_DIR = "training_state"  # the committed, buffer-less training state
 ACTOR_FILE = "actor.pt"
 RECORD_SEED = 20_000  # recording episodes use seeds never used in training or evaluation
+# The expert is chosen among the training's best-evaluated policies by their mean return over
+# episodes of seeds of their own, apart from the recording's: a training evaluation of 5
+# episodes favours policies that were lucky in it, and the recorded return stays unbiased.
+SELECT_CANDIDATES = 10
+SELECT_EPISODES = 20
+SELECT_SEED = 30_000
 # Mean return over the recorded episodes an expert must reach: ordinary TD3 results at ~1M
 # steps (Fujimoto et al. 2018; RL Baselines3 Zoo for BipedalWalker, which walks to the end).
 TARGETS = {
@@ -88,6 +95,7 @@ def expert_config(overrides: list[str]) -> DictConfig:
         **TRAINING.get(cfg.env.name, {}),
         "eval.interval": 10_000,
         "output_dir": str(folder / "training"),
+        "eval.keep_policies": True,  # the candidates `record` chooses the expert from
         "checkpoint.portable_dir": str(folder / STATE_DIR),
     }
     given = {o.split("=", 1)[0].lstrip("+") for o in overrides}
@@ -156,14 +164,50 @@ def best_checkpoint(cfg: DictConfig) -> Path:
     )
 
 
-def record(cfg: DictConfig) -> dict:
-    """Roll out the best training policy for 20 episodes; write the demonstrations and the
-    normalization anchors."""
-    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
-    state = torch.load(best_checkpoint(cfg), weights_only=False)
-    env = make_env(cfg.env)
+def candidate_policies(cfg: DictConfig) -> list[dict]:
+    """best.pt and the policies the training kept (`eval.keep_policies`): the
+    SELECT_CANDIDATES of them with the highest training evaluations, best first."""
+    paths = [best_checkpoint(cfg), *sorted((Path(cfg.output_dir) / POLICIES_DIR).glob("*.pt"))]
+    by_step = {}
+    for path in paths:
+        state = torch.load(path, weights_only=False)
+        by_step.setdefault(state["counters"]["steps"], state)
+    ranked = sorted(by_step.values(), key=lambda state: state["eval_return"], reverse=True)
+    return ranked[:SELECT_CANDIDATES]
+
+
+def select_expert(cfg: DictConfig, env) -> tuple[TD3, dict, list[dict]]:
+    """An actor holding the candidate policy with the highest mean return over
+    SELECT_EPISODES episodes from seed SELECT_SEED; that candidate; and each candidate's step,
+    training evaluation and selection return (none where there is only one candidate)."""
+    candidates = candidate_policies(cfg)
     learner = build_actor(cfg, env)
-    learner.load_policy_state_dict(state["policy"])
+    if len(candidates) == 1:
+        learner.load_policy_state_dict(candidates[0]["policy"])
+        return learner, candidates[0], []
+    scored = []
+    for state in candidates:
+        learner.load_policy_state_dict(state["policy"])
+        episodes = rollout_episodes(
+            cfg, env, learner.acting_policy(explore=False), SELECT_EPISODES, SELECT_SEED
+        )
+        mean = float(np.mean([episode_return(e) for e in episodes]))
+        step = int(state["counters"]["steps"])
+        print(f"candidate at step {step}: evaluated {state['eval_return']:.1f} in training, "
+              f"{mean:.1f} over {SELECT_EPISODES} selection episodes", flush=True)  # fmt: skip
+        scored.append({"step": step, "eval_return": float(state["eval_return"]),
+                       "selection_return": mean})  # fmt: skip
+    chosen = max(range(len(candidates)), key=lambda i: scored[i]["selection_return"])
+    learner.load_policy_state_dict(candidates[chosen]["policy"])
+    return learner, candidates[chosen], scored
+
+
+def record(cfg: DictConfig) -> dict:
+    """Roll out the chosen training policy (`select_expert`) for 20 episodes; write the
+    demonstrations and the normalization anchors."""
+    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
+    env = make_env(cfg.env)
+    learner, state, selection = select_expert(cfg, env)
     expert = rollout_episodes(cfg, env, learner.acting_policy(explore=False), EPISODES, RECORD_SEED)
 
     def cat(key):
@@ -194,6 +238,7 @@ def record(cfg: DictConfig) -> dict:
         "checkpoint_eval_return": float(state["eval_return"]),
         "seed": int(cfg.seed),
         "record_seed": RECORD_SEED,
+        "selection": {"episodes": SELECT_EPISODES, "seed": SELECT_SEED, "candidates": selection},
         "algorithm": "td3",
         "rl": OmegaConf.to_container(cfg.rl),
         "versions": library_versions(),
@@ -278,9 +323,6 @@ def run_command(command: str, overrides: list[str]) -> None:
         overrides.remove(item)
     cfg = expert_config(overrides)
     if command == "train":
-        from ail.train import train
-        from ail.validation import validate
-
         validate(cfg)
         summary = train(cfg, overrides)
         print(f"final_return={summary['final_return']:.1f}")

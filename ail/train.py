@@ -54,6 +54,7 @@ from ail.validation import (
 )
 
 LEARNERS = {"ppo": PPO, "td3": TD3}
+POLICIES_DIR = "policies"  # with eval.keep_policies: each evaluated policy, <step>.pt
 # What the members of one population may differ in: the seed, and the reward shape (which
 # only maps each member's logits to its rewards).
 MEMBER_KEYS = NEUTRAL_KEYS | {"seed"}
@@ -318,9 +319,11 @@ def expert_samples(cfg: DictConfig) -> int | None:
     )  # fmt: skip
 
 
-def best_state(member: Member, index: int, parts: Parts, counters: Counters, stats: dict) -> dict:
-    """A member's best-evaluated policy so far, for recording an expert or watching the run:
-    what acting needs, not what training needs."""
+def policy_snapshot(
+    member: Member, index: int, parts: Parts, counters: Counters, stats: dict
+) -> dict:
+    """A member's policy as evaluated now (best.pt holds the best so far), for recording an
+    expert or watching the run: what acting needs, not what training needs."""
     count = len(parts.generators)
     return {
         "config": OmegaConf.to_container(member.cfg, resolve=True),
@@ -329,6 +332,24 @@ def best_state(member: Member, index: int, parts: Parts, counters: Counters, sta
         "obs_normalizer": members_.member_state(parts.obs_normalizer.state_dict(), index, count),
         **stats,
     }
+
+
+def save_evaluated_policy(
+    member: Member, index: int, parts: Parts, counters: Counters, stats: dict
+) -> None:
+    """best.pt where this evaluation beats the member's best so far (what an expert records);
+    with `eval.keep_policies` also policies/<step>.pt, whatever it scored."""
+    best = stats["eval_return"] > member.best_return
+    keep = member.cfg.eval.keep_policies
+    if best:
+        member.best_return = stats["eval_return"]
+    if best or keep:
+        snapshot = policy_snapshot(member, index, parts, counters, stats)
+    if best:
+        atomic_torch_save(snapshot, member.out_dir / "best.pt")
+    if keep:
+        (member.out_dir / POLICIES_DIR).mkdir(exist_ok=True)
+        atomic_torch_save(snapshot, member.out_dir / POLICIES_DIR / f"{counters.steps:09d}.pt")
 
 
 def save_checkpoint(member: Member, index: int, parts: Parts, counters: Counters):
@@ -497,6 +518,9 @@ def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list
         if finished(cfg, out_dir):
             summaries[index] = json.loads((out_dir / "summary.json").read_text())
         else:
+            # A run lengthened is unfinished until its new budget: its old summary would
+            # answer for the new config if it stopped on the way.
+            (out_dir / "summary.json").unlink(missing_ok=True)
             members.append((index, Member(cfg, job_overrides, out_dir)))
     if members:
         try:
@@ -585,10 +609,7 @@ def run_population(members: list[Member]) -> list[dict]:
             with timeit("logging"):
                 for index, (member, stats) in enumerate(zip(members, eval_stats, strict=True)):
                     member.recorder.log(counters.steps, stats, member.interval.pop())
-                    if stats["eval_return"] > member.best_return:  # what an expert records
-                        member.best_return = stats["eval_return"]
-                        best = best_state(member, index, parts, counters, stats)
-                        atomic_torch_save(best, member.out_dir / "best.pt")
+                    save_evaluated_policy(member, index, parts, counters, stats)
         if ends_segment:
             counters.segment += 1
             with timeit("logging"):

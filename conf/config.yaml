@@ -19,6 +19,7 @@ threads: 1
 eval:
   interval: 2000
   episodes: 5
+  keep_policies: false  # true: also save each evaluated policy to policies/<step>.pt
 
 hydra:
   # A run folder holds what the run wrote itself (config.yaml, metrics.csv, summary.json):

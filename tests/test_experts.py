@@ -47,6 +47,15 @@ def test_train_record_load_evaluate(tmp_path):
     done = arrays["terminated"] | arrays["truncated"]
     assert np.array_equal(np.flatnonzero(done), ends)
     assert meta["expert_return_mean"] == pytest.approx(np.mean(meta["episode_returns"]))
+    # the expert is the kept policy (one per evaluation) that did best in the selection episodes
+    assert sorted(p.name for p in (tmp_path / "hopper" / "training" / "policies").iterdir()) == [
+        "000000256.pt", "000000512.pt", "000000768.pt"
+    ]  # fmt: skip
+    candidates = meta["selection"]["candidates"]
+    assert sorted(c["step"] for c in candidates) == [256, 512, 768]
+    chosen = max(candidates, key=lambda c: c["selection_return"])
+    assert meta["training_steps"] == chosen["step"]
+    assert meta["checkpoint_eval_return"] == chosen["eval_return"]
 
     demos = demonstrations.load("hopper", "Hopper-v5", 11, 3, 5, root=tmp_path)
     assert len(demos) == arrays["episode_lengths"][:5].sum()

@@ -13,6 +13,7 @@ import time
 import pytest
 from omegaconf import OmegaConf
 
+import ail.train
 from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
 from ail.train import ConfigError, train
 from tests.conftest import checkpointed_overrides, make_cfg
@@ -85,13 +86,24 @@ def test_finished_run_is_not_run_again(tmp_path, expert_root):
 
 
 @pytest.mark.slow
-def test_a_finished_td3_run_runs_on_to_a_larger_budget_as_if_run_whole(tmp_path, expert_root):
+def test_a_finished_td3_run_runs_on_to_a_larger_budget_as_if_run_whole(
+    tmp_path, expert_root, monkeypatch
+):
     args = checkpointed_overrides(
         expert_root, "algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32"
     )
     whole = train(make_cfg([*args, "total_steps=2048"], output_dir=tmp_path / "whole"))
     run_dir = tmp_path / "lengthened"
     assert train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))["steps"] == 1024
+
+    def stopped(members):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:  # stopped on its way to the new budget
+        patch.setattr(ail.train, "run_population", stopped)
+        with pytest.raises(KeyboardInterrupt):
+            train(make_cfg([*args, "total_steps=2048"], output_dir=run_dir))
+    assert not (run_dir / "summary.json").exists()  # it no longer answers for either budget
     lengthened = train(make_cfg([*args, "total_steps=2048"], output_dir=run_dir))
     assert lengthened["steps"] == whole["steps"] == 2048
     assert metrics_without_wall_clock(run_dir) == metrics_without_wall_clock(tmp_path / "whole")

@@ -94,19 +94,7 @@ def test_shipped_expert_reproduces_its_recorded_return(name):
     assert mean_return == pytest.approx(meta["expert_return_mean"], rel=0.10)
 
 
-# Experts still training toward their targets (see the README's experts table).
-SHORT_OF_TARGET = {"bipedalwalker"}
-
-
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="expert still training"))
-        if n in SHORT_OF_TARGET
-        else n
-        for n in SHIPPED
-    ],
-)
+@pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_expert_meets_its_target_and_the_zero_action_bound(name):
     meta = json.loads((EXPERTS_DIR / name / "metadata.json").read_text())
     zero = meta["zero_action_normalized_return"]

@@ -111,13 +111,17 @@ def build_actor(cfg: DictConfig, env) -> TD3:
     return TD3(cfg.rl, obs_dim, env.action_space, normalizer, cfg.total_steps, torch.device("cpu"))
 
 
-def rollout_episodes(cfg: DictConfig, env, policy: Policy, episodes: int, seed: int) -> list:
-    """`episodes` full episodes as TensorDicts, episode i from env seed `seed + i`."""
+def rollout_episodes(cfg: DictConfig, policy: Policy, episodes: int, seed: int) -> list:
+    """`episodes` full episodes as TensorDicts, episode i from env seed `seed + i`, in an env
+    of their own: Box2D keeps state across resets (BipedalWalker's world), so in a shared env
+    each result would depend on what ran in it before."""
+    env = make_env(cfg.env)
     collector = Collector([env], torch.device("cpu"))
     out = []
     for i in range(episodes):
         collector.reset([seed + i])
         out.append(collector.collect(cfg.env.max_episode_steps, policy, until_done=True)[0])
+    env.close()
     return out
 
 
@@ -130,12 +134,11 @@ def measure_anchors(cfg: DictConfig, env, expert_return: float) -> dict:
     policy's normalized score against the random and expert returns."""
     torch.manual_seed(RECORD_SEED)  # as when the anchors were first recorded after the expert
     random = rollout_episodes(
-        cfg, env, random_policy(env.action_space), RANDOM_EPISODES, RECORD_SEED + EPISODES
+        cfg, random_policy(env.action_space), RANDOM_EPISODES, RECORD_SEED + EPISODES
     )
     zero = rollout_episodes(
-        cfg, env, zero_policy(env.action_space), ZERO_EPISODES,
-        RECORD_SEED + EPISODES + RANDOM_EPISODES,
-    )  # fmt: skip
+        cfg, zero_policy(env.action_space), ZERO_EPISODES, RECORD_SEED + EPISODES + RANDOM_EPISODES
+    )
     random_returns = [episode_return(e) for e in random]
     zero_returns = [episode_return(e) for e in zero]
     anchors = {
@@ -189,7 +192,7 @@ def select_expert(cfg: DictConfig, env) -> tuple[TD3, dict, list[dict]]:
     for state in candidates:
         learner.load_policy_state_dict(state["policy"])
         episodes = rollout_episodes(
-            cfg, env, learner.acting_policy(explore=False), SELECT_EPISODES, SELECT_SEED
+            cfg, learner.acting_policy(explore=False), SELECT_EPISODES, SELECT_SEED
         )
         mean = float(np.mean([episode_return(e) for e in episodes]))
         step = int(state["counters"]["steps"])
@@ -208,7 +211,7 @@ def record(cfg: DictConfig) -> dict:
     folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
     env = make_env(cfg.env)
     learner, state, selection = select_expert(cfg, env)
-    expert = rollout_episodes(cfg, env, learner.acting_policy(explore=False), EPISODES, RECORD_SEED)
+    expert = rollout_episodes(cfg, learner.acting_policy(explore=False), EPISODES, RECORD_SEED)
 
     def cat(key):
         return torch.cat([e[key] for e in expert]).numpy()
@@ -287,7 +290,7 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
     learner = build_actor(cfg, env)
     learner.actor_net.load_state_dict(state["actor"])
     episodes_run = rollout_episodes(
-        cfg, env, learner.acting_policy(explore=False), episodes, RECORD_SEED
+        cfg, learner.acting_policy(explore=False), episodes, RECORD_SEED
     )
     returns = [episode_return(e) for e in episodes_run]
     env.close()

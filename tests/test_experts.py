@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts
+from ail.envs import make_env
 from ail.files import sha256_of
 from ail.train import Member, build, restore, resume_checkpoint, train
 
@@ -111,6 +112,15 @@ def test_shipped_expert_meets_its_target_and_the_zero_action_bound(name):
 def test_reacher_zero_action_score_is_recorded_as_the_exception():
     meta = json.loads((EXPERTS_DIR / "reacher" / "metadata.json").read_text())
     assert meta["zero_action_normalized_return"] > experts.ZERO_ACTION_BOUND
+
+
+def test_anchors_do_not_depend_on_what_ran_before(monkeypatch):
+    # BipedalWalker's Box2D world keeps state across an env's resets
+    monkeypatch.setattr(experts, "RANDOM_EPISODES", 2)
+    monkeypatch.setattr(experts, "ZERO_EPISODES", 2)
+    cfg = experts.expert_config(["env=bipedalwalker"])
+    env = make_env(cfg.env)
+    assert experts.measure_anchors(cfg, env, 250.0) == experts.measure_anchors(cfg, env, 250.0)
 
 
 def test_training_continues_from_the_committed_state_without_the_buffer(tmp_path):

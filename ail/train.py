@@ -227,15 +227,16 @@ def collect(cfgs: list[DictConfig], parts: Parts, counters: Counters):
     (batch, ends_segment).
 
     The run is cut into checkpoint segments. Each segment starts a new episode in every
-    member's training env reseeded from (its seed, segment), and reseeds its evaluation env
-    too, so a run resumed from a segment's checkpoint sees exactly the episodes an
-    uninterrupted run sees. The cut episode is not a termination: its last transition keeps its
+    member's training env, fresh and seeded from (its seed, segment), and in a fresh evaluation
+    env seeded likewise, so a run resumed from a segment's checkpoint sees exactly the episodes
+    an uninterrupted run sees. The cut episode is not a termination: its last transition keeps its
     next state and bootstraps.
     """
     cfg = cfgs[0]
     per_batch = parts.learner.frames_per_batch
     batches_per_segment = math.ceil(cfg.checkpoint.interval / per_batch)
     while counters.steps < cfg.total_steps:
+        renew_envs(parts, cfg)
         parts.collector.reset([segment_seed(c.seed, counters.segment, 0) for c in cfgs])
         for c, env in zip(cfgs, parts.eval_envs, strict=True):
             env.reset(seed=segment_seed(c.seed, counters.segment, 1))
@@ -247,6 +248,17 @@ def collect(cfgs: list[DictConfig], parts: Parts, counters: Counters):
                 policy = parts.learner.acting_policy(explore=True)  # the current weights
                 batch = parts.collector.collect(per_batch, policy)
             yield batch, index == batches - 1
+
+
+def renew_envs(parts: Parts, cfg: DictConfig) -> None:
+    """Fresh training and evaluation envs for a segment: Box2D (BipedalWalker) keeps state
+    across an env's resets, so a resumed segment would otherwise start from other envs than an
+    uninterrupted run's."""
+    parts.collector.close()
+    parts.collector.envs = [make_env(cfg.env) for _ in parts.collector.envs]
+    for index, env in enumerate(parts.eval_envs):
+        env.close()
+        parts.eval_envs[index] = make_env(cfg.env)
 
 
 def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Member]) -> None:

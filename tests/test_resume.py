@@ -59,8 +59,10 @@ def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL):
             ],
             marks=pytest.mark.slow,
         ),  # fmt: skip
+        # Box2D keeps state across an env's resets: resumed segments need envs of their own
+        ["env=bipedalwalker", "reward=env", "rl.rollout_steps=256", "total_steps=3072"],
     ],
-    ids=["gail_ppo", "gail_td3"],
+    ids=["gail_ppo", "gail_td3", "bipedalwalker"],
 )
 def test_killed_run_resumes_to_identical_metrics(tmp_path, expert_root, algo_args):
     args = checkpointed_overrides(expert_root, *algo_args)

@@ -217,7 +217,8 @@ def lengthens(saved: dict, current: dict) -> bool:
 
 
 # Overrides that do not say what a job is: where it reads or writes, how it logs, the launcher.
-NAMELESS_KEYS = ("experiment", "hydra", "logger", "demonstrations.root", "threads", "device")
+NAMELESS_KEYS = ("experiment", "hydra", "logger", "demonstrations.root", "threads", "device",
+                 "eval.keep_policies")  # fmt: skip
 MAX_FOLDER_NAME = 200  # bytes; filesystems allow 255
 
 

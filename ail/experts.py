@@ -37,6 +37,7 @@ RANDOM_EPISODES = 20  # random-policy episodes for the normalization anchor
 ZERO_EPISODES = 20  # zero-action episodes: what doing nothing scores, a sanity bound
 STATE_DIR = "training_state"  # the committed, buffer-less training state
 ACTOR_FILE = "actor.pt"
+EXPERT_SNAPSHOT = "expert.pt"  # in training_state/: the training policy `record` chose last
 RECORD_SEED = 20_000  # recording episodes use seeds never used in training or evaluation
 # The expert is chosen among the training's best-evaluated policies by their mean return over
 # episodes of seeds of their own, apart from the recording's: a training evaluation of 5
@@ -168,9 +169,12 @@ def best_checkpoint(cfg: DictConfig) -> Path:
 
 
 def candidate_policies(cfg: DictConfig) -> list[dict]:
-    """best.pt and the policies the training kept (`eval.keep_policies`): the
+    """best.pt, the last recorded expert (committed with the training state, so a fresh clone
+    still has it) and the policies the training kept (`eval.keep_policies`): the
     SELECT_CANDIDATES of them with the highest training evaluations, best first."""
-    paths = [best_checkpoint(cfg), *sorted((Path(cfg.output_dir) / POLICIES_DIR).glob("*.pt"))]
+    recorded = Path(cfg.checkpoint.portable_dir) / EXPERT_SNAPSHOT
+    kept = sorted((Path(cfg.output_dir) / POLICIES_DIR).glob("*.pt"))
+    paths = [best_checkpoint(cfg), *([recorded] if recorded.exists() else []), *kept]
     by_step = {}
     for path in paths:
         state = torch.load(path, weights_only=False)
@@ -251,6 +255,7 @@ def record(cfg: DictConfig) -> dict:
         {"actor": learner.actor_net.state_dict(), "rl": metadata["rl"], "env_id": cfg.env.id},
         folder / ACTOR_FILE,
     )
+    atomic_torch_save(state, Path(cfg.checkpoint.portable_dir) / EXPERT_SNAPSHOT)
     env.close()
     return metadata
 

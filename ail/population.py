@@ -31,12 +31,10 @@ from ail.train import (
     _label,
     discriminator_schedules,
     expert_samples,
-    find_checkpoint,
-    finished,
     member_key,
     train_population,
 )
-from ail.validation import FolderConflict, check_folder_config, validate
+from ail.validation import FolderConflict, check_folder_config, find_checkpoint, finished, validate
 
 log = logging.getLogger("ail.population")
 LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log
@@ -208,10 +206,10 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
     ]
     keys, results = checked_keys(cfgs)
     populations = group(keys, cfgs, launcher.size)
-    finished = sum(key is None for key in keys.values())
+    done = sum(key is None for key in keys.values())
     log.info(
         "Launching %d jobs as %d populations (%d finished, %d failed their checks)",
-        len(cfgs), len(populations), finished, len(results),
+        len(cfgs), len(populations), done, len(results),
     )  # fmt: skip
     for number, members in enumerate(populations):
         lists = [filter_overrides(overrides[i]) for i in members]

@@ -15,7 +15,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import CONF_DIR
 from ail.config import job_folder_name
 from ail.sweep import list_jobs
-from ail.validation import ConfigError, check_finished_run, one_line, validate
+from ail.validation import ConfigError, finished, one_line, validate
 
 MULTIRUN_FLAGS = ("-m", "--multirun")
 
@@ -69,16 +69,17 @@ def preflight(argv: list[str]) -> None:
 
 
 def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> None:
-    """Each job folder that holds a finished run must hold it for the job's config."""
+    """Each job folder that holds a finished run must hold it for the job's config, or one
+    the job runs on to a larger budget from its checkpoint (`finished`)."""
     dirs = [folder / job_folder_name(o) if multirun else folder for o in jobs]
-    finished = [(o, d) for o, d in zip(jobs, dirs, strict=True) if (d / "summary.json").exists()]
-    if not finished:
+    done = [(o, d) for o, d in zip(jobs, dirs, strict=True) if (d / "summary.json").exists()]
+    if not done:
         return
     with initialize_config_dir(str(CONF_DIR), version_base=None):
-        for overrides, job_dir in finished:
+        for overrides, job_dir in done:
             cfg = compose("config", overrides=overrides)
             cfg.output_dir = str(job_dir)  # a path full of `=` and `,`: not an override
-            check_finished_run(job_dir, OmegaConf.to_container(cfg, resolve=True))
+            finished(cfg, job_dir)
 
 
 def multirun_flag_first(argv: list[str]) -> list[str]:

@@ -47,8 +47,9 @@ from ail.td3 import TD3
 from ail.validation import (
     ConfigError,
     FolderConflict,
-    check_finished_run,
     check_folder_config,
+    find_checkpoint,
+    finished,
     resolve_device,
     validate,
 )
@@ -353,10 +354,11 @@ def save_evaluated_policy(
     with `eval.keep_policies` also policies/<step>.pt, whatever it scored."""
     best = stats["eval_return"] > member.best_return
     keep = member.cfg.eval.keep_policies
+    if not (best or keep):
+        return
     if best:
         member.best_return = stats["eval_return"]
-    if best or keep:
-        snapshot = policy_snapshot(member, index, parts, counters, stats)
+    snapshot = policy_snapshot(member, index, parts, counters, stats)
     if best:
         atomic_torch_save(snapshot, member.out_dir / "best.pt")
     if keep:
@@ -448,15 +450,6 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     return Counters(**states[0]["counters"])
 
 
-def find_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
-    """The checkpoint a run resumes from: its folder's checkpoint.pt (an exact resume), else
-    the portable copy (TD3's replay buffer then refills from the policy), else None."""
-    for folder in (out_dir, Path(cfg.checkpoint.portable_dir or out_dir)):
-        if (folder / "checkpoint.pt").exists():
-            return folder / "checkpoint.pt"
-    return None
-
-
 def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
     """`find_checkpoint`; a portable copy's best.pt and metrics.csv then seed the run folder."""
     checkpoint = find_checkpoint(cfg, out_dir)
@@ -468,22 +461,6 @@ def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
         if (portable / name).exists() and not (out_dir / name).exists():
             atomic_copy(portable / name, out_dir / name)
     return portable / "checkpoint.pt"
-
-
-def finished(cfg: DictConfig, out_dir: Path) -> bool:
-    """Whether `out_dir` holds the finished run of `cfg`. False where it holds none, or one
-    that `cfg` runs on to a larger budget from its checkpoint; a FolderConflict where it holds
-    another config's, or one to run on with no checkpoint left."""
-    if not (out_dir / "summary.json").exists():
-        return False
-    if check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True)):
-        return True
-    if find_checkpoint(cfg, out_dir) is None:
-        raise FolderConflict(
-            f"{out_dir} finished a shorter budget and holds no checkpoint.pt to run on from: "
-            "use a new output folder"
-        )
-    return False
 
 
 def check_members(cfgs: list[DictConfig]) -> None:
@@ -518,8 +495,9 @@ def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list
     population, each into its `output_dir`; returns their summaries (also in summary.json).
 
     A member whose folder holds a finished run of the same config returns that summary and is
-    not trained; members with checkpoints of the same config resume from them. A folder
-    holding a run of another config raises FolderConflict and is left as it was."""
+    not trained; members with checkpoints of the same config, or of a TD3 run this one
+    lengthens, resume from them. A folder holding a run of another config raises FolderConflict
+    and is left as it was."""
     for cfg in cfgs:
         validate(cfg)
     check_members(cfgs)
@@ -530,9 +508,6 @@ def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list
         if finished(cfg, out_dir):
             summaries[index] = json.loads((out_dir / "summary.json").read_text())
         else:
-            # A run lengthened is unfinished until its new budget: its old summary would
-            # answer for the new config if it stopped on the way.
-            (out_dir / "summary.json").unlink(missing_ok=True)
             members.append((index, Member(cfg, job_overrides, out_dir)))
     if members:
         try:
@@ -572,6 +547,9 @@ def run_population(members: list[Member]) -> list[dict]:
             label = _label(member.cfg)
             log.info("[%s] resuming from step %d (%s)", label, resumed_from, checkpoint)
     for member in members:
+        # A lengthened run is unfinished until its new budget: its old summary would answer
+        # for the new config if it stopped on the way.
+        (member.out_dir / "summary.json").unlink(missing_ok=True)
         member.recorder = RunRecorder(
             member.out_dir, member.cfg, parts.anchors, resume_step=counters.steps or None
         )

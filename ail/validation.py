@@ -2,7 +2,8 @@
 
 `validate` fails in one line on a config that cannot run. `check_folder_config` fails where a
 folder already holds a run (finished, or a checkpoint) of another config: a result is only ever
-reused for, or resumed into, the config that made it.
+reused for, or resumed into, the config that made it, or one that runs a TD3 run on to a larger
+budget (`ail.config.lengthens`). `finished` says whether a folder's run is done.
 """
 
 import importlib
@@ -115,3 +116,28 @@ def check_finished_run(folder: Path, requested: dict) -> bool:
     saved = finished_config(folder)
     check_folder_config(saved, requested, Path(folder) / "summary.json")
     return not lengthens(saved, requested)
+
+
+def find_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
+    """The checkpoint a run resumes from: its folder's checkpoint.pt (an exact resume), else
+    the portable copy (TD3's replay buffer then refills from the policy), else None."""
+    for folder in (out_dir, Path(cfg.checkpoint.portable_dir or out_dir)):
+        if (folder / "checkpoint.pt").exists():
+            return folder / "checkpoint.pt"
+    return None
+
+
+def finished(cfg: DictConfig, out_dir: Path) -> bool:
+    """Whether `out_dir` holds the finished run of `cfg`. False where it holds none, or one
+    that `cfg` runs on to a larger budget from its checkpoint; a FolderConflict where it holds
+    another config's, or one to run on with no checkpoint left."""
+    if not (out_dir / "summary.json").exists():
+        return False
+    if check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True)):
+        return True
+    if find_checkpoint(cfg, out_dir) is None:
+        raise FolderConflict(
+            f"{out_dir} finished a shorter budget and holds no checkpoint.pt to run on from: "
+            "use a new output folder"
+        )
+    return False

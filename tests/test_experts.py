@@ -57,6 +57,16 @@ def test_train_record_load_evaluate(tmp_path):
     chosen = max(candidates, key=lambda c: c["selection_return"])
     assert meta["training_steps"] == chosen["step"]
     assert meta["checkpoint_eval_return"] == chosen["eval_return"]
+    policy = torch.load(
+        tmp_path / "hopper" / "training" / "policies" / f"{chosen['step']:09d}.pt",
+        weights_only=False,
+    )["policy"]["actor"]
+    shipped = torch.load(tmp_path / "hopper" / experts.ACTOR_FILE, weights_only=False)["actor"]
+    assert all(torch.equal(shipped[k], policy[k]) for k in policy)
+    # a fresh clone has the committed state only: the expert recorded is still a candidate
+    shutil.rmtree(tmp_path / "hopper" / "training")
+    cfg = experts.expert_config(["env=hopper", root])
+    assert chosen["step"] in [c["counters"]["steps"] for c in experts.candidate_policies(cfg)]
 
     demos = demonstrations.load("hopper", "Hopper-v5", 11, 3, 5, root=tmp_path)
     assert len(demos) == arrays["episode_lengths"][:5].sum()

@@ -94,28 +94,31 @@ def test_a_finished_td3_run_runs_on_to_a_larger_budget_as_if_run_whole(
     args = checkpointed_overrides(
         expert_root, "algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32"
     )
-    whole = train(make_cfg([*args, "total_steps=2048"], output_dir=tmp_path / "whole"))
+    whole = train(make_cfg([*args, "total_steps=3072"], output_dir=tmp_path / "whole"))
     run_dir = tmp_path / "lengthened"
     assert train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))["steps"] == 1024
 
-    def stopped(members):
+    save_checkpoint = ail.train.save_checkpoint
+
+    def stopped_after_saving(*args):
+        save_checkpoint(*args)
         raise KeyboardInterrupt
 
-    with monkeypatch.context() as patch:  # stopped on its way to the new budget
-        patch.setattr(ail.train, "run_population", stopped)
+    with monkeypatch.context() as patch:  # stopped at its first checkpoint past the old budget
+        patch.setattr(ail.train, "save_checkpoint", stopped_after_saving)
         with pytest.raises(KeyboardInterrupt):
-            train(make_cfg([*args, "total_steps=2048"], output_dir=run_dir))
-    assert not (run_dir / "summary.json").exists()  # it no longer answers for either budget
-    lengthened = train(make_cfg([*args, "total_steps=2048"], output_dir=run_dir))
-    assert lengthened["steps"] == whole["steps"] == 2048
+            train(make_cfg([*args, "total_steps=3072"], output_dir=run_dir))
+    assert not (run_dir / "summary.json").exists()  # it answers for neither budget now
+    with pytest.raises(ConfigError, match=r"differs in total_steps"):
+        train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))
+    lengthened = train(make_cfg([*args, "total_steps=3072"], output_dir=run_dir))
+    assert lengthened["steps"] == whole["steps"] == 3072
     assert metrics_without_wall_clock(run_dir) == metrics_without_wall_clock(tmp_path / "whole")
-    assert OmegaConf.load(run_dir / "config.yaml").total_steps == 2048
+    assert OmegaConf.load(run_dir / "config.yaml").total_steps == 3072
 
     (run_dir / "checkpoint.pt").unlink()
     with pytest.raises(ConfigError, match=r"holds no checkpoint.pt to run on from"):
-        train(make_cfg([*args, "total_steps=3072"], output_dir=run_dir))
-    with pytest.raises(ConfigError, match=r"differs in total_steps"):
-        train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))
+        train(make_cfg([*args, "total_steps=4096"], output_dir=run_dir))
 
 
 def test_checkpoint_of_another_config_is_refused(tmp_path, expert_root):

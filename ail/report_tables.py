@@ -116,8 +116,10 @@ def write_table1(
         writer = csv.writer(f)
         writer.writerow(TABLE1_COLUMNS)
         for key, c in estimates.items():
-            compared = compared_with_paper(key, c)
-            paper, inside = ("", "") if compared is None else (f"{compared[0]:.3f}", compared[1])
+            comparison = compared_with_paper(key, c)
+            paper, inside = (
+                ("", "") if comparison is None else (f"{comparison[0]:.3f}", comparison[1])
+            )
             writer.writerow(
                 [key.reward, PAPER_IDS[key.reward], key.env, key.algo, key.experts]
                 + [key.variant_label, key.total_steps, statistic]
@@ -185,7 +187,7 @@ def write_table1(
     rows.append(zero_row)
     lines += markdown_table(["reward", *envs], rows)
     if is_papers:
-        compared, inside = defaultdict(int), defaultdict(int)  # per task
+        compared, inside = defaultdict(int), defaultdict(int)  # cells per task
         for key, estimate in estimates.items():
             if (comparison := compared_with_paper(key, estimate)) is not None:
                 compared[key.env] += 1

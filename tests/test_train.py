@@ -44,7 +44,11 @@ def test_td3_smoke_run_writes_metrics(small_run, tmp_path, algo):
     assert rows[-1]["rl/critic_loss"] != "" and rows[-1]["discriminator/loss"] != ""
 
 
-@pytest.mark.parametrize("algo", ["gail_td3", "wgail_ppo"])
+@pytest.mark.parametrize(
+    "algo",
+    # TD3's bf16 update is also checked on its own (test_learners): its whole run is slow
+    [pytest.param("gail_td3", marks=pytest.mark.slow), "wgail_ppo"],
+)
 def test_bf16_run_trains_records_its_precision_and_differs_from_fp32(small_run, tmp_path, algo):
     extra = ["rl.start_steps=512"] if algo.endswith("td3") else ["rl.rollout_steps=512"]
     runs = {}

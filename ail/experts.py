@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations
-from ail.config import register_configs
+from ail.config import differing_keys, register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
 from ail.metrics import normalized
@@ -170,15 +170,20 @@ def best_checkpoint(cfg: DictConfig) -> Path:
 
 def candidate_policies(cfg: DictConfig) -> list[dict]:
     """best.pt, the last recorded expert (committed with the training state, so a fresh clone
-    still has it) and the policies the training kept (`eval.keep_policies`): the
-    SELECT_CANDIDATES of them with the highest training evaluations, best first."""
+    still has it) and the policies the training kept (`eval.keep_policies`), those of best.pt's
+    training (lengthened or not): the SELECT_CANDIDATES of them with the highest training
+    evaluations, best first."""
     recorded = Path(cfg.checkpoint.portable_dir) / EXPERT_SNAPSHOT
     kept = sorted((Path(cfg.output_dir) / POLICIES_DIR).glob("*.pt"))
     paths = [best_checkpoint(cfg), *([recorded] if recorded.exists() else []), *kept]
+    states = [(path, torch.load(path, weights_only=False)) for path in paths]
+    training = states[0][1]["config"]  # best.pt's: policies of other trainings are not its
     by_step = {}
-    for path in paths:
-        state = torch.load(path, weights_only=False)
-        by_step.setdefault(state["counters"]["steps"], state)
+    for path, state in states:
+        if set(differing_keys(state["config"], training)) <= {"total_steps"}:
+            by_step.setdefault(state["counters"]["steps"], state)
+        else:
+            print(f"not a candidate: {path} comes from another training", flush=True)
     ranked = sorted(by_step.values(), key=lambda state: state["eval_return"], reverse=True)
     return ranked[:SELECT_CANDIDATES]
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts
 from ail.envs import make_env
@@ -122,6 +123,27 @@ def test_shipped_expert_meets_its_target_and_the_zero_action_bound(name):
 def test_reacher_zero_action_score_is_recorded_as_the_exception():
     meta = json.loads((EXPERTS_DIR / "reacher" / "metadata.json").read_text())
     assert meta["zero_action_normalized_return"] > experts.ZERO_ACTION_BOUND
+
+
+def test_candidates_are_the_trainings_own_policies(tmp_path):
+    cfg = experts.expert_config(["env=hopper", f"demonstrations.root={tmp_path}"])
+    training = OmegaConf.to_container(
+        experts.expert_config(["env=hopper", "rl.start_steps=512"]), resolve=True
+    )  # the training's config need not be the one `record` is called with
+
+    def snapshot(path, steps, eval_return, **changes):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        config = {**training, **changes}
+        state = {"config": config, "counters": {"steps": steps}, "eval_return": eval_return}
+        torch.save({**state, "policy": {}}, path)
+
+    folder = tmp_path / "hopper" / "training"
+    snapshot(folder / "best.pt", 1000, 10.0)
+    snapshot(folder / "policies" / "000000500.pt", 500, 5.0)
+    snapshot(folder / "policies" / "000000800.pt", 800, 8.0, total_steps=2000)  # lengthened
+    snapshot(folder / "policies" / "000000900.pt", 900, 99.0, seed=1)  # another training's
+    ranked = [c["counters"]["steps"] for c in experts.candidate_policies(cfg)]
+    assert ranked == [1000, 800, 500]
 
 
 def test_anchors_do_not_depend_on_what_ran_before(monkeypatch):

@@ -192,7 +192,7 @@ ADDED_KEYS = {"precision": Config.precision}
 def differing_keys(saved: dict, current: dict) -> list[str]:
     """The keys that change results and differ between two resolved configs (plain dicts)."""
     unused = IMITATION_PREFIXES if current["reward"]["shape"] is None else ()
-    saved, current = {**ADDED_KEYS, **flatten(saved)}, flatten(current)
+    saved, current = {**ADDED_KEYS, **flatten(saved)}, {**ADDED_KEYS, **flatten(current)}
     return sorted(
         key
         for key in saved.keys() | current.keys()

@@ -80,6 +80,7 @@ def test_a_config_saved_before_a_key_existed_ran_with_the_keys_old_value():
     saved = {"reward": {"shape": "x"}, "seed": 0}  # written before `precision` existed
     assert differing_keys(saved, {**saved, "precision": "fp32"}) == []
     assert differing_keys(saved, {**saved, "precision": "bf16"}) == ["precision"]
+    assert differing_keys(saved, saved) == []  # both from before the key
 
 
 def test_only_a_budget_free_learner_runs_on_to_a_larger_budget():

@@ -236,8 +236,11 @@ def collect(cfgs: list[DictConfig], parts: Parts, counters: Counters):
     cfg = cfgs[0]
     per_batch = parts.learner.frames_per_batch
     batches_per_segment = math.ceil(cfg.checkpoint.interval / per_batch)
+    fresh = True  # build()'s envs have run nothing yet
     while counters.steps < cfg.total_steps:
-        renew_envs(parts, cfg)
+        if not fresh:
+            renew_envs(parts, cfg)
+        fresh = False
         parts.collector.reset([segment_seed(c.seed, counters.segment, 0) for c in cfgs])
         for c, env in zip(cfgs, parts.eval_envs, strict=True):
             env.reset(seed=segment_seed(c.seed, counters.segment, 1))

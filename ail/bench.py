@@ -97,63 +97,12 @@ def torch_td3_updates_per_s(updates: int, obs_dim: int = 11, act_dim: int = 3) -
     return updates / (time.perf_counter() - start)
 
 
-def stacked_td3_member_updates_per_s(
-    updates: int, members: int, precision: str, obs_dim: int = 11, act_dim: int = 3
-) -> float:
-    """Member-updates/s of the same TD3 update for `members` stacked members (actors as one
-    `StackedMLP`, twin critics as another of 2 x members), one batched step for all, its
-    hidden matmuls in `precision`: what stacking TD3 into populations would gain. The
-    networks' maths only (no replay sampling or relabelling, and the actor loss reads both
-    critics), so it bounds the gain from above."""
-    from ail.networks import StackedMLP, matmul_precision
-
-    sizes = [256, 256]
-    actor = StackedMLP([obs_dim, *sizes, act_dim], members, "relu")
-    critic = StackedMLP([obs_dim + act_dim, *sizes, 1], 2 * members, "relu")
-    target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
-    online = [*actor.parameters(), *critic.parameters()]
-    targets = [*target_actor.parameters(), *target_critic.parameters()]
-    actor_opt = torch.optim.Adam(actor.parameters(), 3e-4, fused=True)
-    critic_opt = torch.optim.Adam(critic.parameters(), 3e-4, fused=True)
-    shape = (members, TD3_BATCH)
-    obs, next_obs = torch.randn(*shape, obs_dim), torch.randn(*shape, obs_dim)
-    act, rew = torch.rand(*shape, act_dim) * 2 - 1, torch.randn(*shape)
-
-    def q(net, o, a):  # each member's input to both of its critics: [members, 2, batch]
-        return net(torch.cat([o, a], -1).repeat_interleave(2, 0)).view(members, 2, TD3_BATCH)
-
-    def update(i: int) -> None:
-        with matmul_precision(precision):
-            with torch.no_grad():
-                noise = (torch.randn_like(act) * 0.2).clamp(-0.5, 0.5)
-                next_act = (torch.tanh(target_actor(next_obs)) + noise).clamp(-1, 1)
-                y = rew + 0.99 * q(target_critic, next_obs, next_act).min(1).values
-            critic_loss = (q(critic, obs, act) - y[:, None]).square().mean(-1).sum()
-        critic_opt.zero_grad()
-        critic_loss.backward()
-        critic_opt.step()
-        if i % 2 == 0:
-            with matmul_precision(precision):
-                actor_loss = -q(critic, obs, torch.tanh(actor(obs)))[:, 0].mean()
-            actor_opt.zero_grad()
-            actor_loss.backward()
-            actor_opt.step()
-            with torch.no_grad():
-                torch._foreach_lerp_(targets, online, 0.005)
-
-    for i in range(2):  # warm-up: first-call allocations
-        update(i)
-    start = time.perf_counter()
-    for i in range(updates):
-        update(i)
-    return updates * members / (time.perf_counter() - start)
-
-
 def td3_stacking(updates: int, members: int = 5) -> dict:
-    """Per-member update rates of `members` stacked TD3 members, fp32 and bf16, against one
-    fp32 member in the same run."""
-    single = stacked_td3_member_updates_per_s(updates, 1, "fp32")
-    rates = {p: stacked_td3_member_updates_per_s(updates, members, p) for p in ("fp32", "bf16")}
+    """Per-member rates of `TD3.update` for a population of `members`, fp32 and bf16, against
+    one fp32 member in the same run (the update alone: no env steps, discriminator or
+    evaluation)."""
+    single = ail_td3_updates_per_s(updates, "fp32")
+    rates = {p: ail_td3_updates_per_s(updates, p, members) for p in ("fp32", "bf16")}
     return {
         "members": members,
         "single_fp32_updates_per_s": single,
@@ -316,23 +265,28 @@ def torchrl_ppo_minibatches_per_s(sizes: dict) -> float:
     return sizes["ppo_epochs"] * minibatches / (time.perf_counter() - start)
 
 
-def ail_td3_updates_per_s(updates: int, precision: str = "fp32") -> float:
-    """Updates/s of `TD3.update` (batch 256; actor and targets every second step) on a
-    replay buffer of random transitions, its matmuls in `precision`."""
+def ail_td3_updates_per_s(updates: int, precision: str = "fp32", members: int = 1) -> float:
+    """Member updates/s of `TD3.update` (batch 256; actor and targets every second step) for
+    a population of `members` on replay buffers of random transitions, its matmuls in
+    `precision`."""
+    from ail import members as members_
     from ail.config import TD3Config
     from ail.networks import matmul_precision
     from ail.normalization import ObservationNormalizer
-    from ail.td3 import STORED_KEYS, TD3
+    from ail.td3 import TD3
 
     obs_dim, space = env_spaces()
-    cfg = TD3Config(batch_size=TD3_BATCH, buffer_size=TD3_BUFFER)
-    td3 = TD3(cfg, obs_dim, space, ObservationNormalizer(obs_dim), updates, CPU)
-    td3.buffer.extend(random_transitions(TD3_BUFFER).select(*STORED_KEYS))
+    cfg = TD3Config(batch_size=TD3_BATCH, buffer_size=TD3_BUFFER, start_steps=0)
+    td3 = TD3(
+        cfg, obs_dim, space, ObservationNormalizer(obs_dim), updates, CPU,
+        members_.generators(range(members)),
+    )  # fmt: skip
+    td3.add(torch.stack([random_transitions(TD3_BUFFER, seed) for seed in range(members)]))
     td3.updates_owed = updates
     start = time.perf_counter()
     with matmul_precision(precision):
         td3.update(lambda sample: sample["next", "reward"], updates)
-    return updates / (time.perf_counter() - start)
+    return updates * members / (time.perf_counter() - start)
 
 
 def torchrl_td3_updates_per_s(updates: int) -> float:

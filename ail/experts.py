@@ -257,7 +257,7 @@ def record(cfg: DictConfig) -> dict:
     }
     metadata = demonstrations.save(folder, arrays, metadata)
     atomic_torch_save(
-        {"actor": learner.actor_net.state_dict(), "rl": metadata["rl"], "env_id": cfg.env.id},
+        {"actor": learner.actor.state_dict(), "rl": metadata["rl"], "env_id": cfg.env.id},
         folder / ACTOR_FILE,
     )
     atomic_torch_save(state, Path(cfg.checkpoint.portable_dir) / EXPERT_SNAPSHOT)
@@ -298,7 +298,7 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
     OmegaConf.update(cfg, "rl", state["rl"], merge=True)
     env = make_env(cfg.env)
     learner = build_actor(cfg, env)
-    learner.actor_net.load_state_dict(state["actor"])
+    learner.load_policy_state_dict(state)
     episodes_run = rollout_episodes(
         cfg, learner.acting_policy(explore=False), episodes, RECORD_SEED
     )

@@ -8,7 +8,11 @@ their own. A single run is a population of one. Each member draws from its own
 """
 
 import torch
+from tensordict import TensorDictBase
 from torch import nn
+
+# What a member owns rows of (TD3's replay buffer is a TensorDict).
+ROWS = (torch.Tensor, TensorDictBase)
 
 
 def generators(seeds: list[int]) -> list[torch.Generator]:
@@ -38,14 +42,14 @@ def gather_rows(data: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
 
 
 def member_state(state, member: int, members: int):
-    """Member `member`'s part of a stacked state (nested dicts/lists of tensors): every tensor's
-    rows of that member; scalars and 0-dim tensors (e.g. Adam's step, shared in lockstep) as
-    they are."""
+    """Member `member`'s part of a stacked state (nested dicts/lists of tensors and
+    TensorDicts): every tensor's rows of that member; scalars and 0-dim tensors (e.g. Adam's
+    step, shared in lockstep) as they are."""
     if isinstance(state, dict):
         return {key: member_state(value, member, members) for key, value in state.items()}
     if isinstance(state, (list, tuple)):
         return type(state)(member_state(value, member, members) for value in state)
-    if isinstance(state, torch.Tensor) and state.dim() > 0 and members > 1:
+    if isinstance(state, ROWS) and state.dim() > 0 and members > 1:
         rows, rest = divmod(state.shape[0], members)
         if rest:
             raise ValueError(f"a state tensor of {state.shape[0]} rows is not {members} members'")
@@ -60,7 +64,7 @@ def stack_member_states(states: list):
         return {key: stack_member_states([s[key] for s in states]) for key in first}
     if isinstance(first, (list, tuple)):
         return type(first)(stack_member_states(list(parts)) for parts in zip(*states, strict=True))
-    if isinstance(first, torch.Tensor) and first.dim() > 0 and len(states) > 1:
+    if isinstance(first, ROWS) and first.dim() > 0 and len(states) > 1:
         return torch.cat(states)
     return first
 

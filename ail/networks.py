@@ -107,22 +107,19 @@ class StackedMLP(nn.Module):
         super().__setstate__(state)
         self._refresh()
 
-    def forward(self, x: torch.Tensor, members: int | None = None) -> torch.Tensor:
-        """All members (or the first `members`) on the same input [batch, in], or each member
+    def forward(self, x: torch.Tensor, rows: slice | None = None) -> torch.Tensor:
+        """All members (or those `rows` selects) on the same input [batch, in], or each member
         on its own input [members, batch, in]: output [members, batch, out]."""
-        members = members or self.members
+        # Only where asked: a slice costs a backward op per layer.
+        layers = self._layers if rows is None else [(w[rows], b[rows]) for w, b in self._layers]
         if x.dim() == 2:
-            x = x.expand(members, *x.shape)
+            x = x.expand(layers[0][0].shape[0], *x.shape)
         hidden_dtype = _HIDDEN_DTYPE.get()
-        *hidden, (last_weight, last_bias) = self._layers
+        *hidden, (last_weight, last_bias) = layers
         for weight, bias in hidden:
-            if members < self.members:  # a slice would cost a backward op per layer
-                weight, bias = weight[:members], bias[:members]
             if hidden_dtype is not None:  # differentiable casts: the gradients reach fp32
                 x, weight, bias = x.to(hidden_dtype), weight.to(hidden_dtype), bias.to(hidden_dtype)
             x = self.activation(torch.baddbmm(bias, x, weight))
-        if members < self.members:
-            last_weight, last_bias = last_weight[:members], last_bias[:members]
         return torch.baddbmm(last_bias, x.to(last_bias.dtype), last_weight)
 
     def numpy_members(self, members: slice) -> Callable[[np.ndarray], np.ndarray]:

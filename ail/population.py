@@ -8,8 +8,6 @@ as they are, and groups the others into populations of at most `size` members: j
 configs are equal but for seed, reward shape and folder, and whose checkpoints (if any) stopped
 at the same step. Each population is one call of `ail.train.train_population`, `processes` of
 them at a time. Every member writes its own job folder, as a separate job would.
-
-TD3 trains one member at a time (see `ail.td3`): its jobs run as populations of one.
 """
 
 import json
@@ -68,7 +66,7 @@ def job_key(cfg: DictConfig) -> tuple | None:
 
 
 def group(keys: dict[int, tuple | None], cfgs: list[DictConfig], size: int) -> list[list[int]]:
-    """Job indices in populations of at most `size` (1 for TD3), in the jobs' order, from
+    """Job indices in populations of at most `size`, in the jobs' order, from
     their `job_key`s; finished jobs (None) are in none."""
     groups: dict[tuple, list[int]] = {}
     for index, key in keys.items():
@@ -76,11 +74,10 @@ def group(keys: dict[int, tuple | None], cfgs: list[DictConfig], size: int) -> l
             groups.setdefault(key, []).append(index)
     populations = []
     for indices in groups.values():
-        limit = 1 if cfgs[indices[0]].rl.name == "td3" else size
         filling: list[list[int]] = []
         for index in indices:  # first fit; members of one population never share a label
             label = _label(cfgs[index])
-            room = (p for p in filling if len(p) < limit and label not in labels(p, cfgs))
+            room = (p for p in filling if len(p) < size and label not in labels(p, cfgs))
             population = next(room, None)
             if population is None:
                 filling.append(population := [])

@@ -10,8 +10,11 @@ measured TorchRL's `TD3Loss` at about half the rate of the same maths on plain t
 twin critics are one `StackedMLP` (each layer a single batched matmul for both), the
 optimizers are fused, and the soft target update is one foreach call.
 
-TD3 trains one member at a time (a population of one, drawing from torch's global generator):
-at the loop's boundary its transitions carry the member dimension of size 1.
+A population's members (see `ail.members`) each have their own rows of every network, their
+own replay buffer column (the storage holds [time, members] transitions) and minibatch indices,
+and their own exploration and target-smoothing noise; the losses are sums of the members'
+losses, so each member's gradient is its own (TD3 clips no gradients). TD3's actor runs in fp32
+under `precision=bf16` too: only the critics' hidden matmuls are cast.
 """
 
 import copy
@@ -22,11 +25,11 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.modules import MLP
 
+from ail import members as members_
 from ail.config import TD3Config
 from ail.envs import ActionBounds, Policy
-from ail.networks import StackedMLP
+from ail.networks import StackedMLP, host_array, matmul_precision
 from ail.normalization import ObservationNormalizer
 
 STORED_KEYS = (
@@ -39,9 +42,43 @@ STORED_KEYS = (
 )
 
 
-def q_values(critic: StackedMLP, obs, action, members: int | None = None) -> torch.Tensor:
-    """Q(obs, action) of each critic, [members, batch]; `members=1` evaluates only the first."""
-    return critic(torch.cat([obs, action], dim=-1), members).squeeze(-1)
+def q_values(critic: StackedMLP, obs, action, rows: slice | None = None) -> torch.Tensor:
+    """Q(obs, action) of each critic (or those `rows` selects) on each member's input
+    [members, batch, ...], [critics, batch]: the twins of member m are rows 2m and 2m + 1."""
+    x = torch.cat([obs, action], dim=-1)
+    if rows is None:
+        x = x.repeat_interleave(2, dim=0)
+    return critic(x, rows).squeeze(-1)
+
+
+def stacked_actor_state(state: dict) -> dict:
+    """An actor state dict in `StackedMLP`'s layout; one saved before populations (a TorchRL
+    `MLP`: `<layer>.weight` [out, in]) is converted, so its experts and checkpoints still load."""
+    if "weights.0" in state:
+        return state
+    linear = sorted({int(key.split(".")[0]) for key in state})
+    converted = {f"weights.{i}": state[f"{n}.weight"].T[None] for i, n in enumerate(linear)}
+    converted |= {f"biases.{i}": state[f"{n}.bias"][None, None] for i, n in enumerate(linear)}
+    return converted
+
+
+def stacked_actor_optimizer_state(state: dict) -> dict:
+    """An actor's Adam state in `StackedMLP`'s parameter order (weights, then biases) and
+    layout; one saved before populations (weight, bias per layer, [out, in]) is converted."""
+    moments = state["state"]
+    if not moments or moments[0]["exp_avg"].dim() == 3:
+        return state
+    layers = len(moments) // 2
+    order = [2 * i for i in range(layers)] + [2 * i + 1 for i in range(layers)]
+
+    def stacked(tensor):  # contiguous: fused Adam misreads strided moments (measured)
+        return (tensor.T[None] if tensor.dim() == 2 else tensor[None, None]).contiguous()
+
+    converted = {
+        new: {k: v if v.dim() == 0 else stacked(v) for k, v in moments[old].items()}
+        for new, old in enumerate(order)
+    }
+    return {"state": converted, "param_groups": state["param_groups"]}
 
 
 class TD3:
@@ -55,27 +92,28 @@ class TD3:
         device: torch.device,
         generators: list[torch.Generator] | None = None,
     ):
-        if generators is not None and len(generators) != 1:
-            raise ValueError(f"TD3 trains one member at a time, not {len(generators)}")
+        """`generators`: one per member (a population of one without them)."""
         self.cfg = cfg
+        self.generators = generators or members_.generators([0])
+        self.members = members = len(self.generators)
         self.frames_per_batch = cfg.steps_per_batch
         self.device = device
         action_dim = action_space.shape[0]
-        self.actor_net = MLP(
-            obs_dim, action_dim, num_cells=list(cfg.hidden_sizes), activation_class=nn.ReLU
-        ).to(device)
         self.bounds = ActionBounds(action_space, device)
         half_range = float(self.bounds.half_range.max())
         self.exploration_noise = cfg.exploration_noise * half_range
         self.policy_noise = cfg.policy_noise * half_range
         self.noise_clip = cfg.noise_clip * half_range
         hidden = list(cfg.hidden_sizes)
-        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], 2, "relu").to(device)
-        self.target_actor_net = copy.deepcopy(self.actor_net).requires_grad_(False)
+        twins = [g for g in self.generators for _ in range(2)]
+        self.actor = StackedMLP([obs_dim, *hidden, action_dim], members, "relu", self.generators)
+        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], 2 * members, "relu", twins)
+        self.actor.to(device), self.critic.to(device)
+        self.target_actor = copy.deepcopy(self.actor).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        self.online_params = [*self.actor_net.parameters(), *self.critic.parameters()]
-        self.target_params = [*self.target_actor_net.parameters(), *self.target_critic.parameters()]
-        self.actor_optimizer = torch.optim.Adam(self.actor_net.parameters(), lr=cfg.lr, fused=True)
+        self.online_params = [*self.actor.parameters(), *self.critic.parameters()]
+        self.target_params = [*self.target_actor.parameters(), *self.target_critic.parameters()]
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(cfg.buffer_size, device=device)
@@ -88,27 +126,31 @@ class TD3:
         """The trained (online) parameters, actor first."""
         return self.online_params
 
-    @torch.no_grad()
-    def act(self, obs: torch.Tensor) -> torch.Tensor:
-        """The deterministic action (no exploration noise)."""
-        return self.bounds.squash(self.actor_net(obs.to(self.device)))
+    def squashed_action(self, actor: StackedMLP, obs: torch.Tensor) -> torch.Tensor:
+        """The actor's action for each member's observations [members, batch, obs_dim], its
+        matmuls in fp32 whatever the updates' precision."""
+        with matmul_precision("fp32"):
+            return self.bounds.squash(actor(obs))
 
     def acting_policy(self, explore: bool) -> Policy:
-        """The policy on one observation [1, obs_dim] (numpy in and out). Exploring: uniform
-        actions for the first `start_steps`, then the actor's action plus Gaussian noise,
-        clamped to the bounds; otherwise the actor's action."""
+        """Every member's policy on its one observation [members, obs_dim], in numpy over the
+        current weights (see `ail.networks`). Exploring: uniform actions for the first
+        `start_steps`, then the actor's action plus Gaussian noise, clamped to the bounds
+        (noise from each member's generator); otherwise the actor's action."""
+        actor = self.actor.numpy_members(slice(None))
+        low, high = host_array(self.bounds.low), host_array(self.bounds.high)
+        center, half_range = host_array(self.bounds.center), host_array(self.bounds.half_range)
+        action_dim = low.shape[-1]
+
+        def act_step(obs: np.ndarray):
+            return center + half_range * np.tanh(actor(obs)), {}
 
         def explore_step(obs: np.ndarray):
             if self.env_steps < self.cfg.start_steps:
-                return self.bounds.uniform(1).cpu().numpy(), {}
-            noise = self.exploration_noise * torch.randn_like(self.bounds.low)
-            action = (self.act(torch.from_numpy(obs)) + noise).clamp(
-                self.bounds.low, self.bounds.high
-            )
-            return action.cpu().numpy(), {}
-
-        def act_step(obs: np.ndarray):
-            return self.act(torch.from_numpy(obs)).cpu().numpy(), {}
+                uniform = members_.rand(self.generators, action_dim).numpy()
+                return low + (high - low) * uniform, {}
+            noise = self.exploration_noise * members_.randn(self.generators, action_dim).numpy()
+            return np.clip(act_step(obs)[0] + noise, low, high), {}
 
         return explore_step if explore else act_step
 
@@ -117,49 +159,58 @@ class TD3:
         return self.cfg.gamma
 
     def add(self, batch: TensorDict) -> None:
-        """Store a batch [1, frames] of transitions."""
-        self.buffer.extend(batch.reshape(-1).select(*STORED_KEYS))
-        self.env_steps += batch.numel()
+        """Store a batch [members, frames] of transitions, one row per time step."""
+        frames = batch.shape[1]
+        self.buffer.extend(batch.select(*STORED_KEYS).transpose(0, 1).contiguous())
+        self.env_steps += frames
         # Learning waits for `start_steps` stored transitions: from a fresh start these are
         # the uniform ones; after a resume without the buffer, the current policy's.
         if len(self.buffer) >= self.cfg.start_steps:
-            self.updates_owed += batch.numel() * self.cfg.updates_per_step
+            self.updates_owed += frames * self.cfg.updates_per_step
+
+    def sample(self, batch_size: int) -> TensorDict:
+        """A minibatch [members, batch_size] of each member's own transitions, drawn uniformly
+        with replacement from its generator."""
+        filled = len(self.buffer)
+        rows = torch.stack(
+            [torch.randint(filled, (batch_size,), generator=g) for g in self.generators]
+        )
+        columns = torch.arange(self.members)[:, None].expand_as(rows)
+        return self.buffer.storage.get((rows.to(self.device), columns.to(self.device)))
 
     def policy_batches(self, batch_size: int, count: int):
-        """`count` (obs, action) batches [1, batch_size, ...] sampled uniformly from the replay
-        buffer."""
+        """`count` (obs, action) batches [members, batch_size, ...] sampled uniformly from
+        each member's replay buffer."""
         for _ in range(count):
-            sample = self.buffer.sample(batch_size)
-            yield sample["observation"][None], sample["action"][None]
+            sample = self.sample(batch_size)
+            yield sample["observation"], sample["action"]
 
     @torch.no_grad()
     def td_target(self, sample: TensorDict, reward: torch.Tensor) -> torch.Tensor:
-        """r + gamma * (1 - terminated) * min(target Q1, Q2)(s', smoothed target action)."""
+        """r + gamma * (1 - terminated) * min(target Q1, Q2)(s', smoothed target action),
+        [members, batch]."""
         next_obs = sample["next", "observation"]
-        noise = (torch.randn_like(sample["action"]) * self.policy_noise).clamp(
-            -self.noise_clip, self.noise_clip
-        )
-        next_action = (self.bounds.squash(self.target_actor_net(next_obs)) + noise).clamp(
+        noise = members_.randn(self.generators, *sample["action"].shape[1:]).to(self.device)
+        noise = (noise * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
+        next_action = (self.squashed_action(self.target_actor, next_obs) + noise).clamp(
             self.bounds.low, self.bounds.high
         )
-        next_q = q_values(self.target_critic, next_obs, next_action).min(0).values
-        keep = (~sample["next", "terminated"]).reshape(-1).to(next_q.dtype)
-        return reward.reshape(-1) + self.cfg.gamma * keep * next_q
+        next_q = q_values(self.target_critic, next_obs, next_action)
+        next_q = next_q.view(self.members, 2, -1).min(1).values
+        keep = (~sample["next", "terminated"]).reshape(next_q.shape).to(next_q.dtype)
+        return reward.reshape(next_q.shape) + self.cfg.gamma * keep * next_q
 
     def critic_loss(self, sample: TensorDict, reward: torch.Tensor) -> torch.Tensor:
-        """Sum over the twin critics of the mean squared error to the shared TD target."""
-        target = self.td_target(sample, reward)
-        return (
-            (q_values(self.critic, sample["observation"], sample["action"]) - target)
-            .square()
-            .mean(-1)
-            .sum()
-        )
+        """Each member's twin critics' summed mean squared errors to its TD target, [members]."""
+        target = self.td_target(sample, reward).repeat_interleave(2, dim=0)
+        q = q_values(self.critic, sample["observation"], sample["action"])
+        return (q - target).square().mean(-1).view(self.members, 2).sum(1)
 
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
-        """-Q1(s, pi(s)): the first critic scores the actor, as in Fujimoto et al."""
-        action = self.bounds.squash(self.actor_net(obs))
-        return -q_values(self.critic, obs, action, members=1).mean()
+        """-Q1(s, pi(s)) of each member, [members]: its first critic scores its actor, as in
+        Fujimoto et al."""
+        action = self.squashed_action(self.actor, obs)
+        return -q_values(self.critic, obs, action, rows=slice(0, None, 2)).mean(-1)
 
     def update(self, reward_fn, steps_done: int) -> list[dict[str, float]]:
         """One TD3 step per env step owed: relabel each minibatch, critic step, and every
@@ -168,10 +219,10 @@ class TD3:
         critic_steps = actor_steps = 0
         while self.updates_owed >= 1:
             self.updates_owed -= 1
-            sample = self.buffer.sample(self.cfg.batch_size)
-            critic_loss = self.critic_loss(sample, reward_fn(sample.unsqueeze(0))[0])
+            sample = self.sample(self.cfg.batch_size)
+            critic_loss = self.critic_loss(sample, reward_fn(sample))
             self.critic_optimizer.zero_grad(set_to_none=True)
-            critic_loss.backward()
+            critic_loss.sum().backward()  # each member's gradient from its own loss
             self.critic_optimizer.step()
             sums["rl/critic_loss"] += critic_loss.detach()
             critic_steps += 1
@@ -180,44 +231,49 @@ class TD3:
                 # The critic's gradients from the actor loss are discarded at its next step.
                 actor_loss = self.actor_loss(sample["observation"])
                 self.actor_optimizer.zero_grad(set_to_none=True)
-                actor_loss.backward()
+                actor_loss.sum().backward()
                 self.actor_optimizer.step()
                 with torch.no_grad():
                     torch._foreach_lerp_(self.target_params, self.online_params, self.cfg.tau)
                 sums["rl/actor_loss"] += actor_loss.detach()
                 actor_steps += 1
-        metrics = {}
-        if critic_steps:
-            metrics["rl/critic_loss"] = float(sums["rl/critic_loss"]) / critic_steps
-        if actor_steps:
-            metrics["rl/actor_loss"] = float(sums["rl/actor_loss"]) / actor_steps
-        return [metrics]
+        metrics: list[dict[str, float]] = [{} for _ in range(self.members)]
+        for name, steps in (("rl/critic_loss", critic_steps), ("rl/actor_loss", actor_steps)):
+            if steps:
+                for member, value in zip(metrics, (sums[name] / steps).tolist(), strict=True):
+                    member[name] = value
+        return metrics
 
     def policy_state_dict(self) -> dict:
         """What acting needs: the actor."""
-        return {"actor": self.actor_net.state_dict()}
+        return {"actor": self.actor.state_dict()}
 
     def load_policy_state_dict(self, state: dict) -> None:
-        self.actor_net.load_state_dict(state["actor"])
+        self.actor.load_state_dict(stacked_actor_state(state["actor"]))
 
     def buffer_state_dict(self) -> dict:
-        """The filled rows of the replay buffer in storage order, and the write cursor: the
+        """The filled rows of the replay buffer in storage order, member by member
+        ([members * filled], as `ail.members` slices states), and the write cursor: the
         storage is preallocated at full capacity, most of it empty for most of a run."""
-        filled = len(self.buffer)
-        rows = self.buffer.storage[:filled].clone()  # a view would save the whole storage
-        return {"rows": rows, "writer": self.buffer.writer.state_dict()}
+        rows = self.buffer.storage[: len(self.buffer)]  # [filled, members]
+        return {
+            "rows": rows.transpose(0, 1).contiguous().reshape(-1),  # a copy, not the storage
+            "writer": self.buffer.writer.state_dict(),
+        }
 
     def load_buffer_state_dict(self, state: dict) -> None:
+        rows = state["rows"]
         self.buffer.empty()
-        self.buffer.extend(state["rows"])  # rows 0..n-1, as they were stored
+        # rows 0..n-1 of each member, as they were stored
+        self.buffer.extend(rows.reshape(self.members, -1).transpose(0, 1).contiguous())
         self.buffer.writer.load_state_dict(state["writer"])
 
     def state_dict(self, with_data: bool = True) -> dict:
         """Networks (with targets), optimizers, counters, and the replay buffer if `with_data`."""
         return {
-            "actor": self.actor_net.state_dict(),
+            "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
-            "target_actor": self.target_actor_net.state_dict(),
+            "target_actor": self.target_actor.state_dict(),
             "target_critic": self.target_critic.state_dict(),
             "actor_optimizer": self.actor_optimizer.state_dict(),
             "critic_optimizer": self.critic_optimizer.state_dict(),
@@ -226,11 +282,13 @@ class TD3:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.actor_net.load_state_dict(state["actor"])
+        self.actor.load_state_dict(stacked_actor_state(state["actor"]))
         self.critic.load_state_dict(state["critic"])
-        self.target_actor_net.load_state_dict(state["target_actor"])
+        self.target_actor.load_state_dict(stacked_actor_state(state["target_actor"]))
         self.target_critic.load_state_dict(state["target_critic"])
-        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.actor_optimizer.load_state_dict(
+            stacked_actor_optimizer_state(state["actor_optimizer"])
+        )
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.env_steps, self.updates_owed, self.updates_done = state["counters"]
         if state.get("buffer") is not None:

@@ -1,6 +1,8 @@
 """Bootstrapping at episode ends, for both generators: a time-limit truncation bootstraps from
 the next state's value, a true termination does not."""
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -97,8 +99,8 @@ def test_td3_truncation_bootstraps_and_termination_does_not(td3):
         torch.nn.init.zeros_(bias)
     torch.nn.init.constant_(td3.target_critic.biases[-1], 5.0)
     batch = transitions(terminated=[True, False, False], truncated=[False, True, False], reward=1.0)
-    target = td3.td_target(batch, batch["next", "reward"])
-    assert target.tolist() == pytest.approx([1.0, 1.0 + 0.9 * 5, 1.0 + 0.9 * 5])
+    target = td3.td_target(batch.unsqueeze(0), batch["next", "reward"][None])
+    assert target[0].tolist() == pytest.approx([1.0, 1.0 + 0.9 * 5, 1.0 + 0.9 * 5])
 
 
 def test_stacked_members_are_independent_networks_evaluated_together():
@@ -113,7 +115,7 @@ def test_stacked_members_are_independent_networks_evaluated_together():
     for i, (weight, bias) in enumerate(zip(net.weights, net.biases, strict=True)):
         first = first @ weight[0] + bias[0]
         first = first.relu() if i < len(net.weights) - 1 else first
-    assert torch.allclose(net(x, members=1)[0], first, atol=1e-6)
+    assert torch.allclose(net(x, rows=slice(0, 1))[0], first, atol=1e-6)
     assert torch.allclose(both[0], first, atol=1e-6)
 
 
@@ -151,7 +153,7 @@ def test_changing_the_discriminator_changes_the_relabelled_rewards(td3):
     discriminator = Discriminator(OBS, ACT, normalizer, "gan")
     reward_fn = DiscriminatorReward([SHAPES["positive_log"]], discriminator, scaler=None)
     td3.add(transitions([False] * 32, [False] * 32).unsqueeze(0))
-    sample = td3.buffer.sample(4).unsqueeze(0)
+    sample = td3.sample(4)
     before = reward_fn(sample)
     expert = [(torch.randn(1, 16, OBS) + 2, torch.zeros(1, 16, ACT)) for _ in range(20)]
     discriminator.update(td3.policy_batches(16, 20), expert)
@@ -287,3 +289,37 @@ def test_td3_update_under_bf16_keeps_fp32_state_and_the_fp32_losses():
         losses[precision] = metrics["rl/critic_loss"], metrics["rl/actor_loss"]
     assert losses["bf16"] != losses["fp32"]  # the critics' hidden matmuls did run in bf16
     assert losses["bf16"] == pytest.approx(losses["fp32"], rel=0.05)
+
+
+def test_a_td3_actor_saved_before_populations_loads_and_trains_on_as_it_would():
+    """Experts and checkpoints saved with a TorchRL `MLP` actor (`<layer>.weight` [out, in],
+    Adam's moments per weight and bias) load into the stacked actor: the same actions, and the
+    same weights after one more Adam step."""
+    from torchrl.modules import MLP
+
+    cfg = OmegaConf.structured(TD3Config(hidden_sizes=[8, 8]))
+    old = MLP(OBS, ACT, num_cells=[8, 8], activation_class=torch.nn.ReLU)
+    optimizer = torch.optim.Adam(old.parameters(), lr=cfg.lr, fused=True)
+    obs = torch.randn(16, OBS)
+    for _ in range(2):  # the second step is the one to reproduce
+        optimizer.zero_grad()
+        old(obs).square().sum().backward()
+        if _ == 0:
+            optimizer.step()
+            saved = {
+                "actor": {k: v.clone() for k, v in old.state_dict().items()},
+                "optimizer": copy.deepcopy(optimizer.state_dict()),
+            }
+    optimizer.step()
+    td3 = TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+    state = td3.state_dict(with_data=False)
+    state |= {"actor": saved["actor"], "target_actor": saved["actor"]}
+    state["actor_optimizer"] = saved["optimizer"]
+    td3.load_state_dict(state)
+    old_before = MLP(OBS, ACT, num_cells=[8, 8], activation_class=torch.nn.ReLU)
+    old_before.load_state_dict(saved["actor"])
+    assert torch.allclose(td3.actor(obs[None])[0], old_before(obs), atol=1e-6)
+    td3.actor_optimizer.zero_grad()
+    td3.actor(obs[None])[0].square().sum().backward()
+    td3.actor_optimizer.step()
+    assert torch.allclose(td3.actor(obs[None])[0], old(obs), atol=1e-6)

@@ -13,8 +13,6 @@ critics and averages over the batch, as we do, and its TD(0) target bootstraps u
 ("next", "terminated"), as ours.
 """
 
-import copy
-
 import numpy as np
 import pytest
 import torch
@@ -187,16 +185,19 @@ def copy_critics(stacked: StackedMLP, params) -> None:
 
 
 @torch.no_grad()
-def copy_actor(actor_net: nn.Module, params) -> None:
-    for name, value in actor_net.state_dict().items():
-        params.get(("module", "net", *name.split("."))).copy_(value)
+def copy_actor(stacked: StackedMLP, params) -> None:
+    """A one-member stacked actor into TorchRL's (unstacked) actor params."""
+    for key, value in as_linears(stacked.weights, stacked.biases).items():
+        params.get(key).copy_(value[0])
+
+
+def actor_mlp() -> nn.Module:
+    return MLP(OBS, ACT, num_cells=HIDDEN, activation_class=nn.ReLU)
 
 
 def td3_loss(td3: TD3) -> TD3Loss:
     """TorchRL's loss on copies of the TD3's online and target weights."""
-    actor = TensorDictModule(
-        Squashed(copy.deepcopy(td3.actor_net), td3.bounds), ["observation"], ["action"]
-    )
+    actor = TensorDictModule(Squashed(actor_mlp(), td3.bounds), ["observation"], ["action"])
     qvalue = TensorDictModule(QNetwork(), ["observation", "action"], ["state_action_value"])
     loss = TD3Loss(
         actor,
@@ -208,8 +209,8 @@ def td3_loss(td3: TD3) -> TD3Loss:
         loss_function="l2",
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=td3.cfg.gamma)
-    copy_actor(td3.actor_net, loss.actor_network_params)
-    copy_actor(td3.target_actor_net, loss.target_actor_network_params)
+    copy_actor(td3.actor, loss.actor_network_params)
+    copy_actor(td3.target_actor, loss.target_actor_network_params)
     copy_critics(td3.critic, loss.qvalue_network_params)
     copy_critics(td3.target_critic, loss.target_qvalue_network_params)
     return loss
@@ -242,32 +243,27 @@ def test_td3_losses_match_torchrl_td3_loss():
     reward = sample["next", "reward"]
     loss = td3_loss(td3)
 
-    seed = 1  # the same target-smoothing noise on both sides: each draws it first
-    torch.manual_seed(seed)
-    target = td3.td_target(sample, reward)
-    torch.manual_seed(seed)
-    critic_loss = td3.critic_loss(sample, reward)
-    actor_loss = td3.actor_loss(sample["observation"])
+    seed = 1  # the same target-smoothing noise: ours from the member's generator, each first
+    ours_sample, ours_reward = sample.unsqueeze(0), reward.unsqueeze(0)  # one member
+    td3.generators[0].manual_seed(seed)
+    target = td3.td_target(ours_sample, ours_reward)[0]
+    td3.generators[0].manual_seed(seed)
+    critic_loss = td3.critic_loss(ours_sample, ours_reward)[0]
+    actor_loss = td3.actor_loss(ours_sample["observation"])[0]
     torch.manual_seed(seed)
     theirs = loss(sample.clone())
 
     assert_close(target, theirs["target_value"])
     assert_close(critic_loss, theirs["loss_qvalue"])
     assert_close(actor_loss, theirs["loss_actor"])
-    # Critic gradients, ours converted to TorchRL's layout.
-    layers = len(td3.critic.weights)
-    ours = gradients(critic_loss, [*td3.critic.weights, *td3.critic.biases])
-    ours = as_linears(ours[:layers], ours[layers:])
-    its = gradients(theirs["loss_qvalue"], [loss.qvalue_network_params.get(k) for k in ours])
-    for mine, theirs_grad in zip(ours.values(), its, strict=True):
-        assert_close(mine, theirs_grad)
-    # Actor gradients (TorchRL's actor loss sees the critics detached; ours drops theirs).
-    names = list(dict(td3.actor_net.named_parameters()))
-    its = gradients(
-        theirs["loss_actor"],
-        [loss.actor_network_params.get(("module", "net", *n.split("."))) for n in names],
-    )
-    for mine, theirs_grad in zip(
-        gradients(actor_loss, td3.actor_net.parameters()), its, strict=True
+    # Gradients, ours converted to TorchRL's layout (its actor is one network, not a stack).
+    for stacked, params, loss_pair, member in (
+        (td3.critic, loss.qvalue_network_params, (critic_loss, theirs["loss_qvalue"]), None),
+        (td3.actor, loss.actor_network_params, (actor_loss, theirs["loss_actor"]), 0),
     ):
-        assert_close(mine, theirs_grad)
+        layers = len(stacked.weights)
+        ours = gradients(loss_pair[0], [*stacked.weights, *stacked.biases])
+        ours = as_linears(ours[:layers], ours[layers:])
+        its = gradients(loss_pair[1], [params.get(k) for k in ours])
+        for mine, theirs_grad in zip(ours.values(), its, strict=True):
+            assert_close(mine if member is None else mine[member], theirs_grad)

@@ -24,6 +24,14 @@ from ail.train import ConfigError, FolderConflict, train, train_population
 from tests.conftest import checkpointed_overrides, make_cfg
 
 SMALL_PPO = ["rl.rollout_steps=256", "rl.minibatches=4", "rl.epochs=2"]
+# TD3 learning from step 256, its discriminator from the start
+SMALL = {
+    "gail_ppo": ["algo=gail_ppo", *SMALL_PPO],
+    "gail_td3": [
+        "algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32", "discriminator.start_steps=0"
+    ],
+}  # fmt: skip
+ALGOS = pytest.mark.parametrize("algo", list(SMALL))
 
 
 def rows(run_dir):
@@ -33,15 +41,16 @@ def rows(run_dir):
         ]
 
 
-def member_cfgs(expert_root, folder, seeds, *extra):
-    args = checkpointed_overrides(expert_root, *SMALL_PPO, *extra)
+def member_cfgs(expert_root, folder, seeds, *extra, algo="gail_ppo"):
+    args = checkpointed_overrides(expert_root, *SMALL[algo], *extra)
     return [make_cfg([*args, f"seed={s}"], output_dir=folder / f"seed={s}") for s in seeds]
 
 
-def test_a_population_is_deterministic_and_its_members_differ(tmp_path, expert_root):
+@ALGOS
+def test_a_population_is_deterministic_and_its_members_differ(tmp_path, expert_root, algo):
     runs = []
     for attempt in ("a", "b"):
-        cfgs = member_cfgs(expert_root, tmp_path / attempt, [0, 1], "total_steps=1024")
+        cfgs = member_cfgs(expert_root, tmp_path / attempt, [0, 1], "total_steps=1024", algo=algo)
         summaries = train_population(cfgs, [[], []])
         assert [s["seed"] for s in summaries] == [0, 1]
         runs.append([rows(tmp_path / attempt / f"seed={s}") for s in (0, 1)])
@@ -50,13 +59,19 @@ def test_a_population_is_deterministic_and_its_members_differ(tmp_path, expert_r
     assert len(runs[0][0]) == 2  # evaluations at 512 and 1024
 
 
-def test_a_member_learns_what_a_separate_run_of_its_seed_and_shape_learns(tmp_path, expert_root):
+@ALGOS
+def test_a_member_learns_what_a_separate_run_of_its_seed_and_shape_learns(
+    tmp_path, expert_root, algo
+):
     # Each member draws from its own generator, owns its rows of every tensor and reads its own
-    # reward shape: the same computation as alone, up to the rounding of batched kernels.
-    (first,) = member_cfgs(expert_root, tmp_path / "pop", [0], "total_steps=1024", "reward=prob")
-    (second,) = member_cfgs(expert_root, tmp_path / "pop", [1], "total_steps=1024", "reward=sqrt")
+    # reward shape: the same computation as alone, up to the rounding of batched kernels. TD3's
+    # updates on relabelled rewards (one per step) amplify that rounding within a few hundred
+    # more steps, so its members are compared at their first evaluation (256 updates).
+    args = ["total_steps=1024" if algo == "gail_ppo" else "total_steps=512"]
+    (first,) = member_cfgs(expert_root, tmp_path / "pop", [0], *args, "reward=prob", algo=algo)
+    (second,) = member_cfgs(expert_root, tmp_path / "pop", [1], *args, "reward=sqrt", algo=algo)
     train_population([first, second], [[], []])
-    (alone,) = member_cfgs(expert_root, tmp_path / "alone", [1], "total_steps=1024", "reward=sqrt")
+    (alone,) = member_cfgs(expert_root, tmp_path / "alone", [1], *args, "reward=sqrt", algo=algo)
     train(alone)
     member, separate = rows(tmp_path / "pop" / "seed=1"), rows(tmp_path / "alone" / "seed=1")
     assert [r["step"] for r in member] == [r["step"] for r in separate]
@@ -93,7 +108,7 @@ def test_populations_fill_to_their_size_and_never_hold_two_members_of_one_label(
     assert group(same_key, cfgs, size=2) == [[0, 1], [2, 3], [4]]
     assert group({**same_key, 3: None}, cfgs, size=5) == [[0, 1, 2, 4]]  # 3 is finished
     td3 = [make_cfg(["algo=gail_td3", f"seed={seed}"]) for seed in range(2)]
-    assert group(dict.fromkeys(range(2), ("td3",)), td3, size=5) == [[0], [1]]
+    assert group(dict.fromkeys(range(2), ("td3",)), td3, size=5) == [[0, 1]]
     # Seed 0's R2 twice, with another formula: both log as hopper/gail_ppo/prob/s0.
     twins = [make_cfg(["reward=prob", "seed=0"]), make_cfg(["reward=prob", "seed=0",
              "reward.formula=D again"]), make_cfg(["reward=prob", "seed=1"])]  # fmt: skip
@@ -121,8 +136,8 @@ def test_members_must_differ_only_in_seed_and_shape(tmp_path, expert_root):
         train_population(cfgs, [[], []])
 
 
-def sweep(folder, expert_root, *extra, launcher="population"):
-    args = checkpointed_overrides(expert_root, *SMALL_PPO, "total_steps=2048", *extra)
+def sweep(folder, expert_root, *extra, launcher="population", algo="gail_ppo"):
+    args = checkpointed_overrides(expert_root, *SMALL[algo], "total_steps=2048", *extra)
     return [
         sys.executable, "-m", "ail.train", "-m", *args, f"hydra.sweep.dir={folder}",
         f"hydra/launcher={launcher}", "seed=0,1",
@@ -135,12 +150,14 @@ def job(folder, seed):
     return next(c.parent for c in configs if yaml.safe_load(c.read_text())["seed"] == seed)
 
 
-def test_a_killed_population_resumes_every_member_to_identical_metrics(tmp_path, expert_root):
+@ALGOS
+def test_a_killed_population_resumes_every_member_to_identical_metrics(tmp_path, expert_root, algo):
     whole = tmp_path / "whole"
-    subprocess.run(sweep(whole, expert_root), check=True, capture_output=True, cwd=tmp_path)
+    command = sweep(whole, expert_root, algo=algo)
+    subprocess.run(command, check=True, capture_output=True, cwd=tmp_path)
     killed = tmp_path / "killed"
     proc = subprocess.Popen(
-        sweep(killed, expert_root), cwd=tmp_path, stdout=subprocess.DEVNULL,
+        sweep(killed, expert_root, algo=algo), cwd=tmp_path, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )  # fmt: skip
     deadline = time.time() + 300
@@ -150,7 +167,9 @@ def test_a_killed_population_resumes_every_member_to_identical_metrics(tmp_path,
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not list(killed.glob("*/summary.json"))
-    done = subprocess.run(sweep(killed, expert_root), capture_output=True, text=True, cwd=tmp_path)
+    done = subprocess.run(
+        sweep(killed, expert_root, algo=algo), capture_output=True, text=True, cwd=tmp_path
+    )
     assert done.returncode == 0, done.stderr
     for seed in (0, 1):
         assert rows(job(killed, seed)) == rows(job(whole, seed))
@@ -209,8 +228,11 @@ def test_a_member_on_hopper_scores_within_the_spread_of_separate_runs(tmp_path):
         )
 
 
-def test_a_member_checkpoint_resumes_as_a_population_of_one(tmp_path, expert_root, monkeypatch):
-    whole = member_cfgs(expert_root, tmp_path / "whole", [0, 1], "total_steps=2048")
+@ALGOS
+def test_a_member_checkpoint_resumes_as_a_population_of_one(
+    tmp_path, expert_root, monkeypatch, algo
+):
+    whole = member_cfgs(expert_root, tmp_path / "whole", [0, 1], "total_steps=2048", algo=algo)
     train_population(whole, [[], []])
     save = train_module.save_checkpoint
 
@@ -221,11 +243,10 @@ def test_a_member_checkpoint_resumes_as_a_population_of_one(tmp_path, expert_roo
 
     monkeypatch.setattr(train_module, "save_checkpoint", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
-        train_population(
-            member_cfgs(expert_root, tmp_path / "split", [0, 1], "total_steps=2048"), [[], []]
-        )
+        split = member_cfgs(expert_root, tmp_path / "split", [0, 1], "total_steps=2048", algo=algo)
+        train_population(split, [[], []])
     monkeypatch.undo()
-    (alone,) = member_cfgs(expert_root, tmp_path / "split", [1], "total_steps=2048")
+    (alone,) = member_cfgs(expert_root, tmp_path / "split", [1], "total_steps=2048", algo=algo)
     summary = train(alone)
     assert summary["resumed_from_step"] == 1024
     resumed, uninterrupted = (

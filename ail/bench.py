@@ -639,13 +639,20 @@ def table(result: dict) -> str:
         "| algorithm | members | member steps/s | wall / physics time | per-member speedup |",
         "| --- | --- | --- | --- | --- |",
     ]
+    speedups = {
+        "single": None,
+        "five": "per_member_speedup",
+        "five_bf16": "per_member_speedup_bf16",
+    }
     for algo, pop in result["population"].items():
-        for key in ("single", "five"):
+        for key, speedup in speedups.items():
+            if key not in pop:
+                continue
             r = pop[key]
-            speedup = f"{pop['per_member_speedup']:.2f}x" if key == "five" else "1 (baseline)"
+            ratio = f"{pop[speedup]:.2f}x" if speedup else "1 (baseline)"
             lines.append(
-                f"| {algo} | {r['members']} | {r['member_steps_per_s']:.0f} | "
-                f"{r['wall_over_physics']:.2f} | {speedup} |"
+                f"| {algo} | {r['members']} ({r['precision']}) | {r['member_steps_per_s']:.0f} | "
+                f"{r['wall_over_physics']:.2f} | {ratio} |"
             )
     hours = result["projected_hours"]
     lines.append(

@@ -60,9 +60,11 @@ def raw_rate(env_id: str, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def population_rate(algo: str, members: int, sizes: dict, root: Path, out: Path) -> dict:
-    """Member steps/s of a population of `members` (the launcher's grouping: TD3 members
-    train one after another), late-run regime, with the paper's evaluation protocol."""
+def population_rate(
+    algo: str, members: int, sizes: dict, root: Path, out: Path, precision: str = "fp32"
+) -> dict:
+    """Member steps/s of a population of `members` as the launcher groups it, late-run
+    regime, with the paper's evaluation protocol, its updates' matmuls in `precision`."""
     from hydra import compose, initialize_config_dir
 
     from ail import CONF_DIR
@@ -76,6 +78,7 @@ def population_rate(algo: str, members: int, sizes: dict, root: Path, out: Path)
         f"algo={algo}", "env=hopper", f"env.id={FULL_LENGTH_ID}", f"demonstrations.root={root}",
         f"total_steps={steps}", "logger.log_every=100000000", "discriminator.warmup_updates=0",
         f"eval.interval={EVAL_INTERVAL}", f"eval.episodes={sizes['pop_eval_episodes']}",
+        f"precision={precision}",
     ]  # fmt: skip
     if td3:  # past the uniform start, the discriminator learning from the start
         overrides += ["rl.start_steps=256", "discriminator.start_steps=0"]
@@ -94,6 +97,7 @@ def population_rate(algo: str, members: int, sizes: dict, root: Path, out: Path)
     eval_steps = evaluations * sizes["pop_eval_episodes"] * 1000  # every episode at the limit
     return {
         "members": members,
+        "precision": precision,
         "steps_per_member": steps,
         "wall_s": round(wall, 2),
         "member_steps_per_s": members * steps / wall,
@@ -102,23 +106,29 @@ def population_rate(algo: str, members: int, sizes: dict, root: Path, out: Path)
 
 
 def measure(sizes: dict, root: Path, tmp: Path) -> dict:
-    """Populations of 1 and 5 per algorithm, their physics time, and the Table I projection."""
+    """Populations of 1 and 5 per algorithm (TD3's also in bf16), their physics time, and
+    the Table I projection. Every speedup is against the single fp32 job."""
     register_full_length()
     root = full_length_demonstrations(root, tmp / "full_length_experts")
     raw = max(raw_rate(FULL_LENGTH_ID, sizes["raw"]) for _ in range(sizes["repeats"]))
     result: dict = {"raw_full_length_steps_per_s": raw, "population": {}}
     for algo in ALGOS:
-        runs = {n: population_rate(algo, n, sizes, root, tmp / f"{algo}-{n}") for n in (1, 5)}
-        single, five = runs[1], runs[5]
+        variants = {"single": (1, "fp32"), "five": (5, "fp32")}
+        if algo.endswith("td3"):  # compute-bound: the variant bf16's matmuls would speed up
+            variants["five_bf16"] = (5, "bf16")
+        runs = {
+            name: population_rate(algo, n, sizes, root, tmp / f"{algo}-{name}", precision)
+            for name, (n, precision) in variants.items()
+        }
         for run in runs.values():
             physics = run["members"] * run["env_steps_per_member"] / raw
             run["physics_s"] = round(physics, 2)
             run["wall_over_physics"] = run["wall_s"] / physics
-        result["population"][algo] = {
-            "single": single,
-            "five": five,
-            "per_member_speedup": five["member_steps_per_s"] / single["member_steps_per_s"],
-        }
+        single = runs["single"]["member_steps_per_s"]
+        entry = {**runs, "per_member_speedup": runs["five"]["member_steps_per_s"] / single}
+        if "five_bf16" in runs:
+            entry["per_member_speedup_bf16"] = runs["five_bf16"]["member_steps_per_s"] / single
+        result["population"][algo] = entry
     table1, floor = project_table1(result, sizes)
     result["projected_hours"] = {"table1": table1, "table1_simulator_alone": floor}
     return result

@@ -33,6 +33,11 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
             population["five"]["member_steps_per_s"] / population["single"]["member_steps_per_s"]
         )
         assert population["five"]["wall_over_physics"] > 1, "nothing runs faster than physics"
+    td3 = result["population"]["gail_td3"]
+    assert td3["five_bf16"]["precision"] == "bf16" and td3["five"]["precision"] == "fp32"
+    assert td3["per_member_speedup_bf16"] == pytest.approx(
+        td3["five_bf16"]["member_steps_per_s"] / td3["single"]["member_steps_per_s"]
+    )
     hours = result["projected_hours"]
     assert hours["table1"] >= hours["table1_simulator_alone"] > 0
 

@@ -255,9 +255,10 @@ class TD3:
         """The filled rows of the replay buffer in storage order, member by member
         ([members * filled], as `ail.members` slices states), and the write cursor: the
         storage is preallocated at full capacity, most of it empty for most of a run."""
-        rows = self.buffer.storage[: len(self.buffer)]  # [filled, members]
+        rows = self.buffer.storage[: len(self.buffer)]  # [filled, members], a view
         return {
-            "rows": rows.transpose(0, 1).contiguous().reshape(-1),  # a copy, not the storage
+            # a copy: a view would save the whole storage
+            "rows": torch.cat([rows[:, member] for member in range(self.members)]),
             "writer": self.buffer.writer.state_dict(),
         }
 

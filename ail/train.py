@@ -369,15 +369,28 @@ def save_evaluated_policy(
         atomic_torch_save(snapshot, member.out_dir / POLICIES_DIR / f"{counters.steps:09d}.pt")
 
 
-def save_checkpoint(member: Member, index: int, parts: Parts, counters: Counters):
+def save_checkpoints(members: list[Member], parts: Parts, counters: Counters) -> None:
+    """Every member's checkpoints (`save_checkpoint`) from one stacked learner state: TD3's
+    replay buffers are copied once per checkpoint, not once per member."""
+    learner_state = parts.learner.state_dict(with_data=members[0].cfg.checkpoint.replay_buffer)
+    for index, member in enumerate(members):
+        save_checkpoint(member, index, parts, counters, learner_state)
+
+
+def save_checkpoint(
+    member: Member, index: int, parts: Parts, counters: Counters, learner_state: dict
+) -> None:
     """checkpoint.pt in the member's run folder and, with `checkpoint.portable_dir`, a copy
     without the replay buffer beside the run's best.pt and metrics.csv."""
     out_dir = member.out_dir
-    state = checkpoint_state(member, index, parts, counters)
+    state = checkpoint_state(member, index, parts, counters, learner_state)
     atomic_torch_save(state, out_dir / "checkpoint.pt")
     if member.cfg.checkpoint.portable_dir:
         portable = Path(member.cfg.checkpoint.portable_dir)
-        state = checkpoint_state(member, index, parts, counters, with_data=False)
+        without_data = (
+            learner_state | {"buffer": None} if "buffer" in learner_state else learner_state
+        )
+        state = checkpoint_state(member, index, parts, counters, without_data)
         atomic_torch_save(state, portable / "checkpoint.pt")
         for name in ("best.pt", "metrics.csv"):
             if (out_dir / name).exists():
@@ -385,10 +398,10 @@ def save_checkpoint(member: Member, index: int, parts: Parts, counters: Counters
 
 
 def checkpoint_state(
-    member: Member, index: int, parts: Parts, counters: Counters, with_data: bool = True
+    member: Member, index: int, parts: Parts, counters: Counters, learner_state: dict
 ) -> dict:
     """Everything a resume of the member needs, the layout of a one-member population's;
-    `with_data=False` leaves out TD3's replay buffer."""
+    `learner_state` is the whole population's (`state_dict` of its learner)."""
     count = len(parts.generators)
 
     def own(state):
@@ -396,11 +409,10 @@ def checkpoint_state(
 
     cfg, disc = member.cfg, parts.discriminator
     scaler = getattr(parts.reward_fn, "scaler", None)
-    with_data = with_data and cfg.checkpoint.replay_buffer
     return {
         "config": OmegaConf.to_container(cfg, resolve=True),
         "counters": asdict(counters) | {"best_return": member.best_return},
-        "learner": own(parts.learner.state_dict(with_data=with_data)),
+        "learner": own(learner_state),
         "obs_normalizer": own(parts.obs_normalizer.state_dict()),
         "discriminator": None
         if disc is None
@@ -606,8 +618,7 @@ def run_population(members: list[Member]) -> list[dict]:
         if ends_segment:
             counters.segment += 1
             with timeit("logging"):
-                for index, member in enumerate(members):
-                    save_checkpoint(member, index, parts, counters)
+                save_checkpoints(members, parts, counters)
         for index, member in enumerate(members):
             eval_return = None if eval_stats is None else eval_stats[index]["eval_return"]
             member.progress.update(counters.steps, eval_return)

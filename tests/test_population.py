@@ -236,8 +236,8 @@ def test_a_member_checkpoint_resumes_as_a_population_of_one(
     train_population(whole, [[], []])
     save = train_module.save_checkpoint
 
-    def save_then_stop(member, index, parts, counters):
-        save(member, index, parts, counters)
+    def save_then_stop(member, index, *rest):
+        save(member, index, *rest)
         if index == 1:  # both members saved their first checkpoint (step 1024)
             raise KeyboardInterrupt
 

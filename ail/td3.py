@@ -106,9 +106,12 @@ class TD3:
         self.noise_clip = cfg.noise_clip * half_range
         hidden = list(cfg.hidden_sizes)
         twins = [g for g in self.generators for _ in range(2)]
-        self.actor = StackedMLP([obs_dim, *hidden, action_dim], members, "relu", self.generators)
-        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], 2 * members, "relu", twins)
-        self.actor.to(device), self.critic.to(device)
+        self.actor = StackedMLP(
+            [obs_dim, *hidden, action_dim], members, "relu", self.generators
+        ).to(device)
+        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], 2 * members, "relu", twins).to(
+            device
+        )
         self.target_actor = copy.deepcopy(self.actor).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.online_params = [*self.actor.parameters(), *self.critic.parameters()]

@@ -15,6 +15,7 @@ from omegaconf import OmegaConf
 
 import ail.train
 from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
+from ail.preflight import check_finished_jobs
 from ail.train import ConfigError, train
 from tests.conftest import checkpointed_overrides, make_cfg
 
@@ -210,3 +211,19 @@ def test_a_wandb_group_stays_when_a_key_is_added_at_its_old_value(tmp_path):
     assert wandb_group(before, tmp_path / "run") == group
     other = make_cfg(["precision=bf16"], output_dir=tmp_path / "run")
     assert wandb_group(other, tmp_path / "run") != group
+
+
+def test_the_command_line_check_lets_a_td3_run_lengthen_and_refuses_a_ppo_one(
+    tmp_path, expert_root
+):
+    td3 = checkpointed_overrides(
+        expert_root, "algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32"
+    )
+    train(make_cfg([*td3, "total_steps=512"], output_dir=tmp_path / "td3"))
+    check_finished_jobs(tmp_path / "td3", [[*td3, "total_steps=1024"]], multirun=False)
+    with pytest.raises(ConfigError, match=r"differs in total_steps"):  # shorter: refused
+        check_finished_jobs(tmp_path / "td3", [[*td3, "total_steps=256"]], multirun=False)
+    ppo = checkpointed_overrides(expert_root, "rl.rollout_steps=256")
+    train(make_cfg([*ppo, "total_steps=512"], output_dir=tmp_path / "ppo"))
+    with pytest.raises(ConfigError, match=r"differs in total_steps"):  # PPO anneals over it
+        check_finished_jobs(tmp_path / "ppo", [[*ppo, "total_steps=1024"]], multirun=False)

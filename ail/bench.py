@@ -4,16 +4,18 @@ same process, because the machines are noisy.
     python -m ail.bench [--quick] [--out bench.json]
 
 On Hopper-v5 with one torch thread it measures the raw environment step rate (the ceiling),
-a bare PyTorch TD3 update loop at the paper's sizes (the compute bound), end-to-end training of
-the four algorithms with a breakdown of wall time by phase, two gail_ppo jobs in parallel
-against one (beside the same for raw stepping: the machine's own scaling), the memory a
-1M-transition TD3 replay buffer on Ant takes, and (under "torchrl") the project's per-step paths
+a bare PyTorch TD3 update loop at the paper's sizes (the compute bound), `TD3.update` for one
+member and for a population of 5 in fp32 and bf16, end-to-end training of the four
+algorithms with a breakdown of wall time by phase, two gail_ppo jobs in parallel against one
+(beside the same for raw stepping: the machine's own scaling), the memory a 1M-transition TD3
+replay buffer on Ant takes, and (under "torchrl") the project's per-step paths
 against TorchRL's own pieces doing the same work: `ail.envs.Collector` against `GymEnv` +
 `Collector`, `PPO.update`'s minibatch step against `ClipPPOLoss`'s, `TD3.update` against
-`TD3Loss`'s, the README's reasons for writing those paths on plain arrays and tensors.
+`TD3Loss`'s, the README's reasons for writing those paths on plain arrays and tensors; and
+(`ail.bench_population`) whole runs late in a run as populations of 1 and 5.
 
 Other tenants slow a shared machine in bursts, so the short measurements (raw steps, the PPO
-runs, the parallel pair, the TorchRL pairs) are repeated, alternating, and each keeps its best
+runs, the TD3 updates, the parallel pair, the TorchRL pairs) are repeated, alternating, and each keeps its best
 rate: the one least disturbed, as `timeit` keeps its fastest loop.
 """
 
@@ -97,17 +99,29 @@ def torch_td3_updates_per_s(updates: int, obs_dim: int = 11, act_dim: int = 3) -
     return updates / (time.perf_counter() - start)
 
 
-def td3_stacking(updates: int, members: int = 5) -> dict:
-    """Per-member rates of `TD3.update` for a population of `members`, fp32 and bf16, against
-    one fp32 member in the same run (the update alone: no env steps, discriminator or
-    evaluation)."""
-    single = ail_td3_updates_per_s(updates, "fp32")
-    rates = {p: ail_td3_updates_per_s(updates, p, members) for p in ("fp32", "bf16")}
+def td3_update_rates(updates: int, repeats: int, members: int = 5) -> dict:
+    """Member updates/s of `TD3.update` for one member and for a population of `members`, in
+    fp32 and bf16, each the best of `repeats` alternating runs of `updates` member updates:
+    the one baseline of both the precision and the stacking ratios."""
+    variants = [(1, "fp32"), (1, "bf16"), (members, "fp32"), (members, "bf16")]
+    best = dict.fromkeys(variants, 0.0)
+    for _ in range(repeats):
+        for n, precision in variants:
+            rate = ail_td3_updates_per_s(max(updates // n, 2), precision, n)
+            best[n, precision] = max(best[n, precision], rate)
+    single = best[1, "fp32"]
     return {
-        "members": members,
-        "single_fp32_updates_per_s": single,
-        "fp32_per_member_speedup": rates["fp32"] / single,
-        "bf16_per_member_speedup": rates["bf16"] / single,
+        "td3_update_precision": {
+            "fp32_updates_per_s": single,
+            "bf16_updates_per_s": best[1, "bf16"],
+            "bf16_speedup": best[1, "bf16"] / single,
+        },
+        "td3_stacking": {
+            "members": members,
+            "single_fp32_updates_per_s": single,
+            "fp32_per_member_speedup": best[members, "fp32"] / single,
+            "bf16_per_member_speedup": best[members, "bf16"] / single,
+        },
     }
 
 
@@ -552,8 +566,7 @@ def run(quick: bool) -> dict:
                 runs.append(training_rate(algo, sizes, root, tmp / f"{algo}{repeat}"))
         raw = max(raw_rates)
         td3_bare = torch_td3_updates_per_s(sizes["td3_updates"])
-        td3_rates = {p: ail_td3_updates_per_s(sizes["td3_updates"], p) for p in ("fp32", "bf16")}
-        stacking = td3_stacking(sizes["td3_updates"])
+        td3_rates = td3_update_rates(sizes["td3_updates"], sizes["repeats"])
         algos = {}
         for algo in ALGOS:
             if algo in ppo_runs:
@@ -578,12 +591,7 @@ def run(quick: bool) -> dict:
         "quick": quick,
         "raw_env_steps_per_s": raw,
         "torch_td3_updates_per_s": td3_bare,
-        "td3_update_precision": {
-            "fp32_updates_per_s": td3_rates["fp32"],
-            "bf16_updates_per_s": td3_rates["bf16"],
-            "bf16_speedup": td3_rates["bf16"] / td3_rates["fp32"],
-        },
-        "td3_stacking": stacking,
+        **td3_rates,  # "td3_update_precision", "td3_stacking"
         "algorithms": algos,
         "parallel_gail_ppo": {
             "one_job_steps_per_s": best["gail_ppo", 1],

@@ -43,8 +43,9 @@ STORED_KEYS = (
 
 
 def q_values(critic: StackedMLP, obs, action, rows: slice | None = None) -> torch.Tensor:
-    """Q(obs, action) of each critic (or those `rows` selects) on each member's input
-    [members, batch, ...], [critics, batch]: the twins of member m are rows 2m and 2m + 1."""
+    """Q(obs, action) of each critic on each member's input [members, batch, ...],
+    [critics, batch]: the twins of member m are rows 2m and 2m + 1. `rows` selects one critic
+    per member (its input is then not repeated), e.g. every member's first: slice(0, None, 2)."""
     x = torch.cat([obs, action], dim=-1)
     if rows is None:
         x = x.repeat_interleave(2, dim=0)
@@ -285,14 +286,24 @@ class TD3:
             "buffer": self.buffer_state_dict() if with_data else None,
         }
 
+    @staticmethod
+    def current_layout(state: dict) -> dict:
+        """One member's saved state in the stacked layout, before members' states are stacked:
+        one saved before populations (a TorchRL `MLP` actor) is converted, so it resumes alone
+        or as a member."""
+        return state | {
+            "actor": stacked_actor_state(state["actor"]),
+            "target_actor": stacked_actor_state(state["target_actor"]),
+            "actor_optimizer": stacked_actor_optimizer_state(state["actor_optimizer"]),
+        }
+
     def load_state_dict(self, state: dict) -> None:
-        self.actor.load_state_dict(stacked_actor_state(state["actor"]))
+        """The population's stacked state (members' `current_layout`s, stacked)."""
+        self.actor.load_state_dict(state["actor"])
         self.critic.load_state_dict(state["critic"])
-        self.target_actor.load_state_dict(stacked_actor_state(state["target_actor"]))
+        self.target_actor.load_state_dict(state["target_actor"])
         self.target_critic.load_state_dict(state["target_critic"])
-        self.actor_optimizer.load_state_dict(
-            stacked_actor_optimizer_state(state["actor_optimizer"])
-        )
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.env_steps, self.updates_owed, self.updates_done = state["counters"]
         if state.get("buffer") is not None:

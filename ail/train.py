@@ -448,6 +448,8 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
             parts_of.append(state)
         return members_.stack_member_states(parts_of)
 
+    for state in states:  # each member's layout first: stacking needs the current one
+        state["learner"] = type(parts.learner).current_layout(state["learner"])
     parts.learner.load_state_dict(stacked("learner"))
     parts.obs_normalizer.load_state_dict(stacked("obs_normalizer"))
     if parts.discriminator is not None:

@@ -11,6 +11,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from ail.config import PPOConfig, TD3Config
+from ail.members import generators, stack_member_states
 from ail.networks import StackedMLP, matmul_precision
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
@@ -301,25 +302,36 @@ def test_a_td3_actor_saved_before_populations_loads_and_trains_on_as_it_would():
     old = MLP(OBS, ACT, num_cells=[8, 8], activation_class=torch.nn.ReLU)
     optimizer = torch.optim.Adam(old.parameters(), lr=cfg.lr, fused=True)
     obs = torch.randn(16, OBS)
-    for _ in range(2):  # the second step is the one to reproduce
+
+    def step():
         optimizer.zero_grad()
         old(obs).square().sum().backward()
-        if _ == 0:
-            optimizer.step()
-            saved = {
-                "actor": {k: v.clone() for k, v in old.state_dict().items()},
-                "optimizer": copy.deepcopy(optimizer.state_dict()),
-            }
-    optimizer.step()
+        optimizer.step()
+
+    step()  # Adam's moments are not zero when saved
+    saved = {
+        "actor": {k: v.clone() for k, v in old.state_dict().items()},
+        "optimizer": copy.deepcopy(optimizer.state_dict()),
+    }
+    step()  # the step to reproduce
     td3 = TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
     state = td3.state_dict(with_data=False)
     state |= {"actor": saved["actor"], "target_actor": saved["actor"]}
     state["actor_optimizer"] = saved["optimizer"]
-    td3.load_state_dict(state)
     old_before = MLP(OBS, ACT, num_cells=[8, 8], activation_class=torch.nn.ReLU)
     old_before.load_state_dict(saved["actor"])
-    assert torch.allclose(td3.actor(obs[None])[0], old_before(obs), atol=1e-6)
-    td3.actor_optimizer.zero_grad()
-    td3.actor(obs[None])[0].square().sum().backward()
-    td3.actor_optimizer.step()
-    assert torch.allclose(td3.actor(obs[None])[0], old(obs), atol=1e-6)
+    # alone, and as both members of a population (each member's layout converted, then stacked)
+    for members in (1, 2):
+        td3 = TD3(
+            cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"),
+            generators(range(members)),
+        )  # fmt: skip
+        converted = TD3.current_layout(copy.deepcopy(state))  # Adam steps `step` in place
+        td3.load_state_dict(stack_member_states([converted] * members))
+        for member in range(members):
+            assert torch.allclose(td3.actor(obs)[member], old_before(obs), atol=1e-6)
+        td3.actor_optimizer.zero_grad()
+        td3.actor(obs).square().sum().backward()
+        td3.actor_optimizer.step()
+        for member in range(members):
+            assert torch.allclose(td3.actor(obs)[member], old(obs), atol=1e-6), members

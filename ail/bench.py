@@ -15,8 +15,8 @@ against TorchRL's own pieces doing the same work: `ail.envs.Collector` against `
 (`ail.bench_population`) whole runs late in a run as populations of 1 and 5.
 
 Other tenants slow a shared machine in bursts, so the short measurements (raw steps, the PPO
-runs, the TD3 updates, the parallel pair, the TorchRL pairs) are repeated, alternating, and each keeps its best
-rate: the one least disturbed, as `timeit` keeps its fastest loop.
+runs, the TD3 updates, the parallel pair, the TorchRL pairs) are repeated, alternating, and
+each keeps its best rate: the one least disturbed, as `timeit` keeps its fastest loop.
 """
 
 import argparse

@@ -57,6 +57,11 @@ class ActionBounds:
     def squash(self, preactivation: torch.Tensor) -> torch.Tensor:
         return torch.addcmul(self.center, self.half_range, preactivation.tanh())
 
+    def numpy_squash(self):
+        """`squash` as a numpy function, for acting (the bounds never change)."""
+        center, half_range = self.center.cpu().numpy(), self.half_range.cpu().numpy()
+        return lambda preactivation: center + half_range * np.tanh(preactivation)
+
     def uniform(self, count: int) -> torch.Tensor:
         """`count` uniform actions from torch's generator (so `seed_everything` fixes them)."""
         noise = torch.rand(count, *self.low.shape, device=self.low.device)

@@ -135,12 +135,9 @@ class PPO:
         the action is the squashed mean."""
         normalize = self.obs_normalizer.numpy_forward()
         policy = self.networks.numpy_members(slice(POLICY, None, 2))
-        center, half_range = host_array(self.bounds.center), host_array(self.bounds.half_range)
+        squash = self.bounds.numpy_squash()
         scale = host_array(scale_of(self.log_std))[:, 0]
         action_dim = scale.shape[-1]
-
-        def squash(preactivation: np.ndarray) -> np.ndarray:  # `ActionBounds.squash`
-            return center + half_range * np.tanh(preactivation)
 
         def explore_step(obs: np.ndarray):
             noise = members_.randn(self.generators, action_dim).numpy()

@@ -122,6 +122,7 @@ class TD3:
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(cfg.buffer_size, device=device)
         )
+        self.member_columns = torch.arange(members, device=device)[:, None]  # storage columns
         self.env_steps = 0
         self.updates_owed = 0.0
         self.updates_done = 0
@@ -142,12 +143,12 @@ class TD3:
         `start_steps`, then the actor's action plus Gaussian noise, clamped to the bounds
         (noise from each member's generator); otherwise the actor's action."""
         actor = self.actor.numpy_members(slice(None))
+        squash = self.bounds.numpy_squash()
         low, high = host_array(self.bounds.low), host_array(self.bounds.high)
-        center, half_range = host_array(self.bounds.center), host_array(self.bounds.half_range)
         action_dim = low.shape[-1]
 
         def act_step(obs: np.ndarray):
-            return center + half_range * np.tanh(actor(obs)), {}
+            return squash(actor(obs)), {}
 
         def explore_step(obs: np.ndarray):
             if self.env_steps < self.cfg.start_steps:
@@ -179,8 +180,8 @@ class TD3:
         rows = torch.stack(
             [torch.randint(filled, (batch_size,), generator=g) for g in self.generators]
         )
-        columns = torch.arange(self.members)[:, None].expand_as(rows)
-        return self.buffer.storage.get((rows.to(self.device), columns.to(self.device)))
+        columns = self.member_columns.expand(-1, batch_size)
+        return self.buffer.storage.get((rows.to(self.device), columns))
 
     def policy_batches(self, batch_size: int, count: int):
         """`count` (obs, action) batches [members, batch_size, ...] sampled uniformly from

@@ -26,10 +26,10 @@ import numpy as np
 import torch
 from torch import nn
 
-# name -> (torch function, numpy function)
+# name -> (torch function, in place on a layer's fresh output; numpy function)
 ACTIVATIONS = {
-    "tanh": (torch.tanh, np.tanh),
-    "relu": (torch.relu, lambda x: np.maximum(x, 0)),
+    "tanh": (torch.tanh_, np.tanh),
+    "relu": (torch.relu_, lambda x: np.maximum(x, 0)),
 }
 
 
@@ -119,6 +119,8 @@ class StackedMLP(nn.Module):
         for weight, bias in hidden:
             if hidden_dtype is not None:  # differentiable casts: the gradients reach fp32
                 x, weight, bias = x.to(hidden_dtype), weight.to(hidden_dtype), bias.to(hidden_dtype)
+            # in place: baddbmm's backward does not read its output, the activation's reads
+            # only its own result, so no second [members, batch, hidden] tensor is made
             x = self.activation(torch.baddbmm(bias, x, weight))
         return torch.baddbmm(last_bias, x.to(last_bias.dtype), last_weight)
 

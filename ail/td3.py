@@ -213,9 +213,15 @@ class TD3:
 
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
         """-Q1(s, pi(s)) of each member, [members]: its first critic scores its actor, as in
-        Fujimoto et al."""
+        Fujimoto et al. Its backward reaches the actor only: the critic's weight gradients
+        would be discarded, and skipping them saves a tenth of the update's matmuls."""
         action = self.squashed_action(self.actor, obs)
-        return -q_values(self.critic, obs, action, rows=slice(0, None, 2)).mean(-1)
+        self.critic.requires_grad_(False)
+        try:
+            q = q_values(self.critic, obs, action, rows=slice(0, None, 2))
+        finally:
+            self.critic.requires_grad_(True)
+        return -q.mean(-1)
 
     def update(self, reward_fn, steps_done: int) -> list[dict[str, float]]:
         """One TD3 step per env step owed: relabel each minibatch, critic step, and every
@@ -233,7 +239,6 @@ class TD3:
             critic_steps += 1
             self.updates_done += 1
             if self.updates_done % self.cfg.actor_delay == 0:
-                # The critic's gradients from the actor loss are discarded at its next step.
                 actor_loss = self.actor_loss(sample["observation"])
                 self.actor_optimizer.zero_grad(set_to_none=True)
                 actor_loss.sum().backward()

@@ -36,7 +36,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl import timeit
 
-from ail import EXPERTS_DIR, PROJECT_ROOT, bench_population
+from ail import EXPERTS_DIR, PROJECT_ROOT, bench_population, bench_td3
 
 ENV_ID = "Hopper-v5"
 ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
@@ -45,11 +45,13 @@ SIZES = {
     False: {"raw": 10_000, "td3_updates": 1_000, "ppo_steps": 8192, "td3_start": 1000,
             "td3_steps": 3000, "ant_steps": 1000, "repeats": 2, "extra": [],
             "collect": 4000, "ppo_rollout": 2048, "ppo_epochs": 10, "loss_td3_updates": 400,
-            "pop_ppo_steps": 8192, "pop_td3_steps": 2048, "pop_eval_episodes": 5},
+            "pop_ppo_steps": 8192, "pop_td3_steps": 2048, "pop_eval_episodes": 5,
+            "profile_updates": 200},
     True: {"raw": 500, "td3_updates": 20, "ppo_steps": 768, "td3_start": 128, "td3_steps": 384,
            "ant_steps": 200, "repeats": 1, "extra": ["eval.interval=256", "eval.episodes=1"],
            "collect": 100, "ppo_rollout": 256, "ppo_epochs": 1, "loss_td3_updates": 10,
-           "pop_ppo_steps": 2048, "pop_td3_steps": 300, "pop_eval_episodes": 1},
+           "pop_ppo_steps": 2048, "pop_td3_steps": 300, "pop_eval_episodes": 1,
+           "profile_updates": 10},
 }  # fmt: skip
 # PPO's minibatch (2048-step rollouts in 32 minibatches) and TD3's batch.
 PPO_MINIBATCH, TD3_BATCH = 64, 256
@@ -99,30 +101,64 @@ def torch_td3_updates_per_s(updates: int, obs_dim: int = 11, act_dim: int = 3) -
     return updates / (time.perf_counter() - start)
 
 
+# Member updates of each bf16 variant where the CPU has no bf16 arithmetic (see bench_td3).
+EMULATED_BF16_UPDATES = 4
+
+
 def td3_update_rates(updates: int, repeats: int, members: int = 5) -> dict:
     """Member updates/s of `TD3.update` for one member and for a population of `members`, in
     fp32 and bf16, each the best of `repeats` alternating runs of `updates` member updates:
-    the one baseline of both the precision and the stacking ratios."""
+    the one baseline of both the precision and the stacking ratios; and each rate's GFLOP/s
+    as a fraction of the batched-matmul peak of its precision, measured in the same run."""
+    native = bench_td3.native_bf16()
     variants = [(1, "fp32"), (1, "bf16"), (members, "fp32"), (members, "bf16")]
     best = dict.fromkeys(variants, 0.0)
     for _ in range(repeats):
         for n, precision in variants:
-            rate = ail_td3_updates_per_s(max(updates // n, 2), precision, n)
+            count = updates if native or precision == "fp32" else EMULATED_BF16_UPDATES
+            rate = ail_td3_updates_per_s(max(count // n, 2), precision, n)
             best[n, precision] = max(best[n, precision], rate)
+    peaks = {"fp32": bench_td3.bmm_peak_gflops(torch.float32),
+             "bf16": bench_td3.bmm_peak_gflops(torch.bfloat16)}  # fmt: skip
+    obs_dim, space = env_spaces()
+    gflop = bench_td3.update_gflop(obs_dim, space.shape[0], [256, 256], TD3_BATCH)
+
+    def fraction(n, precision):
+        return best[n, precision] * gflop / peaks[precision]
+
     single = best[1, "fp32"]
     return {
         "td3_update_precision": {
             "fp32_updates_per_s": single,
             "bf16_updates_per_s": best[1, "bf16"],
             "bf16_speedup": best[1, "bf16"] / single,
+            "native_bf16": native,
         },
         "td3_stacking": {
             "members": members,
             "single_fp32_updates_per_s": single,
             "fp32_per_member_speedup": best[members, "fp32"] / single,
             "bf16_per_member_speedup": best[members, "bf16"] / single,
+            "gflop_per_member_update": gflop,
+            "bmm_peak_gflops": peaks,
+            "fp32_fraction_of_bmm_peak": fraction(1, "fp32"),
+            "fp32_population_fraction_of_bmm_peak": fraction(members, "fp32"),
+            "bf16_fraction_of_bmm_peak": fraction(members, "bf16"),
         },
     }
+
+
+def td3_profile(updates: int, members: int = 5) -> dict:
+    """Where a stacked `TD3.update`'s time goes (`bench_td3.profile_update`) for one member
+    and for `members`, in fp32 and bf16."""
+    native = bench_td3.native_bf16()
+    result = {}
+    for n in (1, members):
+        for precision in ("fp32", "bf16"):
+            count = updates if native or precision == "fp32" else EMULATED_BF16_UPDATES
+            profiled = bench_td3.profile_update(random_td3(n), max(count // n, 2), precision)
+            result[f"{precision}_{n}"] = profiled
+    return result
 
 
 # --- The project's per-step paths against TorchRL's own pieces doing the same work: the
@@ -279,23 +315,31 @@ def torchrl_ppo_minibatches_per_s(sizes: dict) -> float:
     return sizes["ppo_epochs"] * minibatches / (time.perf_counter() - start)
 
 
-def ail_td3_updates_per_s(updates: int, precision: str = "fp32", members: int = 1) -> float:
-    """Member updates/s of `TD3.update` (batch 256; actor and targets every second step) for
-    a population of `members` on replay buffers of random transitions, its matmuls in
-    `precision`."""
+def random_td3(members: int):
+    """A `TD3` population of `members` (batch 256) whose replay buffers hold random
+    transitions, ready to update."""
     from ail import members as members_
     from ail.config import TD3Config
-    from ail.networks import matmul_precision
     from ail.normalization import ObservationNormalizer
     from ail.td3 import TD3
 
     obs_dim, space = env_spaces()
     cfg = TD3Config(batch_size=TD3_BATCH, buffer_size=TD3_BUFFER, start_steps=0)
     td3 = TD3(
-        cfg, obs_dim, space, ObservationNormalizer(obs_dim), updates, CPU,
+        cfg, obs_dim, space, ObservationNormalizer(obs_dim), TD3_BUFFER, CPU,
         members_.generators(range(members)),
     )  # fmt: skip
     td3.add(torch.stack([random_transitions(TD3_BUFFER, seed) for seed in range(members)]))
+    return td3
+
+
+def ail_td3_updates_per_s(updates: int, precision: str = "fp32", members: int = 1) -> float:
+    """Member updates/s of `TD3.update` (batch 256; actor and targets every second step) for
+    a population of `members` on replay buffers of random transitions, its matmuls in
+    `precision`."""
+    from ail.networks import matmul_precision
+
+    td3 = random_td3(members)
     td3.updates_owed = updates
     start = time.perf_counter()
     with matmul_precision(precision):
@@ -567,6 +611,7 @@ def run(quick: bool) -> dict:
         raw = max(raw_rates)
         td3_bare = torch_td3_updates_per_s(sizes["td3_updates"])
         td3_rates = td3_update_rates(sizes["td3_updates"], sizes["repeats"])
+        profile = td3_profile(sizes["profile_updates"])
         algos = {}
         for algo in ALGOS:
             if algo in ppo_runs:
@@ -589,9 +634,11 @@ def run(quick: bool) -> dict:
     return {
         "env": ENV_ID,
         "quick": quick,
+        "cpu": bench_td3.cpu(),
         "raw_env_steps_per_s": raw,
         "torch_td3_updates_per_s": td3_bare,
         **td3_rates,  # "td3_update_precision", "td3_stacking"
+        "td3_profile": profile,
         "algorithms": algos,
         "parallel_gail_ppo": {
             "one_job_steps_per_s": best["gail_ppo", 1],
@@ -605,15 +652,42 @@ def run(quick: bool) -> dict:
     }
 
 
-def table(result: dict) -> str:
+def profile_table(profile: dict) -> list[str]:
+    """The TD3 update's profile: one row per variant, one column per kind of op."""
+    kinds = bench_td3.KINDS
     lines = [
+        "| TD3 update | ms / update | " + " | ".join(kinds) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in kinds) + " |",
+    ]
+    for variant, r in profile.items():
+        precision, members = variant.split("_")
+        shares = " | ".join(f"{100 * r['shares'][k]:.0f}%" for k in kinds)
+        lines.append(
+            f"| {members} member(s), {precision} | {r['profiled_ms_per_update']:.1f} | {shares} |"
+        )
+    return lines
+
+
+def table(result: dict) -> str:
+    stacking, cpu = result["td3_stacking"], result["cpu"]
+    peaks = stacking["bmm_peak_gflops"]
+    lines = [
+        f"CPU: {cpu['model']} ({cpu['torch_capability']}, native bf16: {cpu['native_bf16']})",
         f"raw env steps/s ({result['env']}, random actions): {result['raw_env_steps_per_s']:.0f}",
         f"bare PyTorch TD3 updates/s: {result['torch_td3_updates_per_s']:.0f}",
         f"TD3.update with precision=bf16: {result['td3_update_precision']['bf16_speedup']:.2f}x "
         "its fp32 rate",
-        f"TD3 update stacked for {result['td3_stacking']['members']} members, per member: "
-        f"{result['td3_stacking']['fp32_per_member_speedup']:.2f}x one fp32 member in fp32, "
-        f"{result['td3_stacking']['bf16_per_member_speedup']:.2f}x in bf16",
+        f"TD3 update stacked for {stacking['members']} members, per member: "
+        f"{stacking['fp32_per_member_speedup']:.2f}x one fp32 member in fp32, "
+        f"{stacking['bf16_per_member_speedup']:.2f}x in bf16",
+        f"bmm peak {bench_td3.PEAK_SHAPE}: {peaks['fp32']:.1f} GFLOP/s fp32, "
+        f"{peaks['bf16']:.1f} bf16; a member update is {stacking['gflop_per_member_update']:.3f}"
+        f" GFLOP: fractions of the peak: one fp32 member "
+        f"{stacking['fp32_fraction_of_bmm_peak']:.2f}, {stacking['members']} fp32 members "
+        f"{stacking['fp32_population_fraction_of_bmm_peak']:.2f}, {stacking['members']} bf16 "
+        f"members {stacking['bf16_fraction_of_bmm_peak']:.2f}",
+        "",
+        *profile_table(result["td3_profile"]),
         "",
         "| algorithm | steps/s | ratio | " + " | ".join(PHASE_COLUMNS) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in PHASE_COLUMNS) + " |",
@@ -662,6 +736,11 @@ def table(result: dict) -> str:
                 f"| {algo} | {r['members']} ({r['precision']}) | {r['member_steps_per_s']:.0f} | "
                 f"{r['wall_over_physics']:.2f} | {ratio} |"
             )
+    head = result["headline"]
+    lines.append(
+        f"{head['command']}: projected {head['projected_hours']:.1f} h on {head['cores']} "
+        f"cores as populations of {head['populations']}"
+    )
     hours = result["projected_hours"]
     lines.append(
         f"Table I (240 gail_ppo runs) projected on this machine as populations of 5: "

@@ -10,6 +10,8 @@ Every rate is in member steps per second of wall time: a population of 5 that ta
 second for 1000 steps has advanced 5000 member steps.
 """
 
+import math
+import multiprocessing as mp
 import time
 from pathlib import Path
 
@@ -18,9 +20,12 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from ail import CONF_DIR, demonstrations
+from ail.networks import native_bf16
 
 FULL_LENGTH_ID = "ail-bench/HopperFullLength-v5"
-ALGOS = ("gail_ppo", "gail_td3")
+ALGOS = ("gail_ppo", "wgail_td3")
+# The README's first sweep: python -m ail.train reward=sqrt algo=wgail_td3 -m seed=0,1,2,3,4
+HEADLINE = {"algo": "wgail_td3", "seeds": 5, "steps": 1_000_000}
 # Table I: gail_ppo, 8 shapes x 5 seeds on each task of conf/env/ at its budget.
 TABLE1_RUNS_PER_TASK = 8 * 5
 CORES = 2  # populations run side by side, one per core
@@ -114,7 +119,7 @@ def measure(sizes: dict, root: Path, tmp: Path) -> dict:
     result: dict = {"raw_full_length_steps_per_s": raw, "population": {}}
     for algo in ALGOS:
         variants = {"single": (1, "fp32"), "five": (5, "fp32")}
-        if algo.endswith("td3"):  # compute-bound: the variant bf16's matmuls would speed up
+        if algo.endswith("td3") and native_bf16():  # compute-bound: bf16's matmuls may pay
             variants["five_bf16"] = (5, "bf16")
         runs = {
             name: population_rate(algo, n, sizes, root, tmp / f"{algo}-{name}", precision)
@@ -131,7 +136,53 @@ def measure(sizes: dict, root: Path, tmp: Path) -> dict:
         result["population"][algo] = entry
     table1, floor = project_table1(result, sizes)
     result["projected_hours"] = {"table1": table1, "table1_simulator_alone": floor}
+    result["headline"] = headline(sizes, root, tmp / "headline")
     return result
+
+
+def _headline_worker(args):
+    members, sizes, root, out, queue = args
+    import torch
+
+    torch.set_num_threads(1)
+    register_full_length()
+    queue.put(population_rate(HEADLINE["algo"], members, sizes, Path(root), Path(out)))
+
+
+def headline(sizes: dict, root: Path, out: Path) -> dict:
+    """The README's first sweep as a plain `-m` runs it: its seeds split into populations
+    over this machine's cores (`ail.population.group`), one process each, all at once, late
+    in a run; its wall time projected from that run's to the sweep's full budget."""
+    from ail.population import available_cores
+
+    cores = available_cores()
+    per_process = math.ceil(HEADLINE["seeds"] / cores)
+    splits = [min(per_process, HEADLINE["seeds"] - start)
+              for start in range(0, HEADLINE["seeds"], per_process)]  # fmt: skip
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    procs = [
+        ctx.Process(
+            target=_headline_worker, args=((n, sizes, str(root), str(out / str(i)), queue),)
+        )
+        for i, n in enumerate(splits)
+    ]
+    start = time.perf_counter()
+    for proc in procs:
+        proc.start()
+    runs = [queue.get() for _ in procs]
+    for proc in procs:
+        proc.join()
+    wall = time.perf_counter() - start
+    steps = runs[0]["steps_per_member"]
+    return {
+        "command": "python -m ail.train reward=sqrt algo=wgail_td3 -m seed=0,1,2,3,4",
+        "cores": cores,
+        "populations": splits,
+        "measured_steps_per_member": steps,
+        "measured_wall_s": round(wall, 2),
+        "projected_hours": round(wall * HEADLINE["steps"] / steps / 3600, 2),
+    }
 
 
 def project_table1(result: dict, sizes: dict) -> tuple[float, float]:

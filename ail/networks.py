@@ -38,6 +38,13 @@ PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
 _HIDDEN_DTYPE = contextvars.ContextVar("hidden_dtype", default=None)
 
 
+def native_bf16() -> bool:
+    """Whether this CPU computes bf16 matmuls in hardware (AVX512-BF16 or AMX). Without it
+    torch runs them through a fallback far slower than fp32 (measured on an AVX2 core: 1.3
+    against 80 GFLOP/s), so `precision=bf16` pays only on such CPUs and on CUDA."""
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
 @contextlib.contextmanager
 def matmul_precision(precision: str):
     """Within it, stacked MLPs run their hidden layers' matmuls in `precision` (the updates);

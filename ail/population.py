@@ -1,19 +1,22 @@
 """Populations: a sweep's jobs that differ only in seed and reward shape, trained as one process.
+The launcher of every sweep unless `hydra/launcher=` names another (conf/config.yaml).
 
-    python -m ail.train reward=sqrt -m seed=0,1,2,3,4 hydra/launcher=population
-    python -m ail.train -m +experiment=table1 hydra/launcher=population hydra.launcher.processes=2
+    python -m ail.train reward=sqrt -m seed=0,1,2,3,4       # populations of 3 and 2 on 2 cores
+    python -m ail.train -m +experiment=table1 hydra.launcher.processes=1 hydra.launcher.size=40
 
 The launcher composes every job's config as Hydra's own launcher would, leaves finished jobs
 as they are, and groups the others into populations of at most `size` members: jobs whose
 configs are equal but for seed, reward shape and folder, and whose checkpoints (if any) stopped
-at the same step. Each population is one call of `ail.train.train_population`, `processes` of
-them at a time. Every member writes its own job folder, as a separate job would.
+at the same step, split so that each of `processes` cores gets members. Each population is one
+call of `ail.train.train_population`, `processes` of them at a time. Every member writes its
+own job folder, as a separate job would; a population of one computes what a separate job does.
 """
 
 import json
 import logging
 import math
 import multiprocessing
+import os
 import traceback
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -65,19 +68,32 @@ def job_key(cfg: DictConfig) -> tuple | None:
     return identity(cfg), step, schedules
 
 
-def group(keys: dict[int, tuple | None], cfgs: list[DictConfig], size: int) -> list[list[int]]:
-    """Job indices in populations of at most `size`, in the jobs' order, from
-    their `job_key`s; finished jobs (None) are in none."""
+def available_cores() -> int:
+    """The cores this process may run on (a SLURM allocation's, a taskset's)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def group(
+    keys: dict[int, tuple | None], cfgs: list[DictConfig], size: int, processes: int = 1
+) -> list[list[int]]:
+    """Job indices in populations of at most `size`, in the jobs' order, from their
+    `job_key`s; finished jobs (None) are in none. A group of n jobs that could share a
+    population is split into populations of at most ceil(n / processes), so that
+    `processes` cores all get members (5 seeds on 2: populations of 3 and 2)."""
     groups: dict[tuple, list[int]] = {}
     for index, key in keys.items():
         if key is not None:
             groups.setdefault(key, []).append(index)
     populations = []
     for indices in groups.values():
+        cap = min(size, math.ceil(len(indices) / processes))
         filling: list[list[int]] = []
         for index in indices:  # first fit; members of one population never share a label
             label = _label(cfgs[index])
-            room = (p for p in filling if len(p) < size and label not in labels(p, cfgs))
+            room = (p for p in filling if len(p) < cap and label not in labels(p, cfgs))
             population = next(room, None)
             if population is None:
                 filling.append(population := [])
@@ -202,20 +218,23 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
         for i, o in enumerate(overrides)
     ]
     keys, results = checked_keys(cfgs)
-    populations = group(keys, cfgs, launcher.size)
+    processes = launcher.processes or available_cores()
+    populations = group(keys, cfgs, launcher.size, processes)
     done = sum(key is None for key in keys.values())
     log.info(
-        "Launching %d jobs as %d populations (%d finished, %d failed their checks)",
-        len(cfgs), len(populations), done, len(results),
+        "Launching %d jobs as %d populations on %d processes (%d finished before: skipped, "
+        "%d failed their checks)",
+        len(cfgs), len(populations), min(processes, max(len(populations), 1)), done,
+        len(results),
     )  # fmt: skip
     for number, members in enumerate(populations):
         lists = [filter_overrides(overrides[i]) for i in members]
         seeds = [cfgs[i].seed for i in members]
         log.info("\tpopulation #%d, %d members: %s", number, len(members), describe(lists, seeds))
     work = [([cfgs[i] for i in m], [overrides[i] for i in m]) for m in populations]
-    if launcher.processes > 1:
+    if min(processes, len(work)) > 1:
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(launcher.processes, mp_context=context) as pool:
+        with ProcessPoolExecutor(min(processes, len(work)), mp_context=context) as pool:
             futures = [pool.submit(_train_in_worker, item) for item in work]
             done = [
                 _outcomes(future, len(item[0])) for future, item in zip(futures, work, strict=True)

@@ -214,7 +214,7 @@ class TD3:
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
         """-Q1(s, pi(s)) of each member, [members]: its first critic scores its actor, as in
         Fujimoto et al. Its backward reaches the actor only: the critic's weight gradients
-        would be discarded, and skipping them saves a tenth of the update's matmuls."""
+        would be discarded, and skipping them saves 4% of the update's FLOPs (`make bench`)."""
         action = self.squashed_action(self.actor, obs)
         self.critic.requires_grad_(False)
         try:

@@ -39,7 +39,7 @@ from ail.discriminator import Discriminator
 from ail.envs import Collector, Policy, make_env, run_episodes
 from ail.files import atomic_copy, atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name, console_logging
-from ail.networks import matmul_precision
+from ail.networks import matmul_precision, native_bf16
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
 from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
@@ -545,6 +545,11 @@ def run_population(members: list[Member]) -> list[dict]:
     console_logging()
     for member in members:
         log.info("[%s] %s into %s", _label(member.cfg), what_runs(member.cfg), member.out_dir)
+    if cfg.precision == "bf16" and device.type == "cpu" and not native_bf16():
+        log.warning(
+            "precision=bf16 on a CPU without bf16 arithmetic (no AVX512-BF16 or AMX): its "
+            "matmuls run emulated, tens of times slower than precision=fp32"
+        )
     torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
     parts = build(cfgs, device)

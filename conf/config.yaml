@@ -8,6 +8,9 @@ defaults:
   - rl: ppo
   - algo: gail_ppo
   - logger: csv
+  # A sweep (-m) trains its jobs as populations on every core (ail.population);
+  # hydra/launcher=basic runs one job after another, each its own process's only run.
+  - override hydra/launcher: population
   - _self_
 
 seed: 0

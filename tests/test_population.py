@@ -119,6 +119,47 @@ def test_populations_fill_to_their_size_and_never_hold_two_members_of_one_label(
     assert group(dict.fromkeys(range(3), ("prob",)), twins, size=5) == [[0, 2], [1]]
 
 
+def test_a_group_is_split_so_that_every_process_gets_members():
+    cfgs = [make_cfg([f"seed={seed}"]) for seed in range(5)]
+    same_key = dict.fromkeys(range(5), ("one config",))
+    assert group(same_key, cfgs, size=5, processes=2) == [[0, 1, 2], [3, 4]]
+    assert group(same_key, cfgs, size=2, processes=2) == [[0, 1], [2, 3], [4]]  # size caps
+    assert group(same_key, cfgs, size=5, processes=8) == [[i] for i in range(5)]
+    assert group(same_key, cfgs, size=5, processes=1) == [[0, 1, 2, 3, 4]]
+
+
+def test_a_sweep_runs_as_populations_by_default_and_basic_runs_jobs_one_by_one(
+    tmp_path, expert_root
+):
+    """Both launchers write the same job folders; a population of one computes exactly what
+    a separate job does."""
+    args = [*checkpointed_overrides(expert_root, *SMALL_PPO, "total_steps=1024"), "seed=0,1,2"]
+    outputs = {}
+    for launcher in ("default", "basic"):
+        folder = tmp_path / launcher
+        command = [sys.executable, "-m", "ail.train", "-m", *args, f"hydra.sweep.dir={folder}",
+                   "hydra.launcher.processes=2"]  # fmt: skip
+        if launcher == "basic":  # its config has no `processes`
+            command = [*command[:-1], "hydra/launcher=basic"]
+        result = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr[-2000:]
+        assert "3 jobs, 3 finished" in result.stdout
+        outputs[launcher] = result.stdout + result.stderr
+    assert "Launching 3 jobs as 2 populations on 2 processes" in outputs["default"]
+    assert "populations" not in outputs["basic"]  # Hydra's own: "Launching 3 jobs locally"
+    names = {launcher: sorted(p.name for p in (tmp_path / launcher).iterdir() if p.is_dir())
+             for launcher in ("default", "basic")}  # fmt: skip
+    assert names["default"] == names["basic"] and len(names["basic"]) == 3
+    for name in names["basic"]:
+        files = {
+            launcher: {p.name for p in (tmp_path / launcher / name).iterdir()}
+            for launcher in ("default", "basic")
+        }
+        assert files["default"] == files["basic"]
+    alone = job(tmp_path / "default", 2)  # the population of one
+    assert rows(alone) == rows(tmp_path / "basic" / alone.name)
+
+
 def test_a_population_is_described_by_its_shared_overrides_and_seeds_per_shape():
     table1 = [
         ["env=walker2d", f"reward={r}", f"seed={s}"] for r in ("logit", "prob") for s in (0, 1)
@@ -141,7 +182,10 @@ def test_members_must_differ_only_in_seed_and_shape(tmp_path, expert_root):
 
 
 def sweep(folder, expert_root, *extra, launcher="population", algo="gail_ppo"):
+    """Seeds 0 and 1 as one population (one process: however many cores there are)."""
     args = checkpointed_overrides(expert_root, *SMALL[algo], "total_steps=2048", *extra)
+    if launcher == "population":
+        args.append("hydra.launcher.processes=1")
     return [
         sys.executable, "-m", "ail.train", "-m", *args, f"hydra.sweep.dir={folder}",
         f"hydra/launcher={launcher}", "seed=0,1",

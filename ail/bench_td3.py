@@ -1,0 +1,116 @@
+"""The TD3 update against this CPU's matmul limit (part of `make bench`): its FLOPs, the
+batched-matmul peak of its shapes in fp32 and bf16, and a per-op profile of where a stacked
+update's time goes.
+
+A CPU without native bf16 arithmetic (no AVX512-BF16, no AMX) runs bf16 matmuls through a
+slow fallback (measured: 1.3 GFLOP/s against 80 in fp32 on an AVX2 core), so there the bf16
+variants run only a few updates: enough for their rate and profile, not for minutes.
+"""
+
+import time
+
+import torch
+from torch.profiler import ProfilerActivity, profile
+
+from ail.networks import matmul_precision, native_bf16
+
+# Profiled ops by what they do; self times, so nested ops are not counted twice.
+OP_KINDS = {
+    "matmul": ("aten::bmm", "aten::baddbmm", "aten::addmm", "aten::addmm_", "aten::mm"),
+    "casts": ("aten::copy_", "aten::_to_copy"),
+    "activations": ("aten::relu_", "aten::relu", "aten::clamp_min_", "aten::clamp_min",
+                    "aten::threshold_backward", "aten::tanh_", "aten::tanh",
+                    "aten::tanh_backward"),
+    "optimizer": ("aten::_fused_adam_", "Optimizer.step#Adam.step",
+                  "Optimizer.zero_grad#Adam.zero_grad", "aten::fill_"),
+    "target_update": ("aten::_foreach_lerp_", "aten::lerp_"),
+    "replay_sampling": ("aten::index", "aten::randint", "aten::random_"),
+}  # fmt: skip
+KINDS = (*OP_KINDS, "other")
+PEAK_SHAPE = (5, 256, 256, 256)  # members x batch x hidden x hidden: the critics' hidden layer
+
+
+def cpu() -> dict:
+    """What this CPU offers the updates: its model, the vector ISA torch dispatches to, and
+    whether it has bf16 arithmetic (without it bf16 runs emulated, far slower than fp32)."""
+    model = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
+    except (OSError, StopIteration):
+        pass
+    return {
+        "model": model,
+        "torch_capability": torch.backends.cpu.get_cpu_capability(),
+        "native_bf16": native_bf16(),
+    }
+
+
+def update_gflop(obs_dim: int, action_dim: int, hidden: list[int], batch: int) -> float:
+    """GFLOP of one member's TD3 update as `ail.td3` computes it: the target actor and twin
+    target critics forward; the twin critics forward and backward (weight gradients of every
+    layer, input gradients of all but the first); every second update the actor forward and
+    backward through its first critic (input gradients only: the critic's weights are not
+    trained by the actor loss)."""
+
+    def layers(sizes):
+        return list(zip(sizes[:-1], sizes[1:], strict=True))
+
+    def forward(sizes):  # 2 * batch * fan_in * fan_out per layer
+        return sum(2 * batch * i * o for i, o in layers(sizes))
+
+    actor = [obs_dim, *hidden, action_dim]
+    critic = [obs_dim + action_dim, *hidden, 1]
+    critic_backward = forward(critic) + forward(critic[1:])  # weights; inputs past layer 1
+    targets = forward(actor) + 2 * forward(critic)
+    critics = 2 * (forward(critic) + critic_backward)
+    actor_step = (
+        forward(actor) + forward(critic)  # pi(s), then Q1(s, pi(s))
+        + forward(critic)  # Q1's input gradients, down to the action
+        + forward(actor) + forward(actor[1:])  # the actor's weight and input gradients
+    )  # fmt: skip
+    return (targets + critics + actor_step / 2) / 1e9
+
+
+def bmm_peak_gflops(dtype: torch.dtype, seconds: float = 1.0) -> float:
+    """GFLOP/s of `torch.bmm` at PEAK_SHAPE in `dtype` on one thread, best of its repeats."""
+    members, m, k, n = PEAK_SHAPE
+    a, b = torch.randn(members, m, k, dtype=dtype), torch.randn(members, k, n, dtype=dtype)
+    torch.bmm(a, b)
+    best, deadline = 0.0, time.perf_counter() + seconds
+    while time.perf_counter() < deadline:
+        start = time.perf_counter()
+        torch.bmm(a, b)
+        best = max(best, 2 * members * m * k * n / (time.perf_counter() - start) / 1e9)
+    return best
+
+
+def profile_update(td3, updates: int, precision: str) -> dict:
+    """Share of a stacked `TD3.update`'s profiled time per kind of op (OP_KINDS), over
+    `updates` updates in `precision`, with the ops that took the most time."""
+
+    def run(n):
+        td3.updates_owed = n
+        with matmul_precision(precision):
+            td3.update(lambda sample: sample["next", "reward"], n)
+
+    run(1)  # allocations and first-call costs out of the profile
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        run(updates)
+    seconds = {kind: 0.0 for kind in KINDS}
+    ops = {}
+    for event in prof.key_averages():
+        if event.key.startswith("autograd::engine::evaluate_function"):
+            continue  # ranges around backward ops, whose own ops are counted
+        self_s = event.self_cpu_time_total / 1e6
+        kind = next((k for k, names in OP_KINDS.items() if event.key in names), "other")
+        seconds[kind] += self_s
+        ops[event.key] = ops.get(event.key, 0.0) + self_s
+    total = sum(seconds.values())
+    top = sorted(ops.items(), key=lambda item: -item[1])[:8]
+    return {
+        "updates": updates,
+        "shares": {kind: round(s / total, 4) for kind, s in seconds.items()},
+        "top_ops": {name: round(s / total, 4) for name, s in top},
+        "profiled_ms_per_update": round(1000 * total / updates, 3),
+    }

@@ -36,10 +36,11 @@ lint:
 report:
 	$(PYTHON) -m ail.report $(RUNS) --out $(OUT)
 
-# The committed Table I record (finished jobs only) -> docs/results and the README's table.
+# The committed record (Table I and Fig. 3's slice, finished jobs only) -> docs/results and
+# the README's table.
+RECORD = $$(git ls-files 'multirun/table1/*/summary.json' 'multirun/fig3/*/summary.json' | xargs -n1 dirname)
 results:
-	$(PYTHON) -m ail.report $$(git ls-files 'multirun/table1/*/summary.json' | xargs -n1 dirname) \
-		--out docs/results --readme README.md
+	$(PYTHON) -m ail.report $(RECORD) --out docs/results --readme README.md
 
 bench:
 	$(PYTHON) -m ail.bench --out bench.json

@@ -18,7 +18,9 @@ by the keys that differ (`ail.report_runs`). Into --out go:
   whether it lies inside our interval, the budget of the runs, and a zero-action-policy row
   (`ail.report_tables`);
 - fig2.png/.pdf: normalized return against the number of expert trajectories (paper Fig. 2);
-- fig3.png/.pdf: one task, a group of bars per algorithm, 5 expert trajectories (paper Fig. 3);
+- fig3.md, fig3.png/.pdf, fig3_curves.png: one task (--fig3-env), 5 expert trajectories (paper
+  Fig. 3): a table of every algorithm and shape with its budget, a group of bars per
+  algorithm, and learning curves, a panel per algorithm;
 - curves.png: learning curves, mean over seeds with a 95% bootstrap band (`ail.report_figures`);
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report_runs.input_listing` recomputes it, to check a committed report);
@@ -42,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ail.report_figures import draw_curves, draw_fig2, draw_fig3
+from ail.report_figures import draw_curves, draw_fig2, draw_fig3, draw_fig3_curves
 from ail.report_references import PAPER_ALGO, PAPER_EXPERTS
 from ail.report_runs import (
     FINALS,
@@ -60,10 +62,15 @@ from ail.report_runs import (
     shown,
     warnings_about,
 )
-from ail.report_tables import table1_cells, write_summary, write_table1
+from ail.report_tables import table1_cells, write_fig3, write_summary, write_table1
 from ail.rewards import PAPER_IDS
 
-FIGURES = {"fig2": ("png", "pdf"), "fig3": ("png", "pdf"), "curves": ("png",)}
+FIGURES = {
+    "fig2": ("png", "pdf"),
+    "fig3": ("png", "pdf"),
+    "fig3_curves": ("png",),
+    "curves": ("png",),
+}
 
 
 def choose_setting(finals: dict[CellKey, np.ndarray]) -> tuple[str, int] | None:
@@ -110,10 +117,16 @@ def build_report(
     shape_runs = [run for group in shape_cells.values() for run in group]
     write_table1(table1_cells(finals, setting), setting, final, shape_runs, out_dir)
     written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
+    skipped = write_fig3(finals, fig3_env, final, out_dir)
+    if skipped:
+        notes.append(f"fig3.md skipped: {skipped}")
+    else:
+        written.append("fig3.md")
 
     figures = {
         "fig2": draw_fig2(finals, setting[0], final) if setting else NOTHING_FINISHED,
         "fig3": draw_fig3(finals, fig3_env, final),
+        "fig3_curves": draw_fig3_curves(shape_cells, fig3_env),
         "curves": draw_curves(shape_cells, setting),
     }
     for name, figure in figures.items():

@@ -189,27 +189,65 @@ def align_curves(runs: list[Run]) -> tuple[np.ndarray, np.ndarray]:
     return grid, np.array([np.interp(grid, steps, values) for steps, values in curves])
 
 
+def _aligned(cells: dict[CellKey, list[Run]], chosen) -> dict:
+    """{cell: (steps, curves)} of the cells `chosen(key)` keeps, over their finished runs."""
+    aligned = {}
+    for key, runs in cells.items():
+        if chosen(key):
+            grid, curves = align_curves([run for run in runs if run.finished])
+            if len(grid):
+                aligned[key] = grid, curves
+    return aligned
+
+
 def draw_curves(cells: dict[CellKey, list[Run]], setting) -> Figure | str:
     """Normalized return against steps, a panel per task and variant and a line per shape,
     over the finished runs of `setting`: mean over seeds with a 95% bootstrap band."""
     if setting is None:
         return NOTHING_FINISHED
-    aligned = {}
-    for key, runs in cells.items():
-        if (key.algo, key.experts) == setting:
-            grid, curves = align_curves([run for run in runs if run.finished])
-            if len(grid):
-                aligned[key] = grid, curves
+    aligned = _aligned(cells, lambda key: (key.algo, key.experts) == setting)
     if not aligned:
         return f"no {setting_label(*setting)} run has a normalized return"
     panels = _panel_order(aligned)
-    fig, axes = _panels(
-        len(panels),
-        f"Learning curves, {setting_label(*setting)}, {budget_label(aligned)}\n"
-        "normalized return at each evaluation, mean over seeds, 95% bootstrap band",
+    titles = {
+        panel: _panel_title(*panel, [k for k in aligned if (k.env, k.variant) == panel])
+        for panel in panels
+    }
+    return _curve_panels(
+        aligned, lambda key: (key.env, key.variant), titles,
+        f"Learning curves, {setting_label(*setting)}, {budget_label(aligned)}",
+    )  # fmt: skip
+
+
+def draw_fig3_curves(cells: dict[CellKey, list[Run]], env: str) -> Figure | str:
+    """Fig. 3's runs as learning curves: one task, 5 expert trajectories, a panel per
+    algorithm (and variant), a line per shape, each panel titled with its budget."""
+    aligned = _aligned(cells, lambda key: key.env == env and key.experts == PAPER_EXPERTS)
+    if not aligned:
+        return f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
+    panels = sorted(
+        {(k.algo, k.variant) for k in aligned}, key=lambda p: (p[0], variant_order(p[1]))
     )
-    for ax, (env, variant) in zip(axes, panels, strict=True):
-        keys = [key for key in aligned if (key.env, key.variant) == (env, variant)]
+    titles = {}
+    for algo, variant in panels:
+        keys = [k for k in aligned if (k.algo, k.variant) == (algo, variant)]
+        title = f"{algo_label(algo)}, {budget_label(keys)}"
+        titles[algo, variant] = f"{title}\n{variant_label(variant)}" if variant else title
+    return _curve_panels(
+        aligned, lambda key: (key.algo, key.variant), titles,
+        f"Fig. 3: {env}, {PAPER_EXPERTS} expert trajectories, by algorithm",
+    )  # fmt: skip
+
+
+def _curve_panels(aligned: dict, panel_of, titles: dict, title: str) -> Figure:
+    """A panel per `titles` key (`panel_of(cell)`), a line per shape: mean over seeds with a
+    95% bootstrap band."""
+    fig, axes = _panels(
+        len(titles),
+        f"{title}\nnormalized return at each evaluation, mean over seeds, 95% bootstrap band",
+    )
+    for ax, (panel, panel_title) in zip(axes, titles.items(), strict=True):
+        keys = [key for key in aligned if panel_of(key) == panel]
         for key in sorted(keys, key=lambda k: reward_order(k.reward)):
             grid, curves = aligned[key]
             low, high = mean_ci(curves)
@@ -223,7 +261,7 @@ def draw_curves(cells: dict[CellKey, list[Run]], setting) -> Figure | str:
                 **style,
             )
             ax.fill_between(grid, low, high, color=style["color"], alpha=0.2, linewidth=0)
-        ax.set(title=_panel_title(env, variant, keys), xlabel="environment steps")
+        ax.set(title=panel_title, xlabel="environment steps")
         ax.set(ylabel="normalized return")
         ax.grid(alpha=0.3)
     _shape_legend(fig, in_paper_order(key.reward for key in aligned))

@@ -26,9 +26,11 @@ from ail.report_runs import (
     NOTHING_FINISHED,
     CellKey,
     Run,
+    algo_label,
     budget_label,
     describe,
     finals_by_cell,
+    in_paper_order,
     reward_order,
     setting_label,
     shape_label,
@@ -339,3 +341,46 @@ def write_summary(
 
 def _seeds(seeds: list[int]) -> str:
     return ", ".join(map(str, sorted(seeds))) or NO_VALUE
+
+
+# ------------------------------------------------------------------------------ Fig. 3
+
+
+def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_dir: Path) -> str:
+    """fig3.md: on `env` with 5 expert trajectories, a row per shape and a column per
+    algorithm (and variant), each cell our mean, 95% interval and n; a budget row, since the
+    algorithms may run different budgets; and the paper's Table I value where it has one
+    (GAIL-PPO). Returns the note of a skipped table ('' when written)."""
+    keys = [key for key in finals if key.env == env and key.experts == PAPER_EXPERTS]
+    path = out_dir / "fig3.md"
+    if not keys:
+        path.unlink(missing_ok=True)
+        return f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
+    columns = sorted({(k.algo, k.variant) for k in keys}, key=lambda c: (c[0], variant_order(c[1])))
+    by_cell = {(k.reward, k.algo, k.variant): k for k in keys}
+    header = ["reward"] + [
+        algo_label(a) + (f" ({variant_label(v)})" if v else "") for a, v in columns
+    ]
+    budgets = [
+        budget_label([k for k in keys if (k.algo, k.variant) == column]) for column in columns
+    ]
+    rows = [["budget", *budgets]]
+    for reward in in_paper_order({key.reward for key in keys}):
+        cells = []
+        for algo, variant in columns:
+            key = by_cell.get((reward, algo, variant))
+            cells.append(NO_VALUE if key is None else _cell_text(key, mean_with_ci(finals[key])))
+        rows.append([shape_label(reward), *cells])
+    lines = [
+        f"# Fig. 3: {FINALS[statistic]} by algorithm and reward shape, {env}",
+        "",
+        f"**{PAPER_EXPERTS} expert trajectories**, as in the paper's Fig. 3. Each cell: the mean "
+        f"over seeds of a run's {FINALS[statistic]}, [95% percentile-bootstrap interval of that "
+        f"mean, {RESAMPLES} resamples] (n = seeds); for {algo_label(PAPER_ALGO)} also the "
+        "paper's Table I value and whether it lies inside our interval (the paper gives Fig. 3 "
+        f"only as a plot). Budget: each column's total_steps. {NO_VALUE}: no finished run.",
+        "",
+        *markdown_table(header, rows),
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    return ""

@@ -1,5 +1,7 @@
-"""The committed Table I record: every job folder is what the preset runs, ran to its budget,
-and docs/results was generated from exactly these jobs."""
+"""The committed record: Table I (`multirun/table1/`) and Fig. 3's slice (`multirun/fig3/`, its
+GAIL-PPO jobs being Table I's bipedalwalker ones). Every job folder is what its preset runs,
+ran to its budget, holds only the three files, and docs/results was generated from exactly
+these jobs."""
 
 import json
 import subprocess
@@ -12,24 +14,27 @@ from ail.config import differing_keys
 from ail.report_runs import input_listing
 from tests.conftest import make_cfg
 
-RECORD = PROJECT_ROOT / "multirun" / "table1"
+PRESETS = ("table1", "fig3")  # each writes multirun/<preset>/
 RESULTS = PROJECT_ROOT / "docs" / "results"
 
 
-def committed_jobs() -> list:
+def committed_jobs(preset: str) -> list:
     listed = subprocess.run(
-        ["git", "ls-files", "multirun/table1/*/summary.json"],
+        ["git", "ls-files", f"multirun/{preset}/*/summary.json"],
         cwd=PROJECT_ROOT, capture_output=True, text=True, check=True,
     )  # fmt: skip
     return sorted((PROJECT_ROOT / line).parent for line in listed.stdout.split())
 
 
-JOBS = committed_jobs()
+JOBS = {preset: committed_jobs(preset) for preset in PRESETS}
+ALL_JOBS = [(preset, job) for preset in PRESETS for job in JOBS[preset]]
 
 
-@pytest.mark.parametrize("job", JOBS, ids=[job.name for job in JOBS])
-def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(job):
-    overrides = ["+experiment=table1", *job.name.split(",")]
+@pytest.mark.parametrize(
+    "preset, job", ALL_JOBS, ids=[f"{preset}/{job.name}" for preset, job in ALL_JOBS]
+)
+def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(preset, job):
+    overrides = [f"+experiment={preset}", *job.name.split(",")]
     cfg = make_cfg(overrides, output_dir=job)
     saved = OmegaConf.to_container(OmegaConf.load(job / "config.yaml"))
     assert differing_keys(saved, OmegaConf.to_container(cfg, resolve=True)) == []
@@ -37,21 +42,24 @@ def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(job):
     assert summary["steps"] >= cfg.total_steps == cfg.env.budget
     last_step = int((job / "metrics.csv").read_text().strip().splitlines()[-1].split(",")[0])
     assert last_step == summary["steps"]
-    assert not (job / "checkpoint.pt").exists() or not _tracked(job / "checkpoint.pt")
 
 
-def _tracked(path) -> bool:
-    return subprocess.run(
-        ["git", "ls-files", "--error-unmatch", str(path)], cwd=PROJECT_ROOT, capture_output=True
-    ).returncode == 0  # fmt: skip
+def test_fig3_runs_no_job_of_table1s_config():
+    """GAIL-PPO's Fig. 3 jobs are Table I's: the fig3 preset never names a folder of its own
+    for a config that Table I's record already holds."""
+    from ail.sweep import list_jobs
+
+    assert not any("algo=gail_ppo" in job for job in list_jobs(["+experiment=fig3"]))
+    assert all(json.loads((j / "summary.json").read_text())["algo"] != "gail_ppo"
+               for j in JOBS["fig3"])  # fmt: skip
 
 
 def test_the_results_were_generated_from_exactly_the_committed_jobs(monkeypatch):
     monkeypatch.chdir(PROJECT_ROOT)  # `make results` runs there: folders are shown relative to it
     written = json.loads((RESULTS / "inputs.json").read_text())
-    relative = [job.relative_to(PROJECT_ROOT) for job in JOBS]
+    relative = [job.relative_to(PROJECT_ROOT) for _, job in ALL_JOBS]
     assert written["runs"] == input_listing(relative)
-    assert len(written["runs"]) == len(JOBS) > 0
+    assert len(written["runs"]) == len(ALL_JOBS) > 0
 
 
 def test_the_readme_shows_the_brief_table_of_exactly_these_results():
@@ -62,12 +70,14 @@ def test_the_readme_shows_the_brief_table_of_exactly_these_results():
     assert block == "\n" + (RESULTS / "table1_brief.md").read_text()
 
 
-def test_the_record_holds_only_finished_jobs_files():
+@pytest.mark.parametrize("preset", PRESETS)
+def test_the_record_holds_only_finished_jobs_files(preset):
     listed = subprocess.run(
-        ["git", "ls-files", "multirun/table1"], cwd=PROJECT_ROOT, capture_output=True, text=True
-    ).stdout.split()
+        ["git", "ls-files", f"multirun/{preset}"], cwd=PROJECT_ROOT, capture_output=True,
+        text=True,
+    ).stdout.split()  # fmt: skip
     folders = {(PROJECT_ROOT / path).parent for path in listed}
-    assert folders == set(JOBS)
-    assert {(PROJECT_ROOT / path).name for path in listed} == {
+    assert folders == set(JOBS[preset])
+    assert {(PROJECT_ROOT / path).name for path in listed} <= {
         "config.yaml", "metrics.csv", "summary.json",
     }  # fmt: skip

@@ -350,9 +350,25 @@ def test_composed_configs_are_one_cell_but_for_a_key_that_changes_results(tmp_pa
 # ------------------------------------------------------------------------------ figures
 
 
+def test_fig3_md_holds_every_algorithm_and_shape_on_the_fig3_task(grid_report):
+    report, out = grid_report
+    lines = (out / "fig3.md").read_text().splitlines()
+    header = next(line for line in lines if line.startswith("| reward"))
+    assert header == "| reward | GAIL-PPO | WGAIL-TD3 |"
+    rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in lines if line[:2] == "| "}
+    assert rows["budget"] == ["12000 steps", "12000 steps |"]
+    for reward in ("prob", "sqrt"):
+        gail, wgail = rows[f"{PAPER_IDS[reward]} {reward}"]
+        mean = np.mean([final_value("bipedalwalker", "wgail_td3", reward, 5, s) for s in (0, 1)])
+        assert wgail.startswith(f"{mean:.3f} [") and wgail.endswith("(n=2) |")
+        assert "; paper " in gail and "paper" not in wgail  # Table I is GAIL-PPO's
+    assert "fig3.md" in report["files"]
+
+
 def test_the_figures_are_written(grid_report):
     report, out = grid_report
-    for name in ("fig2.png", "fig2.pdf", "fig3.png", "fig3.pdf", "curves.png"):
+    names = ("fig2.png", "fig2.pdf", "fig3.png", "fig3.pdf", "fig3_curves.png", "curves.png")
+    for name in names:
         assert (out / name).stat().st_size > 1000, name
         assert name in report["files"]
     assert report["notes"] == []
@@ -534,7 +550,7 @@ def test_report_of_a_real_multirun(tmp_path):
     assert report["warnings"] == []  # seeds of one config: one cell per shape
     for name in report["files"]:
         assert (tmp_path / "report" / name).stat().st_size > 0, name
-    assert len(report["files"]) == 10  # 3 tables, 5 figure files, inputs.json, summary.md
+    assert len(report["files"]) == 12  # 4 tables, 6 figure files, inputs.json, summary.md
     rows = read_table(tmp_path / "report" / "table1.csv")
     assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [
         ("prob", "hopper", "2", "1024"),

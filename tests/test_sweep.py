@@ -10,7 +10,7 @@ from ail.sweep import list_jobs
 
 
 @pytest.mark.parametrize(
-    "preset, jobs", [("table1", 240), ("fig2", 720), ("fig3", 160), ("smoke", 8)]
+    "preset, jobs", [("table1", 240), ("fig2", 720), ("fig3", 120), ("smoke", 8)]
 )
 def test_each_preset_has_the_expected_grid(preset, jobs):
     assert len(list_jobs([f"+experiment={preset}"])) == jobs
@@ -113,7 +113,7 @@ def test_four_jobs_through_a_local_ray_instance(tmp_path, expert_root):
 
 def test_sweep_values_on_the_command_line_multiply_the_grid():
     assert len(list_jobs(["seed=0,1,2", "reward=prob,sqrt"])) == 6
-    assert len(list_jobs(["+experiment=fig3", "seed=0,1"])) == 64
+    assert len(list_jobs(["+experiment=fig3", "seed=0,1"])) == 48
 
 
 @pytest.mark.skipif(

@@ -1,8 +1,8 @@
 # @package _global_
 # Paper Fig. 2: gail_ppo x 8 shapes x 6 tasks x experts 1, 10, 20 x 5 seeds (720 jobs);
 # the experts=5 column is Table I's sweep.
-#   python -m ail.train -m +experiment=fig2 [hydra/launcher=joblib]
-#   python -m ail.train -m +experiment=fig2 hydra/launcher=population hydra.launcher.processes=2
+#   python -m ail.train -m +experiment=fig2            # populations of 5 on every core
+#   python -m ail.train -m +experiment=fig2 hydra/launcher=basic     # one job at a time
 defaults:
   - override /algo: gail_ppo
 total_steps: ${env.budget}

@@ -1,7 +1,10 @@
 # @package _global_
-# Paper Fig. 3: 4 algorithms x 8 shapes on bipedalwalker, 5 expert trajectories, 5 seeds
-# (160 jobs).
-#   python -m ail.train -m +experiment=fig3
+# Paper Fig. 3: 4 algorithms x 8 shapes on bipedalwalker, 5 expert trajectories, 5 seeds.
+# GAIL-PPO's 40 jobs are Table I's bipedalwalker jobs (the same config): they live in
+# multirun/table1/ and both reports read them; this preset runs the other three algorithms
+# (120 jobs).
+#   python -m ail.train -m +experiment=table1 env=bipedalwalker   # GAIL-PPO
+#   python -m ail.train -m +experiment=fig3                       # WGAIL-PPO, GAIL-TD3, WGAIL-TD3
 defaults:
   - override /env: bipedalwalker
 experts: 5
@@ -11,6 +14,6 @@ hydra:
     dir: multirun/fig3
   sweeper:
     params:
-      algo: gail_ppo,wgail_ppo,gail_td3,wgail_td3
+      algo: wgail_ppo,gail_td3,wgail_td3
       reward: logit,prob,positive_log,negative_log,exp,inverse,square,sqrt
       seed: 0,1,2,3,4

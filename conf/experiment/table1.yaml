@@ -1,7 +1,7 @@
 # @package _global_
 # Paper Table I: gail_ppo x 8 shapes x 6 tasks x 5 seeds, 5 expert trajectories (240 jobs).
-#   python -m ail.train -m +experiment=table1 [hydra/launcher=joblib]
-#   python -m ail.train -m +experiment=table1 hydra/launcher=population hydra.launcher.processes=2
+#   python -m ail.train -m +experiment=table1          # populations of 5 on every core
+#   python -m ail.train -m +experiment=table1 hydra/launcher=basic   # one job at a time
 # Each run trains for its task's `env.budget` steps. Re-running the command resumes it.
 defaults:
   - override /algo: gail_ppo

@@ -143,7 +143,9 @@ def td3_update_rates(updates: int, repeats: int, members: int = 5) -> dict:
             "bmm_peak_gflops": peaks,
             "fp32_fraction_of_bmm_peak": fraction(1, "fp32"),
             "fp32_population_fraction_of_bmm_peak": fraction(members, "fp32"),
-            "bf16_fraction_of_bmm_peak": fraction(members, "bf16"),
+            # against an emulated peak the fraction says nothing (it exceeds 1 on an AVX2 core:
+            # the fallback's speed depends on the shape): None there
+            "bf16_fraction_of_bmm_peak": fraction(members, "bf16") if native else None,
         },
     }
 
@@ -685,7 +687,12 @@ def table(result: dict) -> str:
         f" GFLOP: fractions of the peak: one fp32 member "
         f"{stacking['fp32_fraction_of_bmm_peak']:.2f}, {stacking['members']} fp32 members "
         f"{stacking['fp32_population_fraction_of_bmm_peak']:.2f}, {stacking['members']} bf16 "
-        f"members {stacking['bf16_fraction_of_bmm_peak']:.2f}",
+        "members "
+        + (
+            f"{stacking['bf16_fraction_of_bmm_peak']:.2f}"
+            if cpu["native_bf16"]
+            else "- (bf16 is emulated on this CPU)"
+        ),
         "",
         *profile_table(result["td3_profile"]),
         "",

@@ -47,7 +47,12 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
         stacking["single_fp32_updates_per_s"] * gflop / peaks["fp32"]
     )
     bf16_rate = stacking["bf16_per_member_speedup"] * stacking["single_fp32_updates_per_s"]
-    assert stacking["bf16_fraction_of_bmm_peak"] == pytest.approx(bf16_rate * gflop / peaks["bf16"])
+    if precision["native_bf16"]:
+        assert stacking["bf16_fraction_of_bmm_peak"] == pytest.approx(
+            bf16_rate * gflop / peaks["bf16"]
+        )
+    else:  # a fraction of an emulated peak says nothing
+        assert stacking["bf16_fraction_of_bmm_peak"] is None
     assert 0 < stacking["fp32_population_fraction_of_bmm_peak"] < 1.5
     assert set(result["td3_profile"]) == {"fp32_1", "bf16_1", "fp32_5", "bf16_5"}
     for profiled in result["td3_profile"].values():

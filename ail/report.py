@@ -62,7 +62,13 @@ from ail.report_runs import (
     shown,
     warnings_about,
 )
-from ail.report_tables import table1_cells, write_fig3, write_summary, write_table1
+from ail.report_tables import (
+    reference_cells,
+    table1_cells,
+    write_fig3,
+    write_summary,
+    write_table1,
+)
 from ail.rewards import PAPER_IDS
 
 FIGURES = {
@@ -115,7 +121,9 @@ def build_report(
     finals = finals_by_cell(shape_cells, final)
     setting = choose_setting(finals)
     shape_runs = [run for group in shape_cells.values() for run in group]
-    write_table1(table1_cells(finals, setting), setting, final, shape_runs, out_dir)
+    estimates = table1_cells(finals, setting)
+    reference = reference_cells(finals_by_cell(cells, final), setting, estimates)
+    write_table1(estimates, setting, final, shape_runs, out_dir, reference)
     written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
     skipped = write_fig3(finals, fig3_env, final, out_dir)
     if skipped:

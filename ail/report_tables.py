@@ -49,6 +49,7 @@ from ail.statistics import (
 )
 
 BASELINE = "positive_log"  # R3, GAIL's usual reward: what the probability of improvement beats
+REFERENCE_REWARD = "env"  # the environment's own reward: the RL backend alone
 TABLE1_COLUMNS = (
     "reward paper_id env algo experts variant total_steps statistic "
     "mean ci_low ci_high n_seeds paper paper_in_ci"
@@ -80,6 +81,31 @@ def table1_cells(finals: dict[CellKey, np.ndarray], setting) -> dict[CellKey, Me
     return {key: mean_with_ci(finals[key]) for key in keys}
 
 
+def reference_cells(
+    finals: dict[CellKey, np.ndarray], setting, estimates: dict[CellKey, MeanCI]
+) -> dict[str, MeanCI]:
+    """{task: mean and interval} of the RL backend of `setting` on the environment's own
+    reward (reward=env, e.g. `+experiment=reference`), over runs of the budget Table I shows
+    for that task; never from imitation runs. Tasks without such runs are left out."""
+    if setting is None:
+        return {}
+    backend = setting[0].split("_")[-1]  # gail_ppo -> ppo
+    budgets = defaultdict(set)
+    for key in estimates:
+        budgets[key.env].add(key.total_steps)
+    reference = {}
+    for key, values in finals.items():
+        only_budget = all(name == "total_steps" for name, _ in key.variant)
+        if key.reward == REFERENCE_REWARD and key.algo == backend and only_budget:
+            if key.total_steps in budgets.get(key.env, ()):
+                reference[key.env] = mean_with_ci(values)
+    return reference
+
+
+def reference_label(setting) -> str:
+    return f"{setting[0].split('_')[-1].upper()} on the true reward"
+
+
 def compared_with_paper(key: CellKey, estimate: MeanCI) -> tuple[float, bool] | None:
     """(the paper's value, whether it lies inside our interval); None without a paper value."""
     paper = paper_value(key)
@@ -108,12 +134,19 @@ def _scores_text(scores: list[float]) -> str:
 
 
 def write_table1(
-    estimates: dict[CellKey, MeanCI], setting, statistic: str, runs: list[Run], out_dir: Path
+    estimates: dict[CellKey, MeanCI],
+    setting,
+    statistic: str,
+    runs: list[Run],
+    out_dir: Path,
+    reference: dict[str, MeanCI] | None = None,
 ) -> None:
     """table1.csv and table1.md of `estimates` (see table1_cells); `runs` tell where each
-    task's expert metadata, with its zero-action score, lies."""
+    task's expert metadata, with its zero-action score, lies; `reference` (see
+    reference_cells) is the row of the RL backend on the true reward."""
     envs = sorted({key.env for key in estimates})
     zero_action = {env: zero_action_scores(runs, env) for env in envs}
+    reference = reference or {}
     with open(out_dir / "table1.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(TABLE1_COLUMNS)
@@ -133,6 +166,11 @@ def write_table1(
                 value = "" if score is None else f"{score:.6f}"
                 row = ["zero_action", "", env, "", "", "", "", ZERO_ACTION, value]
                 writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))  # every column
+        for env, c in reference.items():
+            (budget,) = {key.total_steps for key in estimates if key.env == env}
+            row = [REFERENCE_REWARD, "", env, setting[0].split("_")[-1], "", "", budget]
+            row += [statistic] + [f"{value:.6f}" for value in (c.mean, c.low, c.high)] + [c.n]
+            writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))
 
     heading = f"# Table I: {FINALS[statistic]} by reward shape"
     if setting is None:
@@ -187,6 +225,14 @@ def write_table1(
             )
     zero_row = ["zero-action policy"] + [_scores_text(zero_action[env]) for env in envs]
     rows.append(zero_row)
+    reference_row = [reference_label(setting)] + [
+        str(reference[env]) if env in reference else NO_VALUE for env in envs
+    ]
+    reference_brief = [reference_label(setting)] + [
+        f"{reference[env].mean:.3f} ({reference[env].n})" if env in reference else NO_VALUE
+        for env in envs
+    ]
+    rows.append(reference_row)
     lines += markdown_table(["reward", *envs], rows)
     if is_papers:
         compared, inside = defaultdict(int), defaultdict(int)  # cells per task
@@ -198,7 +244,7 @@ def write_table1(
             ["paper inside our interval"]
             + [f"{inside[e]} of {compared[e]}" if compared[e] else NO_VALUE for e in envs]
         )
-    brief.append(zero_row)
+    brief += [zero_row, reference_brief]
     legend = (
         f"Each cell: our mean (seeds) / the paper's value, ✓ where the paper's value lies "
         f"inside our 95% bootstrap interval; {setting_label(*setting)}, each run's "
@@ -218,6 +264,11 @@ def write_table1(
         "already close to the expert, so reacher's column cannot separate the shapes, and "
         f"neither could the paper's (every shape {min(paper_reacher):.3f} to "
         f"{max(paper_reacher):.3f} there).",
+        "",
+        f"{reference_label(setting)}: the RL backend of {setting_label(*setting)} with its "
+        "generator settings, trained on the environment's own reward for the same budget "
+        "(`+experiment=reference`, `multirun/reference/`): what the imitator's learner reaches "
+        f"without a discriminator. {NO_VALUE}: no such run for that task.",
         "",
         f"Paper: {PAPER}. Ours: {setting_label(*setting)}"
         + (f"; tasks {tasks}." if tasks else "."),

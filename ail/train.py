@@ -7,7 +7,7 @@ RL update -> every `eval.interval` steps evaluate the deterministic policy -> lo
 
 The loop trains a population: members that differ only in their seed and reward shape, stacked
 in every network and statistic (`ail.members`) and stepped in lockstep, each writing its own run
-folder. A single run is a population of one; `hydra/launcher=population` makes a sweep's jobs
+folder. A single run is a population of one; the default sweep launcher makes a sweep's jobs
 populations.
 """
 

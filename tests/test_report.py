@@ -54,10 +54,12 @@ def write_run(
     discriminator, rl = ("wgan" if algo.startswith("wgail") else "gan"), algo.split("_")[1]
     config = {
         "env": {"name": env, "id": f"{env.capitalize()}-v5"},
-        "reward": {
+        "reward": {  # "env": the environment's own reward, no shape
             "name": reward,
-            "paper_id": PAPER_IDS[reward],
-            "shape": {"_target_": f"ail.rewards.{reward}", "_partial_": True},
+            "paper_id": PAPER_IDS.get(reward, ""),
+            "shape": None
+            if reward == "env"
+            else {"_target_": f"ail.rewards.{reward}", "_partial_": True},
         },
         "discriminator": {"name": discriminator, "lr": 0.0003},
         "rl": {"name": rl},
@@ -192,6 +194,31 @@ def test_paper_in_ci_and_the_zero_action_row(tmp_path):
     assert "| R8 sqrt | 0.250 (2) / 1.005 ✗ | — |" in brief
     assert "| paper inside our interval | 1 of 2 | — |" in brief  # the paper ran no pendulum
     assert "| zero-action policy | 0.123 | — |" in brief
+
+
+def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_path):
+    """PPO on the environment's reward at Table I's budget; never an imitation run, TD3 on
+    the true reward, or a run of another budget."""
+    for seed, final in enumerate([0.8, 0.9, 1.0]):
+        write_run(tmp_path / "runs" / f"env{seed}", "hopper", "gail_ppo", "env", 5, seed, final)
+        write_run(tmp_path / "runs" / f"p{seed}", "hopper", "gail_ppo", "prob", 5, seed, 0.1)
+        write_run(tmp_path / "runs" / f"td3{seed}", "hopper", "gail_td3", "env", 5, seed, 0.0)
+        write_run(tmp_path / "runs" / f"short{seed}", "hopper", "gail_ppo", "env", 5, seed, 0.0,
+                  steps=[2000, 4000])  # fmt: skip
+    write_run(tmp_path / "runs" / "walker", "walker2d", "gail_ppo", "prob", 5, 0, 0.5)
+    build_report([tmp_path / "runs"], tmp_path / "out")
+    rows = {(r["reward"], r["env"]): r for r in read_table(tmp_path / "out" / "table1.csv")}
+    reference = rows[("env", "hopper")]
+    assert (reference["algo"], reference["n_seeds"], reference["total_steps"]) == (
+        "ppo",
+        "3",
+        "12000",
+    )
+    assert float(reference["mean"]) == pytest.approx(0.9)
+    assert ("env", "walker2d") not in rows  # no true-reward run there
+    assert "| PPO on the true reward | 0.900 [" in (tmp_path / "out" / "table1.md").read_text()
+    brief = (tmp_path / "out" / "table1_brief.md").read_text()
+    assert "| PPO on the true reward | 0.900 (3) | — |" in brief
 
 
 def test_the_brief_table_goes_between_the_readme_markers_and_nowhere_else(tmp_path):

@@ -1,0 +1,18 @@
+# @package _global_
+# Table I's reference row: the RL backend on the true reward. PPO with gail_ppo's generator
+# settings (Kostrikov's, the observation statistics frozen after 11 rollouts as there), the
+# environment's own reward, each task's Table I budget, seeds 0-2 (18 jobs). The report shows
+# it beside the zero-action row: what the imitators' learner reaches without a discriminator.
+#   python -m ail.train -m +experiment=reference
+defaults:
+  - override /algo: gail_ppo
+  - override /reward: env
+experts: 5
+total_steps: ${env.budget}
+hydra:
+  sweep:
+    dir: multirun/reference
+  sweeper:
+    params:
+      env: ant,bipedalwalker,halfcheetah,hopper,reacher,walker2d
+      seed: 0,1,2

@@ -63,7 +63,10 @@ class PPOConfig:
     epochs: int = 10
     minibatches: int = 32
     lr: float = 3e-4
-    anneal_lr: bool = True  # linear decay to 0 over total_steps
+    anneal_lr: bool = True  # linear decay to 0 over `lr_horizon` steps
+    # null: the run's total_steps. Kostrikov's GAIL command decays over 10M steps, so at 1M
+    # its rate is still 0.9 of its start; the presets' 1M runs decay to 0 over their budget.
+    lr_horizon: int | None = None
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_epsilon: float = 0.2
@@ -186,7 +189,7 @@ def flatten(tree: dict, prefix: str = "") -> dict:
 
 # Keys added after runs were saved, with the value those runs had: a saved config without one
 # ran with that value.
-ADDED_KEYS = {"precision": Config.precision}
+ADDED_KEYS = {"precision": Config.precision, "rl.lr_horizon": None}
 
 
 def differing_keys(saved: dict, current: dict) -> list[str]:

@@ -74,7 +74,8 @@ class PPO:
         self.cfg = cfg
         self.generators = generators or members_.generators([0])
         self.members = members = len(self.generators)
-        self.total_steps = total_steps
+        # the learning rate's decay horizon: the run's budget unless `lr_horizon` says otherwise
+        self.lr_horizon = cfg.lr_horizon or total_steps
         self.frames_per_batch = cfg.rollout_steps
         self.device = device
         action_dim = action_space.shape[0]
@@ -228,7 +229,7 @@ class PPO:
             for group in self.optimizer.param_groups:
                 # Kostrikov: the first update uses the full rate, the last ~lr / updates.
                 done_before = steps_done - batch.shape[1]
-                group["lr"] = cfg.lr * max(1.0 - done_before / self.total_steps, 0.0)
+                group["lr"] = cfg.lr * max(1.0 - done_before / self.lr_horizon, 0.0)
         batch["next", "reward"] = reward_fn(batch)
         advantage, value_target = self.advantages(batch)
         old_value = value_target - advantage  # GAE's target is advantage + V(s)

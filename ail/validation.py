@@ -33,8 +33,12 @@ class FolderConflict(ConfigError):
 
 
 def validate(cfg: DictConfig) -> None:
-    for key in ("total_steps", "eval.interval", "eval.episodes", "threads", "checkpoint.interval"):
+    optional = ("rl.lr_horizon",)  # null or a positive integer
+    for key in ("total_steps", "eval.interval", "eval.episodes", "threads", "checkpoint.interval",
+                *optional):  # fmt: skip
         value = OmegaConf.select(cfg, key)
+        if key in optional and value is None:
+            continue
         if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
             raise ConfigError(f"{key} must be a positive integer, got {value!r}")
     choices = {

@@ -50,6 +50,7 @@ CASES = [
     (["totl_steps=5"], "Key 'totl_steps' not in 'Config'"),
     (["rl.lrr=3"], "Could not override 'rl.lrr'"),
     (["total_steps=0"], "total_steps must be a positive integer, got 0"),
+    (["rl.lr_horizon=0"], "rl.lr_horizon must be a positive integer, got 0"),
     (["total_steps=1.5"], "Value '1.5' of type 'float' could not be converted to Integer"),
     (["eval.interval=-2000"], "eval.interval must be a positive integer, got -2000"),
     (["eval.episodes=0"], "eval.episodes must be a positive integer, got 0"),

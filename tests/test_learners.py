@@ -87,6 +87,22 @@ def test_ppo_update_relabels_rewards(ppo):
     assert torch.all(batch["next", "reward"] == 7.0)
 
 
+@pytest.mark.parametrize(
+    "lr_horizon, expected", [(None, 1 - 640 / 1000), (10_000, 1 - 640 / 10_000)]
+)
+def test_ppo_learning_rate_decays_over_the_budget_or_lr_horizon(lr_horizon, expected):
+    """Kostrikov's schedule: the rate of an update is lr * (1 - steps before it / horizon)."""
+    cfg = OmegaConf.structured(PPOConfig(rollout_steps=64, minibatches=2, epochs=1,
+                                         lr_horizon=lr_horizon))  # fmt: skip
+    ppo = PPO(cfg, OBS, SPACE, ObservationNormalizer(OBS), 1000, torch.device("cpu"))
+    batch = transitions([False] * 64, [False] * 64).unsqueeze(0)
+    batch.update(explore(ppo, batch["observation"])[1])
+    ppo.add(batch)
+    ppo.update(lambda td: td["next", "reward"], steps_done=704)  # 640 steps before this rollout
+    (group,) = ppo.optimizer.param_groups
+    assert group["lr"] == pytest.approx(cfg.lr * expected)
+
+
 @pytest.fixture
 def td3():
     cfg = OmegaConf.structured(TD3Config(gamma=0.9, start_steps=0, batch_size=4))

@@ -143,7 +143,8 @@ class Config:
     reward: RewardConfig = MISSING
     discriminator: DiscriminatorConfig = MISSING
     rl: Any = MISSING  # PPOConfig or TD3Config, validated by its option's schema
-    # How many recorded expert trajectories to use: the first N. A value, not a config group,
+    # How many recorded expert trajectories to use: N of them, drawn from the seed or the
+    # first N (`demonstrations.selection`). A value, not a config group,
     # because Hydra cannot select a group option with a numeric name from the command line.
     experts: int = 5
     demonstrations: DemonstrationsConfig = field(default_factory=DemonstrationsConfig)

@@ -14,7 +14,7 @@ defaults:
   - _self_
 
 seed: 0
-experts: 5  # the first N of the 20 recorded trajectories (paper: 1, 5, 10, 20)
+experts: 5  # N of the 20 recorded trajectories (paper: 1, 5, 10, 20), as demonstrations.selection picks them
 total_steps: 1000000
 device: cpu
 precision: fp32  # bf16: the updates' matmuls under autocast (opt-in, see README)

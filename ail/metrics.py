@@ -247,3 +247,6 @@ def console_logging() -> None:
         handler.setFormatter(logging.Formatter("%(message)s"))
         logging.getLogger("ail").addHandler(handler)
     logging.getLogger("ail").setLevel(logging.INFO)
+    # TorchRL's own stdout handler colours its INFO lines (a replay buffer's allocation), which
+    # then land as escape codes in every redirected log; its warnings still show.
+    logging.getLogger("torchrl").setLevel(logging.WARNING)

@@ -11,8 +11,14 @@ from ail.sweep import list_jobs
 
 @pytest.mark.parametrize(
     "preset, jobs",
-    [("table1", 240), ("reference", 18), ("budget", 4), ("fig2", 720), ("fig3", 120),
-     ("smoke", 8)],  # fmt: skip
+    [
+        ("table1", 240),
+        ("reference", 18),
+        ("budget", 4),
+        ("fig2", 720),
+        ("fig3", 120),
+        ("smoke", 8),
+    ],  # fmt: skip
 )
 def test_each_preset_has_the_expected_grid(preset, jobs):
     assert len(list_jobs([f"+experiment={preset}"])) == jobs

@@ -200,3 +200,22 @@ def test_the_run_log_says_what_runs_and_holds_the_progress_lines(tmp_path, exper
     progress = [line for line in lines if "step 1024/1024" in line]
     assert len(progress) == 1 and "(normalized " in progress[0]
     assert not any("\x1b[" in line for line in lines)  # no terminal colours in the file
+
+
+def test_a_td3_runs_redirected_output_holds_no_terminal_colours(tmp_path, expert_root):
+    """TorchRL colours its INFO lines (its replay buffer's allocation); a log file that a
+    redirected run writes must read as text."""
+    result = subprocess.run(
+        [
+            sys.executable, "-m", "ail.train", "algo=gail_td3",
+            f"demonstrations.root={expert_root}", "total_steps=512", "rl.start_steps=256",
+            "rl.batch_size=32", "eval.episodes=1", "eval.interval=512",
+            "discriminator.start_steps=0", "discriminator.warmup_updates=0",
+            "discriminator.epochs=1", f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "step 512/512" in result.stdout
+    for text in (result.stdout, result.stderr, (tmp_path / "run" / "train.log").read_text()):
+        assert "\x1b[" not in text

@@ -82,6 +82,31 @@ def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> 
             finished(cfg, job_dir)
 
 
+DATED_SWEEP_DIR = "multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}"  # conf/config.yaml's
+
+
+def named_sweep_dir(argv: list[str]) -> list[str]:
+    """`argv` of a sweep with `hydra.sweep.dir=multirun/<name>` added, where <name> is what
+    the sweep is: its fixed (not swept) overrides, as `ail.config.job_folder_name` names a job
+    (`multirun/algo=wgail_td3,reward=sqrt/` for `reward=sqrt algo=wgail_td3 -m seed=0,1`). So
+    re-running an ad-hoc sweep resumes it, as a preset's does. Left as it is where the
+    command line or a preset names the folder, or without -m."""
+    if not any(a in MULTIRUN_FLAGS for a in argv) or any(a.startswith("--") for a in argv):
+        return argv
+    given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    try:
+        parsed = OverridesParser.create().parse_overrides(given)
+        fixed = [o.input_line for o in parsed if not o.is_sweep_override()]
+        with initialize_config_dir(str(CONF_DIR), version_base=None):
+            cfg = compose("config", overrides=fixed, return_hydra_config=True)
+    except Exception:  # bad input: `preflight` names it
+        return argv
+    if OmegaConf.to_container(cfg.hydra.sweep, resolve=False)["dir"] != DATED_SWEEP_DIR:
+        return argv  # the command line or a preset chose it
+    name = job_folder_name(fixed).replace("\\", "\\\\").replace("'", "\\'")
+    return [*argv, f"hydra.sweep.dir='multirun/{name}'"]  # quoted: the name holds = and ,
+
+
 def multirun_flag_first(argv: list[str]) -> list[str]:
     """Hydra's parser wants `-m` before the overrides; accept it anywhere, as in
     `python -m ail.train reward=sqrt -m seed=0,1`."""

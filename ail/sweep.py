@@ -68,17 +68,23 @@ class SweepReport(Callback):
             sweep_dir / job_folder_name(job)
             for job in jobs_of(config.hydra.sweeper.params, overrides)
         ]
-        atexit.register(report, sweep_dir, jobs)
+        skipped = sum((job / "summary.json").exists() for job in jobs)  # finished before
+        atexit.register(report, sweep_dir, jobs, skipped)
 
 
-def report(sweep_dir: Path, jobs: list[Path]) -> None:
+def report(sweep_dir: Path, jobs: list[Path], skipped: int = 0) -> None:
+    """The sweep's line: its jobs by state, and how many of the finished ones this command
+    skipped because they had finished before it."""
     states = {job: job_status(job) for job in jobs}
     counts = ", ".join(
         f"{sum(v == state for v in states.values())} {state}"
         for state in STATES
         if state != "not started" or state in states.values()
     )
-    print(f"sweep {sweep_dir}: {len(jobs)} jobs, {counts}", flush=True)
+    print(
+        f"sweep {sweep_dir}: {len(jobs)} jobs, {counts}; {skipped} skipped (finished before)",
+        flush=True,
+    )
     for job, state in states.items():
         if state == "failed":
             print(f"  failed: {job} (see {job / 'error.txt'})", flush=True)

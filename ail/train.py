@@ -711,8 +711,8 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
-    from ail.preflight import multirun_flag_first, preflight
+    from ail.preflight import multirun_flag_first, named_sweep_dir, preflight
 
-    sys.argv[1:] = multirun_flag_first(sys.argv[1:])
+    sys.argv[1:] = named_sweep_dir(multirun_flag_first(sys.argv[1:]))
     preflight(sys.argv[1:])
     main()

@@ -52,6 +52,43 @@ def test_smoke_preset_runs_with_joblib(tmp_path, expert_root):
     assert "2 jobs, 2 finished" in result.stdout
 
 
+def test_a_rerun_ad_hoc_sweep_resumes_its_own_folder_and_says_what_it_skipped(
+    tmp_path, expert_root
+):
+    """No hydra.sweep.dir: the sweep's folder is named by its fixed overrides, so the same
+    command again finds its jobs finished and trains nothing."""
+    command = [
+        sys.executable, "-m", "ail.train", "-m", "seed=0,1", f"demonstrations.root={expert_root}",
+        "total_steps=512", "rl.rollout_steps=256", "rl.minibatches=2", "eval.episodes=1",
+        "discriminator.warmup_updates=0", "discriminator.epochs=1",
+    ]  # fmt: skip
+    first = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr[-2000:]
+    (folder,) = (tmp_path / "multirun").iterdir()
+    assert folder.name == (
+        "discriminator.epochs=1,discriminator.warmup_updates=0,eval.episodes=1,"
+        "rl.minibatches=2,rl.rollout_steps=256,total_steps=512"
+    )  # demonstrations.root names no result: left out, as from job folders
+    assert "2 jobs, 2 finished" in first.stdout and "0 skipped (finished before)" in first.stdout
+    again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "2 jobs, 2 finished" in again.stdout and "2 skipped (finished before)" in again.stdout
+    assert "step 512/512" not in again.stdout  # nothing trained
+    assert [p.name for p in (tmp_path / "multirun").iterdir()] == [folder.name]
+
+
+def test_the_dated_sweep_folder_is_the_one_the_command_line_renames():
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from ail import CONF_DIR
+    from ail.preflight import DATED_SWEEP_DIR
+
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        cfg = compose("config", return_hydra_config=True)
+    assert OmegaConf.to_container(cfg.hydra.sweep, resolve=False)["dir"] == DATED_SWEEP_DIR
+
+
 def test_a_failing_job_does_not_stop_the_others(tmp_path, expert_root):
     result = sweep(
         tmp_path, expert_root, "experts=50,5", "total_steps=1024", "rl.rollout_steps=512",

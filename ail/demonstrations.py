@@ -100,6 +100,17 @@ def folder_for(env_name: str, root: str | Path | None = None) -> Path:
     return Path(root or EXPERTS_DIR) / env_name
 
 
+def recorded_trajectories(folder: Path) -> int | None:
+    """How many trajectories the folder's data holds (its `episode_lengths`, read alone and
+    unverified: a cheap check of a run's `experts` before anything starts); None without
+    readable data, which `load` then names."""
+    try:
+        with np.load(Path(folder) / DATA_FILE) as data:
+            return len(data["episode_lengths"])
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def read_metadata(folder: Path) -> dict:
     path = Path(folder) / METADATA_FILE
     if not path.exists():

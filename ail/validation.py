@@ -68,6 +68,15 @@ def validate(cfg: DictConfig) -> None:
             raise ConfigError(
                 f"reward.shape._target_={target!r} does not resolve ({err})"
             ) from None
+    if cfg.reward.shape is not None:
+        folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
+        recorded = demonstrations.recorded_trajectories(folder)
+        experts = cfg.experts
+        if recorded is not None and not 1 <= experts <= recorded:
+            raise ConfigError(
+                f"experts must be between 1 and {recorded} (the trajectories recorded in "
+                f"{folder / demonstrations.DATA_FILE}), got {experts}"
+            )
     try:
         check_env_id(cfg.env.id)
     except ValueError as err:

@@ -54,7 +54,9 @@ CASES = [
     (["total_steps=1.5"], "Value '1.5' of type 'float' could not be converted to Integer"),
     (["eval.interval=-2000"], "eval.interval must be a positive integer, got -2000"),
     (["eval.episodes=0"], "eval.episodes must be a positive integer, got 0"),
-    (["experts=50", "demonstrations.root={good}"], "experts=50, but {good}/hopper/demonstrations.npz holds 20"),
+    (["experts=50", "demonstrations.root={good}"], "experts must be between 1 and 20 (the trajectories recorded in {good}/hopper/demonstrations.npz), got 50"),
+    (["experts=0", "demonstrations.root={good}"], "experts must be between 1 and 20"),
+    (["-m", "experts=5,21", "demonstrations.root={good}"], "experts must be between 1 and 20"),
     (["demonstrations.root={empty}"], "record it with `python -m ail.experts record env=hopper`"),
     (["demonstrations.root={corrupt}"], "demonstrations.npz is corrupt: sha256"),
     (["env=walker2d", "demonstrations.root={wrong}"], "is for 'Hopper-v5', but the run's task is 'Walker2d-v5'"),
@@ -88,6 +90,20 @@ def test_bad_input_fails_with_one_line(roots, args, fragment):
     assert len(errors) == 1, result.stderr[-1500:]
     assert fragment.format(**folders) in errors[0]
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("args", [["experts=0"], ["experts=21"], ["-m", "experts=5,21"]])
+def test_an_expert_count_out_of_range_stops_before_any_folder(roots, tmp_path, args):
+    result = subprocess.run(
+        [sys.executable, "-m", "ail.train", *args, f"demonstrations.root={roots / 'good'}"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 1
+    assert result.stderr.splitlines() == [
+        "error: experts must be between 1 and 20 (the trajectories recorded in "
+        f"{roots / 'good' / 'hopper' / 'demonstrations.npz'}), got {args[-1][-2:].lstrip('=')}"
+    ]
+    assert result.stdout == "" and list(tmp_path.iterdir()) == []  # nothing printed or made
 
 
 def test_missing_simulator_says_what_to_install(monkeypatch):

@@ -90,13 +90,14 @@ def test_the_dated_sweep_folder_is_the_one_the_command_line_renames():
 
 
 def test_a_failing_job_does_not_stop_the_others(tmp_path, expert_root):
+    """walker2d has no expert data under `expert_root`: its job fails when it loads them."""
     result = sweep(
-        tmp_path, expert_root, "experts=50,5", "total_steps=1024", "rl.rollout_steps=512",
+        tmp_path, expert_root, "env=walker2d,hopper", "total_steps=1024", "rl.rollout_steps=512",
         "rl.minibatches=4",
     )  # fmt: skip
     assert result.returncode != 0  # the sweep reports that a job failed
-    (failed,) = (tmp_path / "sweep").glob("*experts=50*")
-    (finished,) = (tmp_path / "sweep").glob("*experts=5,*")
+    (failed,) = (tmp_path / "sweep").glob("*env=walker2d*")
+    (finished,) = (tmp_path / "sweep").glob("*env=hopper*")
     assert (failed / "error.txt").exists() and (finished / "summary.json").exists()
     assert "1 finished" in result.stdout and "1 failed" in result.stdout
     assert str(failed / "error.txt") in result.stdout

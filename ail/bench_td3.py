@@ -13,6 +13,7 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 
 from ail.networks import matmul_precision, native_bf16
+from ail.provenance import cpu_model
 
 # Profiled ops by what they do; self times, so nested ops are not counted twice.
 OP_KINDS = {
@@ -33,14 +34,8 @@ PEAK_SHAPE = (5, 256, 256, 256)  # members x batch x hidden x hidden: the critic
 def cpu() -> dict:
     """What this CPU offers the updates: its model, the vector ISA torch dispatches to, and
     whether it has bf16 arithmetic (without it bf16 runs emulated, far slower than fp32)."""
-    model = "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
-    except (OSError, StopIteration):
-        pass
     return {
-        "model": model,
+        "model": cpu_model(),
         "torch_capability": torch.backends.cpu.get_cpu_capability(),
         "native_bf16": native_bf16(),
     }

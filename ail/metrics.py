@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
 from ail.files import atomic_write_bytes
+from ail.provenance import provenance
 
 # Every column of metrics.csv, in order. Training signals are means since the previous row.
 COLUMNS = (
@@ -128,6 +129,7 @@ class RunRecorder:
         atomic_write_bytes(path, lambda f: f.write(text.encode()))
         self.path = path
         self._append(self.rows)
+        self.provenance = provenance()  # the code and installs this run starts with
         self.wandb = self._start_wandb() if cfg.logger.name == "wandb" else None
 
     def _append(self, rows: list[dict]) -> None:
@@ -153,7 +155,7 @@ class RunRecorder:
             tags=[cfg.env.name, algo_name(cfg), cfg.reward.name, f"experts={cfg.experts}"],
             mode=cfg.logger.mode or os.environ.get("WANDB_MODE") or "offline",
             dir=str(self.out_dir),
-            config=OmegaConf.to_container(cfg, resolve=True),
+            config={**OmegaConf.to_container(cfg, resolve=True), "provenance": self.provenance},
         )
 
     def log(self, step: int, eval_stats: dict[str, float], train_stats: dict[str, float]) -> dict:
@@ -192,11 +194,13 @@ class RunRecorder:
             "wall_time_s": round(time.time() - self.start, 2),
             "resumed_from_step": resumed_from,
             "overrides": overrides,
+            "provenance": self.provenance,
         }
         text = json.dumps(summary, indent=2, allow_nan=True).encode()
         atomic_write_bytes(self.out_dir / "summary.json", lambda f: f.write(text))
         if self.wandb is not None:
-            self.wandb.summary.update({k: v for k, v in summary.items() if k != "overrides"})
+            kept = {k: v for k, v in summary.items() if k not in ("overrides", "provenance")}
+            self.wandb.summary.update(kept)
             self.wandb.finish()
         return summary
 

@@ -58,6 +58,7 @@ class Run:
     steps: np.ndarray  # the evaluation steps
     normalized: np.ndarray  # normalized return at each evaluation, NaN where unknown
     recorded_final: float | None  # summary.json's final_normalized_return; None while unfinished
+    versions: dict | None = None  # the libraries it ran with (summary.json's provenance)
 
     @property
     def finished(self) -> bool:
@@ -164,9 +165,11 @@ def load_run(folder: Path) -> Run:
     settings = _flatten(OmegaConf.to_container(cfg, resolve=True))
     steps, normalized = read_evaluations(folder / "metrics.csv")
     summary = folder / "summary.json"
-    recorded = None
+    recorded, versions = None, None
     if summary.is_file():
-        recorded = _as_float(json.loads(summary.read_text())["final_normalized_return"])
+        written = json.loads(summary.read_text())
+        recorded = _as_float(written["final_normalized_return"])
+        versions = (written.get("provenance") or {}).get("versions")  # None: before it existed
     return Run(
         folder=folder,
         env=cfg.env.name,
@@ -181,6 +184,7 @@ def load_run(folder: Path) -> Run:
         steps=steps,
         normalized=normalized,
         recorded_final=recorded,
+        versions=versions,
     )
 
 
@@ -275,6 +279,13 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
                     f"{key.label}: seed {seed} is in {len(folders)} finished runs, all counted: "
                     f"{', '.join(folders)}"
                 )
+    for key, runs in cells.items():
+        mixed = mixed_versions([run.versions for run in runs if run.finished and run.versions])
+        if mixed:
+            warnings.append(
+                f"{key.label}: its runs ran with different libraries ({mixed}); seeds of "
+                "different installs agree statistically, not bitwise"
+            )
     for runs in cells.values():
         for run in runs:
             if run.finished and not _same(run.recorded_final, run.final(LAST)):
@@ -284,6 +295,18 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
                     f"evaluations ({run.final(LAST)}); the tables use metrics.csv"
                 )
     return warnings
+
+
+def mixed_versions(recorded: list[dict]) -> str:
+    """The libraries whose versions differ among `recorded` (each a run's versions), as
+    'mujoco 4.0.1 / 4.1.0'; '' where they agree."""
+    names = sorted({name for versions in recorded for name in versions})
+    differing = []
+    for name in names:
+        seen = sorted({str(versions.get(name)) for versions in recorded})
+        if len(seen) > 1:
+            differing.append(f"{name} {' / '.join(seen)}")
+    return ", ".join(differing)
 
 
 def _runs(runs: list[Run]) -> str:

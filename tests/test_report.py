@@ -46,6 +46,7 @@ def write_run(
     steps=EVAL_STEPS,
     values=None,
     overrides=(),
+    versions=None,
 ):
     """A run folder as ail.train leaves it. `values`: the normalized return of each evaluation
     (`final` at every one by default); summary.json as RunRecorder writes it, unless both are
@@ -81,6 +82,8 @@ def write_run(
         tail = values[-FINAL_WINDOW:]
         summary = {"env": env, "algo": algo, "reward": reward, "experts": experts, "seed": seed}
         summary["final_normalized_return"] = sum(tail) / len(tail)
+        if versions is not None:
+            summary["provenance"] = {"commit": "abc", "dirty": False, "versions": versions}
         (folder / "summary.json").write_text(json.dumps(summary))
 
 
@@ -219,6 +222,21 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
     assert "| PPO on the true reward | 0.900 [" in (tmp_path / "out" / "table1.md").read_text()
     brief = (tmp_path / "out" / "table1_brief.md").read_text()
     assert "| PPO on the true reward | 0.900 (3) | — |" in brief
+
+
+def test_a_cell_pooling_runs_of_different_library_versions_is_warned_of(tmp_path):
+    same = {"torch": "2.13.0", "mujoco": "4.1.0"}
+    for seed, mujoco in enumerate(["4.0.1", "4.1.0"]):
+        write_run(tmp_path / "runs" / f"p{seed}", "hopper", "gail_ppo", "prob", 5, seed, 0.5,
+                  versions={**same, "mujoco": mujoco})  # fmt: skip
+        write_run(tmp_path / "runs" / f"s{seed}", "hopper", "gail_ppo", "sqrt", 5, seed, 0.5,
+                  versions=same)  # fmt: skip
+    write_run(tmp_path / "runs" / "s2", "hopper", "gail_ppo", "sqrt", 5, 2, 0.5)  # none recorded
+    warnings = build_report([tmp_path / "runs"], tmp_path / "out")["warnings"]
+    assert warnings == [
+        "hopper gail_ppo R2 prob experts=5: its runs ran with different libraries "
+        "(mujoco 4.0.1 / 4.1.0); seeds of different installs agree statistically, not bitwise"
+    ]
 
 
 def test_the_brief_table_goes_between_the_readme_markers_and_nowhere_else(tmp_path):

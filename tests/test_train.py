@@ -202,6 +202,29 @@ def test_the_run_log_says_what_runs_and_holds_the_progress_lines(tmp_path, exper
     assert not any("\x1b[" in line for line in lines)  # no terminal colours in the file
 
 
+def test_the_summary_records_the_commit_the_libraries_and_the_machine(tmp_path, expert_root):
+    import platform
+
+    import mujoco
+    import numpy as np
+
+    summary = run(
+        f"demonstrations.root={expert_root}", "total_steps=256", "rl.rollout_steps=256",
+        "rl.minibatches=2", "eval.interval=256", "eval.episodes=1",
+        output_dir=tmp_path / "run",
+    )  # fmt: skip
+    written = json.loads((tmp_path / "run" / "summary.json").read_text())["provenance"]
+    assert written == summary["provenance"]
+    assert len(written["commit"]) == 40 and isinstance(written["dirty"], bool)  # a checkout
+    versions = written["versions"]
+    assert versions["python"] == platform.python_version()
+    assert (versions["torch"], versions["mujoco"], versions["numpy"]) == (
+        torch.__version__, mujoco.__version__, np.__version__,
+    )  # fmt: skip
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    assert written["cpu"] and written["gpu"] == gpu
+
+
 def test_a_td3_runs_redirected_output_holds_no_terminal_colours(tmp_path, expert_root):
     """TorchRL colours its INFO lines (its replay buffer's allocation); a log file that a
     redirected run writes must read as text."""

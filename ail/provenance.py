@@ -1,0 +1,60 @@
+"""What made a result: the project's commit, the libraries' versions and the machine, recorded
+in every run's summary.json and wandb config, so a result can be traced and a report can tell
+when one cell pools runs of different installs (which reproduce statistically, not bitwise).
+"""
+
+import functools
+import platform
+import subprocess
+from importlib import metadata
+
+import torch
+
+from ail import PROJECT_ROOT
+
+LIBRARIES = ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "box2d", "numpy")
+
+
+def cpu_model() -> str:
+    """The CPU's model name, as the kernel reports it ('unknown' where it does not)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
+    except (OSError, StopIteration):
+        return platform.processor() or "unknown"
+
+
+def _git(*args: str) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", *args], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=10
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def library_versions() -> dict[str, str | None]:
+    """python and each of LIBRARIES, None where one is not installed."""
+    versions: dict[str, str | None] = {"python": platform.python_version()}
+    for name in LIBRARIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+@functools.cache
+def provenance() -> dict:
+    """The commit (None outside a git checkout) and whether tracked files differed from it,
+    the library versions, and the CPU and GPU."""
+    commit = _git("rev-parse", "HEAD")
+    status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {
+        "commit": commit,
+        "dirty": None if status is None else bool(status),
+        "versions": library_versions(),
+        "cpu": cpu_model(),
+        "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+    }

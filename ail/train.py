@@ -16,6 +16,7 @@ import json
 import logging
 import math
 import shlex
+import signal
 import sys
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -676,6 +677,24 @@ def what_runs(cfg: DictConfig) -> str:
     )
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, what schedulers (SLURM among them) send before they stop or preempt a job:
+    handled as Ctrl-C is, so the run ends with its resume line instead of vanishing."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated(f"signal {signum}")
+
+
+def log_to_files(message: str) -> None:
+    """`message` into the run's log files (Hydra's train.log) and not the console, which
+    gets it on stderr as the command's error line."""
+    record = logging.LogRecord("ail.train", logging.ERROR, __file__, 0, message, None, None)
+    for handler in logging.getLogger().handlers:
+        if isinstance(handler, logging.FileHandler):
+            handler.emit(record)
+
+
 def _label(cfg: DictConfig) -> str:
     return f"{cfg.env.name}/{algo_name(cfg)}/{cfg.reward.name}/s{cfg.seed}"
 
@@ -686,13 +705,18 @@ register_configs()
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
+    signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         summary = train(cfg, list(hydra_cfg.overrides.task))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise  # ends the sweep; its summary counts the jobs
         overrides = list(hydra_cfg.overrides.task)
-        sys.exit(f"error: {interrupted_line(Path(cfg.output_dir), overrides)}")
+        line = interrupted_line(Path(cfg.output_dir), overrides)
+        if isinstance(err, Terminated):
+            line = line.replace("interrupted", "terminated (SIGTERM)", 1)
+        log_to_files(line)
+        sys.exit(f"error: {line}")
     except FolderConflict as err:  # the folder is someone else's: write nothing into it
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise

@@ -132,14 +132,22 @@ def test_checkpoint_of_another_config_is_refused(tmp_path, expert_root):
         train(make_cfg([*args, "reward=sqrt"], output_dir=tmp_path))
 
 
-def test_ctrl_c_prints_the_command_that_resumes_the_run(tmp_path, expert_root):
+@pytest.mark.parametrize(
+    "sig, said", [(signal.SIGINT, "interrupted"), (signal.SIGTERM, "terminated (SIGTERM)")]
+)
+def test_ctrl_c_or_sigterm_prints_the_command_that_resumes_the_run(
+    tmp_path, expert_root, sig, said
+):
+    """Ctrl-C, or SIGTERM as a scheduler sends it: the resume line on stderr and in train.log,
+    exit code 1, and the printed command resumes to an uninterrupted run's metrics."""
     args = checkpointed_overrides(
         expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
     )
     whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
-    stderr = kill_after_first_checkpoint(args, tmp_path / "stopped", sig=signal.SIGINT)
-    errors = [line for line in stderr.splitlines() if line.startswith("error: interrupted")]
+    stderr = kill_after_first_checkpoint(args, tmp_path / "stopped", sig=sig)
+    errors = [line for line in stderr.splitlines() if line.startswith(f"error: {said};")]
     assert len(errors) == 1 and "Traceback" not in stderr, stderr[-2000:]
+    assert errors[0][len("error: ") :] in (tmp_path / "stopped" / "train.log").read_text()
     command = shlex.split(errors[0].split("Resume: ", 1)[1])
     assert command[:3] == ["python", "-m", "ail.train"]
     resumed = subprocess.run(

@@ -23,13 +23,14 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations
+from ail.checkpoints import POLICIES_DIR
 from ail.config import differing_keys, register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
 from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
 from ail.td3 import TD3
-from ail.train import POLICIES_DIR, train
+from ail.train import train
 from ail.validation import one_line, validate
 
 EPISODES = 20  # recorded expert trajectories per task

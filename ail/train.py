@@ -19,7 +19,6 @@ import shlex
 import signal
 import sys
 import traceback
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
@@ -35,11 +34,19 @@ from torchrl import timeit
 
 from ail import CONF_DIR, demonstrations
 from ail import members as members_
+from ail.checkpoints import (
+    Counters,
+    Member,
+    Parts,
+    restore,
+    resume_checkpoint,
+    save_checkpoints,
+    save_evaluated_policy,
+)
 from ail.config import NEUTRAL_KEYS, differing_keys, register_configs
 from ail.discriminator import Discriminator
 from ail.envs import Collector, Policy, make_env, run_episodes
-from ail.files import atomic_copy, atomic_torch_save
-from ail.metrics import IntervalMeans, Progress, RunRecorder, algo_name, console_logging
+from ail.metrics import Progress, RunRecorder, algo_name, console_logging
 from ail.networks import matmul_precision, native_bf16
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
@@ -48,15 +55,12 @@ from ail.td3 import TD3
 from ail.validation import (
     ConfigError,
     FolderConflict,
-    check_folder_config,
-    find_checkpoint,
     finished,
     resolve_device,
     validate,
 )
 
 LEARNERS = {"ppo": PPO, "td3": TD3}
-POLICIES_DIR = "policies"  # with eval.keep_policies: each evaluated policy, <step>.pt
 # What the members of one population may differ in: the seed, and the reward shape (which
 # only maps each member's logits to its rewards).
 MEMBER_KEYS = NEUTRAL_KEYS | {"seed"}
@@ -125,46 +129,6 @@ def episode_stats(batch) -> list[dict[str, float]]:
 def merge(metrics: list[dict], more: list[dict]) -> list[dict]:
     """Each member's metrics with its `more`."""
     return [a | b for a, b in zip(metrics, more, strict=True)]
-
-
-@dataclass
-class Member:
-    """One run of a population: its config, folder, and what only it reads or writes."""
-
-    cfg: DictConfig
-    overrides: list[str]
-    out_dir: Path
-    interval: IntervalMeans = field(default_factory=IntervalMeans)
-    best_return: float = -math.inf
-    recorder: RunRecorder | None = None
-    progress: Progress | None = None
-
-
-@dataclass
-class Parts:
-    """Everything a population builds from its members' configs, stacked over the members;
-    what a checkpoint saves and restores (one member's rows in each member's folder)."""
-
-    collector: Collector
-    eval_envs: list[gym.Env]
-    obs_normalizer: ObservationNormalizer
-    learner: PPO | TD3
-    discriminator: Discriminator | None
-    experts: list[demonstrations.Demonstrations] | None
-    reward_fn: DiscriminatorReward | EnvironmentReward
-    anchors: dict | None
-    generators: list[torch.Generator]
-
-
-@dataclass
-class Counters:
-    """Where the population stands (its members step in lockstep)."""
-
-    steps: int = 0
-    segment: int = 0  # checkpoint segments completed
-    discriminator_updates: int = 0
-    discriminator_interval: int = 0  # steps // update_every at the last discriminator update
-    next_eval: int = 0
 
 
 def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
@@ -334,151 +298,6 @@ def expert_samples(cfg: DictConfig) -> int | None:
             cfg.demonstrations.selection, cfg.seed,
         )
     )  # fmt: skip
-
-
-def policy_snapshot(
-    member: Member, index: int, parts: Parts, counters: Counters, stats: dict
-) -> dict:
-    """A member's policy as evaluated now (best.pt holds the best so far), for recording an
-    expert or watching the run: what acting needs, not what training needs."""
-    count = len(parts.generators)
-    return {
-        "config": OmegaConf.to_container(member.cfg, resolve=True),
-        "counters": asdict(counters) | {"best_return": member.best_return},
-        "policy": members_.member_state(parts.learner.policy_state_dict(), index, count),
-        "obs_normalizer": members_.member_state(parts.obs_normalizer.state_dict(), index, count),
-        **stats,
-    }
-
-
-def save_evaluated_policy(
-    member: Member, index: int, parts: Parts, counters: Counters, stats: dict
-) -> None:
-    """best.pt where this evaluation beats the member's best so far (what an expert records);
-    with `eval.keep_policies` also policies/<step>.pt, whatever it scored."""
-    best = stats["eval_return"] > member.best_return
-    keep = member.cfg.eval.keep_policies
-    if not (best or keep):
-        return
-    if best:
-        member.best_return = stats["eval_return"]
-    snapshot = policy_snapshot(member, index, parts, counters, stats)
-    if best:
-        atomic_torch_save(snapshot, member.out_dir / "best.pt")
-    if keep:
-        (member.out_dir / POLICIES_DIR).mkdir(exist_ok=True)
-        atomic_torch_save(snapshot, member.out_dir / POLICIES_DIR / f"{counters.steps:09d}.pt")
-
-
-def save_checkpoints(members: list[Member], parts: Parts, counters: Counters) -> None:
-    """Every member's checkpoints (`save_checkpoint`) from one stacked learner state: TD3's
-    replay buffers are copied once per checkpoint, not once per member."""
-    learner_state = parts.learner.state_dict(with_data=members[0].cfg.checkpoint.replay_buffer)
-    for index, member in enumerate(members):
-        save_checkpoint(member, index, parts, counters, learner_state)
-
-
-def save_checkpoint(
-    member: Member, index: int, parts: Parts, counters: Counters, learner_state: dict
-) -> None:
-    """checkpoint.pt in the member's run folder and, with `checkpoint.portable_dir`, a copy
-    without the replay buffer beside the run's best.pt and metrics.csv."""
-    out_dir = member.out_dir
-    state = checkpoint_state(member, index, parts, counters, learner_state)
-    atomic_torch_save(state, out_dir / "checkpoint.pt")
-    if member.cfg.checkpoint.portable_dir:
-        portable = Path(member.cfg.checkpoint.portable_dir)
-        without_data = (
-            learner_state | {"buffer": None} if "buffer" in learner_state else learner_state
-        )
-        state = checkpoint_state(member, index, parts, counters, without_data)
-        atomic_torch_save(state, portable / "checkpoint.pt")
-        for name in ("best.pt", "metrics.csv"):
-            if (out_dir / name).exists():
-                atomic_copy(out_dir / name, portable / name)
-
-
-def checkpoint_state(
-    member: Member, index: int, parts: Parts, counters: Counters, learner_state: dict
-) -> dict:
-    """Everything a resume of the member needs, the layout of a one-member population's;
-    `learner_state` is the whole population's (`state_dict` of its learner)."""
-    count = len(parts.generators)
-
-    def own(state):
-        return members_.member_state(state, index, count)
-
-    cfg, disc = member.cfg, parts.discriminator
-    scaler = getattr(parts.reward_fn, "scaler", None)
-    return {
-        "config": OmegaConf.to_container(cfg, resolve=True),
-        "counters": asdict(counters) | {"best_return": member.best_return},
-        "learner": own(learner_state),
-        "obs_normalizer": own(parts.obs_normalizer.state_dict()),
-        "discriminator": None
-        if disc is None
-        else {"net": own(disc.state_dict()), "optimizer": own(disc.optimizer.state_dict())},
-        "reward_scaler": None if scaler is None else own(scaler.state_dict()),
-        "interval": member.interval.state_dict(),
-        "rng": {
-            "member": parts.generators[index].get_state(),
-            "torch": torch.get_rng_state(),
-            "numpy": np.random.get_state(),
-        },
-    }
-
-
-def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters:
-    """Load the members' checkpoints into freshly built parts; refuses one made with another
-    config, or a population whose members stopped at different steps."""
-    for state, member in zip(states, members, strict=True):
-        current = OmegaConf.to_container(member.cfg, resolve=True)
-        check_folder_config(state["config"], current, member.out_dir / "checkpoint.pt")
-    steps = sorted({state["counters"]["steps"] for state in states})
-    if len(steps) > 1:
-        raise ConfigError(
-            f"the members' checkpoints are at different steps {steps}: resume them as "
-            "separate populations"
-        )
-
-    def stacked(*keys):
-        parts_of = []
-        for state in states:
-            for key in keys:
-                state = state[key]
-            parts_of.append(state)
-        return members_.stack_member_states(parts_of)
-
-    for state in states:  # each member's layout first: stacking needs the current one
-        state["learner"] = type(parts.learner).current_layout(state["learner"])
-    parts.learner.load_state_dict(stacked("learner"))
-    parts.obs_normalizer.load_state_dict(stacked("obs_normalizer"))
-    if parts.discriminator is not None:
-        parts.discriminator.load_state_dict(stacked("discriminator", "net"))
-        parts.discriminator.optimizer.load_state_dict(stacked("discriminator", "optimizer"))
-    if states[0]["reward_scaler"] is not None:
-        parts.reward_fn.scaler.load_state_dict(stacked("reward_scaler"))
-    for state, member, generator in zip(states, members, parts.generators, strict=True):
-        member.interval.load_state_dict(state["interval"])
-        member.best_return = state["counters"].pop("best_return")
-        if "member" in state["rng"]:  # expert training states committed before populations
-            generator.set_state(state["rng"]["member"])
-    torch.set_rng_state(states[0]["rng"]["torch"])
-    np.random.set_state(states[0]["rng"]["numpy"])
-    return Counters(**states[0]["counters"])
-
-
-def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
-    """`find_checkpoint`; a portable copy's best.pt and metrics.csv then seed the run folder."""
-    checkpoint = find_checkpoint(cfg, out_dir)
-    if checkpoint is None or checkpoint.parent == out_dir:
-        return checkpoint
-    portable = checkpoint.parent
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for name in ("best.pt", "metrics.csv"):
-        if (portable / name).exists() and not (out_dir / name).exists():
-            atomic_copy(portable / name, out_dir / name)
-    return portable / "checkpoint.pt"
 
 
 def check_members(cfgs: list[DictConfig]) -> None:

@@ -12,9 +12,10 @@ import torch
 from omegaconf import OmegaConf
 
 from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts
+from ail.checkpoints import Member, restore, resume_checkpoint
 from ail.envs import make_env
 from ail.files import sha256_of
-from ail.train import Member, build, restore, resume_checkpoint, train
+from ail.train import build, train
 
 
 def experts_cli(*args):

@@ -15,8 +15,7 @@ import pytest
 import torch
 import yaml
 
-from ail import ppo
-from ail import train as train_module
+from ail import checkpoints, ppo
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
 from ail.population import checked_keys, describe, group, train_members
@@ -282,14 +281,14 @@ def test_a_member_checkpoint_resumes_as_a_population_of_one(
 ):
     whole = member_cfgs(expert_root, tmp_path / "whole", [0, 1], "total_steps=2048", algo=algo)
     train_population(whole, [[], []])
-    save = train_module.save_checkpoint
+    save = checkpoints.save_checkpoint
 
     def save_then_stop(member, index, *rest):
         save(member, index, *rest)
         if index == 1:  # both members saved their first checkpoint (step 1024)
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(train_module, "save_checkpoint", save_then_stop)
+    monkeypatch.setattr(checkpoints, "save_checkpoint", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
         split = member_cfgs(expert_root, tmp_path / "split", [0, 1], "total_steps=2048", algo=algo)
         train_population(split, [[], []])

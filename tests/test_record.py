@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT
 from ail.config import differing_keys
-from ail.report_runs import input_listing
+from ail.report.runs import input_listing
 from tests.conftest import make_cfg
 
 PRESETS = ("table1", "reference", "fig3")  # each writes multirun/<preset>/

@@ -15,9 +15,9 @@ from ail.demonstrations import write_metadata
 from ail.files import sha256_of
 from ail.metrics import COLUMNS, FINAL_WINDOW
 from ail.report import README_BEGIN, README_END, build_report, main
-from ail.report_figures import draw_fig2, draw_fig3
-from ail.report_references import read_paper_results
-from ail.report_runs import FINALS, CellKey, ReportError, input_listing
+from ail.report.figures import draw_fig2, draw_fig3
+from ail.report.references import read_paper_results
+from ail.report.runs import FINALS, CellKey, ReportError, input_listing
 from ail.rewards import PAPER_IDS
 from tests.conftest import fake_demonstrations, make_cfg
 

@@ -13,7 +13,7 @@ import time
 import pytest
 from omegaconf import OmegaConf
 
-import ail.train
+import ail.checkpoints
 from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
 from ail.preflight import check_finished_jobs
 from ail.train import ConfigError, train
@@ -99,14 +99,14 @@ def test_a_finished_td3_run_runs_on_to_a_larger_budget_as_if_run_whole(
     run_dir = tmp_path / "lengthened"
     assert train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))["steps"] == 1024
 
-    save_checkpoint = ail.train.save_checkpoint
+    save_checkpoint = ail.checkpoints.save_checkpoint
 
     def stopped_after_saving(*args):
         save_checkpoint(*args)
         raise KeyboardInterrupt
 
     with monkeypatch.context() as patch:  # stopped at its first checkpoint past the old budget
-        patch.setattr(ail.train, "save_checkpoint", stopped_after_saving)
+        patch.setattr(ail.checkpoints, "save_checkpoint", stopped_after_saving)
         with pytest.raises(KeyboardInterrupt):
             train(make_cfg([*args, "total_steps=3072"], output_dir=run_dir))
     assert not (run_dir / "summary.json").exists()  # it answers for neither budget now

@@ -15,8 +15,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from ail.report_references import PAPER_EXPERTS, paper_value
-from ail.report_runs import (
+from ail.report.references import PAPER_EXPERTS, paper_value
+from ail.report.runs import (
     FINALS,
     NOTHING_FINISHED,
     CellKey,

@@ -8,7 +8,7 @@ from functools import cache
 from pathlib import Path
 
 from ail.demonstrations import DemonstrationError, folder_for, read_metadata
-from ail.report_runs import CellKey, Run
+from ail.report.runs import CellKey, Run
 
 PAPER_RESULTS = Path(__file__).with_name("paper_results.csv")
 PAPER_ALGO, PAPER_EXPERTS = "gail_ppo", 5  # the setting of the paper's Table I

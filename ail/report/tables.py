@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ail.report_references import (
+from ail.report.references import (
     PAPER_ALGO,
     PAPER_EXPERTS,
     ZERO_ACTION,
@@ -21,7 +21,7 @@ from ail.report_references import (
     read_paper_results,
     zero_action_scores,
 )
-from ail.report_runs import (
+from ail.report.runs import (
     FINALS,
     NOTHING_FINISHED,
     CellKey,

@@ -1,4 +1,7 @@
-"""The paper's tables and figures (Section V) from run folders.
+"""Results: the paper's tables and figures (Section V) from run folders. The package's layers:
+`runs` reads run folders and groups them into cells, `references` holds what is set beside
+them (the paper's values, the zero-action scores), `tables` and `figures` write them, and this
+module builds the whole report.
 
     python -m ail.report multirun/2025-01-31 runs/hopper --out report/ \
         [--fig3-env bipedalwalker] [--final last5|best]
@@ -8,7 +11,7 @@ what its config says it ran, never by folder names: runs are seeds of one cell o
 whole config is equal except for seed, output_dir, logger.*, checkpoint.portable_dir, device,
 threads and demonstrations.root. Runs of one task, algorithm, reward and expert count whose
 configs differ in another key (total_steps, discriminator.lr, ...) are separate cells, labelled
-by the keys that differ (`ail.report_runs`). Into --out go:
+by the keys that differ (`ail.report.runs`). Into --out go:
 
 - table1_brief.md: the same in brief (mean, n, the paper's value, ✓/✗, and per task how many
   cells hold the paper's value), which `--readme README.md` writes into the README between its
@@ -16,14 +19,14 @@ by the keys that differ (`ail.report_runs`). Into --out go:
 - table1.md, table1.csv: Table I, each shape on each task: the mean over seeds of a run's final
   normalized return with a 95% percentile-bootstrap interval and n, the paper's value and
   whether it lies inside our interval, the budget of the runs, and a zero-action-policy row
-  (`ail.report_tables`);
+  (`ail.report.tables`);
 - fig2.png/.pdf: normalized return against the number of expert trajectories (paper Fig. 2);
 - fig3.md, fig3.png/.pdf, fig3_curves.png: one task (--fig3-env), 5 expert trajectories (paper
   Fig. 3): a table of every algorithm and shape with its budget, a group of bars per
   algorithm, and learning curves, a panel per algorithm;
-- curves.png: learning curves, mean over seeds with a 95% bootstrap band (`ail.report_figures`);
+- curves.png: learning curves, mean over seeds with a 95% bootstrap band (`ail.report.figures`);
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
-  summary.json (`ail.report_runs.input_listing` recomputes it, to check a committed report);
+  summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
 - summary.md: the runs found, unfinished ones by folder, warnings, and over all tasks the
   interquartile mean (IQM) per shape and each shape's probability of improvement over R3
   positive_log, computed as in rliable (Agarwal et al., 2021; `ail.statistics`).
@@ -44,9 +47,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ail.report_figures import draw_curves, draw_fig2, draw_fig3, draw_fig3_curves
-from ail.report_references import PAPER_ALGO, PAPER_EXPERTS
-from ail.report_runs import (
+from ail.report.figures import draw_curves, draw_fig2, draw_fig3, draw_fig3_curves
+from ail.report.references import PAPER_ALGO, PAPER_EXPERTS
+from ail.report.runs import (
     FINALS,
     LAST,
     NOTHING_FINISHED,
@@ -62,7 +65,7 @@ from ail.report_runs import (
     shown,
     warnings_about,
 )
-from ail.report_tables import (
+from ail.report.tables import (
     reference_cells,
     table1_cells,
     write_fig3,
@@ -225,7 +228,3 @@ def main(argv: list[str] | None = None) -> int:
     if args.readme is not None:
         print(f"wrote table1_brief.md into {shown(args.readme)}")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -239,6 +239,25 @@ def test_a_cell_pooling_runs_of_different_library_versions_is_warned_of(tmp_path
     ]
 
 
+def test_short_runs_single_expert_counts_and_many_folders_are_said_not_hidden(tmp_path):
+    """A run with fewer than 5 evaluations is warned of; Fig. 2 is skipped with a line when
+    the runs hold one expert count; summary.md summarizes a long list of folders."""
+    folders = []
+    for seed in range(6):
+        folders.append(tmp_path / "runs" / f"p{seed}")
+        write_run(folders[-1], "hopper", "gail_ppo", "prob", 5, seed, 0.5,
+                  steps=[6000, 12000] if seed == 0 else EVAL_STEPS)  # fmt: skip
+    report = build_report(folders, tmp_path / "out")
+    assert report["warnings"] == [
+        f"{folders[0]}: 2 evaluation(s), fewer than 5: its final normalized return is the "
+        "mean of those"
+    ]
+    assert "fig2 skipped: the GAIL-PPO runs hold one expert count (5)" in " ".join(report["notes"])
+    assert not (tmp_path / "out" / "fig2.png").exists()
+    summary = (tmp_path / "out" / "summary.md").read_text()
+    assert f"Folders read: 6 folders in {tmp_path / 'runs'} (every run folder" in summary
+
+
 def test_the_brief_table_goes_between_the_readme_markers_and_nowhere_else(tmp_path):
     for seed in (0, 1):
         write_run(tmp_path / "runs" / f"p{seed}", "hopper", "gail_ppo", "prob", 5, seed, 0.9)
@@ -595,7 +614,8 @@ def test_report_of_a_real_multirun(tmp_path):
     assert report["warnings"] == []  # seeds of one config: one cell per shape
     for name in report["files"]:
         assert (tmp_path / "report" / name).stat().st_size > 0, name
-    assert len(report["files"]) == 12  # 4 tables, 6 figure files, inputs.json, summary.md
+    # 4 tables, 4 figure files (one expert count: no fig2), inputs.json, summary.md
+    assert len(report["files"]) == 10
     rows = read_table(tmp_path / "report" / "table1.csv")
     assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [
         ("prob", "hopper", "2", "1024"),

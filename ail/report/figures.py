@@ -83,13 +83,16 @@ def _shape_legend(fig: Figure, rewards: list[str], bars: bool = False, paper=Non
     fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4))
 
 
-def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> Figure:
+def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> Figure | str:
     """Normalized return against the number of expert trajectories, a panel per task and
     variant, a line per shape; the paper's Table I value at 5 trajectories in the shape's
-    colour."""
+    colour. Needs runs of more than one expert count (else the reason it is skipped)."""
     finals = {key: values for key, values in finals.items() if key.algo == algo}
     panels = _panel_order(finals)
     expert_counts = sorted({key.experts for key in finals})
+    if len(expert_counts) < 2:
+        counts = ", ".join(map(str, expert_counts)) or "none"
+        return f"the {algo_label(algo)} runs hold one expert count ({counts}); Fig. 2 plots several"
     rewards = in_paper_order(key.reward for key in finals)
     fig, axes = _panels(
         len(panels),

@@ -288,6 +288,12 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
             )
     for runs in cells.values():
         for run in runs:
+            evaluations = int(np.isfinite(run.normalized).sum())
+            if run.finished and evaluations < FINAL_WINDOW:
+                warnings.append(
+                    f"{shown(run.folder)}: {evaluations} evaluation(s), fewer than "
+                    f"{FINAL_WINDOW}: its final normalized return is the mean of those"
+                )
             if run.finished and not _same(run.recorded_final, run.final(LAST)):
                 warnings.append(
                     f"{shown(run.folder)}: summary.json's final_normalized_return "

@@ -246,8 +246,8 @@ def write_table1(
         )
     brief += [zero_row, reference_brief]
     legend = (
-        f"Each cell: our mean (seeds) / the paper's value, ✓ where the paper's value lies "
-        f"inside our 95% bootstrap interval; {setting_label(*setting)}, each run's "
+        f"Each cell: our mean (seeds) / the paper's value where the paper has one, ✓ where it "
+        f"lies inside our 95% bootstrap interval; {setting_label(*setting)}, each run's "
         f"{FINALS[statistic]}."
     )
     brief_lines = markdown_table(["reward", *envs], brief) + ["", legend]
@@ -277,6 +277,18 @@ def write_table1(
 
 
 # ------------------------------------------------------------------------------ summary.md
+
+LISTED_FOLDERS = 5  # more folders given than this are summarized by where they lie
+
+
+def folders_read(paths: list[Path]) -> str:
+    """The folders given, or past LISTED_FOLDERS how many and their parent folders (`make
+    results` passes every committed job folder)."""
+    if len(paths) <= LISTED_FOLDERS:
+        return ", ".join(shown(path) for path in paths)
+    parents = sorted({shown(Path(path).parent) for path in paths})
+    return f"{len(paths)} folders in {', '.join(parents)}"
+
 
 
 def aggregate_rows(finals: dict[CellKey, np.ndarray], setting) -> list[list[str]]:
@@ -327,8 +339,8 @@ def write_summary(
     lines = [
         "# Report",
         "",
-        f"Folders read: {', '.join(shown(path) for path in paths)} (every run folder with the "
-        "sha256 of its files: inputs.json).",
+        f"Folders read: {folders_read(paths)} (every run folder with the sha256 of its files: "
+        "inputs.json).",
         "",
         f"Runs found: {len(runs)} ({len(runs) - len(unfinished)} finished, {len(unfinished)} "
         f"unfinished){f', and {len(unreadable)} unreadable (listed below)' if unreadable else ''}.",

@@ -8,6 +8,7 @@ the expert's and a random policy's returns (the normalization anchors) and the f
 """
 
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -107,8 +108,8 @@ def recorded_trajectories(folder: Path) -> int | None:
     try:
         with np.load(Path(folder) / DATA_FILE) as data:
             return len(data["episode_lengths"])
-    except (OSError, KeyError, ValueError):
-        return None
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        return None  # unreadable (a truncated file): `load`'s checksum says so
 
 
 def read_metadata(folder: Path) -> dict:

@@ -290,7 +290,6 @@ def folders_read(paths: list[Path]) -> str:
     return f"{len(paths)} folders in {', '.join(parents)}"
 
 
-
 def aggregate_rows(finals: dict[CellKey, np.ndarray], setting) -> list[list[str]]:
     """Per shape (and variant) over all tasks: runs, tasks, IQM and P(shape > R3 positive_log)
     of the same variant, with 95% stratified-bootstrap intervals."""

@@ -7,11 +7,19 @@ EXPERT_ENVS ?= hopper halfcheetah walker2d ant reacher bipedalwalker
 OUT ?= report
 RENDER_PACKAGES = libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: install render-libs test test-slow train lint report bench experts results
+.PHONY: install lock render-libs test test-slow train lint report bench experts results
+
+# Everything but torch at the exact versions of the committed lock (`make lock` refreshes it).
+LOCK ?= requirements.lock
 
 install: render-libs
 	$(PYTHON) -m pip install $(TORCH)
-	$(PYTHON) -m pip install -e ".[dev,slurm]"
+	$(PYTHON) -m pip install -e ".[dev,slurm]" -c $(LOCK)
+
+# The lock from the current environment (after upgrading something on purpose): every installed
+# package's exact version but torch (installed first, by TORCH) and this package.
+lock:
+	$(PYTHON) -m pip freeze --exclude-editable | grep -v -i '^torch==' > $(LOCK)
 
 # MuJoCo renders videos offscreen through EGL (Mesa's software renderer where there is no GPU);
 # installed from the system's packages when missing and apt-get is there to do it.

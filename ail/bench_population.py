@@ -170,7 +170,7 @@ def headline(sizes: dict, root: Path, out: Path) -> dict:
     start = time.perf_counter()
     for proc in procs:
         proc.start()
-    runs = [queue.get() for _ in procs]
+    runs = [queue.get(timeout=3600) for _ in procs]  # a crashed worker fails the bench
     for proc in procs:
         proc.join()
     wall = time.perf_counter() - start

@@ -9,6 +9,7 @@ the expert's and a random policy's returns (the normalization anchors) and the f
 
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -108,7 +109,7 @@ def recorded_trajectories(folder: Path) -> int | None:
     try:
         with np.load(Path(folder) / DATA_FILE) as data:
             return len(data["episode_lengths"])
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error):
         return None  # unreadable (a truncated file): `load`'s checksum says so
 
 

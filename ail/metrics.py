@@ -100,7 +100,7 @@ def wandb_group(cfg: DictConfig, out_dir: Path) -> str:
     settings = flatten(OmegaConf.to_container(cfg, resolve=True))
     identity = {k: v for k, v in settings.items() if k not in SEED_NEUTRAL_KEYS}
     for key, old_value in ADDED_KEYS.items():  # the groups of runs from before the key stay
-        if identity.get(key) == old_value:
+        if key in identity and identity[key] == old_value:
             del identity[key]
     text = json.dumps(identity, sort_keys=True, default=str)
     digest = hashlib.sha1(text.encode()).hexdigest()[:8]

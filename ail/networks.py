@@ -42,7 +42,8 @@ def native_bf16() -> bool:
     """Whether this CPU computes bf16 matmuls in hardware (AVX512-BF16 or AMX). Without it
     torch runs them through a fallback far slower than fp32 (measured on an AVX2 core: 1.3
     against 80 GFLOP/s), so `precision=bf16` pays only on such CPUs and on CUDA."""
-    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")  # private in torch.cpu
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
 
 
 @contextlib.contextmanager

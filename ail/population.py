@@ -80,16 +80,17 @@ def group(
     keys: dict[int, tuple | None], cfgs: list[DictConfig], size: int, processes: int = 1
 ) -> list[list[int]]:
     """Job indices in populations of at most `size`, in the jobs' order, from their
-    `job_key`s; finished jobs (None) are in none. A group of n jobs that could share a
-    population is split into populations of at most ceil(n / processes), so that
-    `processes` cores all get members (5 seeds on 2: populations of 3 and 2)."""
+    `job_key`s; finished jobs (None) are in none. With n such jobs in all, populations hold
+    at most ceil(n / processes) members, so that `processes` cores all get members (5 seeds on
+    2: populations of 3 and 2; Table I's 240 jobs on 16: populations of 5)."""
     groups: dict[tuple, list[int]] = {}
     for index, key in keys.items():
         if key is not None:
             groups.setdefault(key, []).append(index)
+    # Members per population: at most `size`, fewer only where `size` would leave cores idle.
+    cap = min(size, max(1, math.ceil(sum(map(len, groups.values())) / processes)))
     populations = []
     for indices in groups.values():
-        cap = min(size, math.ceil(len(indices) / processes))
         filling: list[list[int]] = []
         for index in indices:  # first fit; members of one population never share a label
             label = _label(cfgs[index])
@@ -219,6 +220,11 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
     ]
     keys, results = checked_keys(cfgs)
     processes = launcher.processes or available_cores()
+    if processes < 1 or launcher.size < 1:
+        raise ValueError(
+            f"hydra.launcher.processes and size must be positive, got {processes} and "
+            f"{launcher.size}"
+        )
     populations = group(keys, cfgs, launcher.size, processes)
     done = sum(key is None for key in keys.values())
     log.info(

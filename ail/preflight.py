@@ -83,17 +83,19 @@ def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> 
 
 
 DATED_SWEEP_DIR = "multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}"  # conf/config.yaml's
+SWEEPS_DIR = "multirun/sweeps"  # ad-hoc sweeps; multirun/<preset>/ is the presets' (committed)
 
 
 def named_sweep_dir(argv: list[str]) -> list[str]:
-    """`argv` of a sweep with `hydra.sweep.dir=multirun/<name>` added, where <name> is what
-    the sweep is: its fixed (not swept) overrides, as `ail.config.job_folder_name` names a job
-    (`multirun/algo=wgail_td3,reward=sqrt/` for `reward=sqrt algo=wgail_td3 -m seed=0,1`). So
+    """`argv` of a sweep with `hydra.sweep.dir=multirun/sweeps/<name>` added, where <name> is
+    what the sweep is: its fixed (not swept) overrides, as `ail.config.job_folder_name` names a
+    job (`multirun/sweeps/algo=wgail_td3,reward=sqrt/` for `reward=sqrt algo=wgail_td3 -m
+    seed=0,1`). So
     re-running an ad-hoc sweep resumes it, as a preset's does. Left as it is where the
     command line or a preset names the folder, or without -m."""
-    if not any(a in MULTIRUN_FLAGS for a in argv) or any(a.startswith("--") for a in argv):
-        return argv
     given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    if len(given) == len(argv) or any(a.startswith("--") for a in given):
+        return argv  # no sweep, or Hydra's own flags (--cfg, --help)
     try:
         parsed = OverridesParser.create().parse_overrides(given)
         fixed = [o.input_line for o in parsed if not o.is_sweep_override()]
@@ -103,8 +105,8 @@ def named_sweep_dir(argv: list[str]) -> list[str]:
         return argv
     if OmegaConf.to_container(cfg.hydra.sweep, resolve=False)["dir"] != DATED_SWEEP_DIR:
         return argv  # the command line or a preset chose it
-    name = job_folder_name(fixed).replace("\\", "\\\\").replace("'", "\\'")
-    return [*argv, f"hydra.sweep.dir='multirun/{name}'"]  # quoted: the name holds = and ,
+    name = job_folder_name(fixed).replace("'", "\\'")
+    return [*argv, f"hydra.sweep.dir='{SWEEPS_DIR}/{name}'"]  # quoted: the name holds = and ,
 
 
 def multirun_flag_first(argv: list[str]) -> list[str]:

@@ -349,3 +349,14 @@ def test_each_member_logs_its_own_wandb_run(tmp_path, expert_root, monkeypatch):
         (run,) = (run_dir / "wandb").glob("offline-run-*")
         assert run.name.rsplit("-", 1)[1] == wandb_id(run_dir)
         assert (run / f"run-{wandb_id(run_dir)}.wandb").stat().st_size > 0
+
+
+def test_a_td3_runs_wandb_group_names_its_sweep_and_what_ran(tmp_path):
+    """TD3 configs have no rl.lr_horizon (a PPO key added later): the group still forms."""
+    from ail.metrics import wandb_group
+
+    job = tmp_path / "sweep" / "job"
+    group = wandb_group(make_cfg(["algo=gail_td3"], output_dir=job), job)
+    assert group.startswith("sweep/hopper-gail_td3-positive_log-experts5-")
+    ppo = wandb_group(make_cfg([], output_dir=job), job)
+    assert ppo == wandb_group(make_cfg(["rl.lr_horizon=null"], output_dir=job), job)

@@ -64,7 +64,7 @@ def test_a_rerun_ad_hoc_sweep_resumes_its_own_folder_and_says_what_it_skipped(
     ]  # fmt: skip
     first = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr[-2000:]
-    (folder,) = (tmp_path / "multirun").iterdir()
+    (folder,) = (tmp_path / "multirun" / "sweeps").iterdir()
     assert folder.name == (
         "discriminator.epochs=1,discriminator.warmup_updates=0,eval.episodes=1,"
         "rl.minibatches=2,rl.rollout_steps=256,total_steps=512"
@@ -74,7 +74,14 @@ def test_a_rerun_ad_hoc_sweep_resumes_its_own_folder_and_says_what_it_skipped(
     assert again.returncode == 0, again.stderr[-2000:]
     assert "2 jobs, 2 finished" in again.stdout and "2 skipped (finished before)" in again.stdout
     assert "step 512/512" not in again.stdout  # nothing trained
-    assert [p.name for p in (tmp_path / "multirun").iterdir()] == [folder.name]
+    assert [p.name for p in (tmp_path / "multirun" / "sweeps").iterdir()] == [folder.name]
+    assert (
+        subprocess.run(  # an ad-hoc sweep is no part of the committed record
+            ["git", "check-ignore", "-q", f"multirun/sweeps/{folder.name}/job/config.yaml"],
+            cwd=PROJECT_ROOT,
+        ).returncode
+        == 0
+    )
 
 
 def test_the_dated_sweep_folder_is_the_one_the_command_line_renames():

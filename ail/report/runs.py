@@ -288,7 +288,7 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
             )
     for runs in cells.values():
         for run in runs:
-            evaluations = int(np.isfinite(run.normalized).sum())
+            evaluations = len(run.steps)
             if run.finished and evaluations < FINAL_WINDOW:
                 warnings.append(
                     f"{shown(run.folder)}: {evaluations} evaluation(s), fewer than "

@@ -83,10 +83,10 @@ def table1_cells(finals: dict[CellKey, np.ndarray], setting) -> dict[CellKey, Me
 
 def reference_cells(
     finals: dict[CellKey, np.ndarray], setting, estimates: dict[CellKey, MeanCI]
-) -> dict[str, MeanCI]:
-    """{task: mean and interval} of the RL backend of `setting` on the environment's own
-    reward (reward=env, e.g. `+experiment=reference`), over runs of the budget Table I shows
-    for that task; never from imitation runs. Tasks without such runs are left out."""
+) -> dict[tuple[str, int], MeanCI]:
+    """{(task, budget): mean and interval} of the RL backend of `setting` on the environment's
+    own reward (reward=env, e.g. `+experiment=reference`), for each budget Table I shows for
+    that task; never from imitation runs. Budgets without such runs are left out."""
     if setting is None:
         return {}
     backend = setting[0].split("_")[-1]  # gail_ppo -> ppo
@@ -98,8 +98,8 @@ def reference_cells(
         only_budget = all(name == "total_steps" for name, _ in key.variant)
         if key.reward == REFERENCE_REWARD and key.algo == backend and only_budget:
             if key.total_steps in budgets.get(key.env, ()):
-                reference[key.env] = mean_with_ci(values)
-    return reference
+                reference[key.env, key.total_steps] = mean_with_ci(values)
+    return dict(sorted(reference.items()))
 
 
 def reference_label(setting) -> str:
@@ -139,7 +139,7 @@ def write_table1(
     statistic: str,
     runs: list[Run],
     out_dir: Path,
-    reference: dict[str, MeanCI] | None = None,
+    reference: dict[tuple[str, int], MeanCI] | None = None,
 ) -> None:
     """table1.csv and table1.md of `estimates` (see table1_cells); `runs` tell where each
     task's expert metadata, with its zero-action score, lies; `reference` (see
@@ -166,8 +166,7 @@ def write_table1(
                 value = "" if score is None else f"{score:.6f}"
                 row = ["zero_action", "", env, "", "", "", "", ZERO_ACTION, value]
                 writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))  # every column
-        for env, c in reference.items():
-            (budget,) = {key.total_steps for key in estimates if key.env == env}
+        for (env, budget), c in reference.items():
             row = [REFERENCE_REWARD, "", env, setting[0].split("_")[-1], "", "", budget]
             row += [statistic] + [f"{value:.6f}" for value in (c.mean, c.low, c.high)] + [c.n]
             writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))
@@ -225,13 +224,14 @@ def write_table1(
             )
     zero_row = ["zero-action policy"] + [_scores_text(zero_action[env]) for env in envs]
     rows.append(zero_row)
-    reference_row = [reference_label(setting)] + [
-        str(reference[env]) if env in reference else NO_VALUE for env in envs
-    ]
-    reference_brief = [reference_label(setting)] + [
-        f"{reference[env].mean:.3f} ({reference[env].n})" if env in reference else NO_VALUE
-        for env in envs
-    ]
+
+    def reference_text(env: str, brief: bool) -> str:  # a task's budgets in order
+        found = [c for (task, _), c in reference.items() if task == env]
+        texts = [f"{c.mean:.3f} ({c.n})" if brief else str(c) for c in found]
+        return "; ".join(texts) or NO_VALUE
+
+    reference_row = [reference_label(setting)] + [reference_text(e, False) for e in envs]
+    reference_brief = [reference_label(setting)] + [reference_text(e, True) for e in envs]
     rows.append(reference_row)
     lines += markdown_table(["reward", *envs], rows)
     if is_papers:

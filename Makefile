@@ -47,7 +47,7 @@ report:
 # The committed record (Table I, its reference row and Fig. 3's slice; finished jobs only) ->
 # docs/results and the README's table.
 RECORD = $$(git ls-files 'multirun/table1/*/summary.json' 'multirun/reference/*/summary.json' \
-	'multirun/fig3/*/summary.json' | xargs -n1 dirname)
+	'multirun/fig3/*/summary.json' 'multirun/absorbing/*/summary.json' | xargs -n1 dirname)
 results:
 	$(PYTHON) -m ail.report $(RECORD) --out docs/results --readme README.md
 

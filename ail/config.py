@@ -162,6 +162,9 @@ class Config:
     # Observations the normalizer's statistics learn from before they freeze (Kostrikov's
     # GAIL: 11 rollouts of 2048 = 22528); null = every observation of the run.
     obs_norm_steps: int | None = None
+    # Terminated episodes go on in an absorbing state whose reward the discriminator learns
+    # (DAC; see ail.absorbing). false: a terminal transition has no future, as in the paper.
+    absorbing: bool = False
     output_dir: str = "${hydra:runtime.output_dir}"
 
 
@@ -190,7 +193,7 @@ def flatten(tree: dict, prefix: str = "") -> dict:
 
 # Keys added after runs were saved, with the value those runs had: a saved config without one
 # ran with that value.
-ADDED_KEYS = {"precision": Config.precision, "rl.lr_horizon": None}
+ADDED_KEYS = {"precision": Config.precision, "rl.lr_horizon": None, "absorbing": False}
 
 
 def differing_keys(saved: dict, current: dict) -> list[str]:

@@ -153,10 +153,15 @@ def load(
     root: str | Path | None = None,
     selection: str = "first",
     seed: int = 0,
+    absorbing: bool = False,
 ) -> Demonstrations:
     """`num_trajectories` recorded episodes (the first ones, or drawn at random), every
     `subsample`-th transition of each from an offset in [0, subsample), validated against the
-    run's task. The draws come from `seed` alone, so a resumed run gets the same data."""
+    run's task. The draws come from `seed` alone, so a resumed run gets the same data.
+
+    With `absorbing` (see `ail.absorbing`), observations gain the indicator feature and each
+    episode that terminated gains its absorbing sample (s_a, zero action) as one more
+    transition after its last, subsampled like the others."""
     folder = folder_for(env_name, root)
     metadata = read_metadata(folder)
     where = folder / METADATA_FILE
@@ -190,18 +195,25 @@ def load(
     )
     offsets = rng.integers(0, subsample, size=num_trajectories)
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
-    idx = np.concatenate(
-        [
-            starts[i] + np.arange(offset, lengths[i], subsample)
-            for i, offset in zip(chosen, offsets, strict=True)
-        ]
-    )
-    obs, act = arrays["observations"][idx], arrays["actions"][idx]
+    obs, act = arrays["observations"], arrays["actions"]
     if obs.shape[1] != obs_dim or act.shape[1] != action_dim:
         raise DemonstrationError(
             f"{folder / DATA_FILE}: arrays have obs/action sizes {obs.shape[1]}/{act.shape[1]}, "
             f"expected {obs_dim}/{action_dim}"
         )
+    # Trajectory i's transitions are rows starts[i] + 0..L-1; with absorbing states, one that
+    # terminated has one more, its absorbing sample: a row appended after all others.
+    absorbing_row = len(obs)
+    terminated = absorbing & arrays["terminated"][starts + lengths - 1].astype(bool)
+    picked = []
+    for i, offset in zip(chosen, offsets, strict=True):
+        steps = np.arange(offset, lengths[i] + terminated[i], subsample)
+        picked.append(np.where(steps < lengths[i], starts[i] + steps, absorbing_row))
+    idx = np.concatenate(picked)
+    if absorbing:
+        obs = np.concatenate([np.pad(obs, ((0, 0), (0, 1))), np.eye(1, obs_dim + 1, obs_dim)])
+        act = np.concatenate([act, np.zeros((1, action_dim), act.dtype)])
+    obs, act = obs[idx].astype(np.float32), act[idx]
     return Demonstrations(
         torch.from_numpy(obs), torch.from_numpy(act), metadata, [int(i) for i in chosen]
     )

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from ail.absorbing import IndicatorObservation
 from ail.config import EnvConfig
 
 # What to install when a simulator is missing, by the module gymnasium fails to import.
@@ -40,9 +41,12 @@ def check_env_id(env_id: str) -> None:
         ) from None
 
 
-def make_env(cfg: EnvConfig) -> gym.Env:
-    """`cfg.id` with its time limit (reached = truncated, not terminated)."""
-    return gym.make(cfg.id, max_episode_steps=cfg.max_episode_steps)
+def make_env(cfg: EnvConfig, absorbing: bool = False, **kwargs) -> gym.Env:
+    """`cfg.id` with its time limit (reached = truncated, not terminated); with `absorbing`,
+    its observations end in the absorbing indicator (see `ail.absorbing`). `kwargs` go to
+    `gym.make` (e.g. a render mode)."""
+    env = gym.make(cfg.id, max_episode_steps=cfg.max_episode_steps, **kwargs)
+    return IndicatorObservation(env) if absorbing else env
 
 
 class ActionBounds:

@@ -21,7 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ail import CONF_DIR, demonstrations
 from ail.config import register_configs
-from ail.envs import Policy, run_episodes
+from ail.envs import Policy, make_env, run_episodes
 from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
 from ail.train import LEARNERS
@@ -73,12 +73,19 @@ def load(folder: Path, which: str) -> Loaded:
 
 def acting_policy(loaded: Loaded, env) -> Policy:
     obs_dim = env.observation_space.shape[0]
-    normalizer = ObservationNormalizer(obs_dim)
+    absorbing = bool(OmegaConf.select(loaded.cfg, "absorbing", default=False))
+    normalizer = ObservationNormalizer(obs_dim - absorbing, absorbing=absorbing)
     if loaded.obs_normalizer is not None:
         normalizer.load_state_dict(loaded.obs_normalizer)
     cfg = loaded.cfg
     learner = LEARNERS[cfg.rl.name](
-        cfg.rl, obs_dim, env.action_space, normalizer, cfg.total_steps, torch.device("cpu")
+        cfg.rl,
+        obs_dim,
+        env.action_space,
+        normalizer,
+        cfg.total_steps,
+        torch.device("cpu"),
+        absorbing=absorbing,
     )
     learner.load_policy_state_dict(loaded.policy_state)
     return learner.acting_policy(explore=False)
@@ -108,7 +115,7 @@ def evaluate(
         render = {"render_mode": "rgb_array"}
         if "mujoco" in str(gym.spec(cfg.env.id).entry_point):
             render["camera_name"] = "track"  # follows the body; the default camera stays put
-    env = gym.make(cfg.env.id, max_episode_steps=cfg.env.max_episode_steps, **render)
+    env = make_env(cfg.env, bool(OmegaConf.select(cfg, "absorbing", default=False)), **render)
     frames = [] if video is not None else None
     (returns,), (lengths,) = run_episodes(
         [env], acting_policy(loaded, env), episodes, EVAL_SEED, frames

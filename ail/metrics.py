@@ -35,6 +35,7 @@ COLUMNS = (
     "reward/shaped_mean",
     "reward/normalized_mean",
     "reward/return_std",
+    "reward/absorbing_shaped",  # absorbing=true: the shaped reward of the absorbing state
     "rl/actor_loss",
     "rl/critic_loss",
     "rl/approx_kl",

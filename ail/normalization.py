@@ -53,7 +53,11 @@ class RunningMeanStd(nn.Module):
 
 class ObservationNormalizer(RunningMeanStd):
     """(obs - mean) / std, clipped to +-clip: the one normalizer the policy, the critic(s) and
-    the discriminator all see, so expert and policy observations are scaled alike."""
+    the discriminator all see, so expert and policy observations are scaled alike.
+
+    With `absorbing` (see `ail.absorbing`) observations carry the absorbing indicator after
+    their `obs_dim` features: it is passed through and never enters the statistics, and the
+    absorbing state maps to itself (zeros, indicator 1) whatever the statistics."""
 
     def __init__(
         self,
@@ -62,12 +66,14 @@ class ObservationNormalizer(RunningMeanStd):
         eps: float = 1e-8,
         max_count: int | None = None,
         members: int = 1,
+        absorbing: bool = False,
     ):
         """`max_count`: the statistics learn from that many observations, then freeze."""
         super().__init__(obs_dim, members)
         self.clip = clip
         self.eps = eps
         self.max_count = max_count
+        self.absorbing = absorbing
         # float32 copies of the statistics, refreshed when they change: the policy applies
         # the normalizer at every env step, where float64 conversions would cost more than it.
         self.register_buffer("offset", torch.zeros(members, obs_dim), persistent=False)
@@ -80,7 +86,8 @@ class ObservationNormalizer(RunningMeanStd):
         self.inv_scale.copy_(torch.rsqrt(self.var + self.eps))
 
     def update(self, batch: torch.Tensor) -> None:
-        """`batch`: [members, ..., obs_dim]; members count in lockstep."""
+        """`batch`: [members, ..., obs_dim (+ the indicator)]; members count in lockstep."""
+        batch = batch[..., : self.mean.shape[-1]]
         if self.max_count is not None:
             batch = batch.reshape(len(self.count), -1, batch.shape[-1])
             batch = batch[:, : max(self.max_count - int(self.count[0]), 0)]
@@ -93,12 +100,26 @@ class ObservationNormalizer(RunningMeanStd):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Each member's observations [members, ..., obs_dim] by its own statistics."""
-        view = (obs.shape[0], *[1] * (obs.dim() - 2), obs.shape[-1])
+        features = self.mean.shape[-1]
+        view = (obs.shape[0], *[1] * (obs.dim() - 2), features)
         offset, inv_scale = self.offset.view(view), self.inv_scale.view(view)
-        return ((obs - offset) * inv_scale).clamp(-self.clip, self.clip)
+        if not self.absorbing:
+            return ((obs - offset) * inv_scale).clamp(-self.clip, self.clip)
+        real, indicator = obs[..., :features], obs[..., features:]
+        scaled = ((real - offset) * inv_scale).clamp(-self.clip, self.clip) * (1 - indicator)
+        return torch.cat([scaled, indicator], dim=-1)
 
     def numpy_forward(self) -> Callable[[np.ndarray], np.ndarray]:
         """`forward` in numpy for one observation per member [members, obs_dim], for acting
-        (see `ail.networks`), over the current statistics (on a CPU, updates show through)."""
+        (see `ail.networks`), over the current statistics (on a CPU, updates show through).
+        Acting sees real states only: an indicator is passed through."""
         offset, inv_scale, clip = host_array(self.offset), host_array(self.inv_scale), self.clip
-        return lambda obs: np.minimum(np.maximum((obs - offset) * inv_scale, -clip), clip)
+        features = offset.shape[-1]
+
+        def forward(obs: np.ndarray) -> np.ndarray:
+            scaled = np.minimum(np.maximum((obs[..., :features] - offset) * inv_scale, -clip), clip)
+            return (
+                scaled if not self.absorbing else np.concatenate([scaled, obs[..., features:]], -1)
+            )
+
+        return forward

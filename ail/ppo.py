@@ -2,7 +2,8 @@
 
 Bootstrapping follows TorchRL's GAE: a transition with ("next", "terminated") gets no value of
 the next state; one that is only truncated (the time limit) bootstraps from V(next obs), and
-"done" cuts the advantage trace either way.
+"done" cuts the advantage trace either way. With absorbing states (`ail.absorbing`) a
+terminated transition bootstraps too, from the absorbing state's value (see `advantages`).
 
 Written on plain tensors for speed on a CPU, where per-operator overhead dominates at these
 sizes: the policy runs once per env step (TorchRL's `ProbabilisticActor` + `TanhNormal` measured
@@ -27,6 +28,7 @@ from torch import nn
 from torchrl.objectives.value.functional import vec_generalized_advantage_estimate
 
 from ail import members as members_
+from ail.absorbing import absorbing_sample, virtual_rows
 from ail.config import PPOConfig
 from ail.envs import ActionBounds, Policy
 from ail.networks import StackedMLP, host_array
@@ -69,9 +71,12 @@ class PPO:
         total_steps: int,
         device: torch.device,
         generators: list[torch.Generator] | None = None,
+        absorbing: bool = False,
     ):
-        """`generators`: one per member (a population of one without them)."""
+        """`generators`: one per member (a population of one without them). `absorbing`:
+        observations end in the absorbing indicator (see `ail.absorbing`)."""
         self.cfg = cfg
+        self.obs_dim, self.absorbing = obs_dim, absorbing
         self.generators = generators or members_.generators([0])
         self.members = members = len(self.generators)
         # the learning rate's decay horizon: the run's budget unless `lr_horizon` says otherwise
@@ -166,32 +171,55 @@ class PPO:
 
     def policy_batches(self, batch_size: int, count: int):
         """`count` (obs, action) minibatches [members, batch_size, ...] from shuffled passes
-        over each member's rollout."""
+        over each member's rollout; with absorbing states, the rollout and one absorbing
+        sample (s_a, zero action) per terminated step."""
         obs, act = self.rollout["observation"], self.rollout["action"]
-        given = 0
-        while given < count:
-            order = members_.randperm(self.generators, obs.shape[1])
-            for idx in order.split(batch_size, dim=1):
-                if given == count or idx.shape[1] < batch_size:
-                    break
-                given += 1
-                yield members_.gather_rows(obs, idx), members_.gather_rows(act, idx)
+        steps = obs.shape[1]
+        extra = [0] * self.members
+        if self.absorbing:
+            extra = self.rollout["next", "terminated"].reshape(self.members, -1).sum(1).tolist()
+            s_a = self.absorbing_sample()  # row `steps` stands for every absorbing row
+            obs = torch.cat([obs, s_a["observation"]], dim=1)
+            act = torch.cat([act, s_a["action"]], dim=1)
+        for idx in virtual_rows(self.generators, steps, extra, batch_size, count):
+            idx = idx.clamp_max(steps)
+            yield members_.gather_rows(obs, idx), members_.gather_rows(act, idx)
+
+    def absorbing_sample(self) -> TensorDict:
+        """Each member's (s_a, zero action), [members, 1]."""
+        action_dim = self.log_std.shape[-1]
+        return absorbing_sample(self.obs_dim, action_dim, self.members, self.device)
 
     @torch.no_grad()
-    def advantages(self, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
+    def advantages(
+        self, batch: TensorDict, absorbing_reward: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """GAE advantages and value targets of each member's time-ordered rollout, each
-        [members, time, 1]."""
+        [members, time, 1].
+
+        With `absorbing_reward` r(s_a) [members, 1, 1] (the learner's reward, normalized as
+        every reward), a terminated step is not terminal: it bootstraps from the absorbing
+        state's value V(s_a) = r(s_a) / (1 - gamma), the geometric sum of its reward (s_a
+        only leads to itself), in place of V(next obs); so its TD error is
+        r + gamma * V(s_a) - V(s) and its value target r + gamma * V(s_a) + the trace after it.
+        "done" still cuts the trace, as the rollout's next step starts a new episode. The value
+        network never learns V(s_a): it is known in closed form."""
         obs, next_obs = batch["observation"], batch["next", "observation"]
         time_steps = obs.shape[1]
         values = self.value(torch.cat([obs, next_obs], dim=1)).unsqueeze(-1)  # one forward
+        next_values, terminated = values[:, time_steps:], batch["next", "terminated"]
+        if absorbing_reward is not None:
+            absorbing_value = absorbing_reward / (1 - self.cfg.gamma)
+            next_values = torch.where(terminated, absorbing_value, next_values)
+            terminated = torch.zeros_like(terminated)
         return vec_generalized_advantage_estimate(
             self.cfg.gamma,
             self.cfg.gae_lambda,
             state_value=values[:, :time_steps],
-            next_state_value=values[:, time_steps:],
+            next_state_value=next_values,
             reward=batch["next", "reward"],
             done=batch["next", "done"],
-            terminated=batch["next", "terminated"],
+            terminated=terminated,
         )
 
     def losses(self, normalized_obs, preactivation, old_log_prob, advantage, target, old_value):
@@ -231,7 +259,8 @@ class PPO:
                 done_before = steps_done - batch.shape[1]
                 group["lr"] = cfg.lr * max(1.0 - done_before / self.lr_horizon, 0.0)
         batch["next", "reward"] = reward_fn(batch)
-        advantage, value_target = self.advantages(batch)
+        absorbing_reward = reward_fn(self.absorbing_sample()) if self.absorbing else None
+        advantage, value_target = self.advantages(batch, absorbing_reward)
         old_value = value_target - advantage  # GAE's target is advantage + V(s)
         mean, std = advantage.mean(1, keepdim=True), advantage.std(1, keepdim=True)
         advantage = (advantage - mean) / (std + 1e-8)

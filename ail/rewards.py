@@ -141,10 +141,13 @@ class DiscriminatorReward:
     it is called, so relabelled rewards are never stale. Transitions are [members, ...]; member
     m's rewards come from shapes[m] (one shape may serve all)."""
 
-    def __init__(self, shapes: list, discriminator, scaler: ReturnScaler | None):
+    def __init__(self, shapes: list, discriminator, scaler: ReturnScaler | None, absorbing=None):
+        """`absorbing`: the absorbing state's (observation, zero action) TensorDict
+        [members, 1], whose shaped reward is then logged (see `ail.absorbing`)."""
         self.shapes = shapes
         self.discriminator = discriminator
         self.scaler = scaler
+        self.absorbing = absorbing
 
     @torch.no_grad()
     def shaped(self, td) -> torch.Tensor:
@@ -158,6 +161,8 @@ class DiscriminatorReward:
         rewards = self.shaped(batch)
         members = rewards.shape[0]
         metrics = {"reward/shaped_mean": rewards.reshape(members, -1).mean(1)}
+        if self.absorbing is not None:  # what the discriminator pays for ending in s_a
+            metrics["reward/absorbing_shaped"] = self.shaped(self.absorbing).reshape(members)
         if self.scaler is not None:
             self.scaler.update(rewards, batch["next", "done"])
             std = self.scaler.std.to(rewards.device)

@@ -51,6 +51,21 @@ def mean_with_ci(values: np.ndarray) -> MeanCI:
     return MeanCI(float(np.mean(values)), float(low), float(high), len(values))
 
 
+def difference_with_ci(before: np.ndarray, after: np.ndarray) -> MeanCI:
+    """mean(after) - mean(before) of two independent groups of runs, with the percentile-
+    bootstrap interval of that difference (each group resampled among its own runs); n counts
+    both groups' runs."""
+    rng = np.random.default_rng(RNG_SEED)
+    means = []
+    for values in (np.asarray(before, dtype=float), np.asarray(after, dtype=float)):
+        n = len(values)
+        counts = rng.multinomial(n, np.full(n, 1 / n), size=RESAMPLES)
+        means.append(counts @ values / n)
+    low, high = _interval(means[1] - means[0])
+    difference = float(np.mean(after) - np.mean(before))
+    return MeanCI(difference, float(low), float(high), len(before) + len(after))
+
+
 def iqm(values: np.ndarray) -> np.ndarray:
     """Interquartile mean over the last axis: the mean once the lowest and highest quarter are
     cut, as scipy.stats.trim_mean(values, 0.25) (rliable's IQM)."""

@@ -15,6 +15,11 @@ own replay buffer column (the storage holds [time, members] transitions) and min
 and their own exploration and target-smoothing noise; the losses are sums of the members'
 losses, so each member's gradient is its own (TD3 clips no gradients). TD3's actor runs in fp32
 under `precision=bf16` too: only the critics' hidden matmuls are cast.
+
+With absorbing states (`ail.absorbing`, as in DAC) the buffer stores what the envs returned,
+and `sample` presents it as DAC's buffer holds it: a terminal transition leads to s_a and is
+not terminal, and each member's buffer holds one more transition s_a -> s_a (zero action, not
+terminal) per terminal transition it stores, so Q(s_a) is learned from r(s_a).
 """
 
 import copy
@@ -27,6 +32,7 @@ from torch import nn
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from ail import members as members_
+from ail.absorbing import absorbing_state
 from ail.config import TD3Config
 from ail.envs import ActionBounds, Policy
 from ail.networks import StackedMLP, host_array, matmul_precision
@@ -92,11 +98,16 @@ class TD3:
         total_steps: int,
         device: torch.device,
         generators: list[torch.Generator] | None = None,
+        absorbing: bool = False,
     ):
-        """`generators`: one per member (a population of one without them)."""
+        """`generators`: one per member (a population of one without them). `absorbing`:
+        observations end in the absorbing indicator (see `ail.absorbing`)."""
         self.cfg = cfg
+        self.absorbing = absorbing
+        self.absorbing_state = absorbing_state(obs_dim, device) if absorbing else None
         self.generators = generators or members_.generators([0])
         self.members = members = len(self.generators)
+        self.terminal_counts = [0] * members  # each member's s_a -> s_a rows
         self.frames_per_batch = cfg.steps_per_batch
         self.device = device
         action_dim = action_space.shape[0]
@@ -172,16 +183,39 @@ class TD3:
         # the uniform ones; after a resume without the buffer, the current policy's.
         if len(self.buffer) >= self.cfg.start_steps:
             self.updates_owed += frames * self.cfg.updates_per_step
+        self.count_terminals()
+
+    def count_terminals(self) -> None:
+        """Each member's stored terminal transitions: as many s_a -> s_a rows as it has."""
+        if self.absorbing:
+            stored = self.buffer.storage[: len(self.buffer)]["next", "terminated"]
+            self.terminal_counts = stored.reshape(len(stored), self.members).sum(0).tolist()
 
     def sample(self, batch_size: int) -> TensorDict:
         """A minibatch [members, batch_size] of each member's own transitions, drawn uniformly
-        with replacement from its generator."""
+        with replacement from its generator; with absorbing states, from its stored
+        transitions and its s_a -> s_a rows (see the module docstring)."""
         filled = len(self.buffer)
         rows = torch.stack(
-            [torch.randint(filled, (batch_size,), generator=g) for g in self.generators]
-        )
+            [
+                torch.randint(filled + extra, (batch_size,), generator=g)
+                for g, extra in zip(self.generators, self.terminal_counts, strict=True)
+            ]
+        ).to(self.device)
         columns = self.member_columns.expand(-1, batch_size)
-        return self.buffer.storage.get((rows.to(self.device), columns))
+        if not self.absorbing:
+            return self.buffer.storage.get((rows, columns))
+        looping = rows >= filled
+        sample = self.buffer.storage.get((rows.clamp_max(filled - 1), columns))
+        into_absorbing = looping | sample["next", "terminated"].squeeze(-1)
+        s_a = self.absorbing_state
+        sample["observation"] = torch.where(looping[..., None], s_a, sample["observation"])
+        sample["action"] = sample["action"].masked_fill(looping[..., None], 0.0)
+        sample["next", "observation"] = torch.where(
+            into_absorbing[..., None], s_a, sample["next", "observation"]
+        )
+        sample["next", "terminated"] = torch.zeros_like(sample["next", "terminated"])
+        return sample
 
     def policy_batches(self, batch_size: int, count: int):
         """`count` (obs, action) batches [members, batch_size, ...] sampled uniformly from
@@ -278,6 +312,7 @@ class TD3:
         # rows 0..n-1 of each member, as they were stored
         self.buffer.extend(rows.reshape(self.members, -1).transpose(0, 1).contiguous())
         self.buffer.writer.load_state_dict(state["writer"])
+        self.count_terminals()
 
     def state_dict(self, with_data: bool = True) -> dict:
         """Networks (with targets), optimizers, counters, and the replay buffer if `with_data`."""

@@ -34,6 +34,7 @@ from torchrl import timeit
 
 from ail import CONF_DIR, demonstrations
 from ail import members as members_
+from ail.absorbing import absorbing_sample
 from ail.checkpoints import (
     Counters,
     Member,
@@ -135,15 +136,18 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
     """The population's parts; `cfgs` differ only in MEMBER_KEYS."""
     cfg, members = cfgs[0], len(cfgs)
     gens = members_.generators([c.seed for c in cfgs])
-    envs = [make_env(cfg.env) for _ in cfgs]
-    eval_envs = [make_env(cfg.env) for _ in cfgs]
+    envs = [make_env(cfg.env, cfg.absorbing) for _ in cfgs]
+    eval_envs = [make_env(cfg.env, cfg.absorbing) for _ in cfgs]
+    # obs_dim: the networks' inputs (with absorbing states, the task's features + indicator)
     obs_dim, action_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
+    features = obs_dim - cfg.absorbing
     obs_normalizer = ObservationNormalizer(
-        obs_dim, max_count=cfg.obs_norm_steps, members=members
+        features, max_count=cfg.obs_norm_steps, members=members, absorbing=cfg.absorbing
     ).to(device)
     learner = LEARNERS[cfg.rl.name](
-        cfg.rl, obs_dim, envs[0].action_space, obs_normalizer, cfg.total_steps, device, gens
-    )
+        cfg.rl, obs_dim, envs[0].action_space, obs_normalizer, cfg.total_steps, device, gens,
+        cfg.absorbing,
+    )  # fmt: skip
     collector = Collector(envs, device)
     if cfg.reward.shape is None:  # the environment's reward: no discriminator, no experts
         folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
@@ -158,8 +162,8 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
 
     experts = [
         demonstrations.load(
-            c.env.name, c.env.id, obs_dim, action_dim, c.experts, c.demonstrations.subsample,
-            c.demonstrations.root, c.demonstrations.selection, c.seed,
+            c.env.name, c.env.id, features, action_dim, c.experts, c.demonstrations.subsample,
+            c.demonstrations.root, c.demonstrations.selection, c.seed, c.absorbing,
         ).to(device)
         for c in cfgs
     ]  # fmt: skip
@@ -181,7 +185,8 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
         instances.setdefault(OmegaConf.to_yaml(c.reward.shape), instantiate(c.reward.shape))
         for c in cfgs
     ]
-    reward_fn = DiscriminatorReward(shapes, discriminator, scaler)
+    absorbing = absorbing_sample(obs_dim, action_dim, members, device) if cfg.absorbing else None
+    reward_fn = DiscriminatorReward(shapes, discriminator, scaler, absorbing)
     return Parts(
         collector, eval_envs, obs_normalizer, learner, discriminator, experts, reward_fn,
         experts[0].metadata, gens,
@@ -224,10 +229,10 @@ def renew_envs(parts: Parts, cfg: DictConfig) -> None:
     across an env's resets, so a resumed segment would otherwise start from other envs than an
     uninterrupted run's."""
     parts.collector.close()
-    parts.collector.envs = [make_env(cfg.env) for _ in parts.collector.envs]
+    parts.collector.envs = [make_env(cfg.env, cfg.absorbing) for _ in parts.collector.envs]
     for index, env in enumerate(parts.eval_envs):
         env.close()
-        parts.eval_envs[index] = make_env(cfg.env)
+        parts.eval_envs[index] = make_env(cfg.env, cfg.absorbing)
 
 
 def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Member]) -> None:
@@ -295,7 +300,7 @@ def expert_samples(cfg: DictConfig) -> int | None:
         demonstrations.load(
             cfg.env.name, cfg.env.id, metadata.get("obs_dim"), metadata.get("action_dim"),
             cfg.experts, cfg.demonstrations.subsample, cfg.demonstrations.root,
-            cfg.demonstrations.selection, cfg.seed,
+            cfg.demonstrations.selection, cfg.seed, cfg.absorbing,
         )
     )  # fmt: skip
 
@@ -374,6 +379,11 @@ def run_population(members: list[Member]) -> list[dict]:
     seed_everything(cfg.seed)
     parts = build(cfgs, device)
     learner, discriminator, experts = parts.learner, parts.discriminator, parts.experts
+    if cfg.absorbing:
+        for member, data in zip(members, experts, strict=True):
+            absorbing = int((data.observations[:, -1] == 1).sum())
+            log.info("[%s] absorbing states: %d of the %d expert samples are the absorbing "
+                     "state", _label(member.cfg), absorbing, len(data))  # fmt: skip
     counters = Counters(next_eval=cfg.eval.interval)
     resumed_from = None
     checkpoints = [resume_checkpoint(m.cfg, m.out_dir) for m in members]
@@ -490,9 +500,11 @@ def what_runs(cfg: DictConfig) -> str:
     if cfg.reward.shape is None:
         return f"{cfg.total_steps} steps of {cfg.rl.name} on {cfg.env.id}'s reward, seed {cfg.seed}"
     reward = f"{cfg.reward.paper_id} {cfg.reward.name}".strip()
+    absorbing = " with absorbing states" if cfg.absorbing else ""
     return (
         f"{cfg.total_steps} steps of {algo_name(cfg)} ({cfg.discriminator.name} + {cfg.rl.name}) "
-        f"with {reward} on {cfg.env.id} from {cfg.experts} expert trajectories, seed {cfg.seed}"
+        f"with {reward} on {cfg.env.id}{absorbing} from {cfg.experts} expert trajectories, "
+        f"seed {cfg.seed}"
     )
 
 

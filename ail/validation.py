@@ -68,6 +68,11 @@ def validate(cfg: DictConfig) -> None:
             raise ConfigError(
                 f"reward.shape._target_={target!r} does not resolve ({err})"
             ) from None
+    if cfg.absorbing and cfg.reward.shape is None:
+        raise ConfigError(
+            "absorbing=true learns the absorbing state's reward with the discriminator, and "
+            "reward=env trains none: choose a reward shape or absorbing=false"
+        )
     if cfg.reward.shape is not None:
         folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
         recorded = demonstrations.recorded_trajectories(folder)

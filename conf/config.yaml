@@ -19,6 +19,7 @@ total_steps: 1000000
 device: cpu
 precision: fp32  # bf16: the updates' matmuls under autocast (opt-in, see README)
 threads: 1
+absorbing: false  # true: terminated episodes end in a learned absorbing state (DAC, ail.absorbing)
 eval:
   interval: 2000
   episodes: 5

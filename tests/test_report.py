@@ -224,6 +224,41 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
     assert "| PPO on the true reward | 0.900 (3) | — |" in brief
 
 
+def test_the_absorbing_ablation_sets_each_shape_beside_its_table1_cell_and_stays_out_of_it(
+    tmp_path,
+):
+    """Runs with absorbing=true are in absorbing.md (beside the same config's runs without,
+    with the difference) and in no Table I cell or label."""
+    for seed in range(3):
+        for reward, without, with_absorbing in (("negative_log", 0.1, 0.7), ("prob", 0.8, 0.8)):
+            write_run(tmp_path / "runs" / f"t{reward}{seed}", "hopper", "gail_ppo", reward, 5,
+                      seed, without + 0.01 * seed)  # fmt: skip
+            write_run(tmp_path / "runs" / f"a{reward}{seed}", "hopper", "gail_ppo", reward, 5,
+                      seed, with_absorbing + 0.01 * seed, overrides=["absorbing=true"])  # fmt: skip
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    assert "absorbing.md" in report["files"] and "absorbing.png" in report["files"]
+    assert not report["warnings"]  # absorbing runs are no variant of Table I's cells
+    table = {r["reward"]: r for r in read_table(tmp_path / "out" / "table1.csv")}
+    assert float(table["negative_log"]["mean"]) == pytest.approx(0.11)  # without only
+    assert table["negative_log"]["variant"] == "" and table["negative_log"]["n_seeds"] == "3"
+    text = (tmp_path / "out" / "absorbing.md").read_text()
+    assert "## hopper, GAIL-PPO, 5 expert trajectories, 12000 steps" in text
+    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in text.splitlines()
+            if line.startswith("| R")}  # fmt: skip
+    assert rows["R4 negative_log"][1].startswith("0.110 [0.100, 0.120] (n=3)")
+    assert rows["R4 negative_log"][2].startswith("0.710 [0.700, 0.720] (n=3)")
+    assert rows["R4 negative_log"][3].startswith("+0.600 [")
+    assert rows["R2 prob"][3].startswith("+0.000 [")
+    assert list(rows) == ["R2 prob", "R4 negative_log"]  # paper order
+
+    for folder in (tmp_path / "runs").glob("a*"):
+        shutil.rmtree(folder)
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    assert not (tmp_path / "out" / "absorbing.md").exists()
+    assert not (tmp_path / "out" / "absorbing.png").exists()
+    assert "absorbing.md" not in report["files"]
+
+
 def test_a_cell_pooling_runs_of_different_library_versions_is_warned_of(tmp_path):
     same = {"torch": "2.13.0", "mujoco": "4.1.0"}
     for seed, mujoco in enumerate(["4.0.1", "4.1.0"]):

@@ -17,6 +17,7 @@ from ail.sweep import list_jobs
         ("budget", 4),
         ("fig2", 720),
         ("fig3", 120),
+        ("absorbing", 24),
         ("smoke", 8),
     ],  # fmt: skip
 )

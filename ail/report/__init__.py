@@ -25,6 +25,9 @@ by the keys that differ (`ail.report.runs`). Into --out go:
   Fig. 3): a table of every algorithm and shape with its budget, a group of bars per
   algorithm, and learning curves, a panel per algorithm;
 - curves.png: learning curves, mean over seeds with a 95% bootstrap band (`ail.report.figures`);
+- absorbing.md, absorbing.png: the absorbing-state ablation (`+experiment=absorbing`): each
+  shape without and with absorbing states, and the difference; runs with absorbing states
+  are in no other table or figure;
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
 - summary.md: the runs found, unfinished ones by folder, warnings, and over all tasks the
@@ -47,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ail.report.figures import draw_curves, draw_fig2, draw_fig3, draw_fig3_curves
+from ail.report.figures import draw_absorbing, draw_curves, draw_fig2, draw_fig3, draw_fig3_curves
 from ail.report.references import PAPER_ALGO, PAPER_EXPERTS
 from ail.report.runs import (
     FINALS,
@@ -66,8 +69,10 @@ from ail.report.runs import (
     warnings_about,
 )
 from ail.report.tables import (
+    ablation_pairs,
     reference_cells,
     table1_cells,
+    write_absorbing,
     write_fig3,
     write_summary,
     write_table1,
@@ -79,6 +84,7 @@ FIGURES = {
     "fig3": ("png", "pdf"),
     "fig3_curves": ("png",),
     "curves": ("png",),
+    "absorbing": ("png",),
 }
 
 
@@ -117,8 +123,12 @@ def build_report(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    cells = group_cells(runs)
-    warnings = warnings_about(cells)
+    every_cell = group_cells(runs)
+    warnings = warnings_about(every_cell)
+    # The ablation's cells (absorbing states) are only in absorbing.md; every other output
+    # shows the paper's setting of termination.
+    cells = {key: group for key, group in every_cell.items() if not key.absorbing}
+    every_final = finals_by_cell(every_cell, final)
     # Runs of the environment's reward (plain RL) are listed, but have no place in R1-R8.
     shape_cells = {key: group for key, group in cells.items() if key.reward in PAPER_IDS}
     finals = finals_by_cell(shape_cells, final)
@@ -133,6 +143,12 @@ def build_report(
         notes.append(f"fig3.md skipped: {skipped}")
     else:
         written.append("fig3.md")
+    ablation = ablation_pairs(every_final)
+    if ablation:
+        write_absorbing(ablation, every_final, final, out_dir)
+        written.append("absorbing.md")
+    else:  # no run with absorbing states: nothing was asked for, nothing to say
+        (out_dir / "absorbing.md").unlink(missing_ok=True)
 
     figures = {
         "fig2": draw_fig2(finals, setting[0], final) if setting else NOTHING_FINISHED,
@@ -140,6 +156,8 @@ def build_report(
         "fig3_curves": draw_fig3_curves(shape_cells, fig3_env),
         "curves": draw_curves(shape_cells, setting),
     }
+    if ablation:
+        figures["absorbing"] = draw_absorbing(ablation, every_final, final)
     for name, figure in figures.items():
         if isinstance(figure, str):
             notes.append(f"{name} skipped: {figure}")
@@ -156,8 +174,9 @@ def build_report(
     (out_dir / "inputs.json").write_text(json.dumps(inputs, indent=2) + "\n")
     written += ["inputs.json", "summary.md"]
     write_summary(
-        paths, runs, unreadable, cells, finals, setting, final, warnings, notes, written, out_dir
-    )
+        paths, runs, unreadable, every_cell, finals, setting, final, warnings, notes, written,
+        out_dir,
+    )  # fmt: skip
     return {
         "runs": runs,
         "unfinished": [run.folder for run in runs if not run.finished],

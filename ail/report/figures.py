@@ -175,6 +175,31 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     return fig
 
 
+def draw_absorbing(pairs: dict[tuple, dict[str, tuple]], finals, statistic: str) -> Figure:
+    """The absorbing-state ablation (see `ail.report.tables.ablation_pairs`): a panel per task
+    and algorithm, a pair of bars per shape, without absorbing states (pale) and with them."""
+    fig, axes = _panels(len(pairs), f"Absorbing states: {FINALS[statistic]}, mean over seeds, "
+                        "95% bootstrap CI")  # fmt: skip
+    for ax, ((env, algo, experts, budget), rows) in zip(axes, pairs.items(), strict=True):
+        for i, (reward, cells) in enumerate(rows.items()):
+            color = SHAPE_STYLES[reward]["color"]
+            for offset, key, alpha in zip((-0.2, 0.2), cells, (0.35, 1.0), strict=True):
+                if key is None:
+                    continue
+                c = mean_with_ci(finals[key])
+                yerr = [[c.mean - c.low], [c.high - c.mean]]
+                ax.bar(i + offset, c.mean, 0.4, yerr=yerr, capsize=2, color=color, alpha=alpha)
+        ax.set_xticks(range(len(rows)), [PAPER_IDS[reward] for reward in rows])
+        ax.set(title=f"{env}, {setting_label(algo, experts)}\n{budget} steps",
+               ylabel="normalized return")  # fmt: skip
+        ax.axhline(0, color="black", linewidth=0.8)
+        ax.grid(axis="y", alpha=0.3)
+    handles = [Patch(color="gray", alpha=0.35, label="absorbing=false"),
+               Patch(color="gray", label="absorbing=true")]  # fmt: skip
+    fig.legend(handles=handles, loc="outside lower center", ncols=2)
+    return fig
+
+
 def align_curves(runs: list[Run]) -> tuple[np.ndarray, np.ndarray]:
     """The runs' normalized-return curves on one step grid, [runs, steps]: the evaluation steps
     inside the range every run covers, each curve interpolated onto them (exact where runs

@@ -61,6 +61,11 @@ class Run:
     versions: dict | None = None  # the libraries it ran with (summary.json's provenance)
 
     @property
+    def absorbing(self) -> bool:
+        """Whether it ran with absorbing states (the ablation; never in Table I's cells)."""
+        return self.settings.get("absorbing") == "true"
+
+    @property
     def finished(self) -> bool:
         return self.recorded_final is not None
 
@@ -92,6 +97,9 @@ class CellKey:
     experts: int
     variant: tuple[tuple[str, str], ...]  # (key, value) of the keys telling it from the others
     total_steps: int  # its budget (a key of the config, so one per cell)
+    # With absorbing states: a cell of its own beside the one without, never a variant of it,
+    # so that Table I's cells keep their labels when the ablation's runs are read too.
+    absorbing: bool = False
 
     @property
     def variant_label(self) -> str:
@@ -100,6 +108,7 @@ class CellKey:
     @property
     def label(self) -> str:
         label = f"{self.env} {self.algo} {shape_label(self.reward)} experts={self.experts}"
+        label += " absorbing" if self.absorbing else ""
         return f"{label} ({self.variant_label})" if self.variant else label
 
     @property
@@ -107,6 +116,7 @@ class CellKey:
         return (
             self.env,
             self.algo,
+            self.absorbing,
             reward_order(self.reward),
             self.experts,
             variant_order(self.variant),
@@ -224,7 +234,7 @@ def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
     every cell, so that rows line up), and leaves out any of them a config does not have."""
     configs = defaultdict(set)  # run.what -> the distinct configs run with it
     for run in runs:
-        configs[run.what].add(tuple(sorted(run.settings.items())))
+        configs[run.what, run.absorbing].add(tuple(sorted(run.settings.items())))
     label_keys = set()
     for group in configs.values():
         if len(group) > 1:
@@ -234,7 +244,7 @@ def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
     cells = defaultdict(list)
     for run in runs:
         variant = tuple((k, run.settings[k]) for k in sorted(label_keys) if k in run.settings)
-        cells[CellKey(*run.what, variant, run.total_steps)].append(run)
+        cells[CellKey(*run.what, variant, run.total_steps, run.absorbing)].append(run)
     return dict(sorted(cells.items(), key=lambda item: item[0].order))
 
 
@@ -257,8 +267,8 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
     warnings = []
     split = defaultdict(list)
     for key in cells:
-        split[(key.env, key.algo, key.reward, key.experts)].append(key)
-    for (env, algo, reward, experts), keys in split.items():
+        split[(key.env, key.algo, key.reward, key.experts, key.absorbing)].append(key)
+    for (env, algo, reward, experts, _), keys in split.items():
         if len(keys) > 1:
             differing = sorted({k for key in keys for k, _ in key.variant})
             parts = [

@@ -1,4 +1,5 @@
-"""The report's tables: Table I (table1.md, table1.csv) and summary.md.
+"""The report's tables: Table I (table1.md, table1.csv), Fig. 3's (fig3.md), the absorbing-state
+ablation (absorbing.md) and summary.md.
 
 table1.csv has a row per cell of Table I's setting, with the statistic and budget of its runs,
 our mean with its 95% interval and n, the paper's value where the paper has one and whether it
@@ -42,6 +43,7 @@ from ail.rewards import PAPER_IDS
 from ail.statistics import (
     RESAMPLES,
     MeanCI,
+    difference_with_ci,
     mean_with_ci,
     pooled_iqm,
     probability_of_improvement,
@@ -387,7 +389,7 @@ def write_summary(
         final = str(mean_with_ci(every_final[key])) if key in every_final else NO_VALUE
         rows.append(
             [key.env, key.algo, shape_label(key.reward), key.experts]
-            + [key.variant_label or NO_VALUE, key.total_steps, _seeds(done), _seeds(running)]
+            + [_variant_text(key), key.total_steps, _seeds(done), _seeds(running)]
             + [final]
         )
     lines += ["## Runs by config", ""]
@@ -399,6 +401,11 @@ def write_summary(
     header = ["task", "algorithm", "reward", "experts", "variant", "total_steps"]
     lines += markdown_table(header + ["finished seeds", "unfinished seeds", "final [95% CI]"], rows)
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
+
+
+def _variant_text(key: CellKey) -> str:
+    parts = [key.variant_label, "absorbing=true" if key.absorbing else ""]
+    return ", ".join(part for part in parts if part) or NO_VALUE
 
 
 def _seeds(seeds: list[int]) -> str:
@@ -446,3 +453,66 @@ def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_
     ]
     path.write_text("\n".join(lines) + "\n")
     return ""
+
+
+# ------------------------------------------------------------------------------ absorbing states
+
+
+def ablation_pairs(finals: dict[CellKey, np.ndarray]) -> dict[tuple, dict[str, tuple]]:
+    """{(env, algo, experts, budget): {reward: (cell without, cell with absorbing states)}} for
+    every cell run with absorbing states; the cell without is the same config's but for
+    `absorbing` (None where it has no finished run)."""
+    plain = {(k.env, k.algo, k.reward, k.experts, k.variant, k.total_steps): k
+             for k in finals if not k.absorbing}  # fmt: skip
+    pairs = defaultdict(dict)
+    for key in finals:
+        if key.absorbing:
+            what = (key.env, key.algo, key.reward, key.experts, key.variant, key.total_steps)
+            group = (key.env, key.algo, key.experts, key.total_steps)
+            pairs[group][key.reward] = (plain.get(what), key)
+    return {
+        group: dict(sorted(rows.items(), key=lambda item: reward_order(item[0])))
+        for group, rows in sorted(pairs.items())
+    }
+
+
+def write_absorbing(
+    pairs: dict[tuple, dict[str, tuple]],
+    finals: dict[CellKey, np.ndarray],
+    statistic: str,
+    out_dir: Path,
+) -> None:
+    """absorbing.md of `pairs` (see `ablation_pairs`): for each task and algorithm run with
+    absorbing states, a row per shape: without (`absorbing=false`) and with them, each our
+    mean, 95% interval and n, and the difference with its 95% interval."""
+    lines = [
+        f"# Absorbing states: {FINALS[statistic]} by reward shape, without and with them",
+        "",
+        "The ablation of `+experiment=absorbing` (DAC's absorbing state for terminated "
+        "episodes, whose reward the discriminator learns): if the biases of termination "
+        "explain the shapes' differences (paper, Section IV.A-B), the negative shapes learn "
+        "once absorbing states are on and the gap between shapes shrinks. Each cell: the mean "
+        f"over seeds of a run's {FINALS[statistic]}, [95% percentile-bootstrap interval of "
+        f"that mean, {RESAMPLES} resamples] (n = seeds). Difference: with minus without, its "
+        f"interval from resampling each side's runs. {NO_VALUE}: no finished run.",
+    ]
+    for (env, algo, experts, budget), rows in pairs.items():
+        table = []
+        for reward, (without, with_absorbing) in rows.items():
+            after = finals[with_absorbing]
+            before = finals[without] if without is not None else None
+            difference = NO_VALUE if before is None else difference_with_ci(before, after)
+            table.append([
+                shape_label(reward),
+                NO_VALUE if before is None else str(mean_with_ci(before)),
+                str(mean_with_ci(after)),
+                NO_VALUE if before is None else f"{difference.mean:+.3f} "
+                f"[{difference.low:+.3f}, {difference.high:+.3f}]",
+            ])  # fmt: skip
+        lines += [
+            "",
+            f"## {env}, {setting_label(algo, experts)}, {budget} steps",
+            "",
+            *markdown_table(["reward", "absorbing=false", "absorbing=true", "difference"], table),
+        ]
+    (out_dir / "absorbing.md").write_text("\n".join(lines) + "\n")

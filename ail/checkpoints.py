@@ -70,6 +70,9 @@ class Counters:
     discriminator_updates: int = 0
     discriminator_interval: int = 0  # steps // update_every at the last discriminator update
     next_eval: int = 0
+    # Batches of the current segment done: 0 at a segment's end, where checkpoints are saved,
+    # more in one saved mid-segment (`mid_segment_states`), with its envs where they were.
+    batch_in_segment: int = 0
 
 
 def policy_snapshot(
@@ -106,28 +109,51 @@ def save_evaluated_policy(
         atomic_torch_save(snapshot, member.out_dir / POLICIES_DIR / f"{counters.steps:09d}.pt")
 
 
-def save_checkpoints(members: list[Member], parts: Parts, counters: Counters) -> None:
+def mid_segment_states(parts: Parts) -> list[dict] | None:
+    """Each member's envs where they are, for a checkpoint inside a segment (on SIGTERM): the
+    training env mid-episode (`Collector.state_dict`) and the evaluation env's generator (each
+    evaluation starts with a reset). None where an env cannot be saved (Box2D): the run then
+    keeps its last segment's checkpoint."""
+    states = []
+    for index, eval_env in enumerate(parts.eval_envs):
+        collector = parts.collector.state_dict(index)
+        if collector is None:
+            return None
+        states.append({"collector": collector, "eval_rng": eval_env.np_random.bit_generator.state})
+    return states
+
+
+def save_checkpoints(
+    members: list[Member], parts: Parts, counters: Counters, envs: list[dict] | None = None
+) -> None:
     """Every member's checkpoints (`save_checkpoint`) from one stacked learner state: TD3's
-    replay buffers are copied once per checkpoint, not once per member."""
+    replay buffers are copied once per checkpoint, not once per member. `envs`: the members'
+    `mid_segment_states`, for a checkpoint inside a segment."""
     learner_state = parts.learner.state_dict(with_data=members[0].cfg.checkpoint.replay_buffer)
     for index, member in enumerate(members):
-        save_checkpoint(member, index, parts, counters, learner_state)
+        member_envs = None if envs is None else envs[index]
+        save_checkpoint(member, index, parts, counters, learner_state, member_envs)
 
 
 def save_checkpoint(
-    member: Member, index: int, parts: Parts, counters: Counters, learner_state: dict
+    member: Member,
+    index: int,
+    parts: Parts,
+    counters: Counters,
+    learner_state: dict,
+    envs: dict | None = None,
 ) -> None:
     """checkpoint.pt in the member's run folder and, with `checkpoint.portable_dir`, a copy
     without the replay buffer beside the run's best.pt and metrics.csv."""
     out_dir = member.out_dir
-    state = checkpoint_state(member, index, parts, counters, learner_state)
+    state = checkpoint_state(member, index, parts, counters, learner_state) | {"envs": envs}
     atomic_torch_save(state, out_dir / "checkpoint.pt")
     if member.cfg.checkpoint.portable_dir:
         portable = Path(member.cfg.checkpoint.portable_dir)
         without_data = (
             learner_state | {"buffer": None} if "buffer" in learner_state else learner_state
         )
-        state = checkpoint_state(member, index, parts, counters, without_data)
+        state = checkpoint_state(member, index, parts, counters, without_data) | {"envs": envs}
         atomic_torch_save(state, portable / "checkpoint.pt")
         for name in ("best.pt", "metrics.csv"):
             if (out_dir / name).exists():
@@ -201,6 +227,10 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
             generator.set_state(state["rng"]["member"])
     torch.set_rng_state(states[0]["rng"]["torch"])
     np.random.set_state(states[0]["rng"]["numpy"])
+    if states[0].get("envs") is not None:  # saved inside a segment: its envs go on from there
+        parts.collector.load_state_dict([state["envs"]["collector"] for state in states])
+        for env, state in zip(parts.eval_envs, states, strict=True):
+            env.np_random.bit_generator.state = state["envs"]["eval_rng"]
     return Counters(**states[0]["counters"])
 
 

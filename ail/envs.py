@@ -9,12 +9,15 @@ import time
 from collections.abc import Callable
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import torch
 from tensordict import TensorDict
 
 from ail.absorbing import IndicatorObservation
 from ail.config import EnvConfig
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION  # everything that integration reads
 
 # What to install when a simulator is missing, by the module gymnasium fails to import.
 SIMULATOR_EXTRAS = {"Box2D": "box2d pygame", "mujoco": "'gymnasium[mujoco]' mujoco"}
@@ -121,6 +124,42 @@ def run_episodes(
     return returns, lengths
 
 
+def _time_limit(env: gym.Env) -> gym.wrappers.TimeLimit | None:
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, gym.wrappers.TimeLimit):
+            return env
+        env = env.env
+    return None
+
+
+def env_state(env: gym.Env) -> dict | None:
+    """What continues an env exactly where it is: MuJoCo's integration state (positions,
+    velocities, actuators, the solver's warm start, time), the time limit's step count and the
+    env's generator; None for a simulator whose state cannot be saved (Box2D)."""
+    base = env.unwrapped
+    if not isinstance(getattr(base, "model", None), mujoco.MjModel):
+        return None
+    physics = np.empty(mujoco.mj_stateSize(base.model, STATE_SPEC))
+    mujoco.mj_getState(base.model, base.data, physics, STATE_SPEC)
+    limit = _time_limit(env)
+    return {
+        "physics": physics,
+        "elapsed_steps": None if limit is None else limit._elapsed_steps,
+        "rng": base.np_random.bit_generator.state,
+    }
+
+
+def load_env_state(env: gym.Env, state: dict) -> None:
+    """Put an env (made by `make_env`) where `env_state` saw it."""
+    env.reset()  # the wrappers' bookkeeping of a started episode
+    base = env.unwrapped
+    mujoco.mj_setState(base.model, base.data, state["physics"], STATE_SPEC)
+    limit = _time_limit(env)
+    if limit is not None:
+        limit._elapsed_steps = state["elapsed_steps"]
+    base.np_random.bit_generator.state = state["rng"]
+
+
 class Collector:
     """Transitions of each member's env in time order, carried across calls (episodes span
     batches); all envs step together, one policy call per step.
@@ -205,6 +244,27 @@ class Collector:
             },
             batch_size=[members, frames],
         ).to(self.device)
+
+    def state_dict(self, member: int) -> dict | None:
+        """Member `member`'s env and episode where they are (`env_state`), so a run resumes
+        mid-episode; None where the env cannot be saved."""
+        env = env_state(self.envs[member])
+        if env is None or self.obs is None:
+            return None
+        return {
+            "env": env,
+            "obs": self.obs[member].copy(),
+            "episode_return": float(self.episode_return[member]),
+            "episode_length": int(self.episode_length[member]),
+        }
+
+    def load_state_dict(self, states: list[dict]) -> None:
+        """Every member's env and episode from its `state_dict`."""
+        for env, state in zip(self.envs, states, strict=True):
+            load_env_state(env, state["env"])
+        self.obs = np.stack([state["obs"] for state in states]).astype(np.float32)
+        self.episode_return = np.array([state["episode_return"] for state in states])
+        self.episode_length = np.array([state["episode_length"] for state in states], np.int64)
 
     def close(self) -> None:
         for env in self.envs:

@@ -11,6 +11,7 @@ renders offscreen through EGL: MUJOCO_GL=egl is set unless another backend is ch
 
 import os
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -100,6 +101,38 @@ def anchors_for(cfg: DictConfig) -> dict | None:
         return None
 
 
+def lighten_rendering(env) -> None:
+    """MuJoCo's offscreen renderer without multisampling, shadows, reflections or skybox:
+    8x the frames per second on a software renderer (EGL through Mesa, 480x480: measured
+    9.8 -> 79 fps on hopper) at the same frame size; call before the first `render`."""
+    import mujoco
+
+    base = env.unwrapped
+    if not isinstance(getattr(base, "model", None), mujoco.MjModel):
+        return  # Box2D renders with pygame
+    base.model.vis.quality.offsamples = 0  # read when the render context is made
+    base.model.vis.quality.shadowsize = 0
+    scene = base.mujoco_renderer._get_viewer("rgb_array").scn  # made here, with the context
+    for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                 mujoco.mjtRndFlag.mjRND_SKYBOX):  # fmt: skip
+        scene.flags[flag] = 0
+
+
+class FrameLog(list):
+    """The frames of a video, with a progress line every `every` frames on stderr."""
+
+    def __init__(self, every: int = 200):
+        super().__init__()
+        self.every = every
+        self.start = time.perf_counter()
+
+    def append(self, frame) -> None:
+        super().append(frame)
+        if len(self) % self.every == 0:
+            rate = len(self) / (time.perf_counter() - self.start)
+            print(f"rendering: {len(self)} frames ({rate:.0f} frames/s)", file=sys.stderr)
+
+
 def evaluate(
     folder: Path, episodes: int = 5, which: str = "best", video: Path | None = None
 ) -> dict:
@@ -116,7 +149,10 @@ def evaluate(
         if "mujoco" in str(gym.spec(cfg.env.id).entry_point):
             render["camera_name"] = "track"  # follows the body; the default camera stays put
     env = make_env(cfg.env, bool(OmegaConf.select(cfg, "absorbing", default=False)), **render)
-    frames = [] if video is not None else None
+    frames = None
+    if video is not None:
+        lighten_rendering(env)
+        frames = FrameLog()
     (returns,), (lengths,) = run_episodes(
         [env], acting_policy(loaded, env), episodes, EVAL_SEED, frames
     )

@@ -17,6 +17,7 @@ import logging
 import math
 import multiprocessing
 import os
+import signal
 import traceback
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -32,7 +33,9 @@ from ail.train import (
     _label,
     discriminator_schedules,
     expert_samples,
+    install_stop_handlers,
     member_key,
+    request_stop,
     train_population,
 )
 from ail.validation import FolderConflict, check_folder_config, find_checkpoint, finished, validate
@@ -238,6 +241,7 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
         seeds = [cfgs[i].seed for i in members]
         log.info("\tpopulation #%d, %d members: %s", number, len(members), describe(lists, seeds))
     work = [([cfgs[i] for i in m], [overrides[i] for i in m]) for m in populations]
+    signal.signal(signal.SIGTERM, _stop_workers)
     if min(processes, len(work)) > 1:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(min(processes, len(work)), mp_context=context) as pool:
@@ -266,7 +270,17 @@ def _train_in_worker(item) -> list:
 
     register_configs()
     console_logging()
+    install_stop_handlers()
     return train_members(*item)
+
+
+def _stop_workers(signum, frame) -> None:
+    """SIGTERM to the sweep: every population checkpoints its current step and stops (a
+    scheduler signals every process of the job; a `kill` of this one reaches the workers
+    through here)."""
+    request_stop()
+    for worker in multiprocessing.active_children():
+        os.kill(worker.pid, signal.SIGTERM)
 
 
 def job_return(cfg: DictConfig, overrides: list[str], outcome) -> JobReturn:

@@ -18,6 +18,7 @@ import math
 import shlex
 import signal
 import sys
+import threading
 import traceback
 from pathlib import Path
 
@@ -39,6 +40,7 @@ from ail.checkpoints import (
     Counters,
     Member,
     Parts,
+    mid_segment_states,
     restore,
     resume_checkpoint,
     save_checkpoints,
@@ -208,16 +210,17 @@ def collect(cfgs: list[DictConfig], parts: Parts, counters: Counters):
     batches_per_segment = math.ceil(cfg.checkpoint.interval / per_batch)
     fresh = True  # build()'s envs have run nothing yet
     while counters.steps < cfg.total_steps:
-        if not fresh:
-            renew_envs(parts, cfg)
+        # A checkpoint saved inside a segment (on SIGTERM) restored its envs: go on there.
+        if counters.batch_in_segment == 0:
+            if not fresh:
+                renew_envs(parts, cfg)
+            parts.collector.reset([segment_seed(c.seed, counters.segment, 0) for c in cfgs])
+            for c, env in zip(cfgs, parts.eval_envs, strict=True):
+                env.reset(seed=segment_seed(c.seed, counters.segment, 1))
         fresh = False
-        parts.collector.reset([segment_seed(c.seed, counters.segment, 0) for c in cfgs])
-        for c, env in zip(cfgs, parts.eval_envs, strict=True):
-            env.reset(seed=segment_seed(c.seed, counters.segment, 1))
-        batches = min(
-            batches_per_segment, math.ceil((cfg.total_steps - counters.steps) / per_batch)
-        )
-        for index in range(batches):
+        start = counters.steps - counters.batch_in_segment * per_batch
+        batches = min(batches_per_segment, math.ceil((cfg.total_steps - start) / per_batch))
+        for index in range(counters.batch_in_segment, batches):
             with timeit("collect"):
                 policy = parts.learner.acting_policy(explore=True)  # the current weights
                 batch = parts.collector.collect(per_batch, policy)
@@ -452,6 +455,7 @@ def run_population(members: list[Member]) -> list[dict]:
                 for index, (member, stats) in enumerate(zip(members, eval_stats, strict=True)):
                     member.recorder.log(counters.steps, stats, member.interval.pop())
                     save_evaluated_policy(member, index, parts, counters, stats)
+        counters.batch_in_segment = 0 if ends_segment else counters.batch_in_segment + 1
         if ends_segment:
             counters.segment += 1
             with timeit("logging"):
@@ -459,6 +463,8 @@ def run_population(members: list[Member]) -> list[dict]:
         for index, member in enumerate(members):
             eval_return = None if eval_stats is None else eval_stats[index]["eval_return"]
             member.progress.update(counters.steps, eval_return)
+        if STOP.is_set():  # SIGTERM, or SLURM's signal before preemption
+            stop_here(members, parts, counters, ends_segment)
 
     parts.collector.close()
     for env in parts.eval_envs:
@@ -510,11 +516,48 @@ def what_runs(cfg: DictConfig) -> str:
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, what schedulers (SLURM among them) send before they stop or preempt a job:
-    handled as Ctrl-C is, so the run ends with its resume line instead of vanishing."""
+    the loop ends its iteration, checkpoints that step and stops as Ctrl-C does, with its
+    resume line instead of vanishing."""
 
 
-def _raise_terminated(signum, frame) -> None:
-    raise Terminated(f"signal {signum}")
+# Set by SIGTERM (`request_stop`); the loop checks it once per iteration.
+STOP = threading.Event()
+# Handlers a stop signal found installed (submitit's requeue on SLURM), called once the
+# checkpoint of the current step is saved: (handler, signum, frame).
+AFTER_CHECKPOINT: list = []
+
+
+def request_stop(signum=None, frame=None) -> None:
+    STOP.set()
+
+
+def install_stop_handlers() -> None:
+    """SIGTERM stops the run at the end of its iteration with a checkpoint of that step. Where
+    a handler of SLURM's preemption/timeout signal is installed already (submitit's, on
+    USR2: it requeues the job), it runs too, after that checkpoint, so the requeued job
+    resumes from the step the signal came at."""
+    signal.signal(signal.SIGTERM, request_stop)
+    previous = signal.getsignal(signal.SIGUSR2)
+    if callable(previous):
+
+        def stop_then_previous(signum, frame):
+            AFTER_CHECKPOINT.append((previous, signum, frame))
+            STOP.set()
+
+        signal.signal(signal.SIGUSR2, stop_then_previous)
+
+
+def stop_here(members: list[Member], parts: Parts, counters: Counters, ends_segment: bool):
+    """The end of a stopped run: a checkpoint of this step where the envs can be saved (the
+    segment's own at its end), the handlers waiting for it, then Terminated."""
+    STOP.clear()
+    envs = None if ends_segment else mid_segment_states(parts)
+    if envs is not None:
+        save_checkpoints(members, parts, counters, envs)
+    while AFTER_CHECKPOINT:
+        handler, signum, frame = AFTER_CHECKPOINT.pop(0)
+        handler(signum, frame)
+    raise Terminated("SIGTERM")
 
 
 def log_to_files(message: str) -> None:
@@ -536,7 +579,7 @@ register_configs()
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    install_stop_handlers()
     try:
         summary = train(cfg, list(hydra_cfg.overrides.task))
     except KeyboardInterrupt as err:

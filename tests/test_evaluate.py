@@ -1,12 +1,16 @@
 """`python -m ail.evaluate`: a run's or an expert's policy, its returns, and a video."""
 
+import os
 import subprocess
 import sys
+import time
 
+import gymnasium as gym
 import imageio.v2 as imageio
 import pytest
 
 from ail import PROJECT_ROOT
+from ail.evaluate import FrameLog, lighten_rendering
 from ail.train import train
 from tests.conftest import make_cfg
 
@@ -62,6 +66,39 @@ def test_writes_a_video_of_the_first_episode(run_dir):
     reader = imageio.get_reader(video)
     assert reader.count_frames() == length
     assert reader.get_data(0).shape == (480, 480, 3)
+
+
+def test_the_lightened_renderer_draws_at_least_3x_the_frames_per_second(monkeypatch):
+    """Frames per second of the video path against MuJoCo's default rendering (multisampling,
+    shadows, reflections), both measured here at the same frame size: a ratio, not a time."""
+    monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
+
+    def frames_per_second(lighten: bool) -> float:
+        env = gym.make("Hopper-v5", render_mode="rgb_array", camera_name="track")
+        if lighten:
+            lighten_rendering(env)
+        env.reset(seed=0)
+        env.render()  # the context is made at the first frame
+        start = time.perf_counter()
+        for _ in range(40):
+            env.step(env.action_space.sample())
+            assert env.render().shape == (480, 480, 3)
+        rate = 40 / (time.perf_counter() - start)
+        env.close()
+        return rate
+
+    assert frames_per_second(lighten=True) >= 3 * frames_per_second(lighten=False)
+
+
+def test_rendering_says_how_far_it_has_got(capsys):
+    frames = FrameLog(every=2)
+    for frame in range(5):
+        frames.append(frame)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(frames) == 5 and [line.split(" frames")[0] for line in lines] == [
+        "rendering: 2",
+        "rendering: 4",
+    ]
 
 
 def test_evaluates_a_shipped_expert():

@@ -8,12 +8,16 @@ import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
+import torch
 from omegaconf import OmegaConf
 
 import ail.checkpoints
+import ail.train
+from ail.config import job_folder_name
 from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
 from ail.preflight import check_finished_jobs
 from ail.train import ConfigError, train
@@ -27,8 +31,14 @@ def metrics_without_wall_clock(run_dir):
         ]
 
 
-def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL):
-    """Start a run, send `sig` once its first checkpoint exists; returns its stderr."""
+def last_logged_step(run_dir) -> int:
+    lines = (run_dir / "metrics.csv").read_text().strip().splitlines()
+    return int(lines[-1].split(",")[0]) if len(lines) > 1 else 0
+
+
+def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL, past=0):
+    """Start a run, send `sig` once its first checkpoint exists (and its metrics.csv has
+    logged a step beyond `past`); returns its stderr."""
     # As from a shell: not attached to a wandb service an earlier test started in this process.
     env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
     proc = subprocess.Popen(
@@ -36,7 +46,7 @@ def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL):
         cwd=run_dir.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
     deadline = time.time() + timeout
-    while not (run_dir / "checkpoint.pt").exists():
+    while not (run_dir / "checkpoint.pt").exists() or last_logged_step(run_dir) <= past:
         assert proc.poll() is None, "the run ended before its first checkpoint"
         assert time.time() < deadline
         time.sleep(0.05)
@@ -161,6 +171,97 @@ def test_ctrl_c_or_sigterm_prints_the_command_that_resumes_the_run(
     assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(
         tmp_path / "whole"
     )
+
+
+def test_sigterm_checkpoints_the_current_step_and_resumes_to_an_uninterrupted_runs_metrics(
+    tmp_path, expert_root
+):
+    """SIGTERM inside a checkpoint segment: the run saves that step, its envs mid-episode
+    included, and resuming from there gives the metrics of a run never stopped."""
+    args = checkpointed_overrides(
+        expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
+    )
+    whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
+    stderr = kill_after_first_checkpoint(args, tmp_path / "stopped", sig=signal.SIGTERM, past=1024)
+    state = torch.load(tmp_path / "stopped" / "checkpoint.pt", weights_only=False)
+    step = state["counters"]["steps"]
+    assert step > 1024 and step % 1024 != 0  # not the segment's checkpoint: the current step
+    assert state["envs"] is not None and state["counters"]["batch_in_segment"] > 0
+    assert f"keeps its checkpoint of step {step}" in stderr
+    resumed = train(make_cfg(args, output_dir=tmp_path / "stopped"))
+    assert resumed["steps"] == whole["steps"]
+    assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(
+        tmp_path / "whole"
+    )
+
+
+def test_slurms_requeue_signal_runs_submitits_handler_after_a_checkpoint_of_the_step(
+    tmp_path, expert_root, monkeypatch
+):
+    """Under submitit, SLURM's USR2 (before a timeout or preemption) requeues the job: the
+    run first checkpoints the step it is at, then submitit's handler requeues."""
+    requeued_at = []
+
+    def submitit_requeue(signum, frame):  # what submitit installs: checkpoint_and_try_requeue
+        state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+        requeued_at.append(state["counters"]["steps"])
+
+    run_dir = tmp_path / "run"
+    args = checkpointed_overrides(
+        expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
+    )
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGUSR2)}
+    signal.signal(signal.SIGUSR2, submitit_requeue)
+    try:
+        ail.train.install_stop_handlers()
+
+        def signal_mid_segment():
+            while not (run_dir / "metrics.csv").exists() or last_logged_step(run_dir) <= 1024:
+                time.sleep(0.01)
+            os.kill(os.getpid(), signal.SIGUSR2)
+
+        threading.Thread(target=signal_mid_segment, daemon=True).start()
+        with pytest.raises(ail.train.Terminated):
+            train(make_cfg(args, output_dir=run_dir))
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    assert len(requeued_at) == 1 and requeued_at[0] > 1024 and requeued_at[0] % 1024 != 0
+
+
+def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_path, expert_root):
+    """A sweep on the population launcher (two processes) stops on SIGTERM with every job
+    checkpointed at its current step; the same command then finishes them as if never
+    stopped."""
+    args = [
+        *checkpointed_overrides(
+            expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
+        ),
+        "hydra.launcher.processes=2",
+    ]
+    command = [sys.executable, "-m", "ail.train", "-m", *args, "seed=0,1",
+               f"hydra.sweep.dir={tmp_path / 'sweep'}"]  # fmt: skip
+    jobs = [tmp_path / "sweep" / job_folder_name([*args, f"seed={seed}"]) for seed in (0, 1)]
+    env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
+    proc = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.time() + 300
+    while not all((job / "checkpoint.pt").exists() and last_logged_step(job) > 1024
+                  for job in jobs):  # fmt: skip
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGTERM)
+    proc.communicate(timeout=300)
+    assert proc.returncode != 0
+    for job in jobs:
+        assert not (job / "summary.json").exists()
+        steps = torch.load(job / "checkpoint.pt", weights_only=False)["counters"]["steps"]
+        assert steps > 1024 and steps % 1024 != 0
+    finished = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert finished.returncode == 0, finished.stderr[-2000:]
+    for seed, job in zip((0, 1), jobs, strict=True):
+        whole = tmp_path / f"whole{seed}"
+        train(make_cfg([*args[:-1], f"seed={seed}"], output_dir=whole))
+        assert metrics_without_wall_clock(job) == metrics_without_wall_clock(whole)
 
 
 def test_finished_run_asked_for_with_another_config_fails_and_is_left_as_it_was(

@@ -8,4 +8,8 @@ tasks_per_node: 1
 mem_gb: 4
 timeout_min: 1440  # a 1M-step TD3 run on one core can take a day; PPO runs take hours
 array_parallelism: 256
+# SLURM sends USR2 signal_delay_s before a job's time limit and on preemption; the run then
+# checkpoints its current step and submitit requeues the job, which resumes from there.
+signal_delay_s: 120
+max_num_timeout: 3  # requeues after reaching timeout_min (preemptions requeue regardless)
 partition: null

@@ -1,6 +1,6 @@
 """The committed record: Table I (`multirun/table1/`), its reference row (`multirun/reference/`,
-PPO on the true reward) and Fig. 3's slice (`multirun/fig3/`, its GAIL-PPO jobs being Table I's
-bipedalwalker ones). Every job folder is what its preset runs,
+PPO on the true reward), Fig. 3's slice (`multirun/fig3/`, its GAIL-PPO jobs being Table I's
+bipedalwalker ones) and the absorbing-state ablation (`multirun/absorbing/`). Every job folder is what its preset runs,
 ran to its budget, holds only the three files, and docs/results was generated from exactly
 these jobs."""
 
@@ -15,7 +15,7 @@ from ail.config import differing_keys
 from ail.report.runs import input_listing
 from tests.conftest import make_cfg
 
-PRESETS = ("table1", "reference", "fig3")  # each writes multirun/<preset>/
+PRESETS = ("table1", "reference", "fig3", "absorbing")  # each writes multirun/<preset>/
 RESULTS = PROJECT_ROOT / "docs" / "results"
 
 

@@ -21,7 +21,7 @@ from ail.rewards import DiscriminatorReward, negative_log
 from ail.td3 import TD3, q_values
 from ail.train import train
 from ail.validation import ConfigError
-from tests.conftest import HOPPER_ACT, HOPPER_OBS, make_cfg
+from tests.conftest import HOPPER_ACT, HOPPER_OBS, checkpointed_overrides, make_cfg
 from tests.test_resume import kill_after_first_checkpoint, metrics_without_wall_clock
 
 CPU = torch.device("cpu")
@@ -362,23 +362,17 @@ ALGOS = [
 def test_an_absorbing_run_checkpoints_and_resumes_to_identical_metrics(tmp_path, algo_args):
     """Each algorithm with absorbing states, on expert data whose first episode terminates."""
     save_hand_made(tmp_path / "experts")
-    args = [
-        f"demonstrations.root={tmp_path / 'experts'}",
+    args = checkpointed_overrides(
+        tmp_path / "experts",
         "experts=2",
         "demonstrations.subsample=1",
         "demonstrations.selection=first",
         "discriminator.batch_size=8",
         "discriminator.start_steps=0",
-        "eval.interval=512",
-        "eval.episodes=1",
-        "checkpoint.interval=1024",
-        "discriminator.warmup_updates=1",
-        "discriminator.update_every=512",
-        "discriminator.epochs=1",
         "total_steps=3072",
         "absorbing=true",
         *algo_args,
-    ]
+    )
     whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
     assert OmegaConf.load(tmp_path / "whole" / "config.yaml").absorbing is True
     with open(tmp_path / "whole" / "metrics.csv") as f:

@@ -1,8 +1,8 @@
 """The committed record: Table I (`multirun/table1/`), its reference row (`multirun/reference/`,
 PPO on the true reward), Fig. 3's slice (`multirun/fig3/`, its GAIL-PPO jobs being Table I's
-bipedalwalker ones) and the absorbing-state ablation (`multirun/absorbing/`). Every job folder is what its preset runs,
-ran to its budget, holds only the three files, and docs/results was generated from exactly
-these jobs."""
+bipedalwalker ones) and the absorbing-state ablation (`multirun/absorbing/`). Every job folder
+is what its preset runs, ran to its budget, holds only the three files, and docs/results was
+generated from exactly these jobs."""
 
 import json
 import subprocess

@@ -346,7 +346,9 @@ def test_the_indicator_is_zero_on_every_real_observation_and_normalization_skips
 
 ALGOS = [
     ["algo=gail_ppo", "rl.rollout_steps=256", "rl.minibatches=4"],
-    ["algo=wgail_ppo", "rl.rollout_steps=256", "rl.minibatches=4"],
+    pytest.param(
+        ["algo=wgail_ppo", "rl.rollout_steps=256", "rl.minibatches=4"], marks=pytest.mark.slow
+    ),
     pytest.param(
         ["algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32", "checkpoint.interval=2000"],
         marks=pytest.mark.slow,

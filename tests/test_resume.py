@@ -229,6 +229,7 @@ def test_slurms_requeue_signal_runs_submitits_handler_after_a_checkpoint_of_the_
     assert len(requeued_at) == 1 and requeued_at[0] > 1024 and requeued_at[0] % 1024 != 0
 
 
+@pytest.mark.slow
 def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_path, expert_root):
     """A sweep on the population launcher (two processes) stops on SIGTERM with every job
     checkpointed at its current step; the same command then finishes them as if never

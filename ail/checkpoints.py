@@ -9,6 +9,8 @@ states), with best.pt and metrics.csv.
 """
 
 import math
+import signal
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -30,6 +32,46 @@ from ail.td3 import TD3
 from ail.validation import ConfigError, check_folder_config, find_checkpoint
 
 POLICIES_DIR = "policies"  # with eval.keep_policies: each evaluated policy, <step>.pt
+
+# Stopping on a signal: SIGTERM sets the flag (`request_stop`), and the loop ends its
+# iteration with a checkpoint of that step. Handlers a stop signal found installed (submitit's
+# requeue on SLURM) wait in the list until that checkpoint is saved: (handler, signum, frame).
+# Module state here, not in ail.train: `python -m ail.train` makes that module __main__, whose
+# globals a process-based launcher (joblib) pickles, and an Event does not pickle.
+_STOP = threading.Event()
+_AFTER_CHECKPOINT: list = []
+
+
+def request_stop(signum=None, frame=None) -> None:
+    _STOP.set()
+
+
+def stop_requested() -> bool:
+    return _STOP.is_set()
+
+
+def install_stop_handlers() -> None:
+    """SIGTERM stops the run at the end of its iteration with a checkpoint of that step. Where
+    a handler of SLURM's preemption/timeout signal is installed already (submitit's, on
+    USR2: it requeues the job), it runs too, after that checkpoint, so the requeued job
+    resumes from the step the signal came at."""
+    signal.signal(signal.SIGTERM, request_stop)
+    previous = signal.getsignal(signal.SIGUSR2)
+    if callable(previous):
+
+        def stop_then_previous(signum, frame):
+            _AFTER_CHECKPOINT.append((previous, signum, frame))
+            _STOP.set()
+
+        signal.signal(signal.SIGUSR2, stop_then_previous)
+
+
+def stopped_after_checkpoint() -> None:
+    """The stop is done: clear the flag and run the handlers that waited for the checkpoint."""
+    _STOP.clear()
+    while _AFTER_CHECKPOINT:
+        handler, signum, frame = _AFTER_CHECKPOINT.pop(0)
+        handler(signum, frame)
 
 
 @dataclass

@@ -248,6 +248,8 @@ def job_folder_name(overrides: list[str]) -> str:
 def register_configs() -> None:
     if not OmegaConf.has_resolver("ail.job"):
         OmegaConf.register_new_resolver("ail.job", lambda overrides: job_folder_name(overrides))
+    if not OmegaConf.has_resolver("ail.by"):  # ${ail.by:${rl.name},{ppo: 1, td3: 2}}
+        OmegaConf.register_new_resolver("ail.by", lambda key, options: options[key])
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
     cs.store(group="schema/rl", name="ppo", node=PPOConfig, package="rl")

@@ -27,15 +27,14 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
+from ail.checkpoints import install_stop_handlers, request_stop
 from ail.config import flatten
 from ail.train import (
     NumericalError,
     _label,
     discriminator_schedules,
     expert_samples,
-    install_stop_handlers,
     member_key,
-    request_stop,
     train_population,
 )
 from ail.validation import FolderConflict, check_folder_config, find_checkpoint, finished, validate

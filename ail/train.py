@@ -16,9 +16,7 @@ import json
 import logging
 import math
 import shlex
-import signal
 import sys
-import threading
 import traceback
 from pathlib import Path
 
@@ -40,11 +38,14 @@ from ail.checkpoints import (
     Counters,
     Member,
     Parts,
+    install_stop_handlers,
     mid_segment_states,
     restore,
     resume_checkpoint,
     save_checkpoints,
     save_evaluated_policy,
+    stop_requested,
+    stopped_after_checkpoint,
 )
 from ail.config import NEUTRAL_KEYS, differing_keys, register_configs
 from ail.discriminator import Discriminator
@@ -463,7 +464,7 @@ def run_population(members: list[Member]) -> list[dict]:
         for index, member in enumerate(members):
             eval_return = None if eval_stats is None else eval_stats[index]["eval_return"]
             member.progress.update(counters.steps, eval_return)
-        if STOP.is_set():  # SIGTERM, or SLURM's signal before preemption
+        if stop_requested():  # SIGTERM, or SLURM's signal before preemption
             stop_here(members, parts, counters, ends_segment)
 
     parts.collector.close()
@@ -520,43 +521,13 @@ class Terminated(KeyboardInterrupt):
     resume line instead of vanishing."""
 
 
-# Set by SIGTERM (`request_stop`); the loop checks it once per iteration.
-STOP = threading.Event()
-# Handlers a stop signal found installed (submitit's requeue on SLURM), called once the
-# checkpoint of the current step is saved: (handler, signum, frame).
-AFTER_CHECKPOINT: list = []
-
-
-def request_stop(signum=None, frame=None) -> None:
-    STOP.set()
-
-
-def install_stop_handlers() -> None:
-    """SIGTERM stops the run at the end of its iteration with a checkpoint of that step. Where
-    a handler of SLURM's preemption/timeout signal is installed already (submitit's, on
-    USR2: it requeues the job), it runs too, after that checkpoint, so the requeued job
-    resumes from the step the signal came at."""
-    signal.signal(signal.SIGTERM, request_stop)
-    previous = signal.getsignal(signal.SIGUSR2)
-    if callable(previous):
-
-        def stop_then_previous(signum, frame):
-            AFTER_CHECKPOINT.append((previous, signum, frame))
-            STOP.set()
-
-        signal.signal(signal.SIGUSR2, stop_then_previous)
-
-
 def stop_here(members: list[Member], parts: Parts, counters: Counters, ends_segment: bool):
     """The end of a stopped run: a checkpoint of this step where the envs can be saved (the
     segment's own at its end), the handlers waiting for it, then Terminated."""
-    STOP.clear()
     envs = None if ends_segment else mid_segment_states(parts)
     if envs is not None:
         save_checkpoints(members, parts, counters, envs)
-    while AFTER_CHECKPOINT:
-        handler, signum, frame = AFTER_CHECKPOINT.pop(0)
-        handler(signum, frame)
+    stopped_after_checkpoint()
     raise Terminated("SIGTERM")
 
 

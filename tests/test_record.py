@@ -40,7 +40,9 @@ def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(preset, job
     saved = OmegaConf.to_container(OmegaConf.load(job / "config.yaml"))
     assert differing_keys(saved, OmegaConf.to_container(cfg, resolve=True)) == []
     summary = json.loads((job / "summary.json").read_text())
-    assert summary["steps"] >= cfg.total_steps == cfg.env.budget
+    # the task's budget, but for Fig. 3's TD3 algorithms (1M steps, the preset says so)
+    budget = 1_000_000 if preset == "fig3" and cfg.rl.name == "td3" else cfg.env.budget
+    assert summary["steps"] >= cfg.total_steps == budget
     last_step = int((job / "metrics.csv").read_text().strip().splitlines()[-1].split(",")[0])
     assert last_step == summary["steps"]
 

@@ -213,7 +213,7 @@ def test_slurms_requeue_signal_runs_submitits_handler_after_a_checkpoint_of_the_
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGUSR2)}
     signal.signal(signal.SIGUSR2, submitit_requeue)
     try:
-        ail.train.install_stop_handlers()
+        ail.checkpoints.install_stop_handlers()
 
         def signal_mid_segment():
             while not (run_dir / "metrics.csv").exists() or last_logged_step(run_dir) <= 1024:

@@ -7,6 +7,7 @@ import pytest
 
 from ail import PROJECT_ROOT
 from ail.sweep import list_jobs
+from tests.conftest import make_cfg
 
 
 @pytest.mark.parametrize(
@@ -23,6 +24,12 @@ from ail.sweep import list_jobs
 )
 def test_each_preset_has_the_expected_grid(preset, jobs):
     assert len(list_jobs([f"+experiment={preset}"])) == jobs
+
+
+@pytest.mark.parametrize("algo, steps", [("wgail_ppo", 2_000_000), ("gail_td3", 1_000_000),
+                                         ("wgail_td3", 1_000_000)])  # fmt: skip
+def test_fig3_runs_the_ppo_algorithms_to_the_tasks_budget_and_td3_to_1m_steps(algo, steps):
+    assert make_cfg(["+experiment=fig3", f"algo={algo}"]).total_steps == steps
 
 
 def test_command_line_values_replace_the_presets():

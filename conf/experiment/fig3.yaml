@@ -8,7 +8,9 @@
 defaults:
   - override /env: bipedalwalker
 experts: 5
-total_steps: ${env.budget}
+# The PPO algorithms run the task's budget (2M steps); the TD3 ones 1M, the shipped experts' own
+# TD3 training length: at ~100 steps/s a TD3 job costs about 2.8 h of a core per 1M steps.
+total_steps: ${ail.by:${rl.name},{ppo:${env.budget},td3:1000000}}
 hydra:
   sweep:
     dir: multirun/fig3

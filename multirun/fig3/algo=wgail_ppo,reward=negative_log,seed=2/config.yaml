@@ -4,11 +4,11 @@ env:
   max_episode_steps: 1600
   budget: 2000000
 reward:
-  name: positive_log
-  paper_id: R3
-  formula: -log(1 - D)
+  name: negative_log
+  paper_id: R4
+  formula: log D
   shape:
-    _target_: ail.rewards.positive_log
+    _target_: ail.rewards.negative_log
     _partial_: true
   normalize: true
 discriminator:
@@ -37,6 +37,7 @@ rl:
   minibatches: 32
   lr: 0.0003
   anneal_lr: true
+  lr_horizon: null
   gamma: 0.99
   gae_lambda: 0.95
   clip_epsilon: 0.2
@@ -69,4 +70,4 @@ device: cpu
 precision: fp32
 threads: 1
 obs_norm_steps: 22528
-output_dir: /work/main/multirun/fig3/algo=wgail_ppo,reward=positive_log,seed=2
+output_dir: /work/main/multirun/fig3/algo=wgail_ppo,reward=negative_log,seed=2

@@ -12,7 +12,7 @@ reward:
     _partial_: true
   normalize: true
 discriminator:
-  name: wgan
+  name: gan
   hidden_sizes:
   - 100
   - 100
@@ -25,7 +25,7 @@ discriminator:
   epochs: 5
   warmup_updates: 10
   warmup_epochs: 100
-  critic_squash: tanh
+  critic_squash: none
   normalize_observations: true
 rl:
   name: ppo
@@ -37,6 +37,7 @@ rl:
   minibatches: 32
   lr: 0.0003
   anneal_lr: true
+  lr_horizon: null
   gamma: 0.99
   gae_lambda: 0.95
   clip_epsilon: 0.2
@@ -69,4 +70,4 @@ device: cpu
 precision: fp32
 threads: 1
 obs_norm_steps: 22528
-output_dir: /work/main/multirun/fig3/algo=wgail_ppo,reward=negative_log,seed=2
+output_dir: /work/main/multirun/table1/env=bipedalwalker,reward=negative_log,seed=2

@@ -37,6 +37,7 @@ rl:
   minibatches: 32
   lr: 0.0003
   anneal_lr: true
+  lr_horizon: null
   gamma: 0.99
   gae_lambda: 0.95
   clip_epsilon: 0.2

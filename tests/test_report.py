@@ -632,9 +632,10 @@ def test_report_of_a_real_multirun(tmp_path):
         "-m",
         "reward=prob,sqrt",
         "seed=0,1",
-        "total_steps=1024",
-        "rl.rollout_steps=512",
-        "eval.interval=512",
+        "total_steps=1280",  # 5 evaluations: the final statistic's window
+        "rl.rollout_steps=256",
+        "rl.minibatches=4",
+        "eval.interval=256",
         "eval.episodes=1",
         "discriminator.warmup_updates=0",
         "discriminator.epochs=1",
@@ -653,7 +654,7 @@ def test_report_of_a_real_multirun(tmp_path):
     assert len(report["files"]) == 10
     rows = read_table(tmp_path / "report" / "table1.csv")
     assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [
-        ("prob", "hopper", "2", "1024"),
-        ("sqrt", "hopper", "2", "1024"),
+        ("prob", "hopper", "2", "1280"),
+        ("sqrt", "hopper", "2", "1280"),
         ("zero_action", "hopper", "", ""),  # fake_demonstrations records no zero-action score
     ]

@@ -259,6 +259,19 @@ def test_the_absorbing_ablation_sets_each_shape_beside_its_table1_cell_and_stays
     assert "absorbing.md" not in report["files"]
 
 
+def test_a_long_figure_title_is_wrapped_inside_a_one_panel_figure():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from ail.report.figures import _panels
+
+    fig, _ = _panels(1, "Fig. 2: final normalized return (mean of the last 5 evaluations) by "
+                        "the number of expert trajectories, GAIL-PPO, mean over seeds")  # fmt: skip
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    title = fig._suptitle.get_window_extent(canvas.get_renderer())
+    assert 0 <= title.x0 and title.x1 <= fig.bbox.width
+
+
 def test_a_cell_pooling_runs_of_different_library_versions_is_warned_of(tmp_path):
     same = {"torch": "2.13.0", "mujoco": "4.1.0"}
     for seed, mujoco in enumerate(["4.0.1", "4.1.0"]):

@@ -8,6 +8,7 @@ the caller's backend alone.
 """
 
 import math
+import textwrap
 
 import matplotlib
 import numpy as np
@@ -42,6 +43,7 @@ SHAPE_STYLES = {
 }
 PAPER_MARK = {"marker": "_", "markersize": 12, "markeredgewidth": 2.5, "linestyle": "none"}
 PAPER_LABEL = "paper's Table I"
+TITLE_CHARS_PER_INCH = 8  # of a suptitle at matplotlib's default size (12 pt)
 
 
 def _panels(count: int, title: str) -> tuple[Figure, list]:
@@ -49,11 +51,14 @@ def _panels(count: int, title: str) -> tuple[Figure, list]:
     columns = min(count, 3)
     rows = math.ceil(count / columns)
     # At least 6.5 inches wide, so that a single panel still has room for the title.
-    fig = Figure(figsize=(max(4.3 * columns, 6.5), 3.3 * rows + 1.2), layout="constrained")
+    width = max(4.3 * columns, 6.5)
+    fig = Figure(figsize=(width, 3.3 * rows + 1.2), layout="constrained")
     axes = fig.subplots(rows, columns, squeeze=False).ravel()
     for unused in axes[count:]:
         unused.set_visible(False)
-    fig.suptitle(title)
+    # Wrapped to the figure's width: the constrained layout does not shrink a suptitle, so a
+    # long one on a narrow figure was cut at both edges.
+    fig.suptitle(textwrap.fill(title, width=int(width * TITLE_CHARS_PER_INCH)))
     return fig, list(axes[:count])
 
 

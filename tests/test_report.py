@@ -504,7 +504,7 @@ def test_the_figures_mark_the_papers_values():
         paper[("prob", "hopper")],  # 1.007
     ]
     assert all(abs(line.get_xdata()[0] - 5) < 1 for line in marks)  # at 5 trajectories
-    assert "final normalized return (mean of the last 5" in fig2.get_suptitle()
+    assert "final normalized return (mean of the last 5" in " ".join(fig2.get_suptitle().split())
 
     fig3 = draw_fig3(finals, "hopper", "best")
     (ax,) = fig3.axes

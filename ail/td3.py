@@ -177,13 +177,18 @@ class TD3:
     def add(self, batch: TensorDict) -> None:
         """Store a batch [members, frames] of transitions, one row per time step."""
         frames = batch.shape[1]
+        wraps = len(self.buffer) + frames > self.cfg.buffer_size  # overwrites stored rows
         self.buffer.extend(batch.select(*STORED_KEYS).transpose(0, 1).contiguous())
         self.env_steps += frames
         # Learning waits for `start_steps` stored transitions: from a fresh start these are
         # the uniform ones; after a resume without the buffer, the current policy's.
         if len(self.buffer) >= self.cfg.start_steps:
             self.updates_owed += frames * self.cfg.updates_per_step
-        self.count_terminals()
+        if self.absorbing and not wraps:  # the new rows' terminals; a full recount once it wraps
+            added = batch["next", "terminated"].reshape(self.members, -1).sum(1).tolist()
+            self.terminal_counts = [a + b for a, b in zip(self.terminal_counts, added, strict=True)]
+        elif self.absorbing:
+            self.count_terminals()
 
     def count_terminals(self) -> None:
         """Each member's stored terminal transitions: as many s_a -> s_a rows as it has."""

@@ -87,6 +87,12 @@ def rollout(members=1) -> TensorDict:
     )
 
 
+def absorbing_ppo(cfg: PPOConfig) -> PPO:
+    """A PPO learner of one member on observations with the absorbing indicator."""
+    normalizer = ObservationNormalizer(HOPPER_OBS, absorbing=True)
+    return PPO(cfg, WIDTH, SPACE, normalizer, 1000, CPU, absorbing=True)
+
+
 def rows_of(obs: torch.Tensor, act: torch.Tensor) -> list[tuple]:
     return sorted(tuple(np.round(row, 5)) for row in torch.cat([obs, act], -1).numpy())
 
@@ -123,15 +129,7 @@ def test_expert_and_policy_data_are_augmented_the_same_way(tmp_path):
     expert = demonstrations.load(
         "hopper", "Hopper-v5", HOPPER_OBS, HOPPER_ACT, 2, 1, tmp_path, "first", absorbing=True
     )
-    ppo = PPO(
-        PPOConfig(),
-        WIDTH,
-        SPACE,
-        ObservationNormalizer(HOPPER_OBS, absorbing=True),
-        1000,
-        CPU,
-        absorbing=True,
-    )
+    ppo = absorbing_ppo(PPOConfig())
     ppo.add(rollout())
     ((obs, act),) = ppo.policy_batches(len(expert), 1)  # one pass, every row once
     assert rows_of(obs[0], act[0]) == rows_of(expert.observations, expert.actions)
@@ -209,17 +207,7 @@ def zero_value(ppo: PPO) -> PPO:
 
 def test_ppo_bootstraps_a_terminated_step_from_the_absorbing_value():
     cfg = PPOConfig(gae_lambda=1.0)
-    ppo = zero_value(
-        PPO(
-            cfg,
-            WIDTH,
-            SPACE,
-            ObservationNormalizer(HOPPER_OBS, absorbing=True),
-            1000,
-            CPU,
-            absorbing=True,
-        )
-    )
+    ppo = zero_value(absorbing_ppo(cfg))
     batch = rollout()
     batch["next", "reward"] = torch.full_like(batch["next", "reward"], -1.0)
     r_a = torch.tensor(-3.0).view(1, 1, 1)
@@ -246,16 +234,7 @@ def test_absorbing_states_remove_the_penalty_bias_of_a_negative_reward_on_a_toy_
     states = torch.randn(400, 1, HOPPER_OBS)  # the same state distribution on both sides
     real = torch.cat([states, torch.zeros(400, 1, 1)], -1)
     expert_obs, expert_act = real[:200, 0], torch.zeros(200, HOPPER_ACT)
-    policy = PPO(
-        PPOConfig(gae_lambda=1.0, gamma=gamma),
-        WIDTH,
-        SPACE,
-        ObservationNormalizer(HOPPER_OBS, absorbing=True),
-        1000,
-        CPU,
-        absorbing=True,
-    )
-    zero_value(policy)
+    policy = zero_value(absorbing_ppo(PPOConfig(gae_lambda=1.0, gamma=gamma)))
     # the policy's data: episodes that end after one step, and one that reaches the time limit
     ends = torch.zeros(1, 200, 1, dtype=torch.bool)
     ends[0, :180] = True

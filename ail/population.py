@@ -19,7 +19,7 @@ import multiprocessing
 import os
 import signal
 import traceback
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import torch
@@ -27,10 +27,11 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
-from ail.checkpoints import install_stop_handlers, request_stop
+from ail.checkpoints import install_stop_handlers, request_stop, stop_requested
 from ail.config import flatten
 from ail.train import (
     NumericalError,
+    Terminated,
     _label,
     discriminator_schedules,
     expert_samples,
@@ -242,17 +243,46 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
     work = [([cfgs[i] for i in m], [overrides[i] for i in m]) for m in populations]
     signal.signal(signal.SIGTERM, _stop_workers)
     if min(processes, len(work)) > 1:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(processes, len(work)), mp_context=context) as pool:
-            futures = [pool.submit(_train_in_worker, item) for item in work]
-            done = [
-                _outcomes(future, len(item[0])) for future, item in zip(futures, work, strict=True)
-            ]
+        done = run_in_workers(work, min(processes, len(work)))
     else:
         done = [train_members(*item) for item in work]
     for members, outcomes in zip(populations, done, strict=True):
         results.update(zip(members, outcomes, strict=True))
     return [job_return(cfgs[i], overrides[i], results.get(i)) for i in range(len(cfgs))]
+
+
+def run_in_workers(work: list, processes: int) -> list:
+    """Each population's outcomes, trained `processes` at a time in worker processes. A
+    population starts only when a worker is free and no stop was requested: after SIGTERM the
+    running ones checkpoint and stop, the others never start, and the stop ends the sweep."""
+    context = multiprocessing.get_context("spawn")
+    outcomes: list = [None] * len(work)
+    waiting = iter(range(len(work)))
+    running: dict = {}
+    stopped = None
+    with ProcessPoolExecutor(processes, mp_context=context) as pool:
+
+        def start_next() -> None:
+            index = None if stop_requested() else next(waiting, None)
+            if index is not None:
+                running[pool.submit(_train_in_worker, work[index])] = index
+
+        for _ in range(processes):
+            start_next()
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                index = running.pop(future)
+                try:
+                    outcomes[index] = _outcomes(future, len(work[index][0]))
+                except KeyboardInterrupt as err:  # a worker stopped on SIGTERM
+                    stopped = err
+                start_next()
+    if stopped is not None:
+        raise stopped
+    if next(waiting, None) is not None:  # stopped between two populations
+        raise Terminated("SIGTERM")
+    return outcomes
 
 
 def _outcomes(future, members: int) -> list:

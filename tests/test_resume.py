@@ -231,18 +231,21 @@ def test_slurms_requeue_signal_runs_submitits_handler_after_a_checkpoint_of_the_
 
 @pytest.mark.slow
 def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_path, expert_root):
-    """A sweep on the population launcher (two processes) stops on SIGTERM with every job
-    checkpointed at its current step; the same command then finishes them as if never
-    stopped."""
+    """A sweep on the population launcher (two processes, three populations of one) stops on
+    SIGTERM with every running job checkpointed at its current step and the waiting one never
+    started; the same command then finishes them all as if never stopped."""
     args = [
         *checkpointed_overrides(
             expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
         ),
         "hydra.launcher.processes=2",
+        "hydra.launcher.size=1",
     ]
-    command = [sys.executable, "-m", "ail.train", "-m", *args, "seed=0,1",
+    command = [sys.executable, "-m", "ail.train", "-m", *args, "seed=0,1,2",
                f"hydra.sweep.dir={tmp_path / 'sweep'}"]  # fmt: skip
-    jobs = [tmp_path / "sweep" / job_folder_name([*args, f"seed={seed}"]) for seed in (0, 1)]
+    *jobs, waiting = [
+        tmp_path / "sweep" / job_folder_name([*args, f"seed={seed}"]) for seed in (0, 1, 2)
+    ]
     env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
     proc = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.time() + 300
@@ -257,11 +260,12 @@ def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_pat
         assert not (job / "summary.json").exists()
         steps = torch.load(job / "checkpoint.pt", weights_only=False)["counters"]["steps"]
         assert steps > 1024 and steps % 1024 != 0
+    assert not (waiting / "metrics.csv").exists() and not (waiting / "checkpoint.pt").exists()
     finished = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env)
     assert finished.returncode == 0, finished.stderr[-2000:]
-    for seed, job in zip((0, 1), jobs, strict=True):
+    for seed, job in zip((0, 1, 2), [*jobs, waiting], strict=True):
         whole = tmp_path / f"whole{seed}"
-        train(make_cfg([*args[:-1], f"seed={seed}"], output_dir=whole))
+        train(make_cfg([*args[:-2], f"seed={seed}"], output_dir=whole))
         assert metrics_without_wall_clock(job) == metrics_without_wall_clock(whole)
 
 

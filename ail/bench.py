@@ -614,6 +614,13 @@ def run(quick: bool) -> dict:
         td3_bare = torch_td3_updates_per_s(sizes["td3_updates"])
         td3_rates = td3_update_rates(sizes["td3_updates"], sizes["repeats"])
         profile = td3_profile(sizes["profile_updates"])
+        obs_dim, space = env_spaces()
+        discriminator = {
+            str(n): bench_td3.profile_discriminator(
+                obs_dim, space.shape[0], n, sizes["profile_updates"]
+            )
+            for n in (1, 5)
+        }
         algos = {}
         for algo in ALGOS:
             if algo in ppo_runs:
@@ -641,6 +648,7 @@ def run(quick: bool) -> dict:
         "torch_td3_updates_per_s": td3_bare,
         **td3_rates,  # "td3_update_precision", "td3_stacking"
         "td3_profile": profile,
+        "discriminator_profile": discriminator,
         "algorithms": algos,
         "parallel_gail_ppo": {
             "one_job_steps_per_s": best["gail_ppo", 1],
@@ -656,17 +664,29 @@ def run(quick: bool) -> dict:
 
 def profile_table(profile: dict) -> list[str]:
     """The TD3 update's profile: one row per variant, one column per kind of op."""
+    return _op_table("TD3 update", {
+        f"{variant.split('_')[1]} member(s), {variant.split('_')[0]}": r
+        for variant, r in profile.items()
+    })  # fmt: skip
+
+
+def discriminator_profile_table(profile: dict) -> list[str]:
+    """The TD3 path's discriminator step and relabelling call, by members."""
+    return _op_table("TD3 path's discriminator", {
+        f"{part}, {members} member(s)": r[part]
+        for members, r in profile.items() for part in ("update", "relabel")
+    })  # fmt: skip
+
+
+def _op_table(title: str, rows: dict) -> list[str]:
     kinds = bench_td3.KINDS
     lines = [
-        "| TD3 update | ms / update | " + " | ".join(kinds) + " |",
+        f"| {title} | ms / call | " + " | ".join(kinds) + " |",
         "| --- | --- | " + " | ".join("---" for _ in kinds) + " |",
     ]
-    for variant, r in profile.items():
-        precision, members = variant.split("_")
+    for name, r in rows.items():
         shares = " | ".join(f"{100 * r['shares'][k]:.0f}%" for k in kinds)
-        lines.append(
-            f"| {members} member(s), {precision} | {r['profiled_ms_per_update']:.1f} | {shares} |"
-        )
+        lines.append(f"| {name} | {r['profiled_ms_per_call']:.2f} | {shares} |")
     return lines
 
 
@@ -695,6 +715,8 @@ def table(result: dict) -> str:
         ),
         "",
         *profile_table(result["td3_profile"]),
+        "",
+        *discriminator_profile_table(result["discriminator_profile"]),
         "",
         "| algorithm | steps/s | ratio | " + " | ".join(PHASE_COLUMNS) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in PHASE_COLUMNS) + " |",

@@ -80,18 +80,13 @@ def bmm_peak_gflops(dtype: torch.dtype, seconds: float = 1.0) -> float:
     return best
 
 
-def profile_update(td3, updates: int, precision: str) -> dict:
-    """Share of a stacked `TD3.update`'s profiled time per kind of op (OP_KINDS), over
-    `updates` updates in `precision`, with the ops that took the most time."""
-
-    def run(n):
-        td3.updates_owed = n
-        with matmul_precision(precision):
-            td3.update(lambda sample: sample["next", "reward"], n)
-
-    run(1)  # allocations and first-call costs out of the profile
+def op_shares(run, calls: int) -> dict:
+    """Share of the profiled time per kind of op (OP_KINDS) of `run(calls)`, after a
+    `run(1)` that keeps allocations and first-call costs out, with the ops that took the
+    most time and the profiled milliseconds per call."""
+    run(1)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
-        run(updates)
+        run(calls)
     seconds = {kind: 0.0 for kind in KINDS}
     ops = {}
     for event in prof.key_averages():
@@ -104,8 +99,57 @@ def profile_update(td3, updates: int, precision: str) -> dict:
     total = sum(seconds.values())
     top = sorted(ops.items(), key=lambda item: -item[1])[:8]
     return {
-        "updates": updates,
+        "calls": calls,
         "shares": {kind: round(s / total, 4) for kind, s in seconds.items()},
         "top_ops": {name: round(s / total, 4) for name, s in top},
-        "profiled_ms_per_update": round(1000 * total / updates, 3),
+        "profiled_ms_per_call": round(1000 * total / calls, 3),
     }
+
+
+def profile_update(td3, updates: int, precision: str) -> dict:
+    """Where a stacked `TD3.update`'s time goes (`op_shares`), over `updates` updates in
+    `precision`."""
+
+    def run(n):
+        td3.updates_owed = n
+        with matmul_precision(precision):
+            td3.update(lambda sample: sample["next", "reward"], n)
+
+    return op_shares(run, updates)
+
+
+def profile_discriminator(obs_dim: int, action_dim: int, members: int, steps: int) -> dict:
+    """Where the TD3 path's two discriminator costs go (`op_shares`), for a population of
+    `members` with the default discriminator (2x100 tanh, gradient penalty 10) on random data:
+    `update`, one gradient step on 128 policy against 128 expert pairs (DOIL's schedule
+    takes about one such step per env step), and `relabel`, the shaped, normalized reward of
+    one TD3 minibatch of 256 (one per env step)."""
+    from tensordict import TensorDict
+
+    from ail import members as members_
+    from ail.discriminator import Discriminator
+    from ail.rewards import DiscriminatorReward, ReturnScaler, positive_log
+
+    gens = members_.generators(range(members))
+    discriminator = Discriminator(obs_dim, action_dim, None, "gan", generators=gens)
+
+    def pairs(n, batch):
+        return [
+            (torch.randn(members, batch, obs_dim), torch.rand(members, batch, action_dim))
+            for _ in range(n)
+        ]
+
+    def update(n):
+        discriminator.update(pairs(n, 128), pairs(n, 128))
+
+    scaler = ReturnScaler(0.99, members)
+    scaler.update(torch.rand(members, 64), torch.zeros(members, 64, dtype=torch.bool))
+    reward = DiscriminatorReward([positive_log], discriminator, scaler)
+    ((obs, action),) = pairs(1, 256)
+    minibatch = TensorDict({"observation": obs, "action": action}, [members, 256])
+
+    def relabel(n):
+        for _ in range(n):
+            reward(minibatch)
+
+    return {"update": op_shares(update, steps), "relabel": op_shares(relabel, steps)}

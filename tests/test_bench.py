@@ -58,6 +58,14 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
     for profiled in result["td3_profile"].values():
         assert sum(profiled["shares"].values()) == pytest.approx(1, abs=1e-3)
         assert profiled["shares"]["matmul"] > 0, "the update's matmuls are in the profile"
+    assert set(result["discriminator_profile"]) == {"1", "5"}
+    for members in result["discriminator_profile"].values():
+        for part in ("update", "relabel"):
+            shares = members[part]["shares"]
+            assert sum(shares.values()) == pytest.approx(1, abs=1e-3)
+            assert shares["matmul"] > 0 and shares["activations"] > 0, (part, shares)
+        assert members["update"]["shares"]["optimizer"] > 0
+        assert members["relabel"]["shares"]["optimizer"] == 0  # no gradient step in relabelling
     headline = result["headline"]
     assert sum(headline["populations"]) == 5 and len(headline["populations"]) <= headline["cores"]
     assert headline["projected_hours"] == pytest.approx(

@@ -18,6 +18,8 @@ import math
 import multiprocessing
 import os
 import signal
+import threading
+import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -260,7 +262,7 @@ def run_in_workers(work: list, processes: int) -> list:
     waiting = iter(range(len(work)))
     running: dict = {}
     stopped = None
-    with ProcessPoolExecutor(processes, mp_context=context) as pool:
+    with ProcessPoolExecutor(processes, context, _start_worker) as pool:
 
         def start_next() -> None:
             index = None if stop_requested() else next(waiting, None)
@@ -293,14 +295,40 @@ def _outcomes(future, members: int) -> list:
         return [err] * members
 
 
-def _train_in_worker(item) -> list:
+def _start_worker() -> None:
+    """A worker process's set-up: configs, console, stop handlers and the orphan watch."""
     from ail.config import register_configs
     from ail.metrics import console_logging
 
     register_configs()
     console_logging()
     install_stop_handlers()
-    return train_members(*item)
+    threading.Thread(target=_stop_when_orphaned, args=(os.getppid(),), daemon=True).start()
+
+
+_TRAINING = threading.Event()  # a worker trains a population now
+_ORPHANED = threading.Event()  # its sweep process is gone
+
+
+def _train_in_worker(item) -> list:
+    _TRAINING.set()
+    try:
+        return train_members(*item)
+    finally:
+        _TRAINING.clear()
+        if _ORPHANED.is_set():  # nobody reads the outcome, nor sends more work
+            os._exit(1)
+
+
+def _stop_when_orphaned(parent: int, every_s: float = 1.0) -> None:
+    """A worker whose sweep process died without passing on a stop (SIGKILL, a crash)
+    checkpoints its current step and exits, as on SIGTERM, instead of training on unseen."""
+    while os.getppid() == parent:
+        time.sleep(every_s)
+    _ORPHANED.set()
+    request_stop()
+    if not _TRAINING.is_set():
+        os._exit(1)
 
 
 def _stop_workers(signum, frame) -> None:

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -267,6 +268,54 @@ def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_pat
         whole = tmp_path / f"whole{seed}"
         train(make_cfg([*args[:-2], f"seed={seed}"], output_dir=whole))
         assert metrics_without_wall_clock(job) == metrics_without_wall_clock(whole)
+
+
+def _alive(pid: int) -> bool:
+    """Whether process `pid` runs (a zombie has exited)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads processes from /proc")
+def test_workers_of_a_killed_sweep_checkpoint_and_stop(tmp_path, expert_root):
+    """SIGKILL to the sweep process (nothing passes the stop on): each worker notices it is
+    orphaned, checkpoints its current step and exits instead of training on unseen."""
+    args = [
+        *checkpointed_overrides(
+            expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=20480"
+        ),
+        "hydra.launcher.processes=2",
+        "hydra.launcher.size=1",
+    ]
+    command = [sys.executable, "-m", "ail.train", "-m", *args, "seed=0,1",
+               f"hydra.sweep.dir={tmp_path / 'sweep'}"]  # fmt: skip
+    jobs = [tmp_path / "sweep" / job_folder_name([*args, f"seed={seed}"]) for seed in (0, 1)]
+    env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
+    proc = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.DEVNULL, env=env)
+    deadline = time.time() + 300
+    while not all((job / "checkpoint.pt").exists() and last_logged_step(job) > 1024
+                  for job in jobs):  # fmt: skip
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.05)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    workers = [
+        int(pid) for pid in children if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_text()
+    ]
+    assert len(workers) == 2
+    logged = [last_logged_step(job) for job in jobs]
+    proc.kill()
+    proc.wait()
+    deadline = time.time() + 120
+    while any(_alive(pid) for pid in workers):
+        assert time.time() < deadline, "orphaned workers still train"
+        time.sleep(0.2)
+    for job, logged_before in zip(jobs, logged, strict=True):
+        assert not (job / "summary.json").exists()
+        steps = torch.load(job / "checkpoint.pt", weights_only=False)["counters"]["steps"]
+        assert logged_before <= steps < 20480  # the stop's own, not an earlier segment's
 
 
 def test_finished_run_asked_for_with_another_config_fails_and_is_left_as_it_was(

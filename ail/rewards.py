@@ -177,10 +177,21 @@ class DiscriminatorReward:
 
 
 class EnvironmentReward:
-    """The environment's own reward, for plain RL (training experts)."""
+    """The environment's own reward, for plain RL (the experts, the reference row), divided by
+    the running std of its discounted return when `scaler` is given: Kostrikov's PPO trains on
+    the true reward so (baselines' VecNormalize, which also clips at +-10: never reached at
+    these scales). Without it PPO's value targets on MuJoCo's returns run into the hundreds,
+    and its value loss shares one 0.5 gradient-norm clip with the policy's."""
+
+    def __init__(self, scaler: ReturnScaler | None = None):
+        self.scaler = scaler
 
     def observe(self, batch) -> list[dict[str, float]]:
-        return [{} for _ in range(batch.shape[0])]
+        if self.scaler is None:
+            return [{} for _ in range(batch.shape[0])]
+        self.scaler.update(batch["next", "reward"], batch["next", "done"])
+        return member_metrics({"reward/return_std": self.scaler.std})
 
     def __call__(self, td) -> torch.Tensor:
-        return td["next", "reward"]
+        rewards = td["next", "reward"]
+        return self.scaler(rewards) if self.scaler is not None else rewards

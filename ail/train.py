@@ -158,8 +158,9 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
             anchors = demonstrations.read_metadata(folder)
         except demonstrations.DemonstrationError:
             anchors = None
+        scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None
         return Parts(
-            collector, eval_envs, obs_normalizer, learner, None, None, EnvironmentReward(),
+            collector, eval_envs, obs_normalizer, learner, None, None, EnvironmentReward(scaler),
             anchors, gens,
         )  # fmt: skip
 

@@ -7,7 +7,7 @@ import yaml
 from hydra.utils import instantiate
 
 from ail import CONF_DIR
-from ail.rewards import PAPER_IDS, SHAPES, DiscriminatorReward, ReturnScaler
+from ail.rewards import PAPER_IDS, SHAPES, DiscriminatorReward, EnvironmentReward, ReturnScaler
 
 X = torch.linspace(-12, 12, 241, dtype=torch.float64)
 D = torch.sigmoid(X)
@@ -141,3 +141,21 @@ def test_a_return_scaler_saved_before_members_loads_as_one_member():
     assert scaler.std.tolist() == pytest.approx([2.0])
     assert scaler.running_return.tolist() == [1.5]
     assert torch.allclose(scaler(torch.full((1, 3, 1), 4.0)), torch.full((1, 3, 1), 2.0))
+
+
+def test_the_environment_reward_is_divided_by_its_return_std_only_when_asked():
+    """The reference row's PPO trains on the true reward scaled as Kostrikov's VecNormalize
+    scales it: by the running std of the discounted return (reset where episodes end)."""
+    from tensordict import TensorDict
+
+    rewards = torch.tensor([[3.0, 2.0, 4.0, 1.0]])
+    done = torch.tensor([[False, True, False, False]])
+    batch = TensorDict({"next": {"reward": rewards, "done": done}}, [1, 4])
+    assert EnvironmentReward().observe(batch) == [{}]
+    assert torch.equal(EnvironmentReward()(batch), rewards)
+    scaled = EnvironmentReward(ReturnScaler(gamma=0.5))
+    (metrics,) = scaled.observe(batch)
+    returns = np.array([3.0, 3.5, 4.0, 3.0])  # 2 + 0.5 * 3, then a new episode
+    std = math.sqrt(returns.var() + 1e-8)
+    assert metrics["reward/return_std"] == pytest.approx(std, rel=1e-5)
+    assert torch.allclose(scaled(batch), rewards / std)

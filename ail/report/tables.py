@@ -268,7 +268,8 @@ def write_table1(
         f"{max(paper_reacher):.3f} there).",
         "",
         f"{reference_label(setting)}: the RL backend of {setting_label(*setting)} with its "
-        "generator settings, trained on the environment's own reward for the same budget "
+        "generator settings, trained on the environment's own reward (divided by the running "
+        "std of its discounted return, as the imitators' reward is) for the same budget "
         "(`+experiment=reference`, `multirun/reference/`): what the imitator's learner reaches "
         f"without a discriminator. {NO_VALUE}: no such run for that task.",
         "",

@@ -152,13 +152,14 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
         cfg.absorbing,
     )  # fmt: skip
     collector = Collector(envs, device)
+    # the learner's reward, whichever it is, divided by the running std of its return
+    scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None
     if cfg.reward.shape is None:  # the environment's reward: no discriminator, no experts
         folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
         try:
             anchors = demonstrations.read_metadata(folder)
         except demonstrations.DemonstrationError:
             anchors = None
-        scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None
         return Parts(
             collector, eval_envs, obs_normalizer, learner, None, None, EnvironmentReward(scaler),
             anchors, gens,
@@ -183,7 +184,6 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
         d_cfg.name, d_cfg.hidden_sizes, d_cfg.lr, d_cfg.gradient_penalty, d_cfg.critic_squash,
         gens,
     ).to(device)  # fmt: skip
-    scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None
     instances: dict[str, object] = {}  # one function per distinct shape config
     shapes = [
         instances.setdefault(OmegaConf.to_yaml(c.reward.shape), instantiate(c.reward.shape))

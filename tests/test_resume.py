@@ -230,6 +230,23 @@ def test_slurms_requeue_signal_runs_submitits_handler_after_a_checkpoint_of_the_
     assert len(requeued_at) == 1 and requeued_at[0] > 1024 and requeued_at[0] % 1024 != 0
 
 
+def start_sweep_until_checkpointed(tmp_path, args, seeds, running, stderr):
+    """Start `python -m ail.train -m` of `args` over `seeds` into tmp_path/sweep and wait until
+    the jobs of the `running` seeds have a checkpoint and logged a step past 1024; returns the
+    process, the command, its env and every seed's job folder."""
+    sweep = [f"seed={','.join(map(str, seeds))}", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
+    command = [sys.executable, "-m", "ail.train", "-m", *args, *sweep]
+    jobs = [tmp_path / "sweep" / job_folder_name([*args, f"seed={seed}"]) for seed in seeds]
+    env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
+    proc = subprocess.Popen(command, cwd=tmp_path, stderr=stderr, text=True, env=env)
+    deadline = time.time() + 300
+    while not all((job / "checkpoint.pt").exists() and last_logged_step(job) > 1024
+                  for job in jobs[:running]):  # fmt: skip
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.05)
+    return proc, command, env, jobs
+
+
 @pytest.mark.slow
 def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_path, expert_root):
     """A sweep on the population launcher (two processes, three populations of one) stops on
@@ -237,30 +254,23 @@ def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_pat
     started; the same command then finishes them all as if never stopped."""
     args = [
         *checkpointed_overrides(
-            expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
+            expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=4096"
         ),
         "hydra.launcher.processes=2",
         "hydra.launcher.size=1",
     ]
-    command = [sys.executable, "-m", "ail.train", "-m", *args, "seed=0,1,2",
-               f"hydra.sweep.dir={tmp_path / 'sweep'}"]  # fmt: skip
-    *jobs, waiting = [
-        tmp_path / "sweep" / job_folder_name([*args, f"seed={seed}"]) for seed in (0, 1, 2)
-    ]
-    env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
-    proc = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.time() + 300
-    while not all((job / "checkpoint.pt").exists() and last_logged_step(job) > 1024
-                  for job in jobs):  # fmt: skip
-        assert proc.poll() is None and time.time() < deadline
-        time.sleep(0.05)
+    proc, command, env, (*jobs, waiting) = start_sweep_until_checkpointed(
+        tmp_path, args, (0, 1, 2), running=2, stderr=subprocess.PIPE
+    )
+    logged = [last_logged_step(job) for job in jobs]
     os.kill(proc.pid, signal.SIGTERM)
     proc.communicate(timeout=300)
     assert proc.returncode != 0
-    for job in jobs:
+    for job, logged_before in zip(jobs, logged, strict=True):
         assert not (job / "summary.json").exists()
         steps = torch.load(job / "checkpoint.pt", weights_only=False)["counters"]["steps"]
-        assert steps > 1024 and steps % 1024 != 0
+        # the step the signal came at (a segment's end or inside one), not an earlier segment's
+        assert logged_before <= steps < 4096
     assert not (waiting / "metrics.csv").exists() and not (waiting / "checkpoint.pt").exists()
     finished = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env)
     assert finished.returncode == 0, finished.stderr[-2000:]
@@ -290,16 +300,9 @@ def test_workers_of_a_killed_sweep_checkpoint_and_stop(tmp_path, expert_root):
         "hydra.launcher.processes=2",
         "hydra.launcher.size=1",
     ]
-    command = [sys.executable, "-m", "ail.train", "-m", *args, "seed=0,1",
-               f"hydra.sweep.dir={tmp_path / 'sweep'}"]  # fmt: skip
-    jobs = [tmp_path / "sweep" / job_folder_name([*args, f"seed={seed}"]) for seed in (0, 1)]
-    env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
-    proc = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.DEVNULL, env=env)
-    deadline = time.time() + 300
-    while not all((job / "checkpoint.pt").exists() and last_logged_step(job) > 1024
-                  for job in jobs):  # fmt: skip
-        assert proc.poll() is None and time.time() < deadline
-        time.sleep(0.05)
+    proc, _, _, jobs = start_sweep_until_checkpointed(
+        tmp_path, args, (0, 1), running=2, stderr=subprocess.DEVNULL
+    )
     children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
     workers = [
         int(pid) for pid in children if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_text()

@@ -1,15 +1,15 @@
 """Bad input: exit code 1 and a one-line `error: ...` naming the problem, before training."""
 
 import shutil
-import subprocess
-import sys
 
 import gymnasium as gym
 import pytest
 import torch
 
 from ail.envs import check_env_id
+from ail.rewards import SHAPES
 from ail.train import train
+from tests.commands import run_commands
 from tests.conftest import fake_demonstrations, make_cfg
 
 
@@ -72,19 +72,52 @@ CASES = [
 ]  # fmt: skip
 
 
+OTHER_CASES = [
+    ("ail.experts", [], "the first argument is one of train, record, anchors, evaluate"),
+    ("ail.experts", ["fly", "env=hopper"], "the first argument is one of train, record"),
+    ("ail.experts", ["train", "env=nosuch"], "Could not find 'env/nosuch' (valid: ant,"),
+    ("ail.experts", ["record", "env=hopper", "demonstrations.root={empty}"], "no trained expert in"),
+    ("ail.experts", ["evaluate", "env=hopper", "episodes=x"], "episodes must be a positive integer"),
+    ("ail.experts", ["train", "env=hopper", "total_steps=0", "demonstrations.root={empty}"], "total_steps must be a positive integer"),
+    ("ail.sweep", ["env=nosuch"], "Could not find 'env/nosuch'"),
+    ("ail.sweep", ["seed=[0"], "no viable alternative"),
+    ("ail.report", ["{empty}", "--out", "{empty}/report"], "no runs found under"),
+    ("ail.evaluate", ["{empty}"], "is neither a run folder (config.yaml) nor an expert's"),
+    ("ail.evaluate", ["{empty}/nowhere"], "is not a folder"),
+    ("ail.evaluate", ["{interrupted}", "episodes=0"], "episodes must be a positive integer"),
+    ("ail.evaluate", ["{interrupted}", "policy=worst"], "policy must be best or last"),
+    ("ail.evaluate", ["{interrupted}", "colour=red"], "unknown option 'colour=red'"),
+]  # fmt: skip
+EXPERT_COUNTS = [["experts=0"], ["experts=21"], ["-m", "experts=5,21"]]
+
+
+@pytest.fixture(scope="module")
+def outcomes(roots, tmp_path_factory):
+    """Every command line of this file run in one child process (tests/commands.py): what each
+    would have exited with and printed, and its working folder, by (test, module, arguments)."""
+    commands = [("case", "ail.train", args, roots) for args, _ in CASES]  # from a temporary
+    commands += [("other", m, args, roots) for m, args, _ in OTHER_CASES]  # folder: a failed
+    commands += [  # run's folder must not land in runs/; an empty folder each for the counts
+        ("count", "ail.train", [*args, "demonstrations.root={good}"], tmp_path_factory.mktemp("n"))
+        for args in EXPERT_COUNTS
+    ]
+    commands.append(("help", "ail.sweep", ["--help"], roots))
+    folders = {p.name: p for p in roots.iterdir()}
+    results = run_commands(
+        [(m, [a.format(**folders) for a in args], cwd) for _, m, args, cwd in commands]
+    )
+    return {
+        (test, m, tuple(args)): (result, cwd)
+        for (test, m, args, cwd), result in zip(commands, results, strict=True)
+    }
+
+
 @pytest.mark.parametrize("args, fragment", CASES, ids=[" ".join(a)[:40] for a, _ in CASES])
-def test_bad_input_fails_with_one_line(roots, args, fragment):
+def test_bad_input_fails_with_one_line(roots, outcomes, args, fragment):
     if "device=cuda" in args and torch.cuda.is_available():
         pytest.skip("a GPU is present")
     folders = {p.name: p for p in roots.iterdir()}
-    args = [a.format(**folders) for a in args]
-    result = subprocess.run(
-        [sys.executable, "-m", "ail.train", *args],
-        cwd=roots,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )  # fmt: skip  (run from a temporary folder: a failed run's folder must not land in runs/)
+    result, _ = outcomes["case", "ail.train", tuple(args)]
     assert result.returncode == 1, result.stderr[-1500:]
     errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1, result.stderr[-1500:]
@@ -92,18 +125,21 @@ def test_bad_input_fails_with_one_line(roots, args, fragment):
     assert "Traceback" not in result.stderr
 
 
-@pytest.mark.parametrize("args", [["experts=0"], ["experts=21"], ["-m", "experts=5,21"]])
-def test_an_expert_count_out_of_range_stops_before_any_folder(roots, tmp_path, args):
-    result = subprocess.run(
-        [sys.executable, "-m", "ail.train", *args, f"demonstrations.root={roots / 'good'}"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+def test_an_unknown_reward_lists_every_shape(outcomes):
+    result, _ = outcomes["case", "ail.train", ("reward=nosuch",)]
+    assert result.returncode == 1
+    assert [name for name in SHAPES if name not in result.stderr] == []
+
+
+@pytest.mark.parametrize("args", EXPERT_COUNTS)
+def test_an_expert_count_out_of_range_stops_before_any_folder(roots, outcomes, args):
+    result, cwd = outcomes["count", "ail.train", (*args, "demonstrations.root={good}")]
     assert result.returncode == 1
     assert result.stderr.splitlines() == [
         "error: experts must be between 1 and 20 (the trajectories recorded in "
         f"{roots / 'good' / 'hopper' / 'demonstrations.npz'}), got {args[-1][-2:].lstrip('=')}"
     ]
-    assert result.stdout == "" and list(tmp_path.iterdir()) == []  # nothing printed or made
+    assert result.stdout == "" and list(cwd.iterdir()) == []  # nothing printed or made
 
 
 def test_missing_simulator_says_what_to_install(monkeypatch):
@@ -117,38 +153,19 @@ def test_missing_simulator_says_what_to_install(monkeypatch):
         check_env_id("BipedalWalker-v3")
 
 
-OTHER_CASES = [
-    ("ail.experts", [], "the first argument is one of train, record, anchors, evaluate"),
-    ("ail.experts", ["fly", "env=hopper"], "the first argument is one of train, record"),
-    ("ail.experts", ["train", "env=nosuch"], "Could not find 'env/nosuch' (valid: ant,"),
-    ("ail.experts", ["record", "env=hopper", "demonstrations.root={empty}"], "no trained expert in"),
-    ("ail.experts", ["evaluate", "env=hopper", "episodes=x"], "episodes must be a positive integer"),
-    ("ail.experts", ["train", "env=hopper", "total_steps=0", "demonstrations.root={empty}"], "total_steps must be a positive integer"),
-    ("ail.sweep", ["env=nosuch"], "Could not find 'env/nosuch'"),
-    ("ail.sweep", ["seed=[0"], "no viable alternative"),
-    ("ail.report", ["{empty}", "--out", "{empty}/report"], "no runs found under"),
-]  # fmt: skip
-
-
 @pytest.mark.parametrize(
     "module, args, fragment",
     OTHER_CASES,
     ids=[f"{m} {' '.join(a)}"[:40] for m, a, _ in OTHER_CASES],
 )
-def test_other_entry_points_fail_with_one_line(roots, module, args, fragment):
-    folders = {p.name: p for p in roots.iterdir()}
-    result = subprocess.run(
-        [sys.executable, "-m", module, *[a.format(**folders) for a in args]],
-        cwd=roots, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+def test_other_entry_points_fail_with_one_line(outcomes, module, args, fragment):
+    result, _ = outcomes["other", module, tuple(args)]
     assert result.returncode == 1, result.stderr[-1500:]
     errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and fragment in errors[0], result.stderr[-1500:]
     assert "Traceback" not in result.stderr
 
 
-def test_sweep_help_prints_the_usage():
-    result = subprocess.run(
-        [sys.executable, "-m", "ail.sweep", "--help"], capture_output=True, text=True, timeout=60
-    )
+def test_sweep_help_prints_the_usage(outcomes):
+    result, _ = outcomes["help", "ail.sweep", ("--help",)]
     assert result.returncode == 0 and "python -m ail.sweep +experiment=table1" in result.stdout

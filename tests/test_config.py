@@ -1,6 +1,4 @@
 import itertools
-import subprocess
-import sys
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -65,15 +63,6 @@ def test_wrong_types_fail_at_composition():
 def test_unknown_option_names_the_valid_ones():
     with pytest.raises(MissingConfigException, match="sqrt"):
         make_cfg(["reward=nosuch"])
-
-
-def test_cli_unknown_reward_exits_nonzero_listing_shapes():
-    result = subprocess.run(
-        [sys.executable, "-m", "ail.train", "reward=nosuch"], capture_output=True, text=True
-    )
-    assert result.returncode != 0
-    for name in SHAPES:
-        assert name in result.stderr
 
 
 def test_a_config_saved_before_a_key_existed_ran_with_the_keys_old_value():

@@ -106,20 +106,3 @@ def test_evaluates_a_shipped_expert():
     assert result.returncode == 0, result.stderr[-2000:]
     assert "the shipped hopper expert" in result.stdout
     assert float(result.stdout.split("normalized=")[1]) > 0.8
-
-
-@pytest.mark.parametrize(
-    "args, fragment",
-    [
-        (["{tmp}"], "is neither a run folder (config.yaml) nor an expert's"),
-        (["{tmp}/nowhere"], "is not a folder"),
-        (["{run}", "episodes=0"], "episodes must be a positive integer"),
-        (["{run}", "policy=worst"], "policy must be best or last"),
-        (["{run}", "colour=red"], "unknown option 'colour=red'"),
-    ],
-)
-def test_bad_input_fails_with_one_line(tmp_path, run_dir, args, fragment):
-    result = evaluate_cli(*[a.format(tmp=tmp_path, run=run_dir) for a in args], cwd=tmp_path)
-    assert result.returncode == 1
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
-    assert len(errors) == 1 and fragment in errors[0] and "Traceback" not in result.stderr

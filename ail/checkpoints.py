@@ -46,6 +46,13 @@ def request_stop(signum=None, frame=None) -> None:
     _STOP.set()
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, what schedulers (SLURM among them) send before they stop or preempt a job:
+    the loop ends its iteration, checkpoints that step and stops as Ctrl-C does, with its
+    resume line instead of vanishing. Defined here, not in `ail.train`, so that the class a
+    population worker raises is the one `python -m ail.train` (its `__main__`) catches."""
+
+
 def stop_requested() -> bool:
     return _STOP.is_set()
 

@@ -29,11 +29,10 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
-from ail.checkpoints import install_stop_handlers, request_stop, stop_requested
+from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
 from ail.config import flatten
 from ail.train import (
     NumericalError,
-    Terminated,
     _label,
     discriminator_schedules,
     expert_samples,

@@ -38,6 +38,7 @@ from ail.checkpoints import (
     Counters,
     Member,
     Parts,
+    Terminated,
     install_stop_handlers,
     mid_segment_states,
     restore,
@@ -516,12 +517,6 @@ def what_runs(cfg: DictConfig) -> str:
     )
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, what schedulers (SLURM among them) send before they stop or preempt a job:
-    the loop ends its iteration, checkpoints that step and stops as Ctrl-C does, with its
-    resume line instead of vanishing."""
-
-
 def stop_here(members: list[Member], parts: Parts, counters: Counters, ends_segment: bool):
     """The end of a stopped run: a checkpoint of this step where the envs can be saved (the
     segment's own at its end), the handlers waiting for it, then Terminated."""
@@ -585,4 +580,9 @@ if __name__ == "__main__":
 
     sys.argv[1:] = named_sweep_dir(multirun_flag_first(sys.argv[1:]))
     preflight(sys.argv[1:])
-    main()
+    try:
+        main()
+    except KeyboardInterrupt as err:  # only a sweep's stop gets here: a run's says its own line
+        how = "terminated (SIGTERM)" if isinstance(err, Terminated) else "interrupted"
+        command = shlex.join(["python", "-m", "ail.train", *sys.argv[1:]])
+        sys.exit(f"error: sweep {how}; its running jobs kept their checkpoints. Resume: {command}")

@@ -222,7 +222,7 @@ def test_slurms_requeue_signal_runs_submitits_handler_after_a_checkpoint_of_the_
             os.kill(os.getpid(), signal.SIGUSR2)
 
         threading.Thread(target=signal_mid_segment, daemon=True).start()
-        with pytest.raises(ail.train.Terminated):
+        with pytest.raises(ail.checkpoints.Terminated):
             train(make_cfg(args, output_dir=run_dir))
     finally:
         for sig, handler in previous.items():
@@ -264,8 +264,13 @@ def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_pat
     )
     logged = [last_logged_step(job) for job in jobs]
     os.kill(proc.pid, signal.SIGTERM)
-    proc.communicate(timeout=300)
-    assert proc.returncode != 0
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 1 and "Traceback" not in stderr, stderr[-3000:]
+    errors = [line for line in stderr.splitlines() if line.startswith("error: ")]
+    assert errors == [
+        "error: sweep terminated (SIGTERM); its running jobs kept their checkpoints. Resume: "
+        + shlex.join(["python", "-m", "ail.train", *command[3:]])
+    ]
     for job, logged_before in zip(jobs, logged, strict=True):
         assert not (job / "summary.json").exists()
         steps = torch.load(job / "checkpoint.pt", weights_only=False)["counters"]["steps"]

@@ -1,3 +1,4 @@
+import hashlib
 import json
 
 import numpy as np
@@ -110,5 +111,5 @@ def test_other_task_is_rejected(tmp_path):
 def test_metadata_records_the_checksum(tmp_path):
     _, metadata = fake_demonstrations(tmp_path)
     on_disk = json.loads((tmp_path / "hopper" / "metadata.json").read_text())
-    assert on_disk["sha256"] == metadata["sha256"]
-    assert len(on_disk["sha256"]) == 64
+    data = (tmp_path / "hopper" / on_disk["data_file"]).read_bytes()
+    assert on_disk["sha256"] == metadata["sha256"] == hashlib.sha256(data).hexdigest()

@@ -2,6 +2,7 @@
 the next state's value, a true termination does not."""
 
 import copy
+import math
 
 import numpy as np
 import pytest
@@ -156,10 +157,18 @@ def test_td3_relabels_each_minibatch_at_update_time(td3):
         seen.append(td["next", "reward"].clone())
         return torch.full_like(td["next", "reward"], 3.0)
 
+    targets_from, td_target = [], td3.td_target
+
+    def recorded_td_target(sample, reward):
+        targets_from.append(reward.clone())
+        return td_target(sample, reward)
+
+    td3.td_target = recorded_td_target
     (metrics,) = td3.update(reward_fn, steps_done=16)
     assert len(seen) == 16  # one update per env step
     assert all(torch.all(r == -1.0) for r in seen), "the buffer keeps the env reward"
-    assert "rl/critic_loss" in metrics and "rl/actor_loss" in metrics
+    assert len(targets_from) == 16 and all(torch.all(r == 3.0) for r in targets_from)
+    assert math.isfinite(metrics["rl/critic_loss"]) and math.isfinite(metrics["rl/actor_loss"])
 
 
 def test_changing_the_discriminator_changes_the_relabelled_rewards(td3):

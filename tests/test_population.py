@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from omegaconf import OmegaConf
 
 from ail import checkpoints, ppo
 from ail.members import clip_grad_norm_per_member_
@@ -352,11 +353,16 @@ def test_each_member_logs_its_own_wandb_run(tmp_path, expert_root, monkeypatch):
 
 
 def test_a_td3_runs_wandb_group_names_its_sweep_and_what_ran(tmp_path):
-    """TD3 configs have no rl.lr_horizon (a PPO key added later): the group still forms."""
+    """TD3 configs have no rl.lr_horizon (a PPO key added later): the group still forms; a
+    PPO config saved before the key is in its default's group, another horizon is not."""
     from ail.metrics import wandb_group
 
     job = tmp_path / "sweep" / "job"
     group = wandb_group(make_cfg(["algo=gail_td3"], output_dir=job), job)
     assert group.startswith("sweep/hopper-gail_td3-positive_log-experts5-")
-    ppo = wandb_group(make_cfg([], output_dir=job), job)
-    assert ppo == wandb_group(make_cfg(["rl.lr_horizon=null"], output_dir=job), job)
+    ppo = make_cfg([], output_dir=job)
+    saved_before_the_key = OmegaConf.create(OmegaConf.to_container(ppo, resolve=True))
+    del saved_before_the_key.rl["lr_horizon"]
+    assert wandb_group(saved_before_the_key, job) == wandb_group(ppo, job)
+    longer = make_cfg(["rl.lr_horizon=10000000"], output_dir=job)
+    assert wandb_group(longer, job) != wandb_group(ppo, job)

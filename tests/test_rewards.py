@@ -5,9 +5,11 @@ import pytest
 import torch
 import yaml
 from hydra.utils import instantiate
+from tensordict import TensorDict
 
-from ail import CONF_DIR
+from ail import CONF_DIR, PROJECT_ROOT
 from ail.rewards import PAPER_IDS, SHAPES, DiscriminatorReward, EnvironmentReward, ReturnScaler
+from tests.conftest import make_cfg
 
 X = torch.linspace(-12, 12, 241, dtype=torch.float64)
 D = torch.sigmoid(X)
@@ -73,10 +75,29 @@ def test_each_reward_yaml_targets_its_shape(name):
     assert instantiate(spec["shape"]).func is SHAPES[name]
 
 
-def test_a_user_shape_is_a_yaml_file_naming_a_function():
-    spec = {"_target_": "torch.tanh", "_partial_": True}
-    x = torch.tensor([0.5])
-    assert instantiate(spec)(x) == torch.tanh(x)
+def test_a_user_shape_is_a_yaml_file_naming_a_function(tmp_path, expert_root):
+    """The README's conf/reward/tanh.yaml, as written there, is a shape a run trains with."""
+    from ail.train import build
+
+    readme = (PROJECT_ROOT / "README.md").read_text()
+    (tmp_path / "reward").mkdir()
+    example = readme.split("# conf/reward/tanh.yaml\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "reward" / "tanh.yaml").write_text(example)
+    cfg = make_cfg(
+        ["reward=tanh", f"hydra.searchpath=[file://{tmp_path}]",
+         f"demonstrations.root={expert_root}"],
+        output_dir=tmp_path / "run",
+    )  # fmt: skip
+    parts = build([cfg], torch.device("cpu"))
+    expert = parts.experts[0]
+    batch = TensorDict(  # [members, samples]: a population of one
+        observation=expert.observations[None],
+        action=expert.actions[None],
+        batch_size=[1, len(expert)],
+    )
+    logits = parts.discriminator(batch["observation"], batch["action"])
+    assert torch.equal(parts.reward_fn.shaped(batch), torch.tanh(logits))
+    assert parts.reward_fn.scaler is not None  # the example's normalize: true
 
 
 def test_return_scaler_divides_by_return_std_and_keeps_sign():

@@ -4,8 +4,9 @@ import subprocess
 import sys
 
 import pytest
+from hydra import compose, initialize_config_dir
 
-from ail import PROJECT_ROOT
+from ail import CONF_DIR, PROJECT_ROOT
 from ail.sweep import list_jobs
 from tests.conftest import make_cfg
 
@@ -184,6 +185,17 @@ def test_sweep_values_on_the_command_line_multiply_the_grid():
 def test_slurm_launcher_resources_are_config(tmp_path, expert_root):
     jobs = list_jobs(["hydra/launcher=slurm", "hydra.launcher.partition=cpu", "seed=0,1"])
     assert len(jobs) == 2
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        launcher = compose(
+            "config",
+            ["hydra/launcher=slurm", "hydra.launcher.partition=cpu", "hydra.launcher.mem_gb=8"],
+            return_hydra_config=True,
+        ).hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher")
+    assert (launcher.partition, launcher.mem_gb, launcher.cpus_per_task) == ("cpu", 8, 1)
+    assert (launcher.timeout_min, launcher.signal_delay_s, launcher.max_num_timeout) == (
+        1440, 120, 3
+    )  # fmt: skip
     # The same submitit code path, executed locally instead of through a SLURM queue.
     result = sweep(
         tmp_path, expert_root, "hydra/launcher=submitit_local", "reward=prob,sqrt",

@@ -19,11 +19,18 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
         precision["bf16_updates_per_s"] / precision["fp32_updates_per_s"]
     )
     for algo, entry in result["algorithms"].items():
-        ratio = "ratio_to_torch_td3" if algo.endswith("td3") else "ratio_to_raw"
-        assert entry[ratio] > 0 and entry["steps_per_s"] > 0
+        if algo.endswith("td3"):  # one update per env step: against the bare PyTorch update
+            baseline = result["torch_td3_updates_per_s"]
+            assert entry["ratio_to_torch_td3"] == pytest.approx(entry["steps_per_s"] / baseline)
+        else:
+            baseline = result["raw_env_steps_per_s"]
+            assert entry["ratio_to_raw"] == pytest.approx(entry["steps_per_s"] / baseline)
         assert abs(sum(entry["phases"].values()) - 1.0) < 0.02, entry["phases"]
-    assert result["parallel_gail_ppo"]["speedup"] > 0
-    assert result["parallel_gail_ppo"]["raw_env_speedup"] > 0
+    parallel = result["parallel_gail_ppo"]
+    assert parallel["speedup"] == pytest.approx(
+        parallel["two_jobs_steps_per_s"] / parallel["one_job_steps_per_s"]
+    )
+    assert parallel["raw_env_speedup"] > 0
     assert result["gail_td3_ant_memory"]["projected_full_buffer_mb"] > 0
     assert set(result["torchrl"]) == {"collector", "ppo_minibatch_update", "td3_update"}
     for algo in ("gail_ppo", "wgail_td3"):
@@ -104,4 +111,5 @@ def test_torchrl_comparison_measures_both_sides_of_each_path():
         rate = result["collector"][f"{side}_steps_per_s"]
         beyond = result["collector"][f"{side}_ms_per_step_beyond_raw_env"]
         assert beyond == pytest.approx(1000 / rate - 1000 / 1e4)
-    assert result["td3_update"]["torchrl_ratio_to_torch_td3"] > 0
+    td3 = result["td3_update"]
+    assert td3["torchrl_ratio_to_torch_td3"] == pytest.approx(td3["torchrl_updates_per_s"] / 1e3)

@@ -104,7 +104,10 @@ def test_shipped_expert_reproduces_its_recorded_return(name):
     evaluated = experts_cli("evaluate", f"env={name}", "episodes=5")
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
     mean_return = float(evaluated.stdout.strip().splitlines()[-1].split("=")[1])
-    assert mean_return == pytest.approx(meta["expert_return_mean"], rel=0.10)
+    # The recording's first 5 episode seeds, replayed. Not to the digit: another MuJoCo version
+    # or CPU changes the contacts' rounding, and trajectories drift apart (here, MuJoCo 4.1.0
+    # against the recording's 4.0.1: 3008 vs 2995 on hopper, 4012 vs 3905 on walker2d).
+    assert mean_return == pytest.approx(np.mean(meta["episode_returns"][:5]), rel=0.05)
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -38,10 +38,15 @@ def test_ppo_smoke_run_writes_metrics(small_run, tmp_path, algo):
 
 @pytest.mark.parametrize("algo", ["gail_td3", "wgail_td3"])
 def test_td3_smoke_run_writes_metrics(small_run, tmp_path, algo):
-    train(small_run(f"algo={algo}", "rl.start_steps=512", "reward=sqrt"))
+    summary = train(small_run(f"algo={algo}", "rl.start_steps=512", "reward=sqrt"))
     rows = read_metrics(tmp_path / "run")
     assert [int(r["step"]) for r in rows] == [1024, 2048]
-    assert rows[-1]["rl/critic_loss"] != "" and rows[-1]["discriminator/loss"] != ""
+    for row in rows:
+        expected = (float(row["eval_return"]) - 20.0) / (3000.0 - 20.0)
+        assert float(row["normalized_return"]) == pytest.approx(expected)
+    for key in ("rl/critic_loss", "rl/actor_loss", "discriminator/loss"):
+        assert math.isfinite(float(rows[-1][key])), key
+    assert summary["algo"] == algo and summary["steps"] == 2048
 
 
 @pytest.mark.parametrize(

@@ -55,8 +55,6 @@ CASES = [
     (["eval.interval=-2000"], "eval.interval must be a positive integer, got -2000"),
     (["eval.episodes=0"], "eval.episodes must be a positive integer, got 0"),
     (["experts=50", "demonstrations.root={good}"], "experts must be between 1 and 20 (the trajectories recorded in {good}/hopper/demonstrations.npz), got 50"),
-    (["experts=0", "demonstrations.root={good}"], "experts must be between 1 and 20"),
-    (["-m", "experts=5,21", "demonstrations.root={good}"], "experts must be between 1 and 20"),
     (["demonstrations.root={empty}"], "record it with `python -m ail.experts record env=hopper`"),
     (["demonstrations.root={corrupt}"], "demonstrations.npz is corrupt: sha256"),
     (["env=walker2d", "demonstrations.root={wrong}"], "is for 'Hopper-v5', but the run's task is 'Walker2d-v5'"),

@@ -51,12 +51,16 @@ def test_command_line_groups_win_over_the_algo_preset():
 
 @pytest.mark.parametrize("override", ["totl_steps=5", "rl.lrr=3", "env.idd=x"])
 def test_misspelled_keys_fail_at_composition(override):
-    with pytest.raises(ConfigCompositionException):
+    key = override.split("=")[0].split(".")[-1]
+    with pytest.raises(
+        ConfigCompositionException,
+        match=f"Could not override '{override.split('=')[0]}'|Key '{key}' not in",
+    ):
         make_cfg([override])
 
 
 def test_wrong_types_fail_at_composition():
-    with pytest.raises(ConfigCompositionException):
+    with pytest.raises(ConfigCompositionException, match="Error merging override total_steps=many"):
         make_cfg(["total_steps=many"])
 
 

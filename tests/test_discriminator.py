@@ -38,7 +38,7 @@ def test_gan_learns_to_tell_expert_from_policy():
         assert torch.sigmoid(disc(expert_obs, expert_act)).mean() > 0.7
         assert torch.sigmoid(disc(policy_obs, policy_act)).mean() < 0.3
     assert metrics["discriminator/d_expert"] > metrics["discriminator/d_policy"]
-    assert metrics["discriminator/gradient_penalty"] >= 0
+    assert metrics["discriminator/gradient_penalty"] > 0  # (|grad| - 1)^2 of real gradients
 
 
 def test_wgan_critic_scores_expert_higher():
@@ -59,7 +59,7 @@ def test_gradient_penalty_keeps_the_critic_near_1_lipschitz():
 
 
 def test_unknown_loss_is_rejected():
-    with pytest.raises(ValueError, match="gan"):
+    with pytest.raises(ValueError, match=r"loss must be one of \(?'gan', 'wgan'\)?, got 'lsgan'"):
         Discriminator(OBS, ACT, ObservationNormalizer(OBS), "lsgan")
 
 

@@ -57,10 +57,22 @@ def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL, 
     return stderr
 
 
+PPO_ARGS = ["rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(expert_root, tmp_path_factory):
+    """The overrides of the stopped-and-resumed PPO runs below, and the folder and summary of
+    that run trained once without a stop: what each of them must end equal to."""
+    args = checkpointed_overrides(expert_root, *PPO_ARGS)
+    folder = tmp_path_factory.mktemp("uninterrupted")
+    return args, folder, train(make_cfg(args, output_dir=folder))
+
+
 @pytest.mark.parametrize(
     "algo_args",
     [
-        ["algo=gail_ppo", "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"],
+        PPO_ARGS,
         pytest.param(
             [
                 "algo=gail_td3",
@@ -76,9 +88,13 @@ def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL, 
     ],
     ids=["gail_ppo", "gail_td3", "bipedalwalker"],
 )
-def test_killed_run_resumes_to_identical_metrics(tmp_path, expert_root, algo_args):
+def test_killed_run_resumes_to_identical_metrics(tmp_path, expert_root, algo_args, request):
     args = checkpointed_overrides(expert_root, *algo_args)
-    whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
+    if algo_args == PPO_ARGS:  # the config of the module's uninterrupted run
+        _, whole_dir, whole = request.getfixturevalue("uninterrupted")
+    else:
+        whole_dir = tmp_path / "whole"
+        whole = train(make_cfg(args, output_dir=whole_dir))
     kill_after_first_checkpoint(args, tmp_path / "killed")
     assert not (tmp_path / "killed" / "summary.json").exists()
     # only the filled rows of TD3's 1M-row replay buffer are saved
@@ -86,9 +102,7 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path, expert_root, algo_arg
 
     resumed = train(make_cfg(args, output_dir=tmp_path / "killed"))
     assert resumed["steps"] == whole["steps"]
-    assert metrics_without_wall_clock(tmp_path / "killed") == metrics_without_wall_clock(
-        tmp_path / "whole"
-    )
+    assert metrics_without_wall_clock(tmp_path / "killed") == metrics_without_wall_clock(whole_dir)
 
 
 def test_finished_run_is_not_run_again(tmp_path, expert_root):
@@ -147,14 +161,11 @@ def test_checkpoint_of_another_config_is_refused(tmp_path, expert_root):
     "sig, said", [(signal.SIGINT, "interrupted"), (signal.SIGTERM, "terminated (SIGTERM)")]
 )
 def test_ctrl_c_or_sigterm_prints_the_command_that_resumes_the_run(
-    tmp_path, expert_root, sig, said
+    tmp_path, uninterrupted, sig, said
 ):
     """Ctrl-C, or SIGTERM as a scheduler sends it: the resume line on stderr and in train.log,
     exit code 1, and the printed command resumes to an uninterrupted run's metrics."""
-    args = checkpointed_overrides(
-        expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
-    )
-    whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
+    args, whole_dir, whole = uninterrupted
     stderr = kill_after_first_checkpoint(args, tmp_path / "stopped", sig=sig)
     errors = [line for line in stderr.splitlines() if line.startswith(f"error: {said};")]
     assert len(errors) == 1 and "Traceback" not in stderr, stderr[-2000:]
@@ -169,20 +180,15 @@ def test_ctrl_c_or_sigterm_prints_the_command_that_resumes_the_run(
     assert (
         json.loads((tmp_path / "stopped" / "summary.json").read_text())["steps"] == whole["steps"]
     )
-    assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(
-        tmp_path / "whole"
-    )
+    assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(whole_dir)
 
 
 def test_sigterm_checkpoints_the_current_step_and_resumes_to_an_uninterrupted_runs_metrics(
-    tmp_path, expert_root
+    tmp_path, uninterrupted
 ):
     """SIGTERM inside a checkpoint segment: the run saves that step, its envs mid-episode
     included, and resuming from there gives the metrics of a run never stopped."""
-    args = checkpointed_overrides(
-        expert_root, "rl.rollout_steps=256", "rl.minibatches=4", "total_steps=3072"
-    )
-    whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
+    args, whole_dir, whole = uninterrupted
     stderr = kill_after_first_checkpoint(args, tmp_path / "stopped", sig=signal.SIGTERM, past=1024)
     state = torch.load(tmp_path / "stopped" / "checkpoint.pt", weights_only=False)
     step = state["counters"]["steps"]
@@ -191,9 +197,7 @@ def test_sigterm_checkpoints_the_current_step_and_resumes_to_an_uninterrupted_ru
     assert f"keeps its checkpoint of step {step}" in stderr
     resumed = train(make_cfg(args, output_dir=tmp_path / "stopped"))
     assert resumed["steps"] == whole["steps"]
-    assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(
-        tmp_path / "whole"
-    )
+    assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(whole_dir)
 
 
 def test_slurms_requeue_signal_runs_submitits_handler_after_a_checkpoint_of_the_step(

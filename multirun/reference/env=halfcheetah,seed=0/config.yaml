@@ -62,11 +62,11 @@ checkpoint:
   interval: 50000
   replay_buffer: true
   portable_dir: null
-seed: 1
+seed: 0
 total_steps: 1000000
 device: cpu
 precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_tree3/multirun/reference/env=halfcheetah,seed=1
+output_dir: /work/run_tree/multirun/reference/env=halfcheetah,seed=0

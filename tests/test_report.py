@@ -209,6 +209,8 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
         write_run(tmp_path / "runs" / f"short{seed}", "hopper", "gail_ppo", "env", 5, seed, 0.0,
                   steps=[2000, 4000])  # fmt: skip
     write_run(tmp_path / "runs" / "walker", "walker2d", "gail_ppo", "prob", 5, 0, 0.5)
+    # a task with no imitation cell yet: its reference row, at the budget it ran, has a column
+    write_run(tmp_path / "runs" / "ant", "ant", "gail_ppo", "env", 5, 0, 0.1, steps=[2000, 4000])
     build_report([tmp_path / "runs"], tmp_path / "out")
     rows = {(r["reward"], r["env"]): r for r in read_table(tmp_path / "out" / "table1.csv")}
     reference = rows[("env", "hopper")]
@@ -219,9 +221,13 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
     )
     assert float(reference["mean"]) == pytest.approx(0.9)
     assert ("env", "walker2d") not in rows  # no true-reward run there
-    assert "| PPO on the true reward | 0.900 [" in (tmp_path / "out" / "table1.md").read_text()
+    table = (tmp_path / "out" / "table1.md").read_text()
+    assert "| PPO on the true reward | 0.100 [0.100, 0.100] (n=1) | 0.900 [" in table
     brief = (tmp_path / "out" / "table1_brief.md").read_text()
-    assert "| PPO on the true reward | 0.900 (3) | — |" in brief
+    assert "| reward | ant | hopper | walker2d |" in brief
+    assert "| budget (steps) | 4k | 12k | 12k |" in brief
+    assert "| — | 0.100 (3) / 1.007 ✗ | 0.500 (1) / 1.080 ✗ |" in brief  # R2: no ant cell
+    assert "| PPO on the true reward | 0.100 (1) | 0.900 (3) | — |" in brief
 
 
 def test_the_absorbing_ablation_sets_each_shape_beside_its_table1_cell_and_stays_out_of_it(

@@ -88,7 +88,8 @@ def reference_cells(
 ) -> dict[tuple[str, int], MeanCI]:
     """{(task, budget): mean and interval} of the RL backend of `setting` on the environment's
     own reward (reward=env, e.g. `+experiment=reference`), for each budget Table I shows for
-    that task; never from imitation runs. Budgets without such runs are left out."""
+    that task (every budget it ran, for a task Table I has no cell of yet); never from
+    imitation runs. Budgets without such runs are left out."""
     if setting is None:
         return {}
     backend = setting[0].split("_")[-1]  # gail_ppo -> ppo
@@ -99,7 +100,7 @@ def reference_cells(
     for key, values in finals.items():
         only_budget = all(name == "total_steps" for name, _ in key.variant)
         if key.reward == REFERENCE_REWARD and key.algo == backend and only_budget:
-            if key.total_steps in budgets.get(key.env, ()):
+            if key.total_steps in budgets.get(key.env, {key.total_steps}):
                 reference[key.env, key.total_steps] = mean_with_ci(values)
     return dict(sorted(reference.items()))
 
@@ -146,9 +147,9 @@ def write_table1(
     """table1.csv and table1.md of `estimates` (see table1_cells); `runs` tell where each
     task's expert metadata, with its zero-action score, lies; `reference` (see
     reference_cells) is the row of the RL backend on the true reward."""
-    envs = sorted({key.env for key in estimates})
-    zero_action = {env: zero_action_scores(runs, env) for env in envs}
     reference = reference or {}
+    envs = sorted({key.env for key in estimates} | {env for env, _ in reference})
+    zero_action = {env: zero_action_scores(runs, env) for env in envs}
     with open(out_dir / "table1.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(TABLE1_COLUMNS)
@@ -209,6 +210,9 @@ def write_table1(
     budgets = defaultdict(set)
     for key in estimates:
         budgets[key.env].add(key.total_steps)
+    for env, budget in reference:  # a task with only its reference row so far
+        if env not in {key.env for key in estimates}:
+            budgets[env].add(budget)
     rows = [["budget (total_steps)"] + [", ".join(map(str, sorted(budgets[e]))) for e in envs]]
     brief = [
         ["budget (steps)"] + [", ".join(f"{b // 1000}k" for b in sorted(budgets[e])) for e in envs]

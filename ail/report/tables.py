@@ -148,7 +148,8 @@ def write_table1(
     task's expert metadata, with its zero-action score, lies; `reference` (see
     reference_cells) is the row of the RL backend on the true reward."""
     reference = reference or {}
-    envs = sorted({key.env for key in estimates} | {env for env, _ in reference})
+    imitated = {key.env for key in estimates}  # tasks with a Table I cell
+    envs = sorted(imitated | {env for env, _ in reference})
     zero_action = {env: zero_action_scores(runs, env) for env in envs}
     with open(out_dir / "table1.csv", "w", newline="") as f:
         writer = csv.writer(f)
@@ -211,7 +212,7 @@ def write_table1(
     for key in estimates:
         budgets[key.env].add(key.total_steps)
     for env, budget in reference:  # a task with only its reference row so far
-        if env not in {key.env for key in estimates}:
+        if env not in imitated:
             budgets[env].add(budget)
     rows = [["budget (total_steps)"] + [", ".join(map(str, sorted(budgets[e]))) for e in envs]]
     brief = [

@@ -20,6 +20,8 @@ class EnvConfig:
     id: str = MISSING  # gymnasium id, e.g. "Hopper-v5"
     max_episode_steps: int = MISSING  # time limit: reaching it truncates (bootstraps)
     budget: int = 1_000_000  # env steps per run in the experiment presets (conf/experiment/)
+    # Keyword arguments of gym.make, e.g. {include_cfrc_ext_in_observation: false} for Ant-v5
+    kwargs: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass

@@ -12,6 +12,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import torch
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 
 from ail.absorbing import IndicatorObservation
@@ -28,27 +29,36 @@ SIMULATOR_EXTRAS = {"Box2D": "box2d pygame", "mujoco": "'gymnasium[mujoco]' mujo
 Policy = Callable[[np.ndarray], tuple[np.ndarray, dict[str, np.ndarray]]]
 
 
-def check_env_id(env_id: str) -> None:
-    """Fail in one line if gymnasium does not know `env_id` or its simulator is not installed."""
+def check_env(cfg: EnvConfig) -> None:
+    """Fail in one line if gymnasium does not know `cfg.id`, its simulator is not installed,
+    or it takes none of `cfg.kwargs`."""
     try:
-        gym.spec(env_id)
+        gym.spec(cfg.id)
     except gym.error.Error as err:
-        raise ValueError(f"unknown gymnasium environment {env_id!r}: {err}") from None
+        raise ValueError(f"unknown gymnasium environment {cfg.id!r}: {err}") from None
     try:
-        gym.make(env_id).close()
+        make_env(cfg).close()
     except (gym.error.DependencyNotInstalled, ImportError) as err:
         extra = next((p for m, p in SIMULATOR_EXTRAS.items() if m.lower() in str(err).lower()), "")
         hint = f": pip install {extra}" if extra else ""
         raise ValueError(
-            f"{env_id} needs a simulator that is not installed{hint} ({err})"
+            f"{cfg.id} needs a simulator that is not installed{hint} ({err})"
         ) from None
+    except TypeError as err:  # a keyword the env's constructor does not take
+        raise ValueError(f"env.kwargs do not fit {cfg.id}: {err}") from None
+
+
+def make_kwargs(cfg: EnvConfig) -> dict:
+    """`cfg.kwargs` as plain values (configs saved before the key have none)."""
+    kwargs = getattr(cfg, "kwargs", None) or {}
+    return OmegaConf.to_container(kwargs) if isinstance(kwargs, DictConfig) else dict(kwargs)
 
 
 def make_env(cfg: EnvConfig, absorbing: bool = False, **kwargs) -> gym.Env:
-    """`cfg.id` with its time limit (reached = truncated, not terminated); with `absorbing`,
-    its observations end in the absorbing indicator (see `ail.absorbing`). `kwargs` go to
-    `gym.make` (e.g. a render mode)."""
-    env = gym.make(cfg.id, max_episode_steps=cfg.max_episode_steps, **kwargs)
+    """`cfg.id` made with `cfg.kwargs`, with its time limit (reached = truncated, not
+    terminated); with `absorbing`, its observations end in the absorbing indicator (see
+    `ail.absorbing`). `kwargs` go to `gym.make` too (e.g. a render mode)."""
+    env = gym.make(cfg.id, max_episode_steps=cfg.max_episode_steps, **make_kwargs(cfg), **kwargs)
     return IndicatorObservation(env) if absorbing else env
 
 

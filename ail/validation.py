@@ -17,7 +17,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import demonstrations
 from ail.config import PPOConfig, TD3Config, differing_keys, lengthens
 from ail.discriminator import CRITIC_SQUASHES
-from ail.envs import check_env_id
+from ail.envs import check_env
 from ail.networks import PRECISIONS
 
 RL_SCHEMAS = {"ppo": PPOConfig, "td3": TD3Config}
@@ -83,7 +83,7 @@ def validate(cfg: DictConfig) -> None:
                 f"{folder / demonstrations.DATA_FILE}), got {experts}"
             )
     try:
-        check_env_id(cfg.env.id)
+        check_env(cfg.env)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     device = resolve_device(cfg.device)

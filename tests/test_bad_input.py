@@ -6,7 +6,8 @@ import gymnasium as gym
 import pytest
 import torch
 
-from ail.envs import check_env_id
+from ail.config import EnvConfig
+from ail.envs import check_env
 from ail.rewards import SHAPES
 from ail.train import train
 from tests.commands import run_commands
@@ -49,6 +50,7 @@ CASES = [
     (["-m", "seed=0,1", "reward=prob,nosuch"], "Could not find 'reward/nosuch'"),
     (["totl_steps=5"], "Key 'totl_steps' not in 'Config'"),
     (["rl.lrr=3"], "Could not override 'rl.lrr'"),
+    (["+env.kwargs.nosuch=1"], "env.kwargs do not fit Hopper-v5: "),
     (["total_steps=0"], "total_steps must be a positive integer, got 0"),
     (["rl.lr_horizon=0"], "rl.lr_horizon must be a positive integer, got 0"),
     (["total_steps=1.5"], "Value '1.5' of type 'float' could not be converted to Integer"),
@@ -148,7 +150,7 @@ def test_missing_simulator_says_what_to_install(monkeypatch):
     with pytest.raises(
         ValueError, match="BipedalWalker-v3 needs a simulator .*: pip install box2d"
     ):
-        check_env_id("BipedalWalker-v3")
+        check_env(EnvConfig(name="bipedalwalker", id="BipedalWalker-v3", max_episode_steps=1600))
 
 
 @pytest.mark.parametrize(

@@ -7,6 +7,7 @@ from omegaconf import OmegaConf
 
 from ail import CONF_DIR
 from ail.config import differing_keys, lengthens
+from ail.envs import make_env
 from ail.metrics import algo_name
 from ail.rewards import SHAPES
 from tests.conftest import make_cfg
@@ -74,6 +75,20 @@ def test_a_config_saved_before_a_key_existed_ran_with_the_keys_old_value():
     assert differing_keys(saved, {**saved, "precision": "fp32"}) == []
     assert differing_keys(saved, {**saved, "precision": "bf16"}) == ["precision"]
     assert differing_keys(saved, saved) == []  # both from before the key
+
+
+def test_env_kwargs_reach_gym_make_and_name_a_config_of_their_own():
+    cfg = make_cfg(["+experiment=contact_forces"])
+    with make_env(cfg.env) as env:  # Ant-v5 without its 78 contact-force numbers
+        assert cfg.env.id == "Ant-v5" and env.observation_space.shape == (27,)
+    with make_env(make_cfg(["env=ant"]).env) as env:
+        assert env.observation_space.shape == (105,)
+    current = OmegaConf.to_container(make_cfg(["+experiment=contact_forces"], "run"), resolve=True)
+    reference = make_cfg(["+experiment=reference", "env=ant"], "run")
+    saved = OmegaConf.to_container(reference, resolve=True)
+    assert differing_keys(saved, current) == ["env.kwargs.include_cfrc_ext_in_observation"]
+    del saved["env"]["kwargs"]  # a config saved before the key: it ran with none
+    assert differing_keys(saved, {**saved, "env": {**saved["env"], "kwargs": {}}}) == []
 
 
 def test_only_a_budget_free_learner_runs_on_to_a_larger_budget():

@@ -82,6 +82,7 @@ OTHER_CASES = [
     ("ail.sweep", ["env=nosuch"], "Could not find 'env/nosuch'"),
     ("ail.sweep", ["seed=[0"], "no viable alternative"),
     ("ail.report", ["{empty}", "--out", "{empty}/report"], "no runs found under"),
+    ("ail.report", ["{empty}/nosuch", "--out", "{empty}/report"], "no such folder:"),
     ("ail.evaluate", ["{empty}"], "is neither a run folder (config.yaml) nor an expert's"),
     ("ail.evaluate", ["{empty}/nowhere"], "is not a folder"),
     ("ail.evaluate", ["{interrupted}", "episodes=0"], "episodes must be a positive integer"),
@@ -163,7 +164,12 @@ def test_other_entry_points_fail_with_one_line(outcomes, module, args, fragment)
     assert result.returncode == 1, result.stderr[-1500:]
     errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and fragment in errors[0], result.stderr[-1500:]
-    assert "Traceback" not in result.stderr
+    assert "Traceback" not in result.stderr and result.stdout == ""
+
+
+def test_failed_commands_write_nothing(outcomes, roots):
+    """`--out {empty}/report` and every other failed command leave the empty folder empty."""
+    assert outcomes and list((roots / "empty").iterdir()) == []
 
 
 def test_sweep_help_prints_the_usage(outcomes):

@@ -612,19 +612,6 @@ def test_no_runs_is_a_one_line_error(tmp_path, capsys):
     assert error == f"error: no runs found under {tmp_path / 'empty'}\n"
 
 
-@pytest.mark.parametrize("folder, message", [("nosuch", "no such folder:"),
-                                             ("empty", "no runs found under")])  # fmt: skip
-def test_the_command_exits_1_with_one_error_line(tmp_path, folder, message):
-    (tmp_path / "empty").mkdir()
-    result = subprocess.run(
-        [sys.executable, "-m", "ail.report", str(tmp_path / folder), "--out", str(tmp_path / "o")],
-        cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert result.returncode == 1, result.stderr[-1500:]
-    assert result.stderr == f"error: {message} {tmp_path / folder}\n"
-    assert result.stdout == "" and not (tmp_path / "o").exists()
-
-
 def test_paper_results_hold_table_one():
     paper = read_paper_results()
     assert len(paper) == 8 * 6

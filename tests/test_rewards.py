@@ -5,6 +5,8 @@ import pytest
 import torch
 import yaml
 from hydra.utils import instantiate
+from hypothesis import given
+from hypothesis import strategies as st
 from tensordict import TensorDict
 
 from ail import CONF_DIR, PROJECT_ROOT
@@ -34,6 +36,7 @@ RANGES = {
     "inverse": (-math.inf, -1),
     "logit": (-math.inf, math.inf),
 }
+FINITE_FLOAT32 = st.floats(allow_nan=False, allow_infinity=False, width=32)
 
 
 @pytest.mark.parametrize("name", SHAPES)
@@ -50,10 +53,23 @@ def test_shape_range_and_monotonicity(name):
 
 
 @pytest.mark.parametrize("name", SHAPES)
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_shape_is_finite_at_extreme_logits(name, dtype):
-    x = torch.tensor([-100.0, -88.0, -30.0, 0.0, 30.0, 88.0, 100.0], dtype=dtype)
+def test_shape_is_finite_at_extreme_float64_logits(name):  # float32: the properties below
+    x = torch.tensor([-800.0, -100.0, -30.0, 0.0, 30.0, 100.0, 800.0], dtype=torch.float64)
     assert torch.isfinite(SHAPES[name](x)).all()
+
+
+@given(st.lists(FINITE_FLOAT32, min_size=1, max_size=64))
+def test_every_shape_is_finite_for_any_finite_logit(values):
+    x = torch.tensor(values, dtype=torch.float32)
+    for name, shape in SHAPES.items():
+        assert torch.isfinite(shape(x)).all(), name
+
+
+@given(FINITE_FLOAT32, FINITE_FLOAT32)
+def test_every_shape_is_non_decreasing(a, b):
+    low, high = torch.tensor(sorted([a, b]), dtype=torch.float32)
+    for name, shape in SHAPES.items():
+        assert shape(low) <= shape(high), name
 
 
 def test_inverse_clamp_is_the_documented_one():

@@ -1,5 +1,5 @@
-"""Numerical faults stop a run cleanly; shapes stay finite; corrupt expert data never loads;
-files are replaced whole or not at all."""
+"""Numerical faults stop a run cleanly; corrupt expert data never loads; files are replaced
+whole or not at all."""
 
 import csv
 import json
@@ -7,32 +7,14 @@ import math
 
 import numpy as np
 import pytest
-import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ail import demonstrations, ppo
 from ail.demonstrations import DemonstrationError
 from ail.files import atomic_write_bytes
-from ail.rewards import SHAPES
 from ail.train import NumericalError, train
 from tests.conftest import HOPPER_ACT, HOPPER_OBS, fake_demonstrations
-
-FINITE_FLOAT32 = st.floats(allow_nan=False, allow_infinity=False, width=32)
-
-
-@given(st.lists(FINITE_FLOAT32, min_size=1, max_size=64))
-def test_every_shape_is_finite_for_any_finite_logit(values):
-    x = torch.tensor(values, dtype=torch.float32)
-    for name, shape in SHAPES.items():
-        assert torch.isfinite(shape(x)).all(), name
-
-
-@given(FINITE_FLOAT32, FINITE_FLOAT32)
-def test_every_shape_is_non_decreasing(a, b):
-    low, high = torch.tensor(sorted([a, b]), dtype=torch.float32)
-    for name, shape in SHAPES.items():
-        assert shape(low) <= shape(high), name
 
 
 @pytest.fixture(scope="module")

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from ail import CONF_DIR, demonstrations
@@ -26,7 +27,7 @@ FULL_LENGTH_ID = "ail-bench/HopperFullLength-v5"
 ALGOS = ("gail_ppo", "wgail_td3")
 # The README's first sweep: python -m ail.train reward=sqrt algo=wgail_td3 -m seed=0,1,2,3,4
 HEADLINE = {"algo": "wgail_td3", "seeds": 5, "steps": 1_000_000}
-# Table I: gail_ppo, 8 shapes x 5 seeds on each task of conf/env/ at its budget.
+# Table I: gail_ppo, 8 shapes x 5 seeds on each task of the table1 preset at its budget.
 TABLE1_RUNS_PER_TASK = 8 * 5
 CORES = 2  # populations run side by side, one per core
 EVAL_EPISODES, EVAL_INTERVAL = 5, 2000
@@ -185,6 +186,19 @@ def headline(sizes: dict, root: Path, out: Path) -> dict:
     }
 
 
+def table1_tasks() -> list:
+    """The env config of each task the table1 preset sweeps."""
+    from ail.config import register_configs
+
+    register_configs()
+    preset = OmegaConf.load(CONF_DIR / "experiment" / "table1.yaml")
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        return [
+            compose("config", overrides=[f"env={option}"]).env
+            for option in str(preset.hydra.sweeper.params.env).split(",")
+        ]
+
+
 def project_table1(result: dict, sizes: dict) -> tuple[float, float]:
     """Hours for Table I's 240 gail_ppo runs as populations of 5 on this machine's cores, and
     the hours its simulator steps alone take (no run can be faster).
@@ -198,8 +212,7 @@ def project_table1(result: dict, sizes: dict) -> tuple[float, float]:
     measured_env_steps = five["env_steps_per_member"] / five["steps_per_member"]
     overhead = max(per_step - measured_env_steps / result["raw_full_length_steps_per_s"], 0.0)
     seconds = physics_seconds = 0.0
-    for task in sorted((CONF_DIR / "env").glob("*.yaml")):
-        env = OmegaConf.load(task)
+    for env in table1_tasks():
         steps = TABLE1_RUNS_PER_TASK * env.budget
         eval_per_step = EVAL_EPISODES * env.max_episode_steps / EVAL_INTERVAL
         physics = steps * (1 + eval_per_step) / raw_rate(env.id, sizes["raw"] // 5)

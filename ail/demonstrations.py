@@ -154,10 +154,13 @@ def load(
     selection: str = "first",
     seed: int = 0,
     absorbing: bool = False,
+    features: list[int] | None = None,
 ) -> Demonstrations:
     """`num_trajectories` recorded episodes (the first ones, or drawn at random), every
     `subsample`-th transition of each from an offset in [0, subsample), validated against the
-    run's task. The draws come from `seed` alone, so a resumed run gets the same data.
+    run's task (`obs_dim`: the recorded observation's size). The draws come from `seed` alone,
+    so a resumed run gets the same data. `features`: the recorded observation's columns the
+    run's env observes (`ail.envs.recorded_features`); None: all of them.
 
     With `absorbing` (see `ail.absorbing`), observations gain the indicator feature and each
     episode that terminated gains its absorbing sample (s_a, zero action) as one more
@@ -201,6 +204,8 @@ def load(
             f"{folder / DATA_FILE}: arrays have obs/action sizes {obs.shape[1]}/{act.shape[1]}, "
             f"expected {obs_dim}/{action_dim}"
         )
+    if features is not None:
+        obs, obs_dim = obs[:, features], len(features)
     # Trajectory i's transitions are rows starts[i] + 0..L-1; with absorbing states, one that
     # terminated has one more, its absorbing sample: a row appended after all others.
     absorbing_row = len(obs)

@@ -62,6 +62,50 @@ def make_env(cfg: EnvConfig, absorbing: bool = False, **kwargs) -> gym.Env:
     return IndicatorObservation(env) if absorbing else env
 
 
+def recorded_features(cfg: EnvConfig) -> tuple[int, list[int] | None]:
+    """The size of the task's own observation (`gym.make(cfg.id)`, what demonstrations
+    record) and its columns that `cfg`'s env observes, in order (None: all). The parts
+    come from MuJoCo's `observation_structure` (e.g. Ant-v5's cfrc_ext, 0 numbers with
+    `include_cfrc_ext_in_observation: false`) and are checked on a few steps of both envs:
+    kwargs that change more than which parts are observed fail here, in one line."""
+    with gym.make(cfg.id) as own, make_env(cfg) as run:
+        recorded, observed = own.observation_space.shape[0], run.observation_space.shape[0]
+        if recorded == observed:
+            return recorded, None
+        parts = [getattr(env.unwrapped, "observation_structure", None) for env in (own, run)]
+        features, start = [], 0
+        if parts[0] is not None and parts[1] is not None and parts[0].keys() == parts[1].keys():
+            for part, size in parts[0].items():
+                if part.startswith("skipped_"):  # positions left out of both observations
+                    continue
+                if parts[1][part] == size:
+                    features += range(start, start + size)
+                elif parts[1][part] != 0:
+                    break  # a part resized: not a selection of recorded columns
+                start += size
+        if len(features) != observed or start != recorded or not observes(own, run, features):
+            raise ValueError(
+                f"env.kwargs {make_kwargs(cfg)} change {cfg.id}'s observation ({recorded} -> "
+                f"{observed} numbers) in a way its recorded demonstrations cannot follow: they "
+                "may only leave out parts of it"
+            )
+        return recorded, features
+
+
+def observes(own: gym.Env, run: gym.Env, features: list[int], steps: int = 20) -> bool:
+    """Whether `run` observes `own`'s `features` on a few random steps from one seed."""
+    own_obs, _ = own.reset(seed=0)
+    run_obs, _ = run.reset(seed=0)
+    own.action_space.seed(0)
+    for _ in range(steps):
+        if not np.array_equal(own_obs[features], run_obs):
+            return False
+        action = own.action_space.sample()
+        own_obs, *_ = own.step(action)
+        run_obs, *_ = run.step(action)
+    return True
+
+
 class ActionBounds:
     """The action box, and the tanh map from unbounded preactivations onto it."""
 

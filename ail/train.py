@@ -50,7 +50,7 @@ from ail.checkpoints import (
 )
 from ail.config import NEUTRAL_KEYS, differing_keys, register_configs
 from ail.discriminator import Discriminator
-from ail.envs import Collector, Policy, make_env, run_episodes
+from ail.envs import Collector, Policy, make_env, recorded_features, run_episodes
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
 from ail.networks import matmul_precision, native_bf16
 from ail.normalization import ObservationNormalizer
@@ -166,10 +166,11 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
             anchors, gens,
         )  # fmt: skip
 
+    recorded, columns = recorded_features(cfg.env)  # what the demonstrations hold of it
     experts = [
         demonstrations.load(
-            c.env.name, c.env.id, features, action_dim, c.experts, c.demonstrations.subsample,
-            c.demonstrations.root, c.demonstrations.selection, c.seed, c.absorbing,
+            c.env.name, c.env.id, recorded, action_dim, c.experts, c.demonstrations.subsample,
+            c.demonstrations.root, c.demonstrations.selection, c.seed, c.absorbing, columns,
         ).to(device)
         for c in cfgs
     ]  # fmt: skip

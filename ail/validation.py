@@ -17,7 +17,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import demonstrations
 from ail.config import PPOConfig, TD3Config, differing_keys, lengthens
 from ail.discriminator import CRITIC_SQUASHES
-from ail.envs import check_env
+from ail.envs import check_env, recorded_features
 from ail.networks import PRECISIONS
 
 RL_SCHEMAS = {"ppo": PPOConfig, "td3": TD3Config}
@@ -84,6 +84,8 @@ def validate(cfg: DictConfig) -> None:
             )
     try:
         check_env(cfg.env)
+        if cfg.reward.shape is not None:  # demonstrations of the task's own observation fit?
+            recorded_features(cfg.env)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     device = resolve_device(cfg.device)

@@ -7,7 +7,7 @@ from omegaconf import OmegaConf
 
 from ail import CONF_DIR
 from ail.config import differing_keys, lengthens
-from ail.envs import make_env
+from ail.envs import make_env, recorded_features
 from ail.metrics import algo_name
 from ail.rewards import SHAPES
 from tests.conftest import make_cfg
@@ -21,7 +21,8 @@ EXPERTS = [1, 5, 10, 20]
 def test_the_groups_hold_the_papers_options():
     assert ALGOS == ["gail_ppo", "gail_td3", "wgail_ppo", "wgail_td3"]
     assert set(REWARDS) == set(SHAPES) | {"env"}
-    assert ENVS == ["ant", "bipedalwalker", "halfcheetah", "hopper", "reacher", "walker2d"]
+    assert ENVS == ["ant", "ant_without_contact_forces", "bipedalwalker", "halfcheetah", "hopper",
+                    "reacher", "walker2d"]  # fmt: skip
 
 
 def test_every_combination_composes():
@@ -31,7 +32,8 @@ def test_every_combination_composes():
         ):
             overrides = [f"algo={algo}", f"reward={reward}", f"env={env}", f"experts={experts}"]
             cfg = compose("config", overrides=overrides)
-            assert (cfg.env.name, cfg.reward.name, cfg.experts) == (env, reward, experts)
+            task = env.removesuffix("_without_contact_forces")  # an observation of ant's
+            assert (cfg.env.name, cfg.reward.name, cfg.experts) == (task, reward, experts)
             if reward != "env":
                 assert algo_name(cfg) == algo
 
@@ -77,18 +79,32 @@ def test_a_config_saved_before_a_key_existed_ran_with_the_keys_old_value():
     assert differing_keys(saved, saved) == []  # both from before the key
 
 
+def test_an_env_option_that_observes_less_reads_those_columns_of_the_demonstrations():
+    recorded, columns = recorded_features(make_cfg(["env=ant_without_contact_forces"]).env)
+    assert (recorded, columns) == (105, list(range(27)))  # cfrc_ext: Ant-v5's last 78
+    assert recorded_features(make_cfg(["env=ant"]).env) == (105, None)
+    rewarded = make_cfg(["env=hopper", "+env.kwargs.healthy_reward=2.0"]).env
+    assert recorded_features(rewarded) == (11, None)  # the same observation: all columns
+    resized = make_cfg(["env=ant", "+env.kwargs.exclude_current_positions_from_observation=false"])
+    with pytest.raises(ValueError, match=r"\(105 -> 107 numbers\) in a way its recorded"):
+        recorded_features(resized.env)
+
+
 def test_env_kwargs_reach_gym_make_and_name_a_config_of_their_own():
-    cfg = make_cfg(["+experiment=contact_forces"])
+    cfg = make_cfg(["env=ant_without_contact_forces"])
     with make_env(cfg.env) as env:  # Ant-v5 without its 78 contact-force numbers
         assert cfg.env.id == "Ant-v5" and env.observation_space.shape == (27,)
     with make_env(make_cfg(["env=ant"]).env) as env:
         assert env.observation_space.shape == (105,)
-    current = OmegaConf.to_container(make_cfg(["+experiment=contact_forces"], "run"), resolve=True)
-    reference = make_cfg(["+experiment=reference", "env=ant"], "run")
-    saved = OmegaConf.to_container(reference, resolve=True)
-    assert differing_keys(saved, current) == ["env.kwargs.include_cfrc_ext_in_observation"]
+
+    def resolved(*overrides):
+        return OmegaConf.to_container(make_cfg(overrides, "run"), resolve=True)
+
+    without = resolved("+experiment=reference", "env=ant_without_contact_forces")
+    saved = resolved("+experiment=contact_forces")  # env=ant, as the runs before the key saved
+    assert differing_keys(saved, without) == ["env.kwargs.include_cfrc_ext_in_observation"]
     del saved["env"]["kwargs"]  # a config saved before the key: it ran with none
-    assert differing_keys(saved, {**saved, "env": {**saved["env"], "kwargs": {}}}) == []
+    assert differing_keys(saved, resolved("+experiment=contact_forces")) == []
 
 
 def test_only_a_budget_free_learner_runs_on_to_a_larger_budget():

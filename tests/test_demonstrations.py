@@ -35,6 +35,17 @@ def test_first_n_trajectories(tmp_path, n):
     assert np.array_equal(demos.observations.numpy(), arrays["observations"][: 40 * n])
 
 
+@pytest.mark.parametrize("absorbing", [False, True])
+def test_features_keep_the_recorded_columns_an_env_observes(tmp_path, absorbing):
+    arrays, _ = fake_demonstrations(tmp_path, length=40)
+    columns = [0, 1, 2, 5, 6, 7]  # e.g. an env option that leaves out parts of the observation
+    demos = load(tmp_path, 2, features=columns, absorbing=absorbing)
+    recorded = arrays["observations"][:80][:, columns]
+    observed = demos.observations.numpy()
+    assert observed.shape[1] == len(columns) + absorbing
+    assert np.array_equal(observed[:80, : len(columns)], recorded)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_subsampling_keeps_every_kth_transition_from_an_offset_below_k(tmp_path, seed):
     arrays, _ = fake_demonstrations(tmp_path, length=40)

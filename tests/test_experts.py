@@ -16,6 +16,7 @@ from ail.checkpoints import Member, restore, resume_checkpoint
 from ail.envs import make_env
 from ail.files import sha256_of
 from ail.train import build, train
+from tests.conftest import make_cfg
 
 
 def experts_cli(*args):
@@ -94,8 +95,9 @@ def test_shipped_metadata_parses_and_matches_its_file(name):
 
 
 def test_every_task_ships_an_expert():
-    tasks = sorted(p.stem for p in (PROJECT_ROOT / "conf" / "env").glob("*.yaml"))
-    assert SHIPPED == tasks
+    """One per task, which env options name (ant_without_contact_forces observes ant's)."""
+    options = [p.stem for p in (PROJECT_ROOT / "conf" / "env").glob("*.yaml")]
+    assert SHIPPED == sorted({make_cfg([f"env={option}"]).env.name for option in options})
 
 
 @pytest.mark.parametrize("name", ["hopper", "walker2d"])

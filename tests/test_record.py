@@ -1,6 +1,7 @@
 """The committed record: Table I (`multirun/table1/`), its reference row (`multirun/reference/`,
 PPO on the true reward), Fig. 3's slice (`multirun/fig3/`, its GAIL-PPO jobs being Table I's
-bipedalwalker ones) and the absorbing-state ablation (`multirun/absorbing/`). Every job folder
+bipedalwalker ones), the absorbing-state ablation (`multirun/absorbing/`) and Ant's reference
+row with the contact forces observed (`multirun/contact_forces/`). Every job folder
 is what its preset runs, ran to its budget, holds only the three files, and docs/results was
 generated from exactly these jobs."""
 
@@ -15,7 +16,9 @@ from ail.config import differing_keys
 from ail.report.runs import input_listing
 from tests.conftest import make_cfg
 
-PRESETS = ("table1", "reference", "fig3", "absorbing")  # each writes multirun/<preset>/
+# Each writes multirun/<preset>/; docs/results is made from RECORD's (Makefile: `make results`).
+RECORD = ("table1", "reference", "fig3", "absorbing")
+PRESETS = (*RECORD, "contact_forces")
 RESULTS = PROJECT_ROOT / "docs" / "results"
 
 
@@ -60,9 +63,9 @@ def test_fig3_runs_no_job_of_table1s_config():
 def test_the_results_were_generated_from_exactly_the_committed_jobs(monkeypatch):
     monkeypatch.chdir(PROJECT_ROOT)  # `make results` runs there: folders are shown relative to it
     written = json.loads((RESULTS / "inputs.json").read_text())
-    relative = [job.relative_to(PROJECT_ROOT) for _, job in ALL_JOBS]
-    assert written["runs"] == input_listing(relative)
-    assert len(written["runs"]) == len(ALL_JOBS) > 0
+    jobs = [job for preset, job in ALL_JOBS if preset in RECORD]
+    assert written["runs"] == input_listing([job.relative_to(PROJECT_ROOT) for job in jobs])
+    assert len(written["runs"]) == len(jobs) > 0
 
 
 def test_the_readme_shows_the_brief_table_of_exactly_these_results():

@@ -5,7 +5,6 @@ import csv
 import json
 import os
 import shlex
-import shutil
 import signal
 import subprocess
 import sys
@@ -38,29 +37,25 @@ def last_logged_step(run_dir) -> int:
     return int(lines[-1].split(",")[0]) if len(lines) > 1 else 0
 
 
-def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL, past=0, tries=3):
+def kill_after_first_checkpoint(args, run_dir, timeout=300, sig=signal.SIGKILL, past=0):
     """Start a run, send `sig` once its first checkpoint exists (and its metrics.csv has
-    logged a step beyond `past`); returns its stderr. A run that finished before the signal
-    reached it (a busy machine can hold this process back for the seconds the run has left)
-    is started again, in a fresh folder."""
-    # As from a shell: not attached to a wandb service an earlier test started in this process.
+    logged a step beyond `past`); returns its stderr."""
+    # As from a shell: not attached to a wandb service an earlier test started in this process,
+    # and with Ctrl-C's default action even where this process ignores SIGINT (a suite started
+    # in the background: its children would inherit the ignored SIGINT, as any program does).
     env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
-    for _ in range(tries):
-        shutil.rmtree(run_dir, ignore_errors=True)
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "ail.train", *args, f"hydra.run.dir={run_dir}"],
-            cwd=run_dir.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            env=env,
-        )  # fmt: skip
-        deadline = time.time() + timeout
-        while not (run_dir / "checkpoint.pt").exists() or last_logged_step(run_dir) <= past:
-            assert proc.poll() is None, "the run ended before its first checkpoint"
-            assert time.time() < deadline
-            time.sleep(0.05)
-        os.kill(proc.pid, sig)
-        _, stderr = proc.communicate(timeout=timeout)
-        if not (proc.returncode == 0 and (run_dir / "summary.json").exists()):
-            break
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ail.train", *args, f"hydra.run.dir={run_dir}"],
+        cwd=run_dir.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    deadline = time.time() + timeout
+    while not (run_dir / "checkpoint.pt").exists() or last_logged_step(run_dir) <= past:
+        assert proc.poll() is None, "the run ended before its first checkpoint"
+        assert time.time() < deadline
+        time.sleep(0.05)
+    os.kill(proc.pid, sig)
+    _, stderr = proc.communicate(timeout=timeout)
     assert proc.returncode != 0
     return stderr
 

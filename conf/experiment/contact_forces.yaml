@@ -1,15 +1,12 @@
 # @package _global_
-# Ant's reference row (reference.yaml) without contact forces in the observation. Ant-v5
-# observes cfrc_ext, 78 of its 105 numbers, which the paper's Ant-v2 reported as zeros under
-# mujoco-py >= 2.0 (gymnasium's Ant notes); the reward is unchanged (v5 always charges the
-# contact cost). Whether the RL backend's shortfall on Ant-v5 comes from those 78 inputs.
+# Ant's reference row (reference.yaml) with Ant-v5's whole observation: its 27 positions and
+# velocities and the 78 contact-force numbers (cfrc_ext) that the presets' ant option leaves
+# out, as the paper's Ant-v2 under mujoco-py >= 2.0 reported them as zeros
+# (conf/env/ant_without_contact_forces.yaml). What those 78 inputs do to the RL backend.
 #   python -m ail.train -m +experiment=contact_forces
 defaults:
   - reference
   - override /env: ant
-env:
-  kwargs:
-    include_cfrc_ext_in_observation: false
 hydra:
   sweep:
     dir: multirun/contact_forces

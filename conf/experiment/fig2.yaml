@@ -11,7 +11,7 @@ hydra:
     dir: multirun/fig2
   sweeper:
     params:
-      env: ant,bipedalwalker,halfcheetah,hopper,reacher,walker2d
+      env: ant_without_contact_forces,bipedalwalker,halfcheetah,hopper,reacher,walker2d
       reward: logit,prob,positive_log,negative_log,exp,inverse,square,sqrt
       experts: 1,10,20
       seed: 0,1,2,3,4

@@ -18,5 +18,5 @@ hydra:
     dir: multirun/reference
   sweeper:
     params:
-      env: ant,bipedalwalker,halfcheetah,hopper,reacher,walker2d
+      env: ant_without_contact_forces,bipedalwalker,halfcheetah,hopper,reacher,walker2d
       seed: 0,1,2

@@ -12,6 +12,6 @@ hydra:
     dir: multirun/table1
   sweeper:
     params:
-      env: ant,bipedalwalker,halfcheetah,hopper,reacher,walker2d
+      env: ant_without_contact_forces,bipedalwalker,halfcheetah,hopper,reacher,walker2d
       reward: logit,prob,positive_log,negative_log,exp,inverse,square,sqrt
       seed: 0,1,2,3,4

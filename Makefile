@@ -28,11 +28,12 @@ render-libs:
 		apt-get install -y -q $(RENDER_PACKAGES) || \
 		{ apt-get update -q && apt-get install -y -q $(RENDER_PACKAGES); }; fi
 
+# Every core runs test files (pytest-xdist); a file's tests share one worker and its fixtures.
 test:
-	$(PYTHON) -m pytest -q
+	$(PYTHON) -m pytest -q -n auto --dist loadfile
 
 test-slow:
-	$(PYTHON) -m pytest -q -m slow
+	$(PYTHON) -m pytest -q -m slow -n auto --dist loadfile
 
 train:
 	$(PYTHON) -m ail.train

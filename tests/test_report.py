@@ -210,7 +210,8 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
                   steps=[2000, 4000])  # fmt: skip
     write_run(tmp_path / "runs" / "walker", "walker2d", "gail_ppo", "prob", 5, 0, 0.5)
     # a task with no imitation cell yet: its reference row, at the budget it ran, has a column
-    write_run(tmp_path / "runs" / "ant", "ant", "gail_ppo", "env", 5, 0, 0.1, steps=[2000, 4000])
+    write_run(tmp_path / "runs" / "ant", "ant", "gail_ppo", "env", 5, 0, 0.1, steps=[2000, 4000],
+              overrides=["env.kwargs.include_cfrc_ext_in_observation=false"])  # fmt: skip
     build_report([tmp_path / "runs"], tmp_path / "out")
     rows = {(r["reward"], r["env"]): r for r in read_table(tmp_path / "out" / "table1.csv")}
     reference = rows[("env", "hopper")]
@@ -223,6 +224,8 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
     assert ("env", "walker2d") not in rows  # no true-reward run there
     table = (tmp_path / "out" / "table1.md").read_text()
     assert "| PPO on the true reward | 0.100 [0.100, 0.100] (n=1) | 0.900 [" in table
+    # the tasks as the runs made them, the reference-only one with its gym.make kwargs
+    assert "tasks ant Ant-v5 (include_cfrc_ext_in_observation=False), hopper Hopper-v5" in table
     brief = (tmp_path / "out" / "table1_brief.md").read_text()
     assert "| reward | ant | hopper | walker2d |" in brief
     assert "| budget (steps) | 4k | 12k | 12k |" in brief

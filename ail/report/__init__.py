@@ -133,10 +133,10 @@ def build_report(
     shape_cells = {key: group for key, group in cells.items() if key.reward in PAPER_IDS}
     finals = finals_by_cell(shape_cells, final)
     setting = choose_setting(finals)
-    shape_runs = [run for group in shape_cells.values() for run in group]
     estimates = table1_cells(finals, setting)
     reference = reference_cells(finals_by_cell(cells, final), setting, estimates)
-    write_table1(estimates, setting, final, shape_runs, out_dir, reference)
+    table_runs = [run for group in cells.values() for run in group]  # the reference's too
+    write_table1(estimates, setting, final, table_runs, out_dir, reference)
     written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
     skipped = write_fig3(finals, fig3_env, final, out_dir)
     if skipped:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
@@ -47,7 +47,7 @@ class Run:
 
     folder: Path
     env: str
-    env_id: str
+    env_label: str  # the gymnasium id and its gym.make kwargs (task_label)
     algo: str
     reward: str
     experts: int
@@ -170,6 +170,15 @@ def _changes_results(key: str) -> bool:
     return key not in IGNORED_KEYS
 
 
+def task_label(env: DictConfig) -> str:
+    """The gymnasium id, with the `gym.make` kwargs a run made it with, e.g.
+    "Ant-v5 (include_cfrc_ext_in_observation=False)"."""
+    kwargs = env.get("kwargs")
+    kwargs = OmegaConf.to_container(kwargs) if kwargs else {}
+    given = ", ".join(f"{key}={value}" for key, value in sorted(kwargs.items()))
+    return f"{env.get('id', '')} ({given})" if given else env.get("id", "")
+
+
 def load_run(folder: Path) -> Run:
     cfg = OmegaConf.load(folder / "config.yaml")
     settings = _flatten(OmegaConf.to_container(cfg, resolve=True))
@@ -183,7 +192,7 @@ def load_run(folder: Path) -> Run:
     return Run(
         folder=folder,
         env=cfg.env.name,
-        env_id=cfg.env.get("id", ""),
+        env_label=task_label(cfg.env),
         algo=algo_name(cfg),
         reward=cfg.reward.name,
         experts=int(cfg.experts),

@@ -261,7 +261,7 @@ def write_table1(
     (out_dir / "table1_brief.md").write_text("\n".join(brief_lines) + "\n")
 
     paper_reacher = [value for (_, env), value in read_paper_results().items() if env == "reacher"]
-    env_ids = {run.env: run.env_id for run in runs if run.env_id}
+    env_ids = {run.env: run.env_label for run in runs if run.env_label}
     tasks = ", ".join(f"{env} {env_ids[env]}" for env in envs if env in env_ids)
     lines += [
         "",

@@ -3,7 +3,7 @@
 # The reward is ant's (v5 always charges the contact cost); the demonstrations are ant's,
 # their observations cut to these 27 columns (ail.envs.recorded_features). Table I's Ant
 # column: with the contact forces, PPO on the true reward ends at 0.11 in 1M steps
-# (multirun/contact_forces/), without them at <see README> (multirun/reference/).
+# (multirun/contact_forces/), without them at 0.63 (multirun/reference/).
 defaults:
   - ant
   - _self_

@@ -606,6 +606,14 @@ def test_inputs_json_lists_every_run_folder_with_checksums(tmp_path, monkeypatch
 # ------------------------------------------------------------------------------ bad input
 
 
+def test_only_unreadable_runs_is_an_error_that_writes_nothing(tmp_path):
+    write_run(tmp_path / "runs" / "a", "hopper", "gail_ppo", "prob", 5, 0, 0.5)
+    (tmp_path / "runs" / "a" / "config.yaml").write_text("env: [unclosed")  # broken YAML
+    with pytest.raises(ReportError, match=r"none of the 1 run folders could be read, e.g. .*a \("):
+        build_report([tmp_path / "runs"], tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
 def test_no_runs_is_a_one_line_error(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ReportError, match="no runs found under"):

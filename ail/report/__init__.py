@@ -120,6 +120,11 @@ def build_report(
     if not folders:
         raise ReportError(f"no runs found under {' '.join(map(str, paths))}")
     runs, unreadable = load_runs(folders)
+    if not runs:  # nothing to report, and an empty table would overwrite a good one
+        folder, why = unreadable[0]
+        raise ReportError(
+            f"none of the {len(unreadable)} run folders could be read, e.g. {folder} ({why})"
+        )
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, OmegaConf
+from omegaconf import MISSING, DictConfig, OmegaConf
 
 
 @dataclass
@@ -22,6 +22,13 @@ class EnvConfig:
     budget: int = 1_000_000  # env steps per run in the experiment presets (conf/experiment/)
     # Keyword arguments of gym.make, e.g. {include_cfrc_ext_in_observation: false} for Ant-v5
     kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+def env_kwargs(env) -> dict:
+    """An env config's `kwargs` for gym.make as plain values (configs saved before the key
+    have none)."""
+    kwargs = env.get("kwargs") if isinstance(env, DictConfig) else getattr(env, "kwargs", None)
+    return OmegaConf.to_container(kwargs) if isinstance(kwargs, DictConfig) else dict(kwargs or {})
 
 
 @dataclass

@@ -12,11 +12,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 
 from ail.absorbing import IndicatorObservation
-from ail.config import EnvConfig
+from ail.config import EnvConfig, env_kwargs
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION  # everything that integration reads
 
@@ -48,17 +47,11 @@ def check_env(cfg: EnvConfig) -> None:
         raise ValueError(f"env.kwargs do not fit {cfg.id}: {err}") from None
 
 
-def make_kwargs(cfg: EnvConfig) -> dict:
-    """`cfg.kwargs` as plain values (configs saved before the key have none)."""
-    kwargs = getattr(cfg, "kwargs", None) or {}
-    return OmegaConf.to_container(kwargs) if isinstance(kwargs, DictConfig) else dict(kwargs)
-
-
 def make_env(cfg: EnvConfig, absorbing: bool = False, **kwargs) -> gym.Env:
     """`cfg.id` made with `cfg.kwargs`, with its time limit (reached = truncated, not
     terminated); with `absorbing`, its observations end in the absorbing indicator (see
     `ail.absorbing`). `kwargs` go to `gym.make` too (e.g. a render mode)."""
-    env = gym.make(cfg.id, max_episode_steps=cfg.max_episode_steps, **make_kwargs(cfg), **kwargs)
+    env = gym.make(cfg.id, max_episode_steps=cfg.max_episode_steps, **env_kwargs(cfg), **kwargs)
     return IndicatorObservation(env) if absorbing else env
 
 
@@ -68,6 +61,9 @@ def recorded_features(cfg: EnvConfig) -> tuple[int, list[int] | None]:
     come from MuJoCo's `observation_structure` (e.g. Ant-v5's cfrc_ext, 0 numbers with
     `include_cfrc_ext_in_observation: false`) and are checked on a few steps of both envs:
     kwargs that change more than which parts are observed fail here, in one line."""
+    if not env_kwargs(cfg):  # gymnasium's own env: what was recorded
+        with gym.make(cfg.id) as own:
+            return own.observation_space.shape[0], None
     with gym.make(cfg.id) as own, make_env(cfg) as run:
         recorded, observed = own.observation_space.shape[0], run.observation_space.shape[0]
         if recorded == observed:
@@ -85,7 +81,7 @@ def recorded_features(cfg: EnvConfig) -> tuple[int, list[int] | None]:
                 start += size
         if len(features) != observed or start != recorded or not observes(own, run, features):
             raise ValueError(
-                f"env.kwargs {make_kwargs(cfg)} change {cfg.id}'s observation ({recorded} -> "
+                f"env.kwargs {env_kwargs(cfg)} change {cfg.id}'s observation ({recorded} -> "
                 f"{observed} numbers) in a way its recorded demonstrations cannot follow: they "
                 "may only leave out parts of it"
             )

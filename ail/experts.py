@@ -24,8 +24,8 @@ from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations
 from ail.checkpoints import POLICIES_DIR
-from ail.config import differing_keys, register_configs
-from ail.envs import Collector, Policy, make_env, make_kwargs, random_policy, zero_policy
+from ail.config import differing_keys, env_kwargs, register_configs
+from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
 from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
@@ -91,10 +91,10 @@ def expert_config(overrides: list[str]) -> DictConfig:
     register_configs()
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         cfg = compose("config", overrides=["reward=env", "rl=td3", *overrides])
-    if make_kwargs(cfg.env):  # demonstrations hold the task's own observation (recorded_features)
+    if env_kwargs(cfg.env):  # demonstrations hold the task's own observation (recorded_features)
         raise ValueError(
             f"experts train and record on {cfg.env.id} as gymnasium makes it, but this env "
-            f"option sets env.kwargs {make_kwargs(cfg.env)}: use the task's own option"
+            f"option sets env.kwargs {env_kwargs(cfg.env)}: use the task's own option"
         )
     folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
     defaults = {

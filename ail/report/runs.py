@@ -20,7 +20,7 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
+from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, env_kwargs, flatten
 from ail.files import sha256_of
 from ail.metrics import FINAL_WINDOW, algo_name
 from ail.rewards import PAPER_IDS
@@ -173,9 +173,7 @@ def _changes_results(key: str) -> bool:
 def task_label(env: DictConfig) -> str:
     """The gymnasium id, with the `gym.make` kwargs a run made it with, e.g.
     "Ant-v5 (include_cfrc_ext_in_observation=False)"."""
-    kwargs = env.get("kwargs")
-    kwargs = OmegaConf.to_container(kwargs) if kwargs else {}
-    given = ", ".join(f"{key}={value}" for key, value in sorted(kwargs.items()))
+    given = ", ".join(f"{key}={value}" for key, value in sorted(env_kwargs(env).items()))
     return f"{env.get('id', '')} ({given})" if given else env.get("id", "")
 
 

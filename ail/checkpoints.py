@@ -203,10 +203,12 @@ def save_checkpoint(
             learner_state | {"buffer": None} if "buffer" in learner_state else learner_state
         )
         state = checkpoint_state(member, index, parts, counters, without_data) | {"envs": envs}
-        atomic_torch_save(state, portable / "checkpoint.pt")
+        # checkpoint.pt last: a copy killed midway then has every metrics row up to its step
+        # (a resume drops the rows past it)
         for name in ("best.pt", "metrics.csv"):
             if (out_dir / name).exists():
                 atomic_copy(out_dir / name, portable / name)
+        atomic_torch_save(state, portable / "checkpoint.pt")
 
 
 def checkpoint_state(

@@ -76,10 +76,19 @@ def report(sweep_dir: Path, jobs: list[Path], skipped: int = 0) -> None:
     """The sweep's line: its jobs by state, and how many of the finished ones this command
     skipped because they had finished before it."""
     states = {job: job_status(job) for job in jobs}
+
+    def count(state):
+        return sum(v == state for v in states.values())
+
+    resumed = count("resumed")
+    finished = f"{count('finished') + resumed} finished ({resumed} after a resume)"
     counts = ", ".join(
-        f"{sum(v == state for v in states.values())} {state}"
-        for state in STATES
-        if state != "not started" or state in states.values()
+        [finished]
+        + [
+            f"{count(state)} {state}"
+            for state in STATES[2:]
+            if state != "not started" or state in states.values()
+        ]
     )
     print(
         f"sweep {sweep_dir}: {len(jobs)} jobs, {counts}; {skipped} skipped (finished before)",

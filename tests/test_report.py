@@ -495,6 +495,15 @@ def test_the_figures_are_written(grid_report):
     assert report["notes"] == []
 
 
+def test_a_report_of_the_same_runs_writes_the_same_bytes(grid_report, tmp_path):
+    # a committed docs/results must not change when nothing it reads did
+    report, out = grid_report
+    again = tmp_path / "again"
+    build_report([out.parent / "multirun"], again)
+    for name in report["files"]:
+        assert (again / name).read_bytes() == (out / name).read_bytes(), name
+
+
 def test_the_figures_mark_the_papers_values():
     def key(algo, reward, experts):
         return CellKey("hopper", algo, reward, experts, (), 12000)

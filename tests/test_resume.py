@@ -286,6 +286,7 @@ def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_pat
     assert not (waiting / "metrics.csv").exists() and not (waiting / "checkpoint.pt").exists()
     finished = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env)
     assert finished.returncode == 0, finished.stderr[-2000:]
+    assert "3 jobs, 3 finished (2 after a resume), 0 failed, 0 unfinished" in finished.stdout
     for seed, job in zip((0, 1, 2), [*jobs, waiting], strict=True):
         whole = tmp_path / f"whole{seed}"
         train(make_cfg([*args[:-2], f"seed={seed}"], output_dir=whole))

@@ -168,7 +168,9 @@ def build_report(
             notes.append(f"{name} skipped: {figure}")
             continue
         for extension in FIGURES[name]:
-            figure.savefig(out_dir / f"{name}.{extension}", dpi=150)
+            # no creation date: the same runs give the same bytes
+            metadata = {"CreationDate": None} if extension == "pdf" else {}
+            figure.savefig(out_dir / f"{name}.{extension}", dpi=150, metadata=metadata)
             written.append(f"{name}.{extension}")
     # A figure skipped this time must not leave an earlier report's version behind.
     for name, extensions in FIGURES.items():

@@ -7,6 +7,7 @@ python -m ail.sweep +experiment=fig3 seed=0       # command-line values replace 
 import atexit
 import json
 import sys
+from collections import Counter
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
@@ -43,9 +44,6 @@ def jobs_of(preset_params, overrides: list[str]) -> list[list[str]]:
     return BasicSweeper.split_arguments(parsed, max_batch_size=None)[0]
 
 
-STATES = ("finished", "resumed", "failed", "unfinished", "not started")
-
-
 def job_status(job_dir: Path) -> str:
     """finished, resumed (finished after a resume), failed (its last attempt left error.txt),
     unfinished (stopped with a checkpoint or still running) or not started."""
@@ -76,19 +74,11 @@ def report(sweep_dir: Path, jobs: list[Path], skipped: int = 0) -> None:
     """The sweep's line: its jobs by state, and how many of the finished ones this command
     skipped because they had finished before it."""
     states = {job: job_status(job) for job in jobs}
-
-    def count(state):
-        return sum(v == state for v in states.values())
-
-    resumed = count("resumed")
-    finished = f"{count('finished') + resumed} finished ({resumed} after a resume)"
+    count = Counter(states.values())
     counts = ", ".join(
-        [finished]
-        + [
-            f"{count(state)} {state}"
-            for state in STATES[2:]
-            if state != "not started" or state in states.values()
-        ]
+        [f"{count['finished'] + count['resumed']} finished ({count['resumed']} after a resume)"]
+        + [f"{count[state]} {state}" for state in ("failed", "unfinished")]
+        + ([f"{count['not started']} not started"] if count["not started"] else [])
     )
     print(
         f"sweep {sweep_dir}: {len(jobs)} jobs, {counts}; {skipped} skipped (finished before)",

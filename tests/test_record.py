@@ -1,7 +1,8 @@
 """The committed record: Table I (`multirun/table1/`), its reference row (`multirun/reference/`,
 PPO on the true reward), Fig. 3's slice (`multirun/fig3/`, its GAIL-PPO jobs being Table I's
-bipedalwalker ones), the absorbing-state ablation (`multirun/absorbing/`) and Ant's reference
-row with the contact forces observed (`multirun/contact_forces/`). Every job folder
+bipedalwalker ones), the absorbing-state ablation (`multirun/absorbing/`), the budget
+question's longer runs (`multirun/budget/`) and Ant's reference row with the contact forces
+observed (`multirun/contact_forces/`). Every job folder
 is what its preset runs, ran to its budget, holds only the three files, and docs/results was
 generated from exactly these jobs."""
 
@@ -17,7 +18,7 @@ from ail.report.runs import input_listing
 from tests.conftest import make_cfg
 
 # Each writes multirun/<preset>/; docs/results is made from RECORD's (Makefile: `make results`).
-RECORD = ("table1", "reference", "fig3", "absorbing")
+RECORD = ("table1", "reference", "fig3", "absorbing", "budget")
 PRESETS = (*RECORD, "contact_forces")
 RESULTS = PROJECT_ROOT / "docs" / "results"
 
@@ -34,6 +35,17 @@ JOBS = {preset: committed_jobs(preset) for preset in PRESETS}
 ALL_JOBS = [(preset, job) for preset in PRESETS for job in JOBS[preset]]
 
 
+def preset_budget(preset: str, cfg) -> int:
+    """The task's Table I budget, but for Fig. 3's TD3 algorithms (1M steps) and the budget
+    question's runs (10M steps, the learning rate decaying over them), as their presets say."""
+    if preset == "fig3" and cfg.rl.name == "td3":
+        return 1_000_000
+    if preset == "budget":
+        assert cfg.rl.lr_horizon == 10_000_000
+        return 10_000_000
+    return cfg.env.budget
+
+
 @pytest.mark.parametrize(
     "preset, job", ALL_JOBS, ids=[f"{preset}/{job.name}" for preset, job in ALL_JOBS]
 )
@@ -43,9 +55,7 @@ def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(preset, job
     saved = OmegaConf.to_container(OmegaConf.load(job / "config.yaml"))
     assert differing_keys(saved, OmegaConf.to_container(cfg, resolve=True)) == []
     summary = json.loads((job / "summary.json").read_text())
-    # the task's budget, but for Fig. 3's TD3 algorithms (1M steps, the preset says so)
-    budget = 1_000_000 if preset == "fig3" and cfg.rl.name == "td3" else cfg.env.budget
-    assert summary["steps"] >= cfg.total_steps == budget
+    assert summary["steps"] >= cfg.total_steps == preset_budget(preset, cfg)
     last_step = int((job / "metrics.csv").read_text().strip().splitlines()[-1].split(",")[0])
     assert last_step == summary["steps"]
 

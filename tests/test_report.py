@@ -268,6 +268,59 @@ def test_the_absorbing_ablation_sets_each_shape_beside_its_table1_cell_and_stays
     assert "absorbing.md" not in report["files"]
 
 
+@pytest.mark.parametrize(
+    "table_budget, total, expected",
+    [
+        (1_000_000, 10_000_000, [1_000_000, 3_000_000, 10_000_000]),
+        (2_000_000, 10_000_000, [2_000_000, 6_000_000, 10_000_000]),
+        (1_000_000, 100_000_000, [1_000_000, 3_000_000, 10_000_000, 30_000_000, 100_000_000]),
+        (1_000_000, 1_500_000, [1_000_000, 1_500_000]),
+    ],
+)
+def test_a_run_past_its_budget_is_read_at_that_budget_3x_10x_and_its_own(
+    table_budget, total, expected
+):
+    from ail.report.tables import budget_milestones
+
+    assert budget_milestones(table_budget, total) == expected
+
+
+def test_runs_past_their_tasks_budget_are_read_at_milestones_and_stay_out_of_table1(tmp_path):
+    """Runs whose total_steps exceed env.budget are in budget.md (read at the milestones,
+    beside their Table I cell and the paper's value) and in no Table I cell or label."""
+    table_steps, long_steps = list(range(800, 4001, 800)), list(range(800, 12001, 800))
+    for seed in range(3):
+        write_run(tmp_path / "runs" / f"t{seed}", "hopper", "gail_ppo", "prob", 5, seed,
+                  0.5, steps=table_steps, overrides=["env.budget=4000"])  # fmt: skip
+    for seed in range(2):  # each evaluation's value: its step / 12000, and 0.1 a seed
+        values = [step / 12000 + 0.1 * seed for step in long_steps]
+        write_run(tmp_path / "runs" / f"b{seed}", "hopper", "gail_ppo", "prob", 5, seed,
+                  values=values, steps=long_steps,
+                  overrides=["env.budget=4000", "rl.lr_horizon=12000"])  # fmt: skip
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    assert "budget.md" in report["files"] and "budget.png" in report["files"]
+    assert not report["warnings"]  # the longer runs are no variant of Table I's cells
+    (row,) = [r for r in read_table(tmp_path / "out" / "table1.csv") if r["reward"] == "prob"]
+    assert (float(row["mean"]), row["n_seeds"], row["variant"], row["total_steps"]) == (
+        0.5, "3", "", "4000",
+    )  # fmt: skip
+    text = (tmp_path / "out" / "budget.md").read_text()
+    assert "## hopper, GAIL-PPO, 5 expert trajectories, 12000 steps, learning rate decayed " \
+        "over 12000" in text  # fmt: skip
+    assert "| reward | at 4k | at 12k | Table I (4k) | paper |" in text
+    paper = read_paper_results()[("prob", "hopper")]
+    # at 4000: the mean of the evaluations at 800-4000 (2400 / 12000 = 0.2, seed 1 +0.1);
+    # at 12000: of those at 8800-12000 (10400 / 12000)
+    assert f"| R2 prob | 0.250 (0.200, 0.300) | 0.917 (0.867, 0.967) | 0.500 [0.500, 0.500] " \
+        f"(n=3) | {paper:.3f} |" in text  # fmt: skip
+
+    for folder in (tmp_path / "runs").glob("b*"):
+        shutil.rmtree(folder)
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    assert not (tmp_path / "out" / "budget.md").exists()
+    assert not (tmp_path / "out" / "budget.png").exists()
+
+
 def test_a_long_figure_title_is_wrapped_inside_a_one_panel_figure():
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 

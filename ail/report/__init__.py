@@ -28,6 +28,10 @@ by the keys that differ (`ail.report.runs`). Into --out go:
 - absorbing.md, absorbing.png: the absorbing-state ablation (`+experiment=absorbing`): each
   shape without and with absorbing states, and the difference; runs with absorbing states
   are in no other table or figure;
+- budget.md, budget.png: the budget question (`+experiment=budget`): runs past their task's
+  Table I budget (`env.budget`) read at that budget, 3x, 10x ... of it and their own, beside
+  the Table I cell they run longer and the paper's value; such runs are in no other table or
+  figure;
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
 - summary.md: the runs found, unfinished ones by folder, warnings, and over all tasks the
@@ -50,7 +54,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ail.report.figures import draw_absorbing, draw_curves, draw_fig2, draw_fig3, draw_fig3_curves
+from ail.report.figures import (
+    draw_absorbing,
+    draw_budget,
+    draw_curves,
+    draw_fig2,
+    draw_fig3,
+    draw_fig3_curves,
+)
 from ail.report.references import PAPER_ALGO, PAPER_EXPERTS
 from ail.report.runs import (
     FINALS,
@@ -70,9 +81,11 @@ from ail.report.runs import (
 )
 from ail.report.tables import (
     ablation_pairs,
+    budget_groups,
     reference_cells,
     table1_cells,
     write_absorbing,
+    write_budget,
     write_fig3,
     write_summary,
     write_table1,
@@ -85,6 +98,7 @@ FIGURES = {
     "fig3_curves": ("png",),
     "curves": ("png",),
     "absorbing": ("png",),
+    "budget": ("png",),
 }
 
 
@@ -130,9 +144,10 @@ def build_report(
 
     every_cell = group_cells(runs)
     warnings = warnings_about(every_cell)
-    # The ablation's cells (absorbing states) are only in absorbing.md; every other output
-    # shows the paper's setting of termination.
-    cells = {key: group for key, group in every_cell.items() if not key.absorbing}
+    # The ablation's cells (absorbing states) are only in absorbing.md, the cells run past
+    # their task's Table I budget only in budget.md; every other output shows the paper's
+    # setting of termination at Table I's budgets.
+    cells = {key: group for key, group in every_cell.items() if not key.apart}
     every_final = finals_by_cell(every_cell, final)
     # Runs of the environment's reward (plain RL) are listed, but have no place in R1-R8.
     shape_cells = {key: group for key, group in cells.items() if key.reward in PAPER_IDS}
@@ -154,6 +169,12 @@ def build_report(
         written.append("absorbing.md")
     else:  # no run with absorbing states: nothing was asked for, nothing to say
         (out_dir / "absorbing.md").unlink(missing_ok=True)
+    extended = budget_groups(every_cell)
+    if extended:
+        write_budget(extended, every_cell, estimates, reference, out_dir)
+        written.append("budget.md")
+    else:
+        (out_dir / "budget.md").unlink(missing_ok=True)
 
     figures = {
         "fig2": draw_fig2(finals, setting[0], final) if setting else NOTHING_FINISHED,
@@ -163,6 +184,8 @@ def build_report(
     }
     if ablation:
         figures["absorbing"] = draw_absorbing(ablation, every_final, final)
+    if extended:
+        figures["budget"] = draw_budget(extended, every_cell, estimates)
     for name, figure in figures.items():
         if isinstance(figure, str):
             notes.append(f"{name} skipped: {figure}")

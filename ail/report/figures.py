@@ -1,5 +1,6 @@
 """The report's figures: Fig. 2 (final normalized return against the number of expert
-trajectories), Fig. 3 (one task, by algorithm) and the learning curves. A panel (or a group of
+trajectories), Fig. 3 (one task, by algorithm), the learning curves and the budget question's
+runs. A panel (or a group of
 bars) per variant, so that runs of different configs are never drawn as one. Where the paper's
 Table I has a value for a cell (GAIL-PPO, 5 expert trajectories), a short line marks it.
 
@@ -16,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from ail.metrics import FINAL_WINDOW
 from ail.report.references import PAPER_EXPERTS, paper_value
 from ail.report.runs import (
     FINALS,
@@ -31,6 +33,7 @@ from ail.report.runs import (
     variant_label,
     variant_order,
 )
+from ail.report.tables import budget_milestones, table1_cell_of
 from ail.rewards import PAPER_IDS
 from ail.statistics import mean_ci, mean_with_ci
 
@@ -298,4 +301,58 @@ def _curve_panels(aligned: dict, panel_of, titles: dict, title: str) -> Figure:
         ax.set(ylabel="normalized return")
         ax.grid(alpha=0.3)
     _shape_legend(fig, in_paper_order(key.reward for key in aligned))
+    return fig
+
+
+def _steps_label(steps: int) -> str:
+    """10000000 -> 10M, 1500000 -> 1.5M, 12000 -> 12k."""
+    return f"{steps / 1e6:g}M" if steps >= 1_000_000 else f"{steps / 1e3:g}k"
+
+
+def draw_budget(
+    groups: dict[tuple, list[CellKey]], cells: dict[CellKey, list[Run]], estimates: dict
+) -> Figure:
+    """The budget question's runs (see `ail.report.tables.budget_groups`): a panel per cell,
+    each seed's final normalized return had it stopped at each step (the mean of its last
+    FINAL_WINDOW evaluations), the milestones budget.md reads, the mean of the Table I cell it
+    runs longer (`estimates`: Table I's cells) and the paper's value."""
+    panels = [(group, key) for group, keys in groups.items() for key in keys]
+    fig, axes = _panels(len(panels), "Past Table I's budget: each seed's final normalized "
+                        f"return had it stopped there (mean of its last {FINAL_WINDOW} "
+                        "evaluations)")  # fmt: skip
+    paper_style = {"color": "black", "linestyle": "--", "linewidth": 1.2}
+    table1_style = {"linestyle": ":", "linewidth": 1.6}
+    milestone_style = {"color": "gray", "linestyle": "-.", "linewidth": 0.9, "alpha": 0.7}
+    for ax, ((env, algo, experts, table_budget, total, horizon), key) in zip(
+        axes, panels, strict=True
+    ):
+        color = SHAPE_STYLES[key.reward]["color"]
+        for run in sorted((run for run in cells[key] if run.finished), key=lambda r: r.seed):
+            known = np.isfinite(run.normalized)
+            steps, values = run.steps[known], run.normalized[known]
+            window = np.ones(min(FINAL_WINDOW, len(values))) / min(FINAL_WINDOW, len(values))
+            trailing = np.convolve(values, window, mode="valid")
+            ax.plot(steps[len(steps) - len(trailing):], trailing, color=color, linewidth=0.9,
+                    alpha=0.8)  # fmt: skip
+        for step in budget_milestones(table_budget, total):
+            ax.axvline(step, **milestone_style)
+        table1 = table1_cell_of(key, estimates, table_budget)
+        if table1 is not None:
+            ax.axhline(estimates[table1].mean, color=color, **table1_style)
+        paper = paper_value(key)
+        if paper is not None:
+            ax.axhline(paper, **paper_style)
+        ax.axhline(1, color="gray", linewidth=0.8)  # the expert
+        title = f"{env} {shape_label(key.reward)}, {experts} experts\n{algo_label(algo)}, "
+        title += f"{_steps_label(total)} steps, rate decayed over {_steps_label(horizon)}"
+        ax.set(title=title, xlabel="environment steps", ylabel="normalized return")
+        ax.grid(alpha=0.3)
+    handles = [
+        Line2D([], [], color="gray", label="each seed"),
+        Line2D([], [], color="gray", label="Table I cell at its budget (mean)", **table1_style),
+        Line2D([], [], label=PAPER_LABEL, **paper_style),
+        Line2D([], [], label="milestones of budget.md", **milestone_style),
+        Line2D([], [], color="gray", linewidth=0.8, label="the expert"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncols=3)
     return fig

@@ -53,6 +53,7 @@ class Run:
     experts: int
     seed: int
     total_steps: int
+    table_budget: int | None  # its task's Table I budget (env.budget); None where unset
     settings: dict[str, str]  # every config key that can change results, flattened, as text
     demonstrations_root: str | None  # where its expert data (and metadata) came from
     steps: np.ndarray  # the evaluation steps
@@ -64,6 +65,12 @@ class Run:
     def absorbing(self) -> bool:
         """Whether it ran with absorbing states (the ablation; never in Table I's cells)."""
         return self.settings.get("absorbing") == "true"
+
+    @property
+    def extended(self) -> bool:
+        """Whether it trained past its task's Table I budget (the budget question,
+        `+experiment=budget`): read at milestones in budget.md, never a cell of Table I."""
+        return self.table_budget is not None and self.total_steps > self.table_budget
 
     @property
     def finished(self) -> bool:
@@ -86,6 +93,13 @@ class Run:
             return float(known.max()) if len(known) else math.nan
         raise ValueError(f"unknown statistic {statistic!r}: expected one of {', '.join(FINALS)}")
 
+    def final_at(self, step: int) -> float:
+        """Its final normalized return had it stopped at `step`: the mean of its last
+        FINAL_WINDOW evaluations up to `step`; NaN where it has not got there."""
+        if not len(self.steps) or self.steps[-1] < step:
+            return math.nan
+        return float(self.normalized[self.steps <= step][-FINAL_WINDOW:].mean())
+
 
 @dataclass(frozen=True)
 class CellKey:
@@ -100,6 +114,13 @@ class CellKey:
     # With absorbing states: a cell of its own beside the one without, never a variant of it,
     # so that Table I's cells keep their labels when the ablation's runs are read too.
     absorbing: bool = False
+    extended: bool = False  # past its task's Table I budget (Run.extended): likewise
+
+    @property
+    def apart(self) -> bool:
+        """Whether it is one of the cells kept out of Table I and the figures (the ablation's,
+        the budget question's): each has its own table."""
+        return self.absorbing or self.extended
 
     @property
     def variant_label(self) -> str:
@@ -109,6 +130,7 @@ class CellKey:
     def label(self) -> str:
         label = f"{self.env} {self.algo} {shape_label(self.reward)} experts={self.experts}"
         label += " absorbing" if self.absorbing else ""
+        label += " extended" if self.extended else ""
         return f"{label} ({self.variant_label})" if self.variant else label
 
     @property
@@ -117,6 +139,7 @@ class CellKey:
             self.env,
             self.algo,
             self.absorbing,
+            self.extended,
             reward_order(self.reward),
             self.experts,
             variant_order(self.variant),
@@ -170,6 +193,10 @@ def _changes_results(key: str) -> bool:
     return key not in IGNORED_KEYS
 
 
+def _optional_int(value) -> int | None:
+    return None if value is None else int(value)
+
+
 def task_label(env: DictConfig) -> str:
     """The gymnasium id, with the `gym.make` kwargs a run made it with, e.g.
     "Ant-v5 (include_cfrc_ext_in_observation=False)"."""
@@ -196,6 +223,7 @@ def load_run(folder: Path) -> Run:
         experts=int(cfg.experts),
         seed=int(cfg.seed),
         total_steps=int(cfg.total_steps),
+        table_budget=_optional_int(OmegaConf.select(cfg, "env.budget")),
         settings={key: value for key, value in settings.items() if _changes_results(key)},
         demonstrations_root=OmegaConf.select(cfg, "demonstrations.root"),
         steps=steps,
@@ -241,7 +269,7 @@ def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
     every cell, so that rows line up), and leaves out any of them a config does not have."""
     configs = defaultdict(set)  # run.what -> the distinct configs run with it
     for run in runs:
-        configs[run.what, run.absorbing].add(tuple(sorted(run.settings.items())))
+        configs[run.what, run.absorbing, run.extended].add(tuple(sorted(run.settings.items())))
     label_keys = set()
     for group in configs.values():
         if len(group) > 1:
@@ -251,7 +279,8 @@ def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
     cells = defaultdict(list)
     for run in runs:
         variant = tuple((k, run.settings[k]) for k in sorted(label_keys) if k in run.settings)
-        cells[CellKey(*run.what, variant, run.total_steps, run.absorbing)].append(run)
+        key = CellKey(*run.what, variant, run.total_steps, run.absorbing, run.extended)
+        cells[key].append(run)
     return dict(sorted(cells.items(), key=lambda item: item[0].order))
 
 
@@ -274,8 +303,8 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
     warnings = []
     split = defaultdict(list)
     for key in cells:
-        split[(key.env, key.algo, key.reward, key.experts, key.absorbing)].append(key)
-    for (env, algo, reward, experts, _), keys in split.items():
+        split[(key.env, key.algo, key.reward, key.experts, key.absorbing, key.extended)].append(key)
+    for (env, algo, reward, experts, *_), keys in split.items():
         if len(keys) > 1:
             differing = sorted({k for key in keys for k, _ in key.variant})
             parts = [

@@ -1,5 +1,5 @@
 """The report's tables: Table I (table1.md, table1.csv), Fig. 3's (fig3.md), the absorbing-state
-ablation (absorbing.md) and summary.md.
+ablation (absorbing.md), the budget question (budget.md) and summary.md.
 
 table1.csv has a row per cell of Table I's setting, with the statistic and budget of its runs,
 our mean with its 95% interval and n, the paper's value where the paper has one and whether it
@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ail.metrics import FINAL_WINDOW
 from ail.report.references import (
     PAPER_ALGO,
     PAPER_EXPERTS,
@@ -411,6 +412,7 @@ def write_summary(
 
 def _variant_text(key: CellKey) -> str:
     parts = [key.variant_label, "absorbing=true" if key.absorbing else ""]
+    parts.append("past Table I's budget" if key.extended else "")
     return ", ".join(part for part in parts if part) or NO_VALUE
 
 
@@ -522,3 +524,103 @@ def write_absorbing(
             *markdown_table(["reward", "absorbing=false", "absorbing=true", "difference"], table),
         ]
     (out_dir / "absorbing.md").write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------ the budget question
+
+
+def budget_milestones(table_budget: int, total_steps: int) -> list[int]:
+    """Where budget.md reads a run past its task's Table I budget: at that budget, then 3x,
+    10x, 30x ... of it below the run's own budget, and at its own budget."""
+    milestones, decade = [], table_budget
+    while True:
+        for step in (decade, 3 * decade):
+            if step >= total_steps:
+                return [*milestones, total_steps]
+            milestones.append(step)
+        decade *= 10
+
+
+def budget_groups(cells: dict[CellKey, list[Run]]) -> dict[tuple, list[CellKey]]:
+    """{(env, algo, experts, Table I budget, total_steps, lr horizon): its extended cells in
+    paper order}: a section of budget.md, a row of the budget figure's panels."""
+    groups = defaultdict(list)
+    for key, runs in cells.items():
+        if key.extended and not key.absorbing and any(run.finished for run in runs):
+            first = runs[0]
+            horizon = first.settings.get("rl.lr_horizon", "null")
+            horizon = key.total_steps if horizon == "null" else int(horizon)
+            groups[key.env, key.algo, key.experts, first.table_budget, key.total_steps,
+                   horizon].append(key)  # fmt: skip
+    return {
+        group: sorted(keys, key=lambda k: (reward_order(k.reward), variant_order(k.variant)))
+        for group, keys in sorted(groups.items())
+    }
+
+
+def table1_cell_of(key: CellKey, estimates: dict[CellKey, MeanCI], budget: int) -> CellKey | None:
+    """The Table I cell an extended cell runs longer: same task, algorithm, shape and experts,
+    at the task's Table I budget, without a variant."""
+    for other in estimates:
+        same = (other.env, other.algo, other.reward, other.experts) == (
+            key.env, key.algo, key.reward, key.experts,
+        )  # fmt: skip
+        if same and other.total_steps == budget and not other.variant:
+            return other
+    return None
+
+
+def write_budget(
+    groups: dict[tuple, list[CellKey]],
+    cells: dict[CellKey, list[Run]],
+    estimates: dict[CellKey, MeanCI],
+    reference: dict[tuple[str, int], MeanCI],
+    out_dir: Path,
+) -> None:
+    """budget.md of `groups` (see `budget_groups`): for each task run past its Table I budget,
+    a row per shape read at the milestones (`budget_milestones`), beside its Table I cell, the
+    paper's value and PPO on the true reward at Table I's budget."""
+    lines = [
+        "# The budget question: runs past their task's Table I budget, read at milestones",
+        "",
+        "The paper states no training budget; Kostrikov's GAIL command trains 10M steps with "
+        "the learning rate decaying over those 10M, where Table I's runs train their task's "
+        "budget with the rate decaying to 0 over it (`+experiment=budget` runs the longer "
+        "ones). At each milestone: the mean over finished seeds of a run's mean of its last "
+        f"{FINAL_WINDOW} evaluations up to that step (its final normalized return had it "
+        "stopped there; the learning rate has not yet decayed), each seed's value in brackets. "
+        "Beside them: the Table I cell of the same task and shape (mean [95% interval] (n)), "
+        "the paper's Table I value, and the RL backend on the true reward at Table I's budget. "
+        f"{NO_VALUE}: no value.",
+    ]
+    for (env, algo, experts, table_budget, total, horizon), keys in groups.items():
+        milestones = budget_milestones(table_budget, total)
+        header = ["reward", *(f"at {step // 1000}k" for step in milestones)]
+        header += [f"Table I ({table_budget // 1000}k)", "paper"]
+        rows = []
+        for key in keys:
+            runs = sorted((run for run in cells[key] if run.finished), key=lambda run: run.seed)
+            row = [row_label(key.reward, key.variant)]
+            for step in milestones:
+                values = [run.final_at(step) for run in runs]
+                known = [value for value in values if math.isfinite(value)]
+                seeds = ", ".join(f"{value:.3f}" for value in values)
+                row.append(f"{np.mean(known):.3f} ({seeds})" if known else NO_VALUE)
+            table1 = table1_cell_of(key, estimates, table_budget)
+            row.append(NO_VALUE if table1 is None else str(estimates[table1]))
+            paper = paper_value(key)
+            row.append(NO_VALUE if paper is None else f"{paper:.3f}")
+            rows.append(row)
+        backend = reference.get((env, table_budget))
+        seeds = sorted({run.seed for key in keys for run in cells[key] if run.finished})
+        lines += [
+            "",
+            f"## {env}, {setting_label(algo, experts)}, {total} steps, learning rate decayed "
+            f"over {horizon}",
+            "",
+            f"Seeds {', '.join(map(str, seeds))}. {reference_label((algo, experts))} at "
+            f"{table_budget} steps: {backend if backend is not None else NO_VALUE}.",
+            "",
+            *markdown_table(header, rows),
+        ]
+    (out_dir / "budget.md").write_text("\n".join(lines) + "\n")

@@ -588,7 +588,8 @@ def write_budget(
         "budget with the rate decaying to 0 over it (`+experiment=budget` runs the longer "
         "ones). At each milestone: the mean over finished seeds of a run's mean of its last "
         f"{FINAL_WINDOW} evaluations up to that step (its final normalized return had it "
-        "stopped there; the learning rate has not yet decayed), each seed's value in brackets. "
+        "stopped there; a PPO run's learning rate has not decayed to 0 there, as a Table I "
+        "run's has at its end), each seed's value in brackets. "
         "Beside them: the Table I cell of the same task and shape (mean [95% interval] (n)), "
         "the paper's Table I value, and the RL backend on the true reward at Table I's budget. "
         f"{NO_VALUE}: no value.",

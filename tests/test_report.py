@@ -313,6 +313,12 @@ def test_runs_past_their_tasks_budget_are_read_at_milestones_and_stay_out_of_tab
     # at 12000: of those at 8800-12000 (10400 / 12000)
     assert f"| R2 prob | 0.250 (0.200, 0.300) | 0.917 (0.867, 0.967) | 0.500 [0.500, 0.500] " \
         f"(n=3) | {paper:.3f} |" in text  # fmt: skip
+    # --final best reads the milestones as it reads Table I: the best evaluation up to each
+    build_report([tmp_path / "runs"], tmp_path / "out", final="best")
+    text = (tmp_path / "out" / "budget.md").read_text()
+    assert "a run's best normalized return (the highest evaluation) had it stopped" in text
+    assert f"| R2 prob | 0.383 (0.333, 0.433) | 1.050 (1.000, 1.100) | 0.500 [0.500, 0.500] " \
+        f"(n=3) | {paper:.3f} |" in text  # fmt: skip
 
     for folder in (tmp_path / "runs").glob("b*"):
         shutil.rmtree(folder)

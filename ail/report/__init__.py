@@ -29,8 +29,8 @@ by the keys that differ (`ail.report.runs`). Into --out go:
   shape without and with absorbing states, and the difference; runs with absorbing states
   are in no other table or figure;
 - budget.md, budget.png: the budget question (`+experiment=budget`): runs past their task's
-  Table I budget (`env.budget`) read at that budget, 3x, 10x ... of it and their own, beside
-  the Table I cell they run longer and the paper's value; such runs are in no other table or
+  Table I budget (`env.budget`) read at that budget, 3x, 10x ... of it and their own (the
+  `--final` number of their evaluations up to there), beside the Table I cell they run longer and the paper's value; such runs are in no other table or
   figure;
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
@@ -171,7 +171,7 @@ def build_report(
         (out_dir / "absorbing.md").unlink(missing_ok=True)
     extended = budget_groups(every_cell)
     if extended:
-        write_budget(extended, every_cell, estimates, reference, out_dir)
+        write_budget(extended, every_cell, estimates, reference, final, out_dir)
         written.append("budget.md")
     else:
         (out_dir / "budget.md").unlink(missing_ok=True)
@@ -185,7 +185,7 @@ def build_report(
     if ablation:
         figures["absorbing"] = draw_absorbing(ablation, every_final, final)
     if extended:
-        figures["budget"] = draw_budget(extended, every_cell, estimates)
+        figures["budget"] = draw_budget(extended, every_cell, estimates, final)
     for name, figure in figures.items():
         if isinstance(figure, str):
             notes.append(f"{name} skipped: {figure}")

@@ -17,7 +17,6 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from ail.metrics import FINAL_WINDOW
 from ail.report.references import PAPER_EXPERTS, paper_value
 from ail.report.runs import (
     FINALS,
@@ -310,16 +309,18 @@ def _steps_label(steps: int) -> str:
 
 
 def draw_budget(
-    groups: dict[tuple, list[CellKey]], cells: dict[CellKey, list[Run]], estimates: dict
+    groups: dict[tuple, list[CellKey]],
+    cells: dict[CellKey, list[Run]],
+    estimates: dict,
+    statistic: str,
 ) -> Figure:
     """The budget question's runs (see `ail.report.tables.budget_groups`): a panel per cell,
-    each seed's final normalized return had it stopped at each step (the mean of its last
-    FINAL_WINDOW evaluations), the milestones budget.md reads, the mean of the Table I cell it
-    runs longer (`estimates`: Table I's cells) and the paper's value."""
+    each seed's number under `statistic` had it stopped at each evaluation, the milestones
+    budget.md reads, the mean of the Table I cell it runs longer (`estimates`: Table I's
+    cells) and the paper's value."""
     panels = [(group, key) for group, keys in groups.items() for key in keys]
-    fig, axes = _panels(len(panels), "Past Table I's budget: each seed's final normalized "
-                        f"return had it stopped there (mean of its last {FINAL_WINDOW} "
-                        "evaluations)")  # fmt: skip
+    fig, axes = _panels(len(panels), f"Past Table I's budget: each seed's {FINALS[statistic]} "
+                        "had it stopped there")  # fmt: skip
     paper_style = {"color": "black", "linestyle": "--", "linewidth": 1.2}
     table1_style = {"linestyle": ":", "linewidth": 1.6}
     milestone_style = {"color": "gray", "linestyle": "-.", "linewidth": 0.9, "alpha": 0.7}
@@ -328,12 +329,8 @@ def draw_budget(
     ):
         color = SHAPE_STYLES[key.reward]["color"]
         for run in sorted((run for run in cells[key] if run.finished), key=lambda r: r.seed):
-            known = np.isfinite(run.normalized)
-            steps, values = run.steps[known], run.normalized[known]
-            window = np.ones(min(FINAL_WINDOW, len(values))) / min(FINAL_WINDOW, len(values))
-            trailing = np.convolve(values, window, mode="valid")
-            ax.plot(steps[len(steps) - len(trailing):], trailing, color=color, linewidth=0.9,
-                    alpha=0.8)  # fmt: skip
+            stopped_there = [run.final_at(step, statistic) for step in run.steps]
+            ax.plot(run.steps, stopped_there, color=color, linewidth=0.9, alpha=0.8)
         for step in budget_milestones(table_budget, total):
             ax.axvline(step, **milestone_style)
         table1 = table1_cell_of(key, estimates, table_budget)

@@ -85,20 +85,25 @@ class Run:
         """The run's number under `statistic` (a key of FINALS), NaN where unknown: the mean of
         its last FINAL_WINDOW evaluations (as summary.json's final_normalized_return), or its
         best evaluation."""
-        if statistic == LAST:
-            tail = self.normalized[-FINAL_WINDOW:]
-            return float(tail.mean()) if len(tail) else math.nan
-        if statistic == "best":
-            known = self.normalized[np.isfinite(self.normalized)]
-            return float(known.max()) if len(known) else math.nan
-        raise ValueError(f"unknown statistic {statistic!r}: expected one of {', '.join(FINALS)}")
+        return summarized(self.normalized, statistic)
 
-    def final_at(self, step: int) -> float:
-        """Its final normalized return had it stopped at `step`: the mean of its last
-        FINAL_WINDOW evaluations up to `step`; NaN where it has not got there."""
+    def final_at(self, step: int, statistic: str) -> float:
+        """Its number under `statistic` had it stopped at `step` (its evaluations up to
+        `step` only); NaN where it has not got there."""
         if not len(self.steps) or self.steps[-1] < step:
             return math.nan
-        return float(self.normalized[self.steps <= step][-FINAL_WINDOW:].mean())
+        return summarized(self.normalized[self.steps <= step], statistic)
+
+
+def summarized(normalized: np.ndarray, statistic: str) -> float:
+    """A run's evaluations' normalized returns as one number (see `Run.final`)."""
+    if statistic == LAST:
+        tail = normalized[-FINAL_WINDOW:]
+        return float(tail.mean()) if len(tail) else math.nan
+    if statistic == "best":
+        known = normalized[np.isfinite(normalized)]
+        return float(known.max()) if len(known) else math.nan
+    raise ValueError(f"unknown statistic {statistic!r}: expected one of {', '.join(FINALS)}")
 
 
 @dataclass(frozen=True)

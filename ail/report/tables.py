@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ail.metrics import FINAL_WINDOW
 from ail.report.references import (
     PAPER_ALGO,
     PAPER_EXPERTS,
@@ -575,21 +574,23 @@ def write_budget(
     cells: dict[CellKey, list[Run]],
     estimates: dict[CellKey, MeanCI],
     reference: dict[tuple[str, int], MeanCI],
+    statistic: str,
     out_dir: Path,
 ) -> None:
     """budget.md of `groups` (see `budget_groups`): for each task run past its Table I budget,
-    a row per shape read at the milestones (`budget_milestones`), beside its Table I cell, the
-    paper's value and PPO on the true reward at Table I's budget."""
+    a row per shape read at the milestones (`budget_milestones`) under `statistic` (the one
+    Table I uses), beside its Table I cell, the paper's value and PPO on the true reward at
+    Table I's budget."""
     lines = [
         "# The budget question: runs past their task's Table I budget, read at milestones",
         "",
         "The paper states no training budget; Kostrikov's GAIL command trains 10M steps with "
         "the learning rate decaying over those 10M, where Table I's runs train their task's "
         "budget with the rate decaying to 0 over it (`+experiment=budget` runs the longer "
-        "ones). At each milestone: the mean over finished seeds of a run's mean of its last "
-        f"{FINAL_WINDOW} evaluations up to that step (its final normalized return had it "
-        "stopped there; a PPO run's learning rate has not decayed to 0 there, as a Table I "
-        "run's has at its end), each seed's value in brackets. "
+        "ones). At each milestone: the mean over finished seeds of a run's "
+        f"{FINALS[statistic]} had it stopped there (its evaluations up to that step only; a "
+        "PPO run's learning rate has not decayed to 0 there, as a Table I run's has at its "
+        "end), each seed's value in brackets. "
         "Beside them: the Table I cell of the same task and shape (mean [95% interval] (n)), "
         "the paper's Table I value, and the RL backend on the true reward at Table I's budget. "
         f"{NO_VALUE}: no value.",
@@ -603,7 +604,7 @@ def write_budget(
             runs = sorted((run for run in cells[key] if run.finished), key=lambda run: run.seed)
             row = [row_label(key.reward, key.variant)]
             for step in milestones:
-                values = [run.final_at(step) for run in runs]
+                values = [run.final_at(step, statistic) for run in runs]
                 known = [value for value in values if math.isfinite(value)]
                 seeds = ", ".join(f"{value:.3f}" for value in values)
                 row.append(f"{np.mean(known):.3f} ({seeds})" if known else NO_VALUE)

@@ -4,9 +4,11 @@
     python -m ail.evaluate multirun/table1/env=hopper,reward=sqrt,seed=0 policy=last video=true
     python -m ail.evaluate experts/walker2d episodes=20       # a shipped expert
 
-Prints each episode's return and length, the mean, and the normalized return against the
-task's expert and random anchors. `video=true` writes the first episode as an mp4 (MuJoCo
-renders offscreen through EGL: MUJOCO_GL=egl is set unless another backend is chosen).
+Prints each episode's return and length (with the reward terms the task reports, e.g. MuJoCo's
+reward_forward and reward_ctrl: what the return is made of), the mean, and the normalized
+return against the task's expert and random anchors. `video=true` writes the first episode
+as an mp4 (MuJoCo renders offscreen through EGL: MUJOCO_GL=egl is set unless another backend
+is chosen).
 """
 
 import os
@@ -15,6 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
@@ -118,6 +121,32 @@ def lighten_rendering(env) -> None:
         scene.flags[flag] = 0
 
 
+class RewardTerms(gym.Wrapper):
+    """Sums, per episode, the reward terms the task reports in `info` (`reward_*`: MuJoCo's
+    reward_forward, reward_ctrl, reward_contact, reward_survive...), which add up to its return."""
+
+    PREFIX = "reward_"
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.episodes: list[dict[str, float]] = []
+        self._sums: dict[str, float] = {}
+
+    def reset(self, **kwargs):
+        self._sums = {}
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        for name, value in info.items():
+            if name.startswith(self.PREFIX):
+                self._sums[name] = self._sums.get(name, 0.0) + float(value)
+        if terminated or truncated:
+            self.episodes.append(self._sums)
+            self._sums = {}
+        return obs, reward, terminated, truncated, info
+
+
 class FrameLog(list):
     """The frames of a video, with a progress line every `every` frames on stderr."""
 
@@ -137,9 +166,8 @@ def evaluate(
     folder: Path, episodes: int = 5, which: str = "best", video: Path | None = None
 ) -> dict:
     """Run the policy for `episodes` deterministic episodes; returns the per-episode returns
-    and lengths, their mean, the normalized mean, and where the video went."""
-    import gymnasium as gym
-
+    and lengths, each episode's reward terms (`RewardTerms`), their mean, the normalized mean,
+    and where the video went."""
     loaded = load(folder, which)
     cfg = loaded.cfg
     render = {}
@@ -148,7 +176,9 @@ def evaluate(
         render = {"render_mode": "rgb_array"}
         if "mujoco" in str(gym.spec(cfg.env.id).entry_point):
             render["camera_name"] = "track"  # follows the body; the default camera stays put
-    env = make_env(cfg.env, bool(OmegaConf.select(cfg, "absorbing", default=False)), **render)
+    env = RewardTerms(
+        make_env(cfg.env, bool(OmegaConf.select(cfg, "absorbing", default=False)), **render)
+    )
     frames = None
     if video is not None:
         lighten_rendering(env)
@@ -168,10 +198,18 @@ def evaluate(
         "env": cfg.env.id,
         "returns": returns,
         "lengths": lengths,
+        "terms": env.episodes,
         "mean_return": mean,
         "normalized_return": normalized(mean, anchors_for(cfg)),
         "video": video,
     }
+
+
+def terms_text(terms: dict[str, float]) -> str:
+    """' | reward_forward 4150.2, reward_ctrl -900.1' ('' for a task that reports none)."""
+    return (
+        " | " + ", ".join(f"{name} {value:.1f}" for name, value in terms.items()) if terms else ""
+    )
 
 
 OPTIONS = {"episodes": "5", "policy": "best", "video": "false"}
@@ -212,8 +250,13 @@ def main(argv: list[str]) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(f"{result['env']}: {result['what']} of {folder}")
-    for i, (ret, length) in enumerate(zip(result["returns"], result["lengths"], strict=True)):
-        print(f"episode {i}: return {ret:.1f}, length {length}")
+    episodes = zip(result["returns"], result["lengths"], result["terms"], strict=True)
+    for i, (ret, length, terms) in enumerate(episodes):
+        print(f"episode {i}: return {ret:.1f}, length {length}{terms_text(terms)}")
+    if result["terms"][0]:
+        names = result["terms"][0]
+        means = {name: np.mean([terms[name] for terms in result["terms"]]) for name in names}
+        print(f"reward terms, mean over episodes{terms_text(means)}")
     print(f"mean_return={result['mean_return']:.2f} normalized={result['normalized_return']:.3f}")
     if result["video"] is not None:
         print(f"video: {result['video']}")

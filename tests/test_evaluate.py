@@ -50,6 +50,12 @@ def test_prints_each_episode_the_mean_and_the_normalized_return(run_dir):
     episodes = [line for line in lines if line.startswith("episode ")]
     returns = [float(line.split("return ")[1].split(",")[0]) for line in episodes]
     assert len(returns) == 3
+    for line, ret in zip(episodes, returns, strict=True):  # what each return is made of
+        terms = dict(term.rsplit(" ", 1) for term in line.split(" | ")[1].split(", "))
+        assert set(terms) == {"reward_forward", "reward_ctrl", "reward_survive"}
+        assert sum(map(float, terms.values())) == pytest.approx(ret, abs=0.2)
+        assert float(terms["reward_ctrl"]) <= 0 < float(terms["reward_survive"])
+    assert lines[-2].startswith("reward terms, mean over episodes | reward_forward ")
     mean = float(lines[-1].split("mean_return=")[1].split()[0])
     assert mean == pytest.approx(sum(returns) / 3, abs=0.06)
     # the fake demonstrations' anchors: random 20, expert 3000

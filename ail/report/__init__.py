@@ -30,8 +30,8 @@ by the keys that differ (`ail.report.runs`). Into --out go:
   are in no other table or figure;
 - budget.md, budget.png: the budget question (`+experiment=budget`): runs past their task's
   Table I budget (`env.budget`) read at that budget, 3x, 10x ... of it and their own (the
-  `--final` number of their evaluations up to there), beside the Table I cell they run longer and the paper's value; such runs are in no other table or
-  figure;
+  `--final` number of their evaluations up to there), beside the Table I cell they run
+  longer and the paper's value; such runs are in no other table or figure;
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
 - summary.md: the runs found, unfinished ones by folder, warnings, and over all tasks the

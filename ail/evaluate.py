@@ -166,8 +166,8 @@ def evaluate(
     folder: Path, episodes: int = 5, which: str = "best", video: Path | None = None
 ) -> dict:
     """Run the policy for `episodes` deterministic episodes; returns the per-episode returns
-    and lengths, each episode's reward terms (`RewardTerms`), their mean, the normalized mean,
-    and where the video went."""
+    and lengths, each episode's reward terms (`RewardTerms`) and their means over episodes, the
+    mean return, the normalized mean, and where the video went."""
     loaded = load(folder, which)
     cfg = loaded.cfg
     render = {}
@@ -199,6 +199,10 @@ def evaluate(
         "returns": returns,
         "lengths": lengths,
         "terms": env.episodes,
+        "mean_terms": {
+            name: float(np.mean([terms[name] for terms in env.episodes if name in terms]))
+            for name in dict.fromkeys(name for terms in env.episodes for name in terms)
+        },
         "mean_return": mean,
         "normalized_return": normalized(mean, anchors_for(cfg)),
         "video": video,
@@ -253,10 +257,8 @@ def main(argv: list[str]) -> int:
     episodes = zip(result["returns"], result["lengths"], result["terms"], strict=True)
     for i, (ret, length, terms) in enumerate(episodes):
         print(f"episode {i}: return {ret:.1f}, length {length}{terms_text(terms)}")
-    if result["terms"][0]:
-        names = result["terms"][0]
-        means = {name: np.mean([terms[name] for terms in result["terms"]]) for name in names}
-        print(f"reward terms, mean over episodes{terms_text(means)}")
+    if result["mean_terms"]:
+        print(f"reward terms, mean over episodes{terms_text(result['mean_terms'])}")
     print(f"mean_return={result['mean_return']:.2f} normalized={result['normalized_return']:.3f}")
     if result["video"] is not None:
         print(f"video: {result['video']}")

@@ -288,15 +288,22 @@ def test_a_run_past_its_budget_is_read_at_that_budget_3x_10x_and_its_own(
 def test_runs_past_their_tasks_budget_are_read_at_milestones_and_stay_out_of_table1(tmp_path):
     """Runs whose total_steps exceed env.budget are in budget.md (read at the milestones,
     beside their Table I cell and the paper's value) and in no Table I cell or label."""
-    table_steps, long_steps = list(range(800, 4001, 800)), list(range(800, 12001, 800))
+    # evaluations overshoot the budgets, as PPO's last rollout does (4096 > 4000, 12288 > 12000)
+    table_steps, long_steps = list(range(512, 4097, 512)), list(range(1024, 12289, 1024))
     for seed in range(3):
         write_run(tmp_path / "runs" / f"t{seed}", "hopper", "gail_ppo", "prob", 5, seed,
-                  0.5, steps=table_steps, overrides=["env.budget=4000"])  # fmt: skip
+                  0.5, steps=table_steps, overrides=["env.budget=4000",
+                  "total_steps=4000"])  # fmt: skip
     for seed in range(2):  # each evaluation's value: its step / 12000, and 0.1 a seed
         values = [step / 12000 + 0.1 * seed for step in long_steps]
         write_run(tmp_path / "runs" / f"b{seed}", "hopper", "gail_ppo", "prob", 5, seed,
-                  values=values, steps=long_steps,
-                  overrides=["env.budget=4000", "rl.lr_horizon=12000"])  # fmt: skip
+                  values=values, steps=long_steps, overrides=["env.budget=4000",
+                  "total_steps=12000", "rl.anneal_lr=true", "rl.lr_horizon=12000"])  # fmt: skip
+    for seed in range(2):  # a constant learning rate; seed 1 without a normalized return
+        values = [0.4 if seed == 0 else math.nan] * len(long_steps)
+        write_run(tmp_path / "runs" / f"c{seed}", "hopper", "gail_ppo", "sqrt", 5, seed,
+                  values=values, steps=long_steps, overrides=["env.budget=4000",
+                  "total_steps=12000", "rl.anneal_lr=false"])  # fmt: skip
     report = build_report([tmp_path / "runs"], tmp_path / "out")
     assert "budget.md" in report["files"] and "budget.png" in report["files"]
     assert not report["warnings"]  # the longer runs are no variant of Table I's cells
@@ -309,18 +316,25 @@ def test_runs_past_their_tasks_budget_are_read_at_milestones_and_stay_out_of_tab
         "over 12000" in text  # fmt: skip
     assert "| reward | at 4k | at 12k | Table I (4k) | paper |" in text
     paper = read_paper_results()[("prob", "hopper")]
-    # at 4000: the mean of the evaluations at 800-4000 (2400 / 12000 = 0.2, seed 1 +0.1);
-    # at 12000: of those at 8800-12000 (10400 / 12000)
-    assert f"| R2 prob | 0.250 (0.200, 0.300) | 0.917 (0.867, 0.967) | 0.500 [0.500, 0.500] " \
+    # at 4000: the mean of the evaluations at 1024-4096, the first past 4000 included, as a
+    # run of 4000 steps ends (2560 / 12000 = 0.213, seed 1 +0.1); at 12000: the last 5, at
+    # 8192-12288 (10240 / 12000), the runs' own final normalized return
+    assert f"| R2 prob | 0.263 (0.213, 0.313) | 0.903 (0.853, 0.953) | 0.500 [0.500, 0.500] " \
         f"(n=3) | {paper:.3f} |" in text  # fmt: skip
+    finals = sorted(json.loads((tmp_path / "runs" / f"b{seed}" / "summary.json").read_text())
+                    ["final_normalized_return"] for seed in range(2))  # fmt: skip
+    assert [round(value, 3) for value in finals] == [0.853, 0.953]
+    assert "## hopper, GAIL-PPO, 5 expert trajectories, 12000 steps, constant learning rate" \
+        in text  # fmt: skip
+    assert "| R8 sqrt | 0.400 (n=1) (0.400, —) | 0.400 (n=1) (0.400, —) |" in text
     # --final best reads the milestones as it reads Table I: the best evaluation up to each
     build_report([tmp_path / "runs"], tmp_path / "out", final="best")
     text = (tmp_path / "out" / "budget.md").read_text()
     assert "a run's best normalized return (the highest evaluation) had it stopped" in text
-    assert f"| R2 prob | 0.383 (0.333, 0.433) | 1.050 (1.000, 1.100) | 0.500 [0.500, 0.500] " \
+    assert f"| R2 prob | 0.391 (0.341, 0.441) | 1.074 (1.024, 1.124) | 0.500 [0.500, 0.500] " \
         f"(n=3) | {paper:.3f} |" in text  # fmt: skip
 
-    for folder in (tmp_path / "runs").glob("b*"):
+    for folder in [*(tmp_path / "runs").glob("b*"), *(tmp_path / "runs").glob("c*")]:
         shutil.rmtree(folder)
     report = build_report([tmp_path / "runs"], tmp_path / "out")
     assert not (tmp_path / "out" / "budget.md").exists()

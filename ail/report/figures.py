@@ -29,6 +29,7 @@ from ail.report.runs import (
     reward_order,
     setting_label,
     shape_label,
+    steps_label,
     variant_label,
     variant_order,
 )
@@ -303,11 +304,6 @@ def _curve_panels(aligned: dict, panel_of, titles: dict, title: str) -> Figure:
     return fig
 
 
-def _steps_label(steps: int) -> str:
-    """10000000 -> 10M, 1500000 -> 1.5M, 12000 -> 12k."""
-    return f"{steps / 1e6:g}M" if steps >= 1_000_000 else f"{steps / 1e3:g}k"
-
-
 def draw_budget(
     groups: dict[tuple, list[CellKey]],
     cells: dict[CellKey, list[Run]],
@@ -341,11 +337,12 @@ def draw_budget(
             ax.axhline(paper, **paper_style)
         ax.axhline(1, color="gray", linewidth=0.8)  # the expert
         title = f"{env} {shape_label(key.reward)}, {experts} experts\n{algo_label(algo)}, "
-        title += f"{_steps_label(total)} steps, rate decayed over {_steps_label(horizon)}"
+        title += f"{steps_label(total)} steps, "
+        title += f"rate decayed over {steps_label(horizon)}" if horizon else "constant rate"
         ax.set(title=title, xlabel="environment steps", ylabel="normalized return")
         ax.grid(alpha=0.3)
     handles = [
-        Line2D([], [], color="gray", label="each seed"),
+        Line2D([], [], color="gray", label="each seed (in its shape's colour)"),
         Line2D([], [], color="gray", label="Table I cell at its budget (mean)", **table1_style),
         Line2D([], [], label=PAPER_LABEL, **paper_style),
         Line2D([], [], label="milestones of budget.md", **milestone_style),

@@ -69,7 +69,8 @@ class Run:
     @property
     def extended(self) -> bool:
         """Whether it trained past its task's Table I budget (the budget question,
-        `+experiment=budget`): read at milestones in budget.md, never a cell of Table I."""
+        `+experiment=budget`; any run whose total_steps exceed env.budget): read at milestones
+        in budget.md, never a cell of Table I."""
         return self.table_budget is not None and self.total_steps > self.table_budget
 
     @property
@@ -88,11 +89,13 @@ class Run:
         return summarized(self.normalized, statistic)
 
     def final_at(self, step: int, statistic: str) -> float:
-        """Its number under `statistic` had it stopped at `step` (its evaluations up to
-        `step` only); NaN where it has not got there."""
-        if not len(self.steps) or self.steps[-1] < step:
+        """Its number under `statistic` had it been a run of `step` total steps: its
+        evaluations up to the first at or past `step` (where such a run makes its last, its
+        final rollout overshooting the budget); NaN where it has not got there."""
+        last = int(np.searchsorted(self.steps, step))  # the first evaluation at or past it
+        if last == len(self.steps):
             return math.nan
-        return summarized(self.normalized[self.steps <= step], statistic)
+        return summarized(self.normalized[: last + 1], statistic)
 
 
 def summarized(normalized: np.ndarray, statistic: str) -> float:
@@ -387,6 +390,11 @@ def algo_label(algo: str) -> str:
 
 def setting_label(algo: str, experts: int) -> str:
     return f"{algo_label(algo)}, {experts} expert trajector{'y' if experts == 1 else 'ies'}"
+
+
+def steps_label(steps: int) -> str:
+    """10000000 -> 10M, 1500000 -> 1.5M, 12000 -> 12k."""
+    return f"{steps / 1e6:g}M" if steps >= 1_000_000 else f"{steps / 1e3:g}k"
 
 
 def budget_label(keys) -> str:

@@ -36,6 +36,7 @@ from ail.report.runs import (
     setting_label,
     shape_label,
     shown,
+    steps_label,
     variant_label,
     variant_order,
 )
@@ -542,18 +543,21 @@ def budget_milestones(table_budget: int, total_steps: int) -> list[int]:
 
 def budget_groups(cells: dict[CellKey, list[Run]]) -> dict[tuple, list[CellKey]]:
     """{(env, algo, experts, Table I budget, total_steps, lr horizon): its extended cells in
-    paper order}: a section of budget.md, a row of the budget figure's panels."""
+    paper order}: a section of budget.md, a row of the budget figure's panels. The horizon is
+    what PPO decays its learning rate over (`rl.lr_horizon`, else the run's budget); None for
+    a constant rate (TD3, or `rl.anneal_lr=false`)."""
     groups = defaultdict(list)
     for key, runs in cells.items():
         if key.extended and not key.absorbing and any(run.finished for run in runs):
-            first = runs[0]
-            horizon = first.settings.get("rl.lr_horizon", "null")
-            horizon = key.total_steps if horizon == "null" else int(horizon)
+            first, horizon = runs[0], None
+            if first.settings.get("rl.anneal_lr") == "true":
+                horizon = first.settings.get("rl.lr_horizon", "null")
+                horizon = key.total_steps if horizon == "null" else int(horizon)
             groups[key.env, key.algo, key.experts, first.table_budget, key.total_steps,
                    horizon].append(key)  # fmt: skip
     return {
         group: sorted(keys, key=lambda k: (reward_order(k.reward), variant_order(k.variant)))
-        for group, keys in sorted(groups.items())
+        for group, keys in sorted(groups.items(), key=lambda item: (*item[0][:5], item[0][5] or 0))
     }
 
 
@@ -588,17 +592,18 @@ def write_budget(
         "the learning rate decaying over those 10M, where Table I's runs train their task's "
         "budget with the rate decaying to 0 over it (`+experiment=budget` runs the longer "
         "ones). At each milestone: the mean over finished seeds of a run's "
-        f"{FINALS[statistic]} had it stopped there (its evaluations up to that step only; a "
-        "PPO run's learning rate has not decayed to 0 there, as a Table I run's has at its "
-        "end), each seed's value in brackets. "
+        f"{FINALS[statistic]} had it stopped there (its evaluations up to the first at or past "
+        "that step, where a run of that budget makes its last; a PPO run's learning rate has "
+        "not decayed to 0 there, as a Table I run's has at its end), each seed's value in "
+        "brackets (n where fewer seeds have a value). "
         "Beside them: the Table I cell of the same task and shape (mean [95% interval] (n)), "
         "the paper's Table I value, and the RL backend on the true reward at Table I's budget. "
         f"{NO_VALUE}: no value.",
     ]
     for (env, algo, experts, table_budget, total, horizon), keys in groups.items():
         milestones = budget_milestones(table_budget, total)
-        header = ["reward", *(f"at {step // 1000}k" for step in milestones)]
-        header += [f"Table I ({table_budget // 1000}k)", "paper"]
+        header = ["reward", *(f"at {steps_label(step)}" for step in milestones)]
+        header += [f"Table I ({steps_label(table_budget)})", "paper"]
         rows = []
         for key in keys:
             runs = sorted((run for run in cells[key] if run.finished), key=lambda run: run.seed)
@@ -606,8 +611,10 @@ def write_budget(
             for step in milestones:
                 values = [run.final_at(step, statistic) for run in runs]
                 known = [value for value in values if math.isfinite(value)]
-                seeds = ", ".join(f"{value:.3f}" for value in values)
-                row.append(f"{np.mean(known):.3f} ({seeds})" if known else NO_VALUE)
+                seeds = ", ".join(f"{v:.3f}" if math.isfinite(v) else NO_VALUE for v in values)
+                mean = f"{np.mean(known):.3f}" if known else NO_VALUE
+                row.append(mean + (f" (n={len(known)})" if len(known) < len(values) else "")
+                           + f" ({seeds})")  # fmt: skip
             table1 = table1_cell_of(key, estimates, table_budget)
             row.append(NO_VALUE if table1 is None else str(estimates[table1]))
             paper = paper_value(key)
@@ -617,8 +624,8 @@ def write_budget(
         seeds = sorted({run.seed for key in keys for run in cells[key] if run.finished})
         lines += [
             "",
-            f"## {env}, {setting_label(algo, experts)}, {total} steps, learning rate decayed "
-            f"over {horizon}",
+            f"## {env}, {setting_label(algo, experts)}, {total} steps, "
+            + (f"learning rate decayed over {horizon}" if horizon else "constant learning rate"),
             "",
             f"Seeds {', '.join(map(str, seeds))}. {reference_label((algo, experts))} at "
             f"{table_budget} steps: {backend if backend is not None else NO_VALUE}.",

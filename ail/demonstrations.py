@@ -46,14 +46,27 @@ class Demonstrations:
     actions: torch.Tensor
     metadata: dict
     trajectories: list[int]  # which recorded episodes, in the order drawn
+    returns: list[float]  # their recorded returns, in the same order
+
+    def describe(self) -> str:
+        """Which recorded episodes a run imitates and what they scored: a drawn set can hold an
+        expert's failed episode, which its mean over all recorded ones (the anchor) hides."""
+        anchor = self.metadata.get("expert_return_mean")
+        of_all = f"; the anchor, over all recorded: {anchor:.1f}" if anchor is not None else ""
+        returns = ", ".join(f"{r:.1f}" for r in self.returns)
+        return (
+            f"recorded trajectories {self.trajectories}, returns {returns} "
+            f"(mean {np.mean(self.returns):.1f}{of_all})"
+        )
 
     def __len__(self) -> int:
         return self.observations.shape[0]
 
     def to(self, device: torch.device) -> "Demonstrations":
         return Demonstrations(
-            self.observations.to(device), self.actions.to(device), self.metadata, self.trajectories
-        )
+            self.observations.to(device), self.actions.to(device), self.metadata,
+            self.trajectories, self.returns,
+        )  # fmt: skip
 
     def batches(self, batch_size: int, count: int, generator: torch.Generator | None = None):
         """`count` batches of (obs, action) from shuffled passes over the data, each pass
@@ -219,6 +232,8 @@ def load(
         obs = np.concatenate([np.pad(obs, ((0, 0), (0, 1))), np.eye(1, obs_dim + 1, obs_dim)])
         act = np.concatenate([act, np.zeros((1, action_dim), act.dtype)])
     obs, act = obs[idx].astype(np.float32), act[idx]
+    returns = np.add.reduceat(arrays["rewards"].astype(np.float64), starts)[chosen]
     return Demonstrations(
-        torch.from_numpy(obs), torch.from_numpy(act), metadata, [int(i) for i in chosen]
-    )
+        torch.from_numpy(obs), torch.from_numpy(act), metadata, [int(i) for i in chosen],
+        [float(r) for r in returns],
+    )  # fmt: skip

@@ -386,6 +386,9 @@ def run_population(members: list[Member]) -> list[dict]:
     seed_everything(cfg.seed)
     parts = build(cfgs, device)
     learner, discriminator, experts = parts.learner, parts.discriminator, parts.experts
+    if experts is not None:  # None on the environment's reward
+        for member, data in zip(members, experts, strict=True):
+            log.info("[%s] imitates %s", _label(member.cfg), data.describe())
     if cfg.absorbing:
         for member, data in zip(members, experts, strict=True):
             absorbing = int((data.observations[:, -1] == 1).sum())

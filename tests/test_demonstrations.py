@@ -124,3 +124,24 @@ def test_metadata_records_the_checksum(tmp_path):
     on_disk = json.loads((tmp_path / "hopper" / "metadata.json").read_text())
     data = (tmp_path / "hopper" / on_disk["data_file"]).read_bytes()
     assert on_disk["sha256"] == metadata["sha256"] == hashlib.sha256(data).hexdigest()
+
+
+def test_a_draw_reports_the_recorded_returns_of_the_episodes_it_holds(tmp_path):
+    arrays, _ = fake_demonstrations(tmp_path, length=40)
+    demos = load(tmp_path, 5, selection="random", seed=1)
+    per_episode = arrays["rewards"].astype(np.float64).reshape(20, 40).sum(axis=1)
+    assert demos.returns == pytest.approx(per_episode[demos.trajectories].tolist())
+    text = demos.describe()
+    assert str(demos.trajectories) in text
+    assert f"mean {per_episode[demos.trajectories].mean():.1f}" in text
+
+
+def test_the_shipped_ant_draw_of_seed_1_holds_two_failed_expert_episodes():
+    # Why the log line exists: the anchor (the mean of all 20) hides what one seed imitates.
+    metadata = demonstrations.read_metadata(demonstrations.folder_for("ant"))
+    demos = demonstrations.load(
+        "ant", "Ant-v5", metadata["obs_dim"], metadata["action_dim"], 5, 20,
+        selection="random", seed=1,
+    )  # fmt: skip
+    assert sorted(round(r) for r in demos.returns)[:2] == [-64, 1726]
+    assert "the anchor, over all recorded: 3648.4" in demos.describe()

@@ -65,11 +65,11 @@ checkpoint:
   interval: 50000
   replay_buffer: true
   portable_dir: null
-seed: 1
+seed: 0
 total_steps: 2000000
 device: cpu
 precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_tree/multirun/table1/env=bipedalwalker,reward=inverse,seed=1
+output_dir: /work/run_b/multirun/table1/env=bipedalwalker,reward=inverse,seed=0

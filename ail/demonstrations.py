@@ -10,7 +10,7 @@ the expert's and a random policy's returns (the normalization anchors) and the f
 import json
 import zipfile
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -63,10 +63,9 @@ class Demonstrations:
         return self.observations.shape[0]
 
     def to(self, device: torch.device) -> "Demonstrations":
-        return Demonstrations(
-            self.observations.to(device), self.actions.to(device), self.metadata,
-            self.trajectories, self.returns,
-        )  # fmt: skip
+        return replace(
+            self, observations=self.observations.to(device), actions=self.actions.to(device)
+        )
 
     def batches(self, batch_size: int, count: int, generator: torch.Generator | None = None):
         """`count` batches of (obs, action) from shuffled passes over the data, each pass

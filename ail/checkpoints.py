@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from ail import demonstrations
 from ail import members as members_
 from ail.discriminator import Discriminator
-from ail.envs import Collector
+from ail.envs import ActionLog, Collector, ReplayMismatch, env_state, load_env_state
 from ail.files import atomic_copy, atomic_torch_save
 from ail.metrics import IntervalMeans, Progress, RunRecorder
 from ail.normalization import ObservationNormalizer
@@ -160,15 +160,20 @@ def save_evaluated_policy(
 
 def mid_segment_states(parts: Parts) -> list[dict] | None:
     """Each member's envs where they are, for a checkpoint inside a segment (on SIGTERM): the
-    training env mid-episode (`Collector.state_dict`) and the evaluation env's generator (each
-    evaluation starts with a reset). None where an env cannot be saved (Box2D): the run then
-    keeps its last segment's checkpoint."""
+    training env mid-episode (`Collector.state_dict`) and the evaluation env (each evaluation
+    starts with a reset: MuJoCo's needs only its generator, Box2D's its whole log, as its world
+    carries state across resets). None where an env cannot be saved: the run then keeps its
+    last segment's checkpoint."""
     states = []
     for index, eval_env in enumerate(parts.eval_envs):
         collector = parts.collector.state_dict(index)
         if collector is None:
             return None
-        states.append({"collector": collector, "eval_rng": eval_env.np_random.bit_generator.state})
+        if isinstance(eval_env, ActionLog):
+            evaluation = {"eval_env": env_state(eval_env)}
+        else:
+            evaluation = {"eval_rng": eval_env.np_random.bit_generator.state}
+        states.append({"collector": collector, **evaluation})
     return states
 
 
@@ -279,9 +284,16 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     torch.set_rng_state(states[0]["rng"]["torch"])
     np.random.set_state(states[0]["rng"]["numpy"])
     if states[0].get("envs") is not None:  # saved inside a segment: its envs go on from there
-        parts.collector.load_state_dict([state["envs"]["collector"] for state in states])
-        for env, state in zip(parts.eval_envs, states, strict=True):
-            env.np_random.bit_generator.state = state["envs"]["eval_rng"]
+        try:
+            parts.collector.load_state_dict([state["envs"]["collector"] for state in states])
+            for env, state in zip(parts.eval_envs, states, strict=True):
+                if "eval_env" in state["envs"]:
+                    load_env_state(env, state["envs"]["eval_env"])
+                else:
+                    env.np_random.bit_generator.state = state["envs"]["eval_rng"]
+        except ReplayMismatch as err:
+            folders = ", ".join(str(member.out_dir) for member in members)
+            raise ConfigError(f"cannot resume {folders} mid-episode: {err}") from None
     return Counters(**states[0]["counters"])
 
 

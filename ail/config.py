@@ -133,6 +133,10 @@ class CheckpointConfig:
     # metrics.csv, small enough to commit; a run whose own folder has no checkpoint.pt resumes
     # from it (approximately for TD3: the buffer refills from the current policy).
     portable_dir: str | None = None
+    # Also a checkpoint of the current step (envs mid-episode) once this many minutes have
+    # passed since the last one: what a hard kill loses, whatever the segment's length;
+    # null: segment ends only. It changes no result (segments and their seeds stay).
+    every_minutes: float | None = 15.0
 
 
 @dataclass
@@ -180,8 +184,9 @@ class Config:
 # Keys of a resolved config that do not change a run's results: where it writes and reads its
 # committed state, which extra files it keeps, and how it logs. Every other key is part of
 # what a result belongs to.
-NEUTRAL_KEYS = {"output_dir", "checkpoint.portable_dir", "eval.keep_policies", "logger.name",
-                "logger.mode", "logger.project", "logger.group", "logger.log_every"}  # fmt: skip
+NEUTRAL_KEYS = {"output_dir", "checkpoint.portable_dir", "checkpoint.every_minutes",
+                "eval.keep_policies", "logger.name", "logger.mode", "logger.project",
+                "logger.group", "logger.log_every"}  # fmt: skip
 # Keys in which the seeds of one result may differ: the neutral keys, the seed, and where the
 # run computed and read its data (report cells, wandb groups).
 SEED_NEUTRAL_KEYS = NEUTRAL_KEYS | {"seed", "device", "threads", "demonstrations.root"}

@@ -182,10 +182,90 @@ def _time_limit(env: gym.Env) -> gym.wrappers.TimeLimit | None:
     return None
 
 
+class ReplayMismatch(RuntimeError):
+    """Re-playing an env's log did not lead to the observation it had when saved."""
+
+
+class ActionLog(gym.Wrapper):
+    """An env that keeps what it was given since it was made, its resets' seeds and every
+    action, so that a fresh env given the same again ends where this one is: how a simulator
+    whose state cannot be saved (Box2D) continues mid-episode after a resume. Box2D's world
+    carries state across an env's resets, so the log runs from the env's making, not from its
+    episode's start; the loop makes fresh envs at every checkpoint segment (`renew_envs`), so a
+    log holds at most a segment's steps."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.actions: np.ndarray | None = None  # of the first action's dtype, as it was given
+        self.steps = 0
+        self.resets: list[tuple[int, int | None]] = []  # (steps before it, seed)
+        self.last_obs: np.ndarray | None = None
+
+    def reset(self, *, seed=None, options=None):
+        if options is not None:
+            raise ValueError("ActionLog does not log reset options")
+        self.resets.append((self.steps, seed))
+        self.last_obs, info = self.env.reset(seed=seed)
+        return self.last_obs, info
+
+    def step(self, action):
+        if self.actions is None:
+            action = np.asarray(action)
+            self.actions = np.empty((1024, *action.shape), action.dtype)
+        elif self.steps == len(self.actions):
+            self.actions = np.concatenate([self.actions, np.empty_like(self.actions)])
+        self.actions[self.steps] = action
+        self.steps += 1
+        self.last_obs, *rest = self.env.step(action)
+        return self.last_obs, *rest
+
+    def state_dict(self) -> dict:
+        return {
+            "actions": None if self.actions is None else self.actions[: self.steps].copy(),
+            "resets": list(self.resets),
+            "obs": None if self.last_obs is None else np.array(self.last_obs, copy=True),
+        }
+
+    def replay(self, state: dict) -> None:
+        """Give this env, fresh, what the saved one was given; fails (ReplayMismatch) unless
+        it then observes what the saved one did."""
+        if self.steps or self.resets:
+            raise ValueError("an env replays its log only fresh, before any reset or step")
+        actions = [] if state["actions"] is None else list(state["actions"])
+        resets = iter(state["resets"])
+        reset = next(resets, None)
+        for step, action in enumerate([*actions, None]):
+            while reset is not None and reset[0] == step:
+                self.reset(seed=reset[1])
+                reset = next(resets, None)
+            if action is not None:
+                self.step(action)
+        saved = state["obs"]
+        if saved is not None and not np.array_equal(self.last_obs, saved):
+            error = float(np.max(np.abs(np.asarray(self.last_obs, np.float64) - saved)))
+            raise ReplayMismatch(
+                f"re-playing {self.spec.id if self.spec else 'the env'}'s "
+                f"{len(actions)} logged steps ends {error:.3g} away from the saved "
+                "observation: this simulator build does not repeat the one that saved the "
+                "checkpoint"
+            )
+
+
+def make_resumable_env(cfg: EnvConfig, absorbing: bool = False) -> gym.Env:
+    """`make_env`, as the training loop makes its envs: one whose state `env_state` can save
+    mid-episode, MuJoCo's directly and any other simulator's through its `ActionLog`."""
+    env = make_env(cfg, absorbing)
+    return (
+        env if isinstance(getattr(env.unwrapped, "model", None), mujoco.MjModel) else ActionLog(env)
+    )
+
+
 def env_state(env: gym.Env) -> dict | None:
     """What continues an env exactly where it is: MuJoCo's integration state (positions,
     velocities, actuators, the solver's warm start, time), the time limit's step count and the
-    env's generator; None for a simulator whose state cannot be saved (Box2D)."""
+    env's generator; an `ActionLog`'s log; None for any other env whose state cannot be saved."""
+    if isinstance(env, ActionLog):
+        return {"replay": env.state_dict()}
     base = env.unwrapped
     if not isinstance(getattr(base, "model", None), mujoco.MjModel):
         return None
@@ -200,7 +280,10 @@ def env_state(env: gym.Env) -> dict | None:
 
 
 def load_env_state(env: gym.Env, state: dict) -> None:
-    """Put an env (made by `make_env`) where `env_state` saw it."""
+    """Put an env (made by `make_resumable_env`, fresh for a log) where `env_state` saw it."""
+    if "replay" in state:
+        env.replay(state["replay"])
+        return
     env.reset()  # the wrappers' bookkeeping of a started episode
     base = env.unwrapped
     mujoco.mj_setState(base.model, base.data, state["physics"], STATE_SPEC)

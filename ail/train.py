@@ -17,6 +17,7 @@ import logging
 import math
 import shlex
 import sys
+import time
 import traceback
 from pathlib import Path
 
@@ -50,7 +51,7 @@ from ail.checkpoints import (
 )
 from ail.config import NEUTRAL_KEYS, differing_keys, register_configs
 from ail.discriminator import Discriminator
-from ail.envs import Collector, Policy, make_env, recorded_features, run_episodes
+from ail.envs import Collector, Policy, make_resumable_env, recorded_features, run_episodes
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
 from ail.networks import matmul_precision, native_bf16
 from ail.normalization import ObservationNormalizer
@@ -140,8 +141,8 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
     """The population's parts; `cfgs` differ only in MEMBER_KEYS."""
     cfg, members = cfgs[0], len(cfgs)
     gens = members_.generators([c.seed for c in cfgs])
-    envs = [make_env(cfg.env, cfg.absorbing) for _ in cfgs]
-    eval_envs = [make_env(cfg.env, cfg.absorbing) for _ in cfgs]
+    envs = [make_resumable_env(cfg.env, cfg.absorbing) for _ in cfgs]
+    eval_envs = [make_resumable_env(cfg.env, cfg.absorbing) for _ in cfgs]
     # obs_dim: the networks' inputs (with absorbing states, the task's features + indicator)
     obs_dim, action_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
     features = obs_dim - cfg.absorbing
@@ -234,12 +235,14 @@ def collect(cfgs: list[DictConfig], parts: Parts, counters: Counters):
 def renew_envs(parts: Parts, cfg: DictConfig) -> None:
     """Fresh training and evaluation envs for a segment: Box2D (BipedalWalker) keeps state
     across an env's resets, so a resumed segment would otherwise start from other envs than an
-    uninterrupted run's."""
+    uninterrupted run's (and a Box2D env's `ActionLog` starts empty again)."""
     parts.collector.close()
-    parts.collector.envs = [make_env(cfg.env, cfg.absorbing) for _ in parts.collector.envs]
+    parts.collector.envs = [
+        make_resumable_env(cfg.env, cfg.absorbing) for _ in parts.collector.envs
+    ]
     for index, env in enumerate(parts.eval_envs):
         env.close()
-        parts.eval_envs[index] = make_env(cfg.env, cfg.absorbing)
+        parts.eval_envs[index] = make_resumable_env(cfg.env, cfg.absorbing)
 
 
 def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Member]) -> None:
@@ -421,6 +424,7 @@ def run_population(members: list[Member]) -> list[dict]:
         )  # fmt: skip
     d_cfg = cfg.discriminator
     updates_precision = functools.partial(matmul_precision, cfg.precision)
+    minutes, last_checkpoint = cfg.checkpoint.every_minutes, time.monotonic()
 
     for batch, ends_segment in collect(cfgs, parts, counters):  # 1. collect
         counters.steps += batch.shape[1]
@@ -467,6 +471,11 @@ def run_population(members: list[Member]) -> list[dict]:
             counters.segment += 1
             with timeit("logging"):
                 save_checkpoints(members, parts, counters)
+            last_checkpoint = time.monotonic()
+        elif minutes is not None and time.monotonic() - last_checkpoint >= 60 * minutes:
+            with timeit("logging"):
+                save_current_step(members, parts, counters)
+            last_checkpoint = time.monotonic()
         for index, member in enumerate(members):
             eval_return = None if eval_stats is None else eval_stats[index]["eval_return"]
             member.progress.update(counters.steps, eval_return)
@@ -521,12 +530,19 @@ def what_runs(cfg: DictConfig) -> str:
     )
 
 
-def stop_here(members: list[Member], parts: Parts, counters: Counters, ends_segment: bool):
-    """The end of a stopped run: a checkpoint of this step where the envs can be saved (the
-    segment's own at its end), the handlers waiting for it, then Terminated."""
-    envs = None if ends_segment else mid_segment_states(parts)
+def save_current_step(members: list[Member], parts: Parts, counters: Counters) -> None:
+    """A checkpoint of this step inside a segment, its envs mid-episode, where they can be
+    saved (`mid_segment_states`); the segment's own checkpoint stays where they cannot."""
+    envs = mid_segment_states(parts)
     if envs is not None:
         save_checkpoints(members, parts, counters, envs)
+
+
+def stop_here(members: list[Member], parts: Parts, counters: Counters, ends_segment: bool):
+    """The end of a stopped run: a checkpoint of this step (the segment's own at its end), the
+    handlers waiting for it, then Terminated."""
+    if not ends_segment:
+        save_current_step(members, parts, counters)
     stopped_after_checkpoint()
     raise Terminated("SIGTERM")
 

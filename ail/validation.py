@@ -41,6 +41,9 @@ def validate(cfg: DictConfig) -> None:
             continue
         if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
             raise ConfigError(f"{key} must be a positive integer, got {value!r}")
+    minutes = OmegaConf.select(cfg, "checkpoint.every_minutes")
+    if minutes is not None and not minutes > 0:
+        raise ConfigError(f"checkpoint.every_minutes must be positive or null, got {minutes!r}")
     choices = {
         "discriminator.epoch_over": EPOCHS_OVER,
         "discriminator.critic_squash": tuple(CRITIC_SQUASHES),

@@ -57,6 +57,7 @@ CASES = [
     (["total_steps=1.5"], "Value '1.5' of type 'float' could not be converted to Integer"),
     (["eval.interval=-2000"], "eval.interval must be a positive integer, got -2000"),
     (["eval.episodes=0"], "eval.episodes must be a positive integer, got 0"),
+    (["checkpoint.every_minutes=0"], "checkpoint.every_minutes must be positive or null, got 0"),
     (["experts=50", "demonstrations.root={good}"], "experts must be between 1 and 20 (the trajectories recorded in {good}/hopper/demonstrations.npz), got 50"),
     (["demonstrations.root={empty}"], "record it with `python -m ail.experts record env=hopper`"),
     (["demonstrations.root={corrupt}"], "demonstrations.npz is corrupt: sha256"),

@@ -2,9 +2,19 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 
-from ail.envs import Collector, random_policy
+from ail.config import EnvConfig
+from ail.envs import (
+    ActionLog,
+    Collector,
+    ReplayMismatch,
+    env_state,
+    load_env_state,
+    make_resumable_env,
+    random_policy,
+)
 
 
 def pendulum_collector(max_steps: int = 30, members: int = 1) -> Collector:
@@ -89,3 +99,50 @@ def test_until_done_stops_at_the_end_of_the_episode():
     episode = collector.collect(100, random_policy(collector.envs[0].action_space), True)[0]
     assert episode.batch_size == (12,)
     assert episode["next", "done"][-1, 0] and not episode["next", "done"][:-1].any()
+
+
+def bipedalwalker():
+    return make_resumable_env(EnvConfig(name="bipedalwalker", id="BipedalWalker-v3",
+                                        max_episode_steps=1600))  # fmt: skip
+
+
+def test_a_box2d_env_replayed_from_its_log_goes_on_as_the_saved_one_does():
+    """Box2D's state cannot be saved, and its world carries state across resets: a fresh env
+    given the logged resets and actions (an episode ended, another begun) then steps exactly
+    as the env it was logged from."""
+    actions = np.random.default_rng(0).uniform(-1, 1, (900, 4)).astype(np.float32)
+    saved = bipedalwalker()
+    assert isinstance(saved, ActionLog)
+    saved.reset(seed=3)
+    ends = 0
+    for action in actions[:600]:
+        _, _, terminated, truncated, _ = saved.step(action)
+        if terminated or truncated:
+            ends += 1
+            saved.reset()
+    assert ends > 0  # random actions fall within 600 steps: the log spans a reset
+    state = env_state(saved)
+    resumed = bipedalwalker()
+    load_env_state(resumed, state)
+    for action in actions[600:]:
+        expected, got = saved.step(action), resumed.step(action)
+        assert np.array_equal(expected[0], got[0]) and expected[1:4] == got[1:4]
+        if expected[2] or expected[3]:
+            assert np.array_equal(saved.reset()[0], resumed.reset()[0])
+
+
+def test_a_replay_that_does_not_reach_the_saved_observation_fails_in_one_line():
+    saved = bipedalwalker()
+    saved.reset(seed=1)
+    for action in np.zeros((50, 4), np.float32):
+        saved.step(action)
+    state = env_state(saved)
+    state["replay"]["obs"] = state["replay"]["obs"] + 1e-3  # another build's trajectory
+    with pytest.raises(ReplayMismatch, match=r"re-playing BipedalWalker-v3's 50 logged steps "
+                       r"ends 0.001 away from the saved observation"):  # fmt: skip
+        load_env_state(bipedalwalker(), state)
+
+
+def test_mujoco_envs_save_their_state_without_a_log():
+    env = make_resumable_env(EnvConfig(name="hopper", id="Hopper-v5", max_episode_steps=1000))
+    assert not isinstance(env, ActionLog)

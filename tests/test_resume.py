@@ -203,6 +203,49 @@ def test_sigterm_checkpoints_the_current_step_and_resumes_to_an_uninterrupted_ru
     assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(whole_dir)
 
 
+def test_a_timed_checkpoint_bounds_what_a_hard_kill_loses_and_changes_no_result(
+    tmp_path, uninterrupted
+):
+    """`checkpoint.every_minutes` also checkpoints the current step inside a segment (here at
+    every iteration): SIGKILL then loses less than a segment, and the run resumed from that
+    step ends with the metrics of a run that neither stopped nor took timed checkpoints."""
+    args, whole_dir, whole = uninterrupted
+    run_dir = tmp_path / "killed"
+    kill_after_first_checkpoint([*args, "checkpoint.every_minutes=1e-9"], run_dir, past=1280)
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert state["counters"]["steps"] > 1024 and state["counters"]["batch_in_segment"] > 0
+    resumed = train(make_cfg([*args, "checkpoint.every_minutes=1e-9"], output_dir=run_dir))
+    assert resumed["steps"] == whole["steps"]
+    assert metrics_without_wall_clock(run_dir) == metrics_without_wall_clock(whole_dir)
+
+
+def test_a_bipedalwalker_td3_run_stopped_mid_episode_resumes_to_an_uninterrupted_runs_metrics(
+    tmp_path, expert_root
+):
+    """Box2D's state cannot be saved: SIGTERM inside a segment saves each env's log (its
+    resets and actions since the segment made it, evaluations included), and the resumed run
+    re-plays it and goes on as a run never stopped."""
+    args = checkpointed_overrides(
+        expert_root, "env=bipedalwalker", "reward=env", "algo=gail_td3", "rl.start_steps=256",
+        "rl.batch_size=32", "checkpoint.interval=2048", "total_steps=4096",
+    )  # fmt: skip
+    whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
+    kill_after_first_checkpoint(args, tmp_path / "stopped", sig=signal.SIGTERM, past=2560)
+    state = torch.load(tmp_path / "stopped" / "checkpoint.pt", weights_only=False)
+    step = state["counters"]["steps"]
+    assert 2560 < step < 4096 and state["counters"]["batch_in_segment"] > 0
+    envs = state["envs"]
+    training_log, evaluation_log = envs["collector"]["env"]["replay"], envs["eval_env"]["replay"]
+    assert len(training_log["actions"]) == step - 2048  # the second segment's steps
+    assert len(evaluation_log["actions"]) > 0  # its evaluation at 2560
+    assert envs["collector"]["episode_length"] > 0  # mid-episode
+    resumed = train(make_cfg(args, output_dir=tmp_path / "stopped"))
+    assert resumed["steps"] == whole["steps"]
+    assert metrics_without_wall_clock(tmp_path / "stopped") == metrics_without_wall_clock(
+        tmp_path / "whole"
+    )
+
+
 def test_slurms_requeue_signal_runs_submitits_handler_after_a_checkpoint_of_the_step(
     tmp_path, expert_root, monkeypatch
 ):

@@ -19,7 +19,9 @@ under `precision=bf16` too: only the critics' hidden matmuls are cast.
 With absorbing states (`ail.absorbing`, as in DAC) the buffer stores what the envs returned,
 and `sample` presents it as DAC's buffer holds it: a terminal transition leads to s_a and is
 not terminal, and each member's buffer holds one more transition s_a -> s_a (zero action, not
-terminal) per terminal transition it stores, so Q(s_a) is learned from r(s_a).
+terminal) per terminal transition it stores, so Q(s_a) is learned from r(s_a). As in DAC's
+TD3 update (google-research dac/ddpg_td3.py), a target at s_a takes the zero action, the only
+one taken there, and the actor's loss leaves out the rows whose state is s_a.
 """
 
 import copy
@@ -232,13 +234,15 @@ class TD3:
     @torch.no_grad()
     def td_target(self, sample: TensorDict, reward: torch.Tensor) -> torch.Tensor:
         """r + gamma * (1 - terminated) * min(target Q1, Q2)(s', smoothed target action),
-        [members, batch]."""
+        [members, batch]; with absorbing states the target action at s' = s_a is zero (DAC)."""
         next_obs = sample["next", "observation"]
         noise = members_.randn(self.generators, *sample["action"].shape[1:]).to(self.device)
         noise = (noise * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
         next_action = (self.squashed_action(self.target_actor, next_obs) + noise).clamp(
             self.bounds.low, self.bounds.high
         )
+        if self.absorbing:
+            next_action = next_action.masked_fill(next_obs[..., -1:] == 1, 0.0)
         next_q = q_values(self.target_critic, next_obs, next_action)
         next_q = next_q.view(self.members, 2, -1).min(1).values
         keep = (~sample["next", "terminated"]).reshape(next_q.shape).to(next_q.dtype)
@@ -253,14 +257,20 @@ class TD3:
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
         """-Q1(s, pi(s)) of each member, [members]: its first critic scores its actor, as in
         Fujimoto et al. Its backward reaches the actor only: the critic's weight gradients
-        would be discarded, and skipping them saves 4% of the update's FLOPs (`make bench`)."""
+        would be discarded, and skipping them saves 4% of the update's FLOPs (`make bench`).
+        With absorbing states, the mean over the rows whose s is not s_a (DAC: no action is
+        chosen there); a member whose rows are all s_a gets a loss of 0 (DAC skips the step,
+        which one optimizer over all members cannot do for one of them)."""
         action = self.squashed_action(self.actor, obs)
         self.critic.requires_grad_(False)
         try:
             q = q_values(self.critic, obs, action, rows=slice(0, None, 2))
         finally:
             self.critic.requires_grad_(True)
-        return -q.mean(-1)
+        if not self.absorbing:
+            return -q.mean(-1)
+        real = (obs[..., -1] != 1).to(q.dtype)
+        return -(q * real).sum(-1) / real.sum(-1).clamp_min(1)
 
     def update(self, reward_fn, steps_done: int) -> list[dict[str, float]]:
         """One TD3 step per env step owed: relabel each minibatch, critic step, and every

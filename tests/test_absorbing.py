@@ -174,27 +174,48 @@ def test_without_absorbing_states_the_discriminator_samples_are_drawn_as_before(
         assert torch.equal(obs, members_.gather_rows(batch["observation"], idx))
 
 
-def test_td3_bootstraps_a_transition_into_the_absorbing_state_from_its_q_value():
+def test_td3_bootstraps_into_the_absorbing_state_and_trains_its_actor_as_dac_does():
+    """DAC's TD3 (google-research dac/ddpg_td3.py) with its mask: 1 for a transition between
+    real states, 0 for a terminal one (into s_a), -1 for s_a -> s_a. Its target is
+    r + gamma * min Q'(s', a' * max(0, mask)), so the target action at s_a is zero, and its
+    actor loss is -Q1(s, pi(s)) averaged over the rows with 1 - max(0, -mask) = 1, the rows
+    whose state is not s_a."""
     cfg = TD3Config(start_steps=1, buffer_size=100, policy_noise=0.0)
     td3 = TD3(cfg, WIDTH, SPACE, ObservationNormalizer(HOPPER_OBS), 1000, CPU, absorbing=True)
+    with torch.no_grad():  # a target actor far from the zero action at s_a
+        td3.target_actor.biases[-1].fill_(2.0)
     td3.add(rollout())
     sample = td3.sample(512)
+    obs, action = sample["observation"][0], sample["action"][0]
+    next_obs = sample["next", "observation"][0]
     terminal_step = rollout()["observation"][0, LENGTHS[0] - 1]
-    into = (sample["observation"][0] == terminal_step).all(-1)
-    looping = sample["observation"][0, :, -1] == 1
-    assert into.any() and looping.any()
+    into = (obs == terminal_step).all(-1)
+    looping = obs[:, -1] == 1
+    assert into.any() and looping.any() and (~(into | looping)).any()
     s_a = absorbing_state(WIDTH)
     for rows in (into, looping):  # both lead to s_a, and neither is terminal
-        assert (sample["next", "observation"][0, rows] == s_a).all()
+        assert (next_obs[rows] == s_a).all()
         assert not sample["next", "terminated"][0, rows].any()
+    assert torch.equal(action[looping], torch.zeros(int(looping.sum()), HOPPER_ACT))
+
+    mask = torch.where(looping, -1.0, torch.where(into, 0.0, 1.0))  # DAC's buffer's masks
     reward = torch.full((1, 512), -0.5)
-    target = td3.td_target(sample, reward)
     with torch.no_grad():
-        next_action = td3.bounds.squash(td3.target_actor(s_a.expand(1, 1, -1)))
-        q_a = q_values(td3.target_critic, s_a.expand(1, 1, -1), next_action).min(0).values
-    assert q_a.abs().item() > 1e-4  # a zeroed mask would give the reward alone
-    torch.testing.assert_close(target[0, into], -0.5 + cfg.gamma * q_a.expand(int(into.sum())))
-    assert torch.equal(sample["action"][0, looping], torch.zeros(int(looping.sum()), HOPPER_ACT))
+        target_action = td3.bounds.squash(td3.target_actor(next_obs[None]))[0]
+        dac_action = target_action * mask.clamp_min(0)[:, None]
+        next_q = q_values(td3.target_critic, next_obs[None], dac_action[None]).min(0).values
+    dac_target = -0.5 + cfg.gamma * next_q
+    torch.testing.assert_close(td3.td_target(sample, reward)[0], dac_target)
+    q_zero = q_values(td3.target_critic, s_a.expand(1, 1, -1), torch.zeros(1, 1, HOPPER_ACT))
+    q_policy = q_values(td3.target_critic, s_a.expand(1, 1, -1), target_action[None, :1])
+    assert (q_zero.min(0).values - q_policy.min(0).values).abs().item() > 1e-4  # it matters
+
+    with torch.no_grad():
+        q1 = q_values(td3.critic, obs[None], td3.bounds.squash(td3.actor(obs[None])), slice(0, 1))
+        weight = 1 - (-mask).clamp_min(0)
+        dac_actor_loss = -(q1[0] * weight).sum() / weight.sum()
+    torch.testing.assert_close(td3.actor_loss(obs[None])[0], dac_actor_loss)
+    assert not torch.isclose(dac_actor_loss, -q1[0].mean())  # the s_a rows would change it
 
 
 def zero_value(ppo: PPO) -> PPO:

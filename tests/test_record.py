@@ -18,7 +18,7 @@ from ail.report.runs import input_listing
 from tests.conftest import make_cfg
 
 # Each writes multirun/<preset>/; docs/results is made from RECORD's (Makefile: `make results`).
-RECORD = ("table1", "reference", "fig3", "absorbing", "budget")
+RECORD = ("table1", "reference", "fig3", "absorbing", "budget", "headline")
 PRESETS = (*RECORD, "contact_forces")
 RESULTS = PROJECT_ROOT / "docs" / "results"
 
@@ -58,6 +58,28 @@ def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(preset, job
     assert summary["steps"] >= cfg.total_steps == preset_budget(preset, cfg)
     last_step = int((job / "metrics.csv").read_text().strip().splitlines()[-1].split(",")[0])
     assert last_step == summary["steps"]
+
+
+README_SWEEP = "python -m ail.train reward=sqrt algo=wgail_td3 -m seed=0,1,2,3,4"
+
+
+def test_the_headline_preset_runs_the_configs_of_the_readmes_first_sweep():
+    """multirun/headline/ holds the README's first sweep: the preset's five jobs are the
+    configs the README's command composes, seed by seed."""
+    from ail.sweep import list_jobs
+
+    assert README_SWEEP in (PROJECT_ROOT / "README.md").read_text()
+    jobs = list_jobs(["+experiment=headline"])
+    assert sorted(jobs) == [[f"seed={seed}", "+experiment=headline"] for seed in range(5)]
+    for seed in range(5):
+        plain = make_cfg(["reward=sqrt", "algo=wgail_td3", f"seed={seed}"], output_dir="run")
+        preset = make_cfg(["+experiment=headline", f"seed={seed}"], output_dir="run")
+        plain, preset = (OmegaConf.to_container(c, resolve=True) for c in (plain, preset))
+        assert differing_keys(plain, preset) == [] and preset["env"]["name"] == "hopper"
+        assert (preset["rl"]["name"], preset["discriminator"]["name"]) == ("td3", "wgan")
+        assert (preset["reward"]["name"], preset["experts"], preset["total_steps"]) == (
+            "sqrt", 5, 1_000_000,
+        )  # fmt: skip
 
 
 def test_fig3_runs_no_job_of_table1s_config():

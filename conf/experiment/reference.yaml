@@ -6,6 +6,10 @@
 # task's Table I budget, seeds 0-2 (18 jobs). The report shows it beside the zero-action row:
 # what the imitators' learner reaches without a discriminator.
 #   python -m ail.train -m +experiment=reference
+# The TD3 backend's row: TD3 with gail_td3's generator settings (20000 uniform steps, then an
+# update per env step) on the same scaled true reward, Hopper, seeds 0-2 (3 jobs, their folders
+# naming the algorithm):
+#   python -m ail.train -m +experiment=reference algo=gail_td3 env=hopper
 defaults:
   - override /algo: gail_ppo
   - override /reward: env

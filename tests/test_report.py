@@ -548,14 +548,16 @@ def test_fig3_md_holds_every_algorithm_and_shape_on_the_fig3_task(grid_report):
     report, out = grid_report
     lines = (out / "fig3.md").read_text().splitlines()
     header = next(line for line in lines if line.startswith("| reward"))
-    assert header == "| reward | GAIL-PPO | WGAIL-TD3 |"
+    # the paper's four algorithms side by side, those without runs yet as dashes
+    assert header == "| reward | GAIL-PPO | WGAIL-PPO | GAIL-TD3 | WGAIL-TD3 |"
     rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in lines if line[:2] == "| "}
-    assert rows["budget"] == ["12000 steps", "12000 steps |"]
+    assert rows["budget"] == ["12000 steps", "—", "—", "12000 steps |"]
     for reward in ("prob", "sqrt"):
-        gail, wgail = rows[f"{PAPER_IDS[reward]} {reward}"]
+        gail, wgail_ppo, gail_td3, wgail = rows[f"{PAPER_IDS[reward]} {reward}"]
         mean = np.mean([final_value("bipedalwalker", "wgail_td3", reward, 5, s) for s in (0, 1)])
         assert wgail.startswith(f"{mean:.3f} [") and wgail.endswith("(n=2) |")
         assert "; paper " in gail and "paper" not in wgail  # Table I is GAIL-PPO's
+        assert wgail_ppo == gail_td3 == "—"
     assert "fig3.md" in report["files"]
 
 
@@ -565,7 +567,51 @@ def test_the_figures_are_written(grid_report):
     for name in names:
         assert (out / name).stat().st_size > 1000, name
         assert name in report["files"]
-    assert report["notes"] == []
+
+
+def test_headline_md_reads_the_first_sweep_beside_table1s_cell_and_the_backends(tmp_path):
+    """The README's first sweep (WGAIL-TD3 R8 on hopper, 1M steps): each seed's last-5 mean
+    and best evaluation, the mean and the seeds' range, beside Table I's GAIL-PPO R8 cell and
+    the TD3 backend on the true reward (the PPO backend has no run here: a dash)."""
+    steps = [500_000, 600_000, 700_000, 800_000, 900_000, 1_000_000]
+    root = tmp_path / "runs"
+    sweep = {seed: [0.9, 0.2, 0.3, 0.4, 0.5, 0.6 + 0.1 * seed] for seed in range(5)}
+    for seed, values in sweep.items():
+        write_run(root / f"sweep{seed}", "hopper", "wgail_td3", "sqrt", 5, seed, steps=steps,
+                  values=values)  # fmt: skip
+    for seed in range(3):
+        write_run(root / f"table1_{seed}", "hopper", "gail_ppo", "sqrt", 5, seed, 0.8 + 0.1 * seed,
+                  steps=steps)  # fmt: skip
+        write_run(root / f"td3_{seed}", "hopper", "gail_td3", "env", 5, seed, 0.5, steps=steps)
+    write_run(root / "short", "hopper", "wgail_td3", "sqrt", 5, 0, 0.1)  # 12k steps: not it
+    report = build_report([root], tmp_path / "out")
+    text = (tmp_path / "out" / "headline.md").read_text()
+    lines = text.splitlines()
+    finals = [np.mean(values[-FINAL_WINDOW:]) for values in sweep.values()]
+    for seed, final in enumerate(finals):
+        assert f"| {seed} | {final:.3f} | {max(sweep[seed]):.3f} |" in lines
+    sweep_row = next(line for line in lines if line.startswith("| WGAIL-TD3 R8 sqrt (this sweep)"))
+    assert f"{np.mean(finals):.3f}; seeds " in sweep_row
+    assert f"range {min(finals):.3f} to {max(finals):.3f} (n = 5)" in sweep_row
+    table1_row = next(line for line in lines if "(Table I's cell)" in line)
+    assert "0.900; seeds 0.800 / 0.900 / 1.000; range 0.800 to 1.000 (n = 3)" in table1_row
+    td3_row = next(line for line in lines if line.startswith("| TD3 on the true reward"))
+    assert "0.500; seeds 0.500 / 0.500 / 0.500" in td3_row
+    assert "| PPO on the true reward (Table I's reference row) | — |" in lines
+    paper = read_paper_results()[("sqrt", "hopper")]
+    assert f"| the paper's Table I, GAIL-PPO R8 sqrt | {paper:.3f} |" in lines
+    assert (tmp_path / "out" / "headline.png").stat().st_size > 1000
+    assert {"headline.md", "headline.png"} <= set(report["files"])
+
+
+def test_headline_md_says_when_no_run_of_the_sweep_has_finished(grid_report):
+    report, out = grid_report
+    text = (out / "headline.md").read_text()
+    assert "No run of this sweep has finished yet." in text
+    assert "| WGAIL-TD3 R8 sqrt (this sweep) | — |" in text  # its 12k-step runs are not it
+    assert report["notes"] == [
+        "headline skipped: no finished run of the README's first sweep or of what it is read beside"
+    ]
 
 
 def test_a_report_of_the_same_runs_writes_the_same_bytes(grid_report, tmp_path):

@@ -32,6 +32,9 @@ by the keys that differ (`ail.report.runs`). Into --out go:
   Table I budget (`env.budget`) read at that budget, 3x, 10x ... of it and their own (the
   `--final` number of their evaluations up to there), beside the Table I cell they run
   longer and the paper's value; such runs are in no other table or figure;
+- headline.md, headline.png: the README's first sweep (`+experiment=headline`, WGAIL-TD3 R8 on
+  hopper), each seed and the mean, beside Table I's GAIL-PPO R8 hopper cell and the TD3 and
+  PPO backends on hopper's true reward (`+experiment=reference`), as a table and as curves;
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
 - summary.md: the runs found, unfinished ones by folder, warnings, and over all tasks the
@@ -61,6 +64,7 @@ from ail.report.figures import (
     draw_fig2,
     draw_fig3,
     draw_fig3_curves,
+    draw_headline,
 )
 from ail.report.references import PAPER_ALGO, PAPER_EXPERTS
 from ail.report.runs import (
@@ -87,6 +91,7 @@ from ail.report.tables import (
     write_absorbing,
     write_budget,
     write_fig3,
+    write_headline,
     write_summary,
     write_table1,
 )
@@ -99,6 +104,7 @@ FIGURES = {
     "curves": ("png",),
     "absorbing": ("png",),
     "budget": ("png",),
+    "headline": ("png",),
 }
 
 
@@ -163,6 +169,8 @@ def build_report(
         notes.append(f"fig3.md skipped: {skipped}")
     else:
         written.append("fig3.md")
+    write_headline(cells, finals_by_cell(cells, final), final, out_dir)
+    written.append("headline.md")
     ablation = ablation_pairs(every_final)
     if ablation:
         write_absorbing(ablation, every_final, final, out_dir)
@@ -181,6 +189,7 @@ def build_report(
         "fig3": draw_fig3(finals, fig3_env, final),
         "fig3_curves": draw_fig3_curves(shape_cells, fig3_env),
         "curves": draw_curves(shape_cells, setting),
+        "headline": draw_headline(cells),
     }
     if ablation:
         figures["absorbing"] = draw_absorbing(ablation, every_final, final)

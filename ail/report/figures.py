@@ -1,6 +1,6 @@
 """The report's figures: Fig. 2 (final normalized return against the number of expert
-trajectories), Fig. 3 (one task, by algorithm), the learning curves and the budget question's
-runs. A panel (or a group of
+trajectories), Fig. 3 (one task, by algorithm), the learning curves, the budget question's
+runs and the README's first sweep. A panel (or a group of
 bars) per variant, so that runs of different configs are never drawn as one. Where the paper's
 Table I has a value for a cell (GAIL-PPO, 5 expert trajectories), a short line marks it.
 
@@ -33,7 +33,15 @@ from ail.report.runs import (
     variant_label,
     variant_order,
 )
-from ail.report.tables import budget_milestones, table1_cell_of
+from ail.report.tables import (
+    FIG3_ALGOS,
+    HEADLINE,
+    HEADLINE_COMMAND,
+    algo_order,
+    budget_milestones,
+    headline_cells,
+    table1_cell_of,
+)
 from ail.rewards import PAPER_IDS
 from ail.statistics import mean_ci, mean_with_ci
 
@@ -137,8 +145,9 @@ def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> F
 
 
 def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Figure | str:
-    """One task, 5 expert trajectories: a group of bars per algorithm and variant, a bar per
-    shape, a black line on a bar at the paper's Table I value."""
+    """One task, 5 expert trajectories: a group of bars per algorithm and variant (the paper's
+    four always, empty where none has finished), a bar per shape, a black line on a bar at the
+    paper's Table I value."""
     finals = {
         key: values
         for key, values in finals.items()
@@ -146,9 +155,9 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     }
     if not finals:
         return f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
-    groups = sorted(
-        {(k.algo, k.variant) for k in finals}, key=lambda g: (g[0], variant_order(g[1]))
-    )
+    found = {(k.algo, k.variant) for k in finals}
+    found |= {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in found)}
+    groups = sorted(found, key=lambda g: (algo_order(g[0]), variant_order(g[1])))
     by_bar = {(key.algo, key.variant, key.reward): key for key in finals}
     rewards = in_paper_order(key.reward for key in finals)
     fig = Figure(figsize=(max(6.0, 2.4 * len(groups) + 1.5), 4.6), layout="constrained")
@@ -349,4 +358,36 @@ def draw_budget(
         Line2D([], [], color="gray", linewidth=0.8, label="the expert"),
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=3)
+    return fig
+
+
+def draw_headline(cells: dict[CellKey, list[Run]]) -> Figure | str:
+    """The README's first sweep as learning curves: each seed, their mean, and the means of
+    what headline.md reads it beside (Table I's GAIL-PPO cell of the shape, the TD3 and PPO
+    backends on the true reward)."""
+    beside = headline_cells(list(cells))
+    aligned = _aligned(cells, lambda key: key in beside.values())
+    if not aligned:
+        return "no finished run of the README's first sweep or of what it is read beside"
+    fig = Figure(figsize=(7.5, 4.8), layout="constrained")
+    ax = fig.subplots()
+    styles = [  # the sweep, Table I's cell, the TD3 and the PPO backend
+        {"color": SHAPE_STYLES[HEADLINE["reward"]]["color"], "linewidth": 2.0},
+        {"color": "gray", "linewidth": 1.4, "linestyle": ":"},
+        {"color": "black", "linewidth": 1.4, "linestyle": "--"},
+        {"color": "black", "linewidth": 1.0, "linestyle": "-."},
+    ]
+    for (label, key), style in zip(beside.items(), styles, strict=True):
+        if key not in aligned:
+            continue
+        grid, curves = aligned[key]
+        if style is styles[0]:
+            for curve in curves:  # each seed of the sweep
+                ax.plot(grid, curve, color=style["color"], linewidth=0.6, alpha=0.45)
+        ax.plot(grid, curves.mean(axis=0), label=f"{label}, mean of {len(curves)}", **style)
+    ax.axhline(1, color="gray", linewidth=0.8)  # the expert
+    ax.set(xlabel="environment steps", ylabel="normalized return")
+    ax.set_title(f"{HEADLINE_COMMAND}\nthin lines: each seed of the sweep", fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8)
     return fig

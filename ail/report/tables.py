@@ -1,5 +1,6 @@
 """The report's tables: Table I (table1.md, table1.csv), Fig. 3's (fig3.md), the absorbing-state
-ablation (absorbing.md), the budget question (budget.md) and summary.md.
+ablation (absorbing.md), the budget question (budget.md), the README's first sweep
+(headline.md) and summary.md.
 
 table1.csv has a row per cell of Table I's setting, with the statistic and budget of its runs,
 our mean with its 95% interval and n, the paper's value where the paper has one and whether it
@@ -422,10 +423,18 @@ def _seeds(seeds: list[int]) -> str:
 
 # ------------------------------------------------------------------------------ Fig. 3
 
+FIG3_ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")  # its columns, as the paper's
+
+
+def algo_order(algo: str) -> tuple:
+    return (FIG3_ALGOS.index(algo) if algo in FIG3_ALGOS else len(FIG3_ALGOS), algo)
+
+
 
 def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_dir: Path) -> str:
     """fig3.md: on `env` with 5 expert trajectories, a row per shape and a column per
-    algorithm (and variant), each cell our mean, 95% interval and n; a budget row, since the
+    algorithm (and variant; the paper's four always, a column without finished runs showing
+    only dashes), each cell our mean, 95% interval and n; a budget row, since the
     algorithms may run different budgets; and the paper's Table I value where it has one
     (GAIL-PPO). Returns the note of a skipped table ('' when written)."""
     keys = [key for key in finals if key.env == env and key.experts == PAPER_EXPERTS]
@@ -433,14 +442,17 @@ def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_
     if not keys:
         path.unlink(missing_ok=True)
         return f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
-    columns = sorted({(k.algo, k.variant) for k in keys}, key=lambda c: (c[0], variant_order(c[1])))
+    found = {(k.algo, k.variant) for k in keys}
+    found |= {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in found)}
+    columns = sorted(found, key=lambda c: (algo_order(c[0]), variant_order(c[1])))
     by_cell = {(k.reward, k.algo, k.variant): k for k in keys}
     header = ["reward"] + [
         algo_label(a) + (f" ({variant_label(v)})" if v else "") for a, v in columns
     ]
-    budgets = [
-        budget_label([k for k in keys if (k.algo, k.variant) == column]) for column in columns
-    ]
+    budgets = []
+    for column in columns:
+        column_keys = [k for k in keys if (k.algo, k.variant) == column]
+        budgets.append(budget_label(column_keys) if column_keys else NO_VALUE)
     rows = [["budget", *budgets]]
     for reward in in_paper_order({key.reward for key in keys}):
         cells = []
@@ -633,3 +645,106 @@ def write_budget(
             *markdown_table(header, rows),
         ]
     (out_dir / "budget.md").write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------ the first sweep
+
+# The README's first sweep (`+experiment=headline`): what it trains, and what it is read beside.
+HEADLINE_COMMAND = "python -m ail.train reward=sqrt algo=wgail_td3 -m seed=0,1,2,3,4"
+HEADLINE = {"env": "hopper", "algo": "wgail_td3", "reward": "sqrt", "experts": PAPER_EXPERTS}
+HEADLINE_BUDGET = 1_000_000
+
+
+def plain_cell(
+    keys, env: str, algo: str, reward: str, experts: int | None = None, budget: int | None = None
+) -> CellKey | None:
+    """The cell of these (experts: any for the environment's reward) whose config is the
+    plain one: no variant but, at most, its budget (`budget`: the task's Table I budget)."""
+    for key in keys:
+        plain = all(name == "total_steps" for name, _ in key.variant) and not key.apart
+        if plain and (key.env, key.algo, key.reward) == (env, algo, reward):
+            if (experts is None or key.experts == experts) and key.total_steps == budget:
+                return key
+    return None
+
+
+def headline_cells(keys) -> dict[str, CellKey | None]:
+    """{label: cell} of the first sweep and what it is read beside: Table I's GAIL-PPO cell of
+    the same shape and task, and the two backends on the true reward."""
+    env, reward, budget = HEADLINE["env"], HEADLINE["reward"], HEADLINE_BUDGET
+    return {
+        f"{algo_label(HEADLINE['algo'])} {shape_label(reward)} (this sweep)": plain_cell(
+            keys, env, HEADLINE["algo"], reward, PAPER_EXPERTS, budget
+        ),
+        f"{algo_label(PAPER_ALGO)} {shape_label(reward)} (Table I's cell)": plain_cell(
+            keys, env, PAPER_ALGO, reward, PAPER_EXPERTS, budget
+        ),
+        "TD3 on the true reward (its reference row)": plain_cell(
+            keys, env, "td3", REFERENCE_REWARD, budget=budget
+        ),
+        "PPO on the true reward (Table I's reference row)": plain_cell(
+            keys, env, "ppo", REFERENCE_REWARD, budget=budget
+        ),
+    }
+
+
+def seed_values_text(values: np.ndarray) -> str:
+    """A cell's mean, its seeds' values and their range, named as a range: with 3 to 5 seeds
+    a percentile bootstrap of the mean cannot reach past the seeds' range, so a range is what
+    such an interval really shows."""
+    ordered = " / ".join(f"{value:.3f}" for value in values)
+    if len(values) == 1:
+        return f"{values[0]:.3f} (one seed)"
+    return (
+        f"{np.mean(values):.3f}; seeds {ordered}; range {values.min():.3f} to "
+        f"{values.max():.3f} (n = {len(values)})"
+    )
+
+
+def write_headline(
+    cells: dict[CellKey, list[Run]], finals: dict[CellKey, np.ndarray], statistic: str, out_dir
+) -> None:
+    """headline.md: the README's first sweep, each seed's number and the mean, beside Table
+    I's GAIL-PPO cell of the same shape and task, the TD3 backend and the PPO backend on the
+    true reward (each its mean and seeds), and the paper's Table I value."""
+    beside = headline_cells(list(cells))
+    sweep = next(iter(beside.values()))
+    lines = [
+        "# The README's first sweep",
+        "",
+        f"`{HEADLINE_COMMAND}` (the same configs as `+experiment=headline`, in "
+        f"`multirun/headline/`): {algo_label(HEADLINE['algo'])} with "
+        f"{shape_label(HEADLINE['reward'])} on {HEADLINE['env']} from {PAPER_EXPERTS} expert "
+        f"trajectories, {steps_label(HEADLINE_BUDGET)} steps, seeds 0-4. Each run's "
+        f"{FINALS[statistic]}.",
+        "",
+    ]
+    runs = [] if sweep is None else cells[sweep]
+    finished = sorted((run for run in runs if run.finished), key=lambda run: run.seed)
+    if finished:
+        rows = [
+            [run.seed, f"{run.final(statistic):.3f}", f"{run.final('best'):.3f}"]
+            for run in finished
+        ]
+        lines += markdown_table(["seed", FINALS[statistic], FINALS["best"]], rows) + [""]
+    else:
+        lines += ["No run of this sweep has finished yet.", ""]
+    rows = []
+    for label, key in beside.items():
+        values = finals.get(key) if key is not None else None
+        rows.append([label, NO_VALUE if values is None else seed_values_text(values)])
+    reward = HEADLINE["reward"]
+    paper = paper_value(
+        CellKey(HEADLINE["env"], PAPER_ALGO, reward, PAPER_EXPERTS, (), HEADLINE_BUDGET)
+    )
+    if paper is not None:
+        label = f"the paper's Table I, {algo_label(PAPER_ALGO)} {shape_label(reward)}"
+        rows.append([label, f"{paper:.3f}"])
+    lines += markdown_table(["", "mean; each seed; their range"], rows)
+    lines += [
+        "",
+        f"Ranges, not intervals: with 3 to 5 seeds the seeds' range is what a 95% percentile "
+        f"bootstrap of the mean can show at most. {NO_VALUE}: no finished run. The curves: "
+        "headline.png.",
+    ]
+    (out_dir / "headline.md").write_text("\n".join(lines) + "\n")

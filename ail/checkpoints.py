@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ail import demonstrations
+from ail import demonstrations, formats
 from ail import members as members_
 from ail.discriminator import Discriminator
 from ail.envs import ActionLog, Collector, ReplayMismatch, env_state, load_env_state
@@ -130,13 +130,17 @@ def policy_snapshot(
     """A member's policy as evaluated now (best.pt holds the best so far), for recording an
     expert or watching the run: what acting needs, not what training needs."""
     count = len(parts.generators)
-    return {
-        "config": OmegaConf.to_container(member.cfg, resolve=True),
-        "counters": asdict(counters) | {"best_return": member.best_return},
-        "policy": members_.member_state(parts.learner.policy_state_dict(), index, count),
-        "obs_normalizer": members_.member_state(parts.obs_normalizer.state_dict(), index, count),
-        **stats,
-    }
+    return formats.stamped(
+        {
+            "config": OmegaConf.to_container(member.cfg, resolve=True),
+            "counters": asdict(counters) | {"best_return": member.best_return},
+            "policy": members_.member_state(parts.learner.policy_state_dict(), index, count),
+            "obs_normalizer": members_.member_state(
+                parts.obs_normalizer.state_dict(), index, count
+            ),
+            **stats,
+        }
+    )
 
 
 def save_evaluated_policy(
@@ -228,22 +232,24 @@ def checkpoint_state(
 
     cfg, disc = member.cfg, parts.discriminator
     scaler = getattr(parts.reward_fn, "scaler", None)
-    return {
-        "config": OmegaConf.to_container(cfg, resolve=True),
-        "counters": asdict(counters) | {"best_return": member.best_return},
-        "learner": own(learner_state),
-        "obs_normalizer": own(parts.obs_normalizer.state_dict()),
-        "discriminator": None
-        if disc is None
-        else {"net": own(disc.state_dict()), "optimizer": own(disc.optimizer.state_dict())},
-        "reward_scaler": None if scaler is None else own(scaler.state_dict()),
-        "interval": member.interval.state_dict(),
-        "rng": {
-            "member": parts.generators[index].get_state(),
-            "torch": torch.get_rng_state(),
-            "numpy": np.random.get_state(),
-        },
-    }
+    return formats.stamped(
+        {
+            "config": OmegaConf.to_container(cfg, resolve=True),
+            "counters": asdict(counters) | {"best_return": member.best_return},
+            "learner": own(learner_state),
+            "obs_normalizer": own(parts.obs_normalizer.state_dict()),
+            "discriminator": None
+            if disc is None
+            else {"net": own(disc.state_dict()), "optimizer": own(disc.optimizer.state_dict())},
+            "reward_scaler": None if scaler is None else own(scaler.state_dict()),
+            "interval": member.interval.state_dict(),
+            "rng": {
+                "member": parts.generators[index].get_state(),
+                "torch": torch.get_rng_state(),
+                "numpy": np.random.get_state(),
+            },
+        }
+    )
 
 
 def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters:
@@ -267,8 +273,6 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
             parts_of.append(state)
         return members_.stack_member_states(parts_of)
 
-    for state in states:  # each member's layout first: stacking needs the current one
-        state["learner"] = type(parts.learner).current_layout(state["learner"])
     parts.learner.load_state_dict(stacked("learner"))
     parts.obs_normalizer.load_state_dict(stacked("obs_normalizer"))
     if parts.discriminator is not None:
@@ -279,8 +283,7 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     for state, member, generator in zip(states, members, parts.generators, strict=True):
         member.interval.load_state_dict(state["interval"])
         member.best_return = state["counters"].pop("best_return")
-        if "member" in state["rng"]:  # expert training states committed before populations
-            generator.set_state(state["rng"]["member"])
+        generator.set_state(state["rng"]["member"])
     torch.set_rng_state(states[0]["rng"]["torch"])
     np.random.set_state(states[0]["rng"]["numpy"])
     if states[0].get("envs") is not None:  # saved inside a segment: its envs go on from there

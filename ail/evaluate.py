@@ -23,7 +23,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
-from ail import CONF_DIR, demonstrations
+from ail import CONF_DIR, demonstrations, formats
 from ail.config import register_configs
 from ail.envs import Policy, make_env, run_episodes
 from ail.metrics import normalized
@@ -50,7 +50,7 @@ def load(folder: Path, which: str) -> Loaded:
     expert folder (actor.pt)."""
     folder = Path(folder)
     if (folder / "actor.pt").exists() and (folder / demonstrations.METADATA_FILE).exists():
-        state = torch.load(folder / "actor.pt", weights_only=False)
+        state = formats.load(folder / "actor.pt")
         meta = demonstrations.read_metadata(folder)
         register_configs()
         with initialize_config_dir(str(CONF_DIR), version_base=None):
@@ -61,14 +61,14 @@ def load(folder: Path, which: str) -> Loaded:
         raise EvaluateError(f"{folder} is neither a run folder (config.yaml) nor an expert's")
     cfg = OmegaConf.load(folder / "config.yaml")
     if which == "best" and (folder / "best.pt").exists():
-        state = torch.load(folder / "best.pt", weights_only=False)
+        state = formats.load(folder / "best.pt")
         step = state["counters"]["steps"]
         return Loaded(
             cfg, state["policy"], state["obs_normalizer"], f"the best policy (step {step})"
         )
     if not (folder / "checkpoint.pt").exists():
         raise EvaluateError(f"{folder} has no best.pt or checkpoint.pt to evaluate")
-    state = torch.load(folder / "checkpoint.pt", weights_only=False, mmap=True)
+    state = formats.load(folder / "checkpoint.pt", mmap=True)
     step = state["counters"]["steps"]
     return Loaded(
         cfg, state["learner"], state["obs_normalizer"], f"the last checkpoint (step {step})"

@@ -22,7 +22,7 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail import CONF_DIR, demonstrations
+from ail import CONF_DIR, demonstrations, formats
 from ail.checkpoints import POLICIES_DIR
 from ail.config import differing_keys, env_kwargs, register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
@@ -182,7 +182,7 @@ def candidate_policies(cfg: DictConfig) -> list[dict]:
     recorded = Path(cfg.checkpoint.portable_dir) / EXPERT_SNAPSHOT
     kept = sorted((Path(cfg.output_dir) / POLICIES_DIR).glob("*.pt"))
     paths = [best_checkpoint(cfg), *([recorded] if recorded.exists() else []), *kept]
-    states = [(path, torch.load(path, weights_only=False)) for path in paths]
+    states = [(path, formats.load(path)) for path in paths]
     training = states[0][1]["config"]  # best.pt's: policies of other trainings are not its
     by_step = {}
     for path, state in states:
@@ -262,10 +262,8 @@ def record(cfg: DictConfig) -> dict:
         "versions": library_versions(),
     }
     metadata = demonstrations.save(folder, arrays, metadata)
-    atomic_torch_save(
-        {"actor": learner.actor.state_dict(), "rl": metadata["rl"], "env_id": cfg.env.id},
-        folder / ACTOR_FILE,
-    )
+    actor = {"actor": learner.actor.state_dict(), "rl": metadata["rl"], "env_id": cfg.env.id}
+    atomic_torch_save(formats.stamped(actor), folder / ACTOR_FILE)
     atomic_torch_save(state, Path(cfg.checkpoint.portable_dir) / EXPERT_SNAPSHOT)
     env.close()
     return metadata
@@ -300,7 +298,7 @@ def evaluate(cfg: DictConfig, episodes: int) -> float:
     path = folder / ACTOR_FILE
     if not path.exists():
         raise FileNotFoundError(f"no shipped actor at {path}: record it first")
-    state = torch.load(path, weights_only=False)
+    state = formats.load(path)
     OmegaConf.update(cfg, "rl", state["rl"], merge=True)
     env = make_env(cfg.env)
     learner = build_actor(cfg, env)

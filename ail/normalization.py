@@ -24,14 +24,6 @@ class RunningMeanStd(nn.Module):
         self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
         self.register_buffer("count", torch.zeros(members, dtype=torch.float64))
 
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
-        # Statistics saved before they had a member dimension (committed expert training
-        # states, checkpoints of older runs) are one member's.
-        if state_dict.get(prefix + "count", torch.zeros(1)).dim() == 0:
-            for name in ("mean", "var", "count"):
-                state_dict[prefix + name] = state_dict[prefix + name].unsqueeze(0)
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-
     @torch.no_grad()
     def update(self, batch: torch.Tensor) -> None:
         """`batch`: [members, ..., *shape], each member's own samples."""

@@ -24,11 +24,11 @@ import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
-import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
+from ail import formats
 from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
 from ail.config import flatten
 from ail.train import (
@@ -64,7 +64,7 @@ def job_key(cfg: DictConfig) -> tuple | None:
         return None
     checkpoint, step = find_checkpoint(cfg, out_dir), None
     if checkpoint is not None:
-        state = torch.load(checkpoint, weights_only=False, mmap=True)
+        state = formats.load(checkpoint, mmap=True)
         check_folder_config(state["config"], current, checkpoint)
         step = state["counters"]["steps"]
     samples = expert_samples(cfg)

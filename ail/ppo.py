@@ -314,11 +314,6 @@ class PPO:
             "optimizer": self.optimizer.state_dict(),
         }
 
-    @staticmethod
-    def current_layout(state: dict) -> dict:
-        """One member's saved state in the current layout (PPO's has not changed)."""
-        return state
-
     def load_state_dict(self, state: dict) -> None:
         self.load_policy_state_dict(state)
         self.optimizer.load_state_dict(state["optimizer"])

@@ -122,10 +122,7 @@ class ReturnScaler:
 
     def load_state_dict(self, state: dict) -> None:
         self.stats.load_state_dict(state["stats"])
-        # A tensor per member; a checkpoint of an older run holds one member's numpy array.
-        running = state["running_return"]
-        running = running.numpy() if isinstance(running, torch.Tensor) else running
-        self.running_return = np.atleast_1d(np.asarray(running, dtype=np.float64))
+        self.running_return = state["running_return"].numpy().astype(np.float64)
 
 
 def member_metrics(values: dict[str, torch.Tensor]) -> list[dict[str, float]]:

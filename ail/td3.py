@@ -60,36 +60,6 @@ def q_values(critic: StackedMLP, obs, action, rows: slice | None = None) -> torc
     return critic(x, rows).squeeze(-1)
 
 
-def stacked_actor_state(state: dict) -> dict:
-    """An actor state dict in `StackedMLP`'s layout; one saved before populations (a TorchRL
-    `MLP`: `<layer>.weight` [out, in]) is converted, so its experts and checkpoints still load."""
-    if "weights.0" in state:
-        return state
-    linear = sorted({int(key.split(".")[0]) for key in state})
-    converted = {f"weights.{i}": state[f"{n}.weight"].T[None] for i, n in enumerate(linear)}
-    converted |= {f"biases.{i}": state[f"{n}.bias"][None, None] for i, n in enumerate(linear)}
-    return converted
-
-
-def stacked_actor_optimizer_state(state: dict) -> dict:
-    """An actor's Adam state in `StackedMLP`'s parameter order (weights, then biases) and
-    layout; one saved before populations (weight, bias per layer, [out, in]) is converted."""
-    moments = state["state"]
-    if not moments or moments[0]["exp_avg"].dim() == 3:
-        return state
-    layers = len(moments) // 2
-    order = [2 * i for i in range(layers)] + [2 * i + 1 for i in range(layers)]
-
-    def stacked(tensor):  # contiguous: fused Adam misreads strided moments (measured)
-        return (tensor.T[None] if tensor.dim() == 2 else tensor[None, None]).contiguous()
-
-    converted = {
-        new: {k: v if v.dim() == 0 else stacked(v) for k, v in moments[old].items()}
-        for new, old in enumerate(order)
-    }
-    return {"state": converted, "param_groups": state["param_groups"]}
-
-
 class TD3:
     def __init__(
         self,
@@ -308,7 +278,7 @@ class TD3:
         return {"actor": self.actor.state_dict()}
 
     def load_policy_state_dict(self, state: dict) -> None:
-        self.actor.load_state_dict(stacked_actor_state(state["actor"]))
+        self.actor.load_state_dict(state["actor"])
 
     def buffer_state_dict(self) -> dict:
         """The filled rows of the replay buffer in storage order, member by member
@@ -342,19 +312,8 @@ class TD3:
             "buffer": self.buffer_state_dict() if with_data else None,
         }
 
-    @staticmethod
-    def current_layout(state: dict) -> dict:
-        """One member's saved state in the stacked layout, before members' states are stacked:
-        one saved before populations (a TorchRL `MLP` actor) is converted, so it resumes alone
-        or as a member."""
-        return state | {
-            "actor": stacked_actor_state(state["actor"]),
-            "target_actor": stacked_actor_state(state["target_actor"]),
-            "actor_optimizer": stacked_actor_optimizer_state(state["actor_optimizer"]),
-        }
-
     def load_state_dict(self, state: dict) -> None:
-        """The population's stacked state (members' `current_layout`s, stacked)."""
+        """The population's stacked state (its members' states, stacked)."""
         self.actor.load_state_dict(state["actor"])
         self.critic.load_state_dict(state["critic"])
         self.target_actor.load_state_dict(state["target_actor"])

@@ -32,7 +32,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl import timeit
 
-from ail import CONF_DIR, demonstrations
+from ail import CONF_DIR, demonstrations, formats
 from ail import members as members_
 from ail.absorbing import absorbing_sample
 from ail.checkpoints import (
@@ -262,8 +262,7 @@ def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Mem
         if bad:
             checkpoint = member.out_dir / "checkpoint.pt"
             last = (
-                f"{checkpoint} (step "
-                f"{torch.load(checkpoint, weights_only=False)['counters']['steps']})"
+                f"{checkpoint} (step {formats.load(checkpoint, mmap=True)['counters']['steps']})"
                 if checkpoint.exists()
                 else "none yet"
             )
@@ -405,7 +404,7 @@ def run_population(members: list[Member]) -> list[dict]:
             raise ConfigError(
                 "some members have checkpoints and some do not: resume them as separate populations"
             )
-        states = [torch.load(c, weights_only=False) for c in checkpoints]
+        states = [formats.load(c) for c in checkpoints]
         counters = restore(states, members, parts)
         resumed_from = counters.steps
         for member, checkpoint in zip(members, checkpoints, strict=True):
@@ -512,7 +511,7 @@ def interrupted_line(out_dir: Path, overrides: list[str]) -> str:
     checkpoint = out_dir / "checkpoint.pt"
     if not checkpoint.exists():
         return f"interrupted before the first checkpoint in {out_dir}; start again: {command}"
-    step = torch.load(checkpoint, weights_only=False, mmap=True)["counters"]["steps"]
+    step = formats.load(checkpoint, mmap=True)["counters"]["steps"]
     return f"interrupted; {out_dir} keeps its checkpoint of step {step}. Resume: {command}"
 
 

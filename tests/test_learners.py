@@ -11,6 +11,7 @@ from gymnasium.spaces import Box
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
+from ail import formats
 from ail.config import PPOConfig, TD3Config
 from ail.members import generators, stack_member_states
 from ail.networks import StackedMLP, matmul_precision
@@ -351,7 +352,7 @@ def test_a_td3_actor_saved_before_populations_loads_and_trains_on_as_it_would():
             cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"),
             generators(range(members)),
         )  # fmt: skip
-        converted = TD3.current_layout(copy.deepcopy(state))  # Adam steps `step` in place
+        converted = formats.stacked_learner_state(copy.deepcopy(state))  # Adam steps in place
         td3.load_state_dict(stack_member_states([converted] * members))
         for member in range(members):
             assert torch.allclose(td3.actor(obs)[member], old_before(obs), atol=1e-6)

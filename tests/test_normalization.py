@@ -41,11 +41,3 @@ def test_each_member_has_its_own_statistics():
     expected = torch.cat([alone[m](obs[m : m + 1]) for m in range(2)])
     assert torch.allclose(population(obs), expected)
     assert not torch.allclose(population.var[0], population.var[1])
-
-
-def test_statistics_saved_before_members_load_as_one_member():
-    normalizer = ObservationNormalizer(3)
-    state = {"mean": torch.ones(3, dtype=torch.float64), "var": torch.full((3,), 4.0).double(),
-             "count": torch.tensor(10.0, dtype=torch.float64)}  # fmt: skip
-    normalizer.load_state_dict(state)
-    assert torch.allclose(normalizer(torch.full((1, 1, 3), 3.0)), torch.ones(1, 1, 3))

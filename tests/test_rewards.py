@@ -166,20 +166,6 @@ def test_each_member_reads_its_own_shape():
     assert torch.allclose(rewards[1], torch.full((3, 1), math.log(2)))  # -log(1 - D)
 
 
-def test_a_return_scaler_saved_before_members_loads_as_one_member():
-    old = {
-        "stats": {"mean": torch.tensor(0.0, dtype=torch.float64),
-                  "var": torch.tensor(4.0, dtype=torch.float64),
-                  "count": torch.tensor(10.0, dtype=torch.float64)},
-        "running_return": np.float64(1.5),
-    }  # fmt: skip
-    scaler = ReturnScaler(gamma=0.9)
-    scaler.load_state_dict(old)
-    assert scaler.std.tolist() == pytest.approx([2.0])
-    assert scaler.running_return.tolist() == [1.5]
-    assert torch.allclose(scaler(torch.full((1, 3, 1), 4.0)), torch.full((1, 3, 1), 2.0))
-
-
 def test_the_environment_reward_is_divided_by_its_return_std_only_when_asked():
     """The reference row's PPO trains on the true reward scaled as Kostrikov's VecNormalize
     scales it: by the running std of the discounted return (reset where episodes end)."""

@@ -430,7 +430,6 @@ def algo_order(algo: str) -> tuple:
     return (FIG3_ALGOS.index(algo) if algo in FIG3_ALGOS else len(FIG3_ALGOS), algo)
 
 
-
 def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_dir: Path) -> str:
     """fig3.md: on `env` with 5 expert trajectories, a row per shape and a column per
     algorithm (and variant; the paper's four always, a column without finished runs showing

@@ -13,7 +13,7 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 
 from ail.networks import matmul_precision, native_bf16
-from ail.provenance import cpu_model
+from ail.provenance import cpu_flags, cpu_model
 
 # Profiled ops by what they do; self times, so nested ops are not counted twice.
 OP_KINDS = {
@@ -32,10 +32,12 @@ PEAK_SHAPE = (5, 256, 256, 256)  # members x batch x hidden x hidden: the critic
 
 
 def cpu() -> dict:
-    """What this CPU offers the updates: its model, the vector ISA torch dispatches to, and
-    whether it has bf16 arithmetic (without it bf16 runs emulated, far slower than fp32)."""
+    """What this CPU offers the updates: its model and the features that decide bf16's speed
+    (`ail.provenance.CPU_FLAGS`), the vector ISA torch dispatches to, and whether it has bf16
+    arithmetic (without it bf16 runs emulated, far slower than fp32)."""
     return {
         "model": cpu_model(),
+        "flags": cpu_flags(),
         "torch_capability": torch.backends.cpu.get_cpu_capability(),
         "native_bf16": native_bf16(),
     }

@@ -71,6 +71,10 @@ class Demonstrations:
         """`count` batches of (obs, action) from shuffled passes over the data, each pass
         without replacement and without its short last batch (a data loader's epochs)."""
         per_pass = len(self) // batch_size
+        if per_pass == 0 and count > 0:
+            raise DemonstrationError(
+                f"{len(self)} demonstration samples make no batch of {batch_size}"
+            )
         given = 0
         while given < count:
             order = torch.randperm(len(self), generator=generator).to(self.observations.device)

@@ -84,7 +84,7 @@ class Discriminator(nn.Module):
         totals = torch.zeros(len(names), len(self.generators))
         steps = 0
         for (policy_obs, policy_act), (expert_obs, expert_act) in zip(
-            policy_batches, expert_batches, strict=False
+            policy_batches, expert_batches, strict=True
         ):
             expert_in = self.inputs(expert_obs, expert_act)
             policy_in = self.inputs(policy_obs, policy_act)

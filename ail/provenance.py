@@ -24,6 +24,22 @@ def cpu_model() -> str:
         return platform.processor() or "unknown"
 
 
+# The CPU features that decide what a run's matmuls cost: AVX-512 at all, bf16 arithmetic in
+# hardware (AVX512-BF16, AMX), as /proc/cpuinfo names them. Two "AMD EPYC" machines can differ
+# threefold in bf16 speed by these alone.
+CPU_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
+
+
+def cpu_flags() -> list[str]:
+    """Which of CPU_FLAGS this CPU has (empty where the kernel does not say)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next(line.split(":", 1)[1].split() for line in f if line.startswith("flags"))
+    except (OSError, StopIteration):
+        return []
+    return [flag for flag in CPU_FLAGS if flag in flags]
+
+
 def _git(*args: str) -> str | None:
     try:
         out = subprocess.run(
@@ -48,7 +64,7 @@ def library_versions() -> dict[str, str | None]:
 @functools.cache
 def provenance() -> dict:
     """The commit (None outside a git checkout) and whether tracked files differed from it,
-    the library versions, and the CPU and GPU."""
+    the library versions, and the CPU (its model and the CPU_FLAGS it has) and GPU."""
     commit = _git("rev-parse", "HEAD")
     status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
     return {
@@ -56,5 +72,6 @@ def provenance() -> dict:
         "dirty": None if status is None else bool(status),
         "versions": library_versions(),
         "cpu": cpu_model(),
+        "cpu_flags": cpu_flags(),
         "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
     }

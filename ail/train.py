@@ -407,9 +407,10 @@ def run_population(members: list[Member]) -> list[dict]:
         states = [formats.load(c) for c in checkpoints]
         counters = restore(states, members, parts)
         resumed_from = counters.steps
-        for member, checkpoint in zip(members, checkpoints, strict=True):
+        for member, checkpoint, state in zip(members, checkpoints, states, strict=True):
             label = _label(member.cfg)
             log.info("[%s] resuming from step %d (%s)", label, resumed_from, checkpoint)
+            warn_if_lengthened_apart(member.cfg, state["config"]["total_steps"], learner)
     for member in members:
         # A lengthened run is unfinished until its new budget: its old summary would answer
         # for the new config if it stopped on the way.
@@ -487,6 +488,24 @@ def run_population(members: list[Member]) -> list[dict]:
     return [
         member.recorder.finish(counters.steps, member.overrides, resumed_from) for member in members
     ]
+
+
+def warn_if_lengthened_apart(cfg: DictConfig, old_budget: int, learner) -> None:
+    """A run lengthened from `old_budget` equals a run of its new budget from the start only
+    where the old budget ended a checkpoint segment and fell on an evaluation; otherwise say
+    how it differs."""
+    if old_budget >= cfg.total_steps:
+        return
+    per_batch = learner.frames_per_batch
+    segment = math.ceil(cfg.checkpoint.interval / per_batch) * per_batch
+    if old_budget % segment or old_budget % cfg.eval.interval:
+        log.warning(
+            "[%s] runs on from its old budget of %d steps, which is not a multiple of its "
+            "checkpoint segment (%d steps) and of eval.interval (%d): it starts a new episode "
+            "there and keeps that step's final evaluation, so its metrics are not those of a "
+            "%d-step run from the start",
+            _label(cfg), old_budget, segment, cfg.eval.interval, cfg.total_steps,
+        )  # fmt: skip
 
 
 def run(*overrides: str, output_dir: str | Path | None = None) -> dict:

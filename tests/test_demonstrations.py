@@ -88,6 +88,13 @@ def test_batches_pass_over_the_data_without_replacement(tmp_path):
         assert len(rows) == 64  # no row twice within a pass
 
 
+def test_data_shorter_than_a_batch_fails_in_one_line_instead_of_looping(tmp_path):
+    fake_demonstrations(tmp_path, episodes=2, length=40)
+    demos = load(tmp_path, 2)  # 80 samples
+    with pytest.raises(DemonstrationError, match=r"80 demonstration samples make no batch of 128"):
+        next(demos.batches(128, 1))
+
+
 def test_missing_files_say_how_to_record(tmp_path):
     with pytest.raises(DemonstrationError, match="python -m ail.experts record env=hopper"):
         load(tmp_path)

@@ -449,3 +449,25 @@ def test_the_command_line_check_lets_a_td3_run_lengthen_and_refuses_a_ppo_one(
     train(make_cfg([*ppo, "total_steps=512"], output_dir=tmp_path / "ppo"))
     with pytest.raises(ConfigError, match=r"differs in total_steps"):  # PPO anneals over it
         check_finished_jobs(tmp_path / "ppo", [[*ppo, "total_steps=1024"]], multirun=False)
+
+
+@pytest.mark.parametrize("old_budget, warned", [(1024, False), (1000, True), (3008, True)])
+def test_a_run_lengthened_from_a_budget_off_its_segments_says_how_it_differs(
+    old_budget, warned, caplog
+):
+    """Lengthened from a budget that ends a checkpoint segment (64-step batches, 512-step
+    segments) and falls on an evaluation, a TD3 run equals a whole run; from any other, the
+    log says it does not."""
+    from types import SimpleNamespace
+
+    cfg = make_cfg(["algo=gail_td3", "checkpoint.interval=512", "eval.interval=512",
+                    "total_steps=4096"], output_dir="run")  # fmt: skip
+    with caplog.at_level("WARNING", logger="ail.train"):
+        ail.train.warn_if_lengthened_apart(cfg, old_budget, SimpleNamespace(frames_per_batch=64))
+    said = [r.getMessage() for r in caplog.records]
+    assert bool(said) == warned
+    expected = (
+        f"runs on from its old budget of {old_budget} steps, which is not a multiple of its "
+        "checkpoint segment (512 steps) and of eval.interval (512)"
+    )
+    assert not warned or expected in said[0]

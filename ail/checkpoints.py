@@ -24,11 +24,10 @@ from ail import members as members_
 from ail.discriminator import Discriminator
 from ail.envs import ActionLog, Collector, ReplayMismatch, env_state, load_env_state
 from ail.files import atomic_copy, atomic_torch_save
+from ail.learners import Learner
 from ail.metrics import IntervalMeans, Progress, RunRecorder
 from ail.normalization import ObservationNormalizer
-from ail.ppo import PPO
 from ail.rewards import DiscriminatorReward, EnvironmentReward
-from ail.td3 import TD3
 from ail.validation import ConfigError, check_folder_config, find_checkpoint
 
 POLICIES_DIR = "policies"  # with eval.keep_policies: each evaluated policy, <step>.pt
@@ -102,7 +101,7 @@ class Parts:
     collector: Collector
     eval_envs: list[gym.Env]
     obs_normalizer: ObservationNormalizer
-    learner: PPO | TD3
+    learner: Learner
     discriminator: Discriminator | None
     experts: list[demonstrations.Demonstrations] | None
     reward_fn: DiscriminatorReward | EnvironmentReward

@@ -26,9 +26,9 @@ from omegaconf import DictConfig, OmegaConf
 from ail import CONF_DIR, demonstrations, formats
 from ail.config import register_configs
 from ail.envs import Policy, make_env, run_episodes
+from ail.learners import make_learner
 from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
-from ail.train import LEARNERS
 
 EVAL_SEED = 30_000  # episodes use seeds no training or recording used
 
@@ -81,16 +81,8 @@ def acting_policy(loaded: Loaded, env) -> Policy:
     normalizer = ObservationNormalizer(obs_dim - absorbing, absorbing=absorbing)
     if loaded.obs_normalizer is not None:
         normalizer.load_state_dict(loaded.obs_normalizer)
-    cfg = loaded.cfg
-    learner = LEARNERS[cfg.rl.name](
-        cfg.rl,
-        obs_dim,
-        env.action_space,
-        normalizer,
-        cfg.total_steps,
-        torch.device("cpu"),
-        absorbing=absorbing,
-    )
+    cfg = OmegaConf.merge(loaded.cfg, {"absorbing": absorbing})  # older configs lack it
+    learner = make_learner(cfg, obs_dim, env.action_space, normalizer, torch.device("cpu"))
     learner.load_policy_state_dict(loaded.policy_state)
     return learner.acting_policy(explore=False)
 

@@ -28,7 +28,6 @@ from ail.config import differing_keys, env_kwargs, register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
 from ail.metrics import normalized
-from ail.normalization import ObservationNormalizer
 from ail.td3 import TD3
 from ail.train import train
 from ail.validation import one_line, validate
@@ -113,9 +112,7 @@ def expert_config(overrides: list[str]) -> DictConfig:
 
 
 def build_actor(cfg: DictConfig, env) -> TD3:
-    obs_dim = env.observation_space.shape[0]
-    normalizer = ObservationNormalizer(obs_dim)
-    return TD3(cfg.rl, obs_dim, env.action_space, normalizer, cfg.total_steps, torch.device("cpu"))
+    return TD3(cfg.rl, env.observation_space.shape[0], env.action_space, torch.device("cpu"))
 
 
 def rollout_episodes(cfg: DictConfig, policy: Policy, episodes: int, seed: int) -> list:

@@ -38,7 +38,6 @@ from ail.absorbing import absorbing_state
 from ail.config import TD3Config
 from ail.envs import ActionBounds, Policy
 from ail.networks import StackedMLP, host_array, matmul_precision
-from ail.normalization import ObservationNormalizer
 
 STORED_KEYS = (
     "observation",
@@ -66,8 +65,6 @@ class TD3:
         cfg: TD3Config,
         obs_dim: int,
         action_space: gym.spaces.Box,
-        obs_normalizer: ObservationNormalizer,  # unused by the networks, see module docstring
-        total_steps: int,
         device: torch.device,
         generators: list[torch.Generator] | None = None,
         absorbing: bool = False,

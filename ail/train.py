@@ -52,12 +52,11 @@ from ail.checkpoints import (
 from ail.config import NEUTRAL_KEYS, differing_keys, register_configs
 from ail.discriminator import Discriminator
 from ail.envs import Collector, Policy, make_resumable_env, recorded_features, run_episodes
+from ail.learners import make_learner
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
 from ail.networks import matmul_precision, native_bf16
 from ail.normalization import ObservationNormalizer
-from ail.ppo import PPO
 from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
-from ail.td3 import TD3
 from ail.validation import (
     ConfigError,
     FolderConflict,
@@ -66,7 +65,6 @@ from ail.validation import (
     validate,
 )
 
-LEARNERS = {"ppo": PPO, "td3": TD3}
 # What the members of one population may differ in: the seed, and the reward shape (which
 # only maps each member's logits to its rewards).
 MEMBER_KEYS = NEUTRAL_KEYS | {"seed"}
@@ -149,10 +147,7 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
     obs_normalizer = ObservationNormalizer(
         features, max_count=cfg.obs_norm_steps, members=members, absorbing=cfg.absorbing
     ).to(device)
-    learner = LEARNERS[cfg.rl.name](
-        cfg.rl, obs_dim, envs[0].action_space, obs_normalizer, cfg.total_steps, device, gens,
-        cfg.absorbing,
-    )  # fmt: skip
+    learner = make_learner(cfg, obs_dim, envs[0].action_space, obs_normalizer, device, gens)
     collector = Collector(envs, device)
     # the learner's reward, whichever it is, divided by the running std of its return
     scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None

@@ -17,7 +17,7 @@ seed: 0
 experts: 5  # N of the 20 recorded trajectories (paper: 1, 5, 10, 20), as demonstrations.selection picks them
 total_steps: 1000000
 device: cpu
-precision: fp32  # bf16: the updates' matmuls under autocast (opt-in, see README)
+precision: fp32  # bf16: the updates' hidden-layer matmuls cast to bf16 (ail.networks; opt-in, see README)
 threads: 1
 absorbing: false  # true: terminated episodes end in a learned absorbing state (DAC, ail.absorbing)
 eval:

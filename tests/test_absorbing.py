@@ -138,8 +138,6 @@ def test_expert_and_policy_data_are_augmented_the_same_way(tmp_path):
         TD3Config(start_steps=1, buffer_size=100),
         WIDTH,
         SPACE,
-        ObservationNormalizer(HOPPER_OBS),
-        1000,
         CPU,
         absorbing=True,
     )
@@ -181,7 +179,7 @@ def test_td3_bootstraps_into_the_absorbing_state_and_trains_its_actor_as_dac_doe
     actor loss is -Q1(s, pi(s)) averaged over the rows with 1 - max(0, -mask) = 1, the rows
     whose state is not s_a."""
     cfg = TD3Config(start_steps=1, buffer_size=100, policy_noise=0.0)
-    td3 = TD3(cfg, WIDTH, SPACE, ObservationNormalizer(HOPPER_OBS), 1000, CPU, absorbing=True)
+    td3 = TD3(cfg, WIDTH, SPACE, CPU, absorbing=True)
     with torch.no_grad():  # a target actor far from the zero action at s_a
         td3.target_actor.biases[-1].fill_(2.0)
     td3.add(rollout())

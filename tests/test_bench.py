@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from ail.bench import ALGOS, SIZES, main, torchrl_comparison
+from ail.bench.suite import ALGOS, SIZES, main, torchrl_comparison
 
 
 def test_quick_bench_writes_well_formed_json(tmp_path):
@@ -82,12 +82,12 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
 
 
 def test_the_td3_flop_count_is_what_the_update_computes():
-    """bench_td3.update_gflop against torch's own count of two updates' matmuls (one with
+    """ail.bench.td3.update_gflop against torch's own count of two updates' matmuls (one with
     the actor step), on the stacked networks of a population of 2."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    from ail.bench import env_spaces, random_td3
-    from ail.bench_td3 import update_gflop
+    from ail.bench.suite import env_spaces, random_td3
+    from ail.bench.td3 import update_gflop
 
     td3 = random_td3(2)
     td3.updates_owed = 2

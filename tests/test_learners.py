@@ -108,7 +108,7 @@ def test_ppo_learning_rate_decays_over_the_budget_or_lr_horizon(lr_horizon, expe
 @pytest.fixture
 def td3():
     cfg = OmegaConf.structured(TD3Config(gamma=0.9, start_steps=0, batch_size=4))
-    return TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+    return TD3(cfg, OBS, SPACE, torch.device("cpu"))
 
 
 def test_td3_truncation_bootstraps_and_termination_does_not(td3):
@@ -305,7 +305,7 @@ def test_td3_update_under_bf16_keeps_fp32_state_and_the_fp32_losses():
     for precision in ("fp32", "bf16"):
         torch.manual_seed(0)
         cfg = OmegaConf.structured(TD3Config(start_steps=0, batch_size=64))
-        td3 = TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+        td3 = TD3(cfg, OBS, SPACE, torch.device("cpu"))
         td3.add(transitions([False] * 256, [False] * 256, reward=1.0).unsqueeze(0))
         with matmul_precision(precision):
             (metrics,) = td3.update(lambda sample: sample["next", "reward"], steps_done=256)
@@ -340,7 +340,7 @@ def test_a_td3_actor_saved_before_populations_loads_and_trains_on_as_it_would():
         "optimizer": copy.deepcopy(optimizer.state_dict()),
     }
     step()  # the step to reproduce
-    td3 = TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"))
+    td3 = TD3(cfg, OBS, SPACE, torch.device("cpu"))
     state = td3.state_dict(with_data=False)
     state |= {"actor": saved["actor"], "target_actor": saved["actor"]}
     state["actor_optimizer"] = saved["optimizer"]
@@ -348,10 +348,7 @@ def test_a_td3_actor_saved_before_populations_loads_and_trains_on_as_it_would():
     old_before.load_state_dict(saved["actor"])
     # alone, and as both members of a population (each member's layout converted, then stacked)
     for members in (1, 2):
-        td3 = TD3(
-            cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, torch.device("cpu"),
-            generators(range(members)),
-        )  # fmt: skip
+        td3 = TD3(cfg, OBS, SPACE, torch.device("cpu"), generators(range(members)))
         converted = formats.stacked_learner_state(copy.deepcopy(state))  # Adam steps in place
         td3.load_state_dict(stack_member_states([converted] * members))
         for member in range(members):

@@ -220,7 +220,7 @@ def td3_loss(td3: TD3) -> TD3Loss:
 def test_td3_losses_match_torchrl_td3_loss():
     torch.manual_seed(0)
     cfg = OmegaConf.structured(TD3Config(hidden_sizes=HIDDEN, gamma=0.9))
-    td3 = TD3(cfg, OBS, SPACE, ObservationNormalizer(OBS), 10_000, CPU)
+    td3 = TD3(cfg, OBS, SPACE, CPU)
     assert td3.policy_noise > 0
     with torch.no_grad():  # targets that differ from the online networks
         for param in td3.target_params:

@@ -12,7 +12,7 @@ replay buffer on Ant takes, and (under "torchrl") the project's per-step paths
 against TorchRL's own pieces doing the same work: `ail.envs.Collector` against `GymEnv` +
 `Collector`, `PPO.update`'s minibatch step against `ClipPPOLoss`'s, `TD3.update` against
 `TD3Loss`'s, the README's reasons for writing those paths on plain arrays and tensors; and
-(`ail.bench_population`) whole runs late in a run as populations of 1 and 5.
+(`ail.bench.population`) whole runs late in a run as populations of 1 and 5.
 
 Other tenants slow a shared machine in bursts, so the short measurements (raw steps, the PPO
 runs, the TD3 updates, the parallel pair, the TorchRL pairs) are repeated, alternating, and
@@ -36,7 +36,9 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl import timeit
 
-from ail import EXPERTS_DIR, PROJECT_ROOT, bench_population, bench_td3
+from ail import EXPERTS_DIR, PROJECT_ROOT
+from ail.bench import population as bench_population
+from ail.bench import td3 as bench_td3
 
 ENV_ID = "Hopper-v5"
 ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
@@ -101,7 +103,7 @@ def torch_td3_updates_per_s(updates: int, obs_dim: int = 11, act_dim: int = 3) -
     return updates / (time.perf_counter() - start)
 
 
-# Member updates of each bf16 variant where the CPU has no bf16 arithmetic (see bench_td3).
+# Member updates of each bf16 variant where the CPU has no bf16 arithmetic (see ail.bench.td3).
 EMULATED_BF16_UPDATES = 4
 
 
@@ -322,15 +324,11 @@ def random_td3(members: int):
     transitions, ready to update."""
     from ail import members as members_
     from ail.config import TD3Config
-    from ail.normalization import ObservationNormalizer
     from ail.td3 import TD3
 
     obs_dim, space = env_spaces()
     cfg = TD3Config(batch_size=TD3_BATCH, buffer_size=TD3_BUFFER, start_steps=0)
-    td3 = TD3(
-        cfg, obs_dim, space, ObservationNormalizer(obs_dim), TD3_BUFFER, CPU,
-        members_.generators(range(members)),
-    )  # fmt: skip
+    td3 = TD3(cfg, obs_dim, space, CPU, members_.generators(range(members)))
     td3.add(torch.stack([random_transitions(TD3_BUFFER, seed) for seed in range(members)]))
     return td3
 
@@ -791,7 +789,9 @@ PHASE_COLUMNS = ("env_stepping", "policy_inference", "discriminator_update",
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m ail.bench", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--quick", action="store_true", help="tiny sizes (for tests)")
     parser.add_argument("--out", default="bench.json")
     args = parser.parse_args(argv)
@@ -799,7 +799,3 @@ def main(argv: list[str] | None = None) -> None:
     Path(args.out).write_text(json.dumps(result, indent=2))
     print(table(result))
     print(f"wrote {args.out}")
-
-
-if __name__ == "__main__":
-    main()

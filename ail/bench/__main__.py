@@ -1,0 +1,3 @@
+from ail.bench.suite import main
+
+main()

@@ -153,12 +153,18 @@ def test_candidates_are_the_trainings_own_policies(tmp_path):
 
 
 def test_anchors_do_not_depend_on_what_ran_before(monkeypatch):
-    # BipedalWalker's Box2D world keeps state across an env's resets
+    """BipedalWalker's Box2D world keeps state across an env's resets: the anchors measured
+    with an env that has run other episodes are those of a fresh env."""
     monkeypatch.setattr(experts, "RANDOM_EPISODES", 2)
     monkeypatch.setattr(experts, "ZERO_EPISODES", 2)
     cfg = experts.expert_config(["env=bipedalwalker"])
-    env = make_env(cfg.env)
-    assert experts.measure_anchors(cfg, env, 250.0) == experts.measure_anchors(cfg, env, 250.0)
+    fresh = experts.measure_anchors(cfg, make_env(cfg.env), 250.0)
+    used = make_env(cfg.env)
+    used.reset(seed=7)
+    for action in np.random.default_rng(0).uniform(-1, 1, (300, 4)):
+        if any(used.step(action.astype(np.float32))[2:4]):
+            used.reset()
+    assert experts.measure_anchors(cfg, used, 250.0) == fresh
 
 
 def test_training_continues_from_the_committed_state_without_the_buffer(tmp_path):

@@ -17,7 +17,7 @@ from ail.members import generators, stack_member_states
 from ail.networks import StackedMLP, matmul_precision
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
-from ail.td3 import TD3
+from ail.td3 import TD3, q_values
 
 OBS, ACT = 3, 2
 SPACE = Box(-1.0, 1.0, shape=(ACT,))
@@ -170,6 +170,28 @@ def test_td3_relabels_each_minibatch_at_update_time(td3):
     assert all(torch.all(r == -1.0) for r in seen), "the buffer keeps the env reward"
     assert len(targets_from) == 16 and all(torch.all(r == 3.0) for r in targets_from)
     assert math.isfinite(metrics["rl/critic_loss"]) and math.isfinite(metrics["rl/actor_loss"])
+
+
+@pytest.mark.parametrize("reward", [1.0, 5.0, -2.0])
+def test_td3_learns_the_value_of_a_constant_reward_and_its_critic_loss_falls(reward):
+    """Every transition paid `reward`, none terminal: the twin critics' Q on the data goes to
+    reward / (1 - gamma), sign and scale, and the critic's loss falls by orders of
+    magnitude (fast settings: a high rate and target rate, gamma 0.5)."""
+    torch.manual_seed(0)
+    cfg = OmegaConf.structured(TD3Config(gamma=0.5, start_steps=0, batch_size=32, lr=1e-2,
+                                         tau=0.1, hidden_sizes=[32, 32]))  # fmt: skip
+    td3 = TD3(cfg, OBS, SPACE, torch.device("cpu"))
+    data = transitions([False] * 64, [False] * 64, reward=reward).unsqueeze(0)
+    td3.add(data)
+    losses = []
+    for _ in range(10):
+        td3.updates_owed = 40
+        (metrics,) = td3.update(lambda sample: sample["next", "reward"], steps_done=0)
+        losses.append(metrics["rl/critic_loss"])
+    with torch.no_grad():
+        q = q_values(td3.critic, data["observation"], data["action"])
+    assert q.mean().item() == pytest.approx(reward / (1 - cfg.gamma), rel=0.1)
+    assert losses[-1] < losses[0] / 20
 
 
 def test_changing_the_discriminator_changes_the_relabelled_rewards(td3):

@@ -37,9 +37,16 @@ def test_ppo_smoke_run_writes_metrics(small_run, tmp_path, algo):
     assert (tmp_path / "run" / "config.yaml").exists()
 
 
-@pytest.mark.parametrize("algo", ["gail_td3", "wgail_td3"])
-def test_td3_smoke_run_writes_metrics(small_run, tmp_path, algo):
-    summary = train(small_run(f"algo={algo}", "rl.start_steps=512", "reward=sqrt"))
+@pytest.mark.parametrize(
+    "algo, reward, sign",
+    [("gail_td3", "sqrt", -1), ("wgail_td3", "sqrt", -1), ("gail_td3", "negative_log", 1)],
+)
+def test_td3_smoke_run_writes_metrics_and_its_critic_follows_the_rewards_sign(
+    small_run, tmp_path, algo, reward, sign
+):
+    """A short TD3 run writes its rows; its actor's loss, -Q(s, pi(s)), has the sign opposite
+    to the shape's rewards (R8 > 0, R4 < 0): the critic learns from the relabelled reward."""
+    summary = train(small_run(f"algo={algo}", "rl.start_steps=512", f"reward={reward}"))
     rows = read_metrics(tmp_path / "run")
     assert [int(r["step"]) for r in rows] == [1024, 2048]
     for row in rows:
@@ -47,6 +54,9 @@ def test_td3_smoke_run_writes_metrics(small_run, tmp_path, algo):
         assert float(row["normalized_return"]) == pytest.approx(expected)
     for key in ("rl/critic_loss", "rl/actor_loss", "discriminator/loss"):
         assert math.isfinite(float(rows[-1][key])), key
+    assert float(rows[-1]["rl/actor_loss"]) * sign > 0
+    shaped = float(rows[-1]["reward/shaped_mean"])
+    assert shaped * -sign > 0
     assert summary["algo"] == algo and summary["steps"] == 2048
 
 

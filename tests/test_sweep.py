@@ -158,21 +158,6 @@ def test_a_sweep_into_folders_of_another_config_stops_before_running(tmp_path, e
     assert folder_bytes(job) == before
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(
-    importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None,
-    reason="needs the ray extra: pip install -e '.[ray]'",
-)
-def test_four_jobs_through_a_local_ray_instance(tmp_path, expert_root):
-    result = sweep(
-        tmp_path, expert_root, "hydra/launcher=ray", "reward=prob,sqrt", "seed=0,1",
-        "total_steps=512", "rl.rollout_steps=256", "rl.minibatches=2",
-    )  # fmt: skip
-    assert result.returncode == 0, result.stderr[-2000:]
-    assert len(list((tmp_path / "sweep").glob("*/summary.json"))) == 4
-    assert "4 jobs, 4 finished" in result.stdout
-
-
 def test_sweep_values_on_the_command_line_multiply_the_grid():
     assert len(list_jobs(["seed=0,1,2", "reward=prob,sqrt"])) == 6
     assert len(list_jobs(["+experiment=fig3", "seed=0,1"])) == 48

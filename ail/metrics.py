@@ -15,6 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from ail import PROJECT_ROOT
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
 from ail.files import atomic_write_bytes
 from ail.provenance import provenance
@@ -109,6 +110,16 @@ def wandb_group(cfg: DictConfig, out_dir: Path) -> str:
     return f"{Path(out_dir).resolve().parent.name}/{what}-{digest}"
 
 
+def recorded(folder: Path) -> str:
+    """A run folder as its config.yaml records it: relative to the project's root where it
+    lies inside it (a committed record then reads the same on every clone), else absolute."""
+    folder = Path(folder).resolve()
+    try:
+        return folder.relative_to(PROJECT_ROOT.resolve()).as_posix()
+    except ValueError:
+        return str(folder)
+
+
 class RunRecorder:
     def __init__(
         self, out_dir: Path, cfg: DictConfig, anchors: dict | None, resume_step: int | None = None
@@ -125,7 +136,8 @@ class RunRecorder:
             with open(path, newline="") as f:
                 self.rows = [_parse(r) for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
         self.start = time.time() - (self.rows[-1]["time"] if self.rows else 0.0)
-        (self.out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        saved = OmegaConf.to_container(cfg, resolve=True) | {"output_dir": recorded(self.out_dir)}
+        (self.out_dir / "config.yaml").write_text(OmegaConf.to_yaml(saved))
         text = ",".join(COLUMNS) + "\n"
         atomic_write_bytes(path, lambda f: f.write(text.encode()))
         self.path = path

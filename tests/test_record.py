@@ -82,6 +82,21 @@ def test_the_headline_preset_runs_the_configs_of_the_readmes_first_sweep():
         )  # fmt: skip
 
 
+@pytest.mark.parametrize(
+    "preset, job", ALL_JOBS, ids=[f"{preset}/{job.name}" for preset, job in ALL_JOBS]
+)
+def test_committed_config_records_its_own_folder_relative_to_the_repository(preset, job):
+    saved = OmegaConf.load(job / "config.yaml")
+    assert saved.output_dir == job.relative_to(PROJECT_ROOT).as_posix()
+
+
+def test_a_run_records_its_folder_relative_to_the_repository_where_it_lies_inside(tmp_path):
+    from ail.metrics import recorded
+
+    assert recorded(PROJECT_ROOT / "multirun" / "table1" / "x") == "multirun/table1/x"
+    assert recorded(tmp_path / "run") == str((tmp_path / "run").resolve())
+
+
 def test_fig3_runs_no_job_of_table1s_config():
     """GAIL-PPO's Fig. 3 jobs are Table I's: the fig3 preset never names a folder of its own
     for a config that Table I's record already holds."""

@@ -71,4 +71,4 @@ precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: true
-output_dir: /work/run_tree/multirun/absorbing/algo=gail_ppo,env=hopper,reward=exp,seed=0
+output_dir: multirun/absorbing/algo=gail_ppo,env=hopper,reward=exp,seed=0

@@ -67,4 +67,4 @@ device: cpu
 precision: fp32
 threads: 1
 obs_norm_steps: null
-output_dir: /work/main/multirun/bf16_check/precision=fp32,seed=0
+output_dir: multirun/bf16_check/precision=fp32,seed=0

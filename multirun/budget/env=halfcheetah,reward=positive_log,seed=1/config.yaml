@@ -72,4 +72,4 @@ precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_a/multirun/budget/env=halfcheetah,reward=positive_log,seed=1
+output_dir: multirun/budget/env=halfcheetah,reward=positive_log,seed=1

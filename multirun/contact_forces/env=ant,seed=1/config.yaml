@@ -69,4 +69,4 @@ precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_tree/multirun/reference/env=ant,seed=1
+output_dir: multirun/contact_forces/env=ant,seed=1

@@ -69,4 +69,4 @@ device: cpu
 precision: fp32
 threads: 1
 obs_norm_steps: 22528
-output_dir: /work/main/multirun/fig3/algo=wgail_ppo,reward=negative_log,seed=1
+output_dir: multirun/fig3/algo=wgail_ppo,reward=negative_log,seed=1

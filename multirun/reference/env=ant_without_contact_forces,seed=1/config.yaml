@@ -71,4 +71,4 @@ precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_tree2/multirun/contact_forces/env=ant,seed=1
+output_dir: multirun/reference/env=ant_without_contact_forces,seed=1

@@ -69,4 +69,4 @@ precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_tree3/multirun/reference/env=halfcheetah,seed=2
+output_dir: multirun/reference/env=halfcheetah,seed=2

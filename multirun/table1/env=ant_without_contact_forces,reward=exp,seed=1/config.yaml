@@ -73,4 +73,4 @@ precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_tree/multirun/table1/env=ant_without_contact_forces,reward=exp,seed=1
+output_dir: multirun/table1/env=ant_without_contact_forces,reward=exp,seed=1

@@ -72,4 +72,4 @@ precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_b/multirun/table1/env=bipedalwalker,reward=exp,seed=1
+output_dir: multirun/table1/env=bipedalwalker,reward=exp,seed=1

@@ -72,4 +72,4 @@ precision: fp32
 threads: 1
 obs_norm_steps: 22528
 absorbing: false
-output_dir: /work/run_a/multirun/table1/env=bipedalwalker,reward=logit,seed=2
+output_dir: multirun/table1/env=bipedalwalker,reward=logit,seed=2

@@ -69,4 +69,4 @@ device: cpu
 precision: fp32
 threads: 1
 obs_norm_steps: 22528
-output_dir: /work/main/multirun/table1/env=bipedalwalker,reward=negative_log,seed=1
+output_dir: multirun/table1/env=bipedalwalker,reward=negative_log,seed=1

@@ -67,4 +67,4 @@ total_steps: 1000000
 device: cpu
 threads: 1
 obs_norm_steps: 22528
-output_dir: /work/main/multirun/table1/env=halfcheetah,reward=prob,seed=0
+output_dir: multirun/table1/env=halfcheetah,reward=prob,seed=0

@@ -68,4 +68,4 @@ device: cpu
 precision: fp32
 threads: 1
 obs_norm_steps: 22528
-output_dir: /work/main/multirun/table1/env=walker2d,reward=square,seed=0
+output_dir: multirun/table1/env=walker2d,reward=square,seed=0

@@ -46,11 +46,12 @@ report:
 	$(PYTHON) -m ail.report $(RUNS) --out $(OUT)
 
 # The committed record (Table I, its reference rows, Fig. 3's slice, the absorbing-state
-# ablation, the budget question and the README's first sweep; finished jobs only) ->
+# ablation, the budget question, the README's first sweep and Fig. 2; finished jobs only) ->
 # docs/results and the README's table.
 RECORD = $$(git ls-files 'multirun/table1/*/summary.json' 'multirun/reference/*/summary.json' \
 	'multirun/fig3/*/summary.json' 'multirun/absorbing/*/summary.json' \
-	'multirun/budget/*/summary.json' 'multirun/headline/*/summary.json' | xargs -n1 dirname)
+	'multirun/budget/*/summary.json' 'multirun/headline/*/summary.json' \
+	'multirun/fig2/*/summary.json' | xargs -n1 dirname)
 results:
 	$(PYTHON) -m ail.report $(RECORD) --out docs/results --readme README.md
 

@@ -18,7 +18,7 @@ from ail.report.runs import input_listing
 from tests.conftest import make_cfg
 
 # Each writes multirun/<preset>/; docs/results is made from RECORD's (Makefile: `make results`).
-RECORD = ("table1", "reference", "fig3", "absorbing", "budget", "headline")
+RECORD = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fig2")
 PRESETS = (*RECORD, "contact_forces")
 RESULTS = PROJECT_ROOT / "docs" / "results"
 

@@ -382,8 +382,11 @@ def test_short_runs_single_expert_counts_and_many_folders_are_said_not_hidden(tm
         f"{folders[0]}: 2 evaluation(s), fewer than 5: its final normalized return is the "
         "mean of those"
     ]
-    assert "fig2 skipped: the GAIL-PPO runs hold one expert count (5)" in " ".join(report["notes"])
+    notes = " ".join(report["notes"])
+    assert "fig2 skipped: no task's GAIL-PPO runs hold more than one expert count (5)" in notes
+    assert "fig2.md skipped: no task's GAIL-PPO runs hold more than one expert count (5)" in notes
     assert not (tmp_path / "out" / "fig2.png").exists()
+    assert not (tmp_path / "out" / "fig2.md").exists()
     summary = (tmp_path / "out" / "summary.md").read_text()
     assert f"Folders read: 6 folders in {tmp_path / 'runs'} (every run folder" in summary
 
@@ -623,6 +626,40 @@ def test_a_report_of_the_same_runs_writes_the_same_bytes(grid_report, tmp_path):
         assert (again / name).read_bytes() == (out / name).read_bytes(), name
 
 
+def test_fig2_md_holds_each_tasks_shapes_by_expert_count_with_every_seed(grid_report):
+    report, out = grid_report
+    text = (out / "fig2.md").read_text()
+    assert "fig2.md" in report["files"]
+    for env in ("bipedalwalker", "hopper"):
+        section = text.split(f"## {env}, 12000 steps")[1].split("\n## ")[0]
+        rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in section.splitlines()
+                if line.startswith("| R")}  # fmt: skip
+        assert "| reward | 1 trajectories | 5 trajectories |" in section
+        for reward in ("prob", "sqrt"):
+            one, five = rows[f"{PAPER_IDS[reward]} {reward}"]
+            for cell, experts in ((one, 1), (five, 5)):
+                seeds = [final_value(env, "gail_ppo", reward, experts, s) for s in (0, 1)]
+                values = ", ".join(f"{v:.3f}" for v in seeds)
+                assert cell.startswith(f"{np.mean(seeds):.3f} ({values}; n=2)")
+            paper = read_paper_results()[(reward, env)]
+            assert five.endswith(f"; paper {paper:.3f} |") and "paper" not in one
+
+
+def test_fig2_draws_every_seed_beside_each_mean():
+    finals = {
+        CellKey("reacher", "gail_ppo", "prob", experts, (), 500_000): np.array([0.2, 0.5, 0.8])
+        for experts in (1, 10, 20)
+    }
+    finals[CellKey("hopper", "gail_ppo", "prob", 5, (), 1_000_000)] = np.array([0.9])
+    fig2 = draw_fig2(finals, "gail_ppo", "last5")
+    assert len(fig2.axes) == 1  # hopper has one expert count: no panel of its own
+    (ax,) = fig2.axes
+    dots = [c for c in ax.collections if c.get_gid() == "seed"]
+    assert len(dots) == 3 and all(sorted(d.get_offsets()[:, 1]) == [0.2, 0.5, 0.8] for d in dots)
+    (mean_line,) = [line for line in ax.lines if line.get_gid() != "paper"]
+    assert list(mean_line.get_ydata()) == pytest.approx([0.5, 0.5, 0.5])
+
+
 def test_the_figures_mark_the_papers_values():
     def key(algo, reward, experts):
         return CellKey("hopper", algo, reward, experts, (), 12000)
@@ -795,8 +832,9 @@ def test_report_of_a_real_multirun(tmp_path):
     assert report["warnings"] == []  # seeds of one config: one cell per shape
     for name in report["files"]:
         assert (tmp_path / "report" / name).stat().st_size > 0, name
-    # 4 tables, 4 figure files (one expert count: no fig2), inputs.json, summary.md
-    assert len(report["files"]) == 10
+    # 4 tables and headline.md, 4 figure files (one expert count: no fig2; no 1M-step run:
+    # no headline.png), inputs.json, summary.md
+    assert len(report["files"]) == 11
     rows = read_table(tmp_path / "report" / "table1.csv")
     assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [
         ("prob", "hopper", "2", "1280"),

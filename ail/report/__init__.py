@@ -20,7 +20,8 @@ by the keys that differ (`ail.report.runs`). Into --out go:
   normalized return with a 95% percentile-bootstrap interval and n, the paper's value and
   whether it lies inside our interval, the budget of the runs, and a zero-action-policy row
   (`ail.report.tables`);
-- fig2.png/.pdf: normalized return against the number of expert trajectories (paper Fig. 2);
+- fig2.md, fig2.png/.pdf: normalized return against the number of expert trajectories (paper
+  Fig. 2), per task with runs of more than one count: each cell's mean and every seed;
 - fig3.md, fig3.png/.pdf, fig3_curves.png: one task (--fig3-env), 5 expert trajectories (paper
   Fig. 3): a table of every algorithm and shape with its budget, a group of bars per
   algorithm, and learning curves, a panel per algorithm;
@@ -90,6 +91,7 @@ from ail.report.tables import (
     table1_cells,
     write_absorbing,
     write_budget,
+    write_fig2,
     write_fig3,
     write_headline,
     write_summary,
@@ -164,6 +166,12 @@ def build_report(
     table_runs = [run for group in cells.values() for run in group]  # the reference's too
     write_table1(estimates, setting, final, table_runs, out_dir, reference)
     written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
+    skipped = write_fig2(finals, setting[0], final, out_dir) if setting else NOTHING_FINISHED
+    if skipped:
+        (out_dir / "fig2.md").unlink(missing_ok=True)
+        notes.append(f"fig2.md skipped: {skipped}")
+    else:
+        written.append("fig2.md")
     skipped = write_fig3(finals, fig3_env, final, out_dir)
     if skipped:
         notes.append(f"fig3.md skipped: {skipped}")

@@ -100,22 +100,31 @@ def _shape_legend(fig: Figure, rewards: list[str], bars: bool = False, paper=Non
 
 
 def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> Figure | str:
-    """Normalized return against the number of expert trajectories, a panel per task and
-    variant, a line per shape; the paper's Table I value at 5 trajectories in the shape's
-    colour. Needs runs of more than one expert count (else the reason it is skipped)."""
+    """Normalized return against the number of expert trajectories, as the paper's Fig. 2: a
+    panel per task (and variant) with runs of more than one count, a line per shape through
+    its means over seeds, each seed a dot beside it (the spread of so few seeds is shown, not
+    an interval); the paper's Table I value at 5 trajectories in the shape's colour. Needs
+    runs of more than one expert count on some task (else the reason it is skipped)."""
     finals = {key: values for key, values in finals.items() if key.algo == algo}
-    panels = _panel_order(finals)
+    panels = [
+        panel for panel in _panel_order(finals)
+        if len({key.experts for key in finals if (key.env, key.variant) == panel}) > 1
+    ]  # fmt: skip
+    if not panels:
+        counts = ", ".join(map(str, sorted({key.experts for key in finals}))) or "none"
+        return (
+            f"no task's {algo_label(algo)} runs hold more than one expert count ({counts}); "
+            "Fig. 2 plots several"
+        )
+    finals = {key: values for key, values in finals.items() if (key.env, key.variant) in panels}
     expert_counts = sorted({key.experts for key in finals})
-    if len(expert_counts) < 2:
-        counts = ", ".join(map(str, expert_counts)) or "none"
-        return f"the {algo_label(algo)} runs hold one expert count ({counts}); Fig. 2 plots several"
     rewards = in_paper_order(key.reward for key in finals)
     fig, axes = _panels(
         len(panels),
         f"{algo_label(algo)}: {FINALS[statistic]} by number of expert trajectories\n"
-        "mean over seeds, 95% bootstrap CI",
+        "lines: mean over seeds; dots: each seed",
     )
-    # Shapes often score alike: a small sideways offset each keeps their error bars apart.
+    # Shapes often score alike: a small sideways offset each keeps their seeds apart.
     offset = 0.012 * ((expert_counts[-1] - expert_counts[0]) or 1)
     marked = False
     for ax, (env, variant) in zip(axes, panels, strict=True):
@@ -124,13 +133,13 @@ def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> F
             points = sorted((k for k in keys if k.reward == reward), key=lambda k: k.experts)
             if not points:
                 continue
-            estimates = [mean_with_ci(finals[key]) for key in points]
-            means = np.array([c.mean for c in estimates])
-            errors = [means - [c.low for c in estimates], [c.high for c in estimates] - means]
             x = np.array([key.experts for key in points]) + offset * (i - (len(rewards) - 1) / 2)
             style = SHAPE_STYLES[reward]
-            ax.errorbar(x, means, yerr=errors, capsize=3, markersize=4, **style)
+            ax.plot(x, [finals[key].mean() for key in points], markersize=4, **style)
             for at, key in zip(x, points, strict=True):
+                seeds = finals[key]
+                ax.scatter(np.full(len(seeds), at), seeds, s=7, color=style["color"], alpha=0.5,
+                           linewidths=0, gid="seed")  # fmt: skip
                 paper = paper_value(key)
                 if paper is not None:
                     ax.plot(at, paper, color=style["color"], gid="paper", **PAPER_MARK)
@@ -138,7 +147,7 @@ def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> F
         ax.set(title=_panel_title(env, variant, keys), xlabel="expert trajectories")
         ax.set(ylabel="normalized return")
         ax.set_xticks(expert_counts)
-        ax.set_xlim(expert_counts[0] - 1, expert_counts[-1] + 1)  # also with a single count
+        ax.set_xlim(expert_counts[0] - 1, expert_counts[-1] + 1)
         ax.grid(alpha=0.3)
     _shape_legend(fig, rewards, paper={**PAPER_MARK, "color": "gray"} if marked else None)
     return fig

@@ -747,3 +747,54 @@ def write_headline(
         "headline.png.",
     ]
     (out_dir / "headline.md").write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------ Fig. 2
+
+
+def write_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str, out_dir: Path) -> str:
+    """fig2.md: the paper's Fig. 2 as tables, one per task (and variant) whose `algo` runs
+    hold more than one expert count: a row per shape, a column per count, each cell the mean
+    over seeds and each seed's value, and at 5 trajectories the paper's Table I value. Returns
+    the note of a skipped page ('' when written)."""
+    path = out_dir / "fig2.md"
+    keys = [key for key in finals if key.algo == algo]
+    panels = [
+        panel for panel in sorted({(k.env, k.variant) for k in keys},
+                                  key=lambda p: (p[0], variant_order(p[1])))
+        if len({k.experts for k in keys if (k.env, k.variant) == panel}) > 1
+    ]  # fmt: skip
+    if not panels:
+        path.unlink(missing_ok=True)
+        counts = ", ".join(map(str, sorted({key.experts for key in keys}))) or "none"
+        return f"no task's {algo_label(algo)} runs hold more than one expert count ({counts})"
+    lines = [
+        f"# Fig. 2: {FINALS[statistic]} by number of expert trajectories, {algo_label(algo)}",
+        "",
+        "As the paper's Fig. 2 (which it gives only as a plot; fig2.png draws these): per task "
+        "a row per shape and a column per number of expert trajectories, each cell the mean "
+        f"over seeds, then each seed's value (n = seeds); at {PAPER_EXPERTS} trajectories the "
+        f"paper's Table I value. {NO_VALUE}: no finished run.",
+    ]
+    for env, variant in panels:
+        panel = [k for k in keys if (k.env, k.variant) == (env, variant)]
+        counts = sorted({k.experts for k in panel})
+        by_cell = {(k.reward, k.experts): k for k in panel}
+        rows = []
+        for reward in in_paper_order({k.reward for k in panel}):
+            cells = []
+            for experts in counts:
+                key = by_cell.get((reward, experts))
+                cells.append(NO_VALUE if key is None else _seeds_text(key, finals[key]))
+            rows.append([shape_label(reward), *cells])
+        title = f"{env}, {budget_label(panel)}" + (f", {variant_label(variant)}" if variant else "")
+        lines += ["", f"## {title}", ""]
+        lines += markdown_table(["reward", *(f"{n} trajectories" for n in counts)], rows)
+    path.write_text("\n".join(lines) + "\n")
+    return ""
+
+
+def _seeds_text(key: CellKey, values: np.ndarray) -> str:
+    text = f"{values.mean():.3f} ({', '.join(f'{v:.3f}' for v in values)}; n={len(values)})"
+    paper = paper_value(key)
+    return text if paper is None else f"{text}; paper {paper:.3f}"

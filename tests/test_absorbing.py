@@ -344,14 +344,9 @@ def test_the_indicator_is_zero_on_every_real_observation_and_normalization_skips
 
 ALGOS = [
     ["algo=gail_ppo", "rl.rollout_steps=256", "rl.minibatches=4"],
-    pytest.param(
-        ["algo=wgail_ppo", "rl.rollout_steps=256", "rl.minibatches=4"], marks=pytest.mark.slow
-    ),
-    pytest.param(
-        ["algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32", "checkpoint.interval=2000"],
-        marks=pytest.mark.slow,
-    ),
-    pytest.param(
+    ["algo=wgail_ppo", "rl.rollout_steps=256", "rl.minibatches=4"],
+    ["algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32", "checkpoint.interval=2000"],
+    pytest.param(  # the TD3 absorbing path is gail_td3's; only the discriminator differs
         ["algo=wgail_td3", "rl.start_steps=256", "rl.batch_size=32", "checkpoint.interval=2000"],
         marks=pytest.mark.slow,
     ),

@@ -32,10 +32,8 @@ SMALL = {
     ],
 }  # fmt: skip
 ALGOS = pytest.mark.parametrize("algo", list(SMALL))
-# TD3's kill/resume checks take a minute together: slow, beside the same checks for PPO
-ALGOS_TD3_SLOW = pytest.mark.parametrize(
-    "algo", ["gail_ppo", pytest.param("gail_td3", marks=pytest.mark.slow)]
-)
+# The kill/resume checks of both learners (TD3's take about a minute together, in CI too)
+BOTH_LEARNERS = pytest.mark.parametrize("algo", ["gail_ppo", "gail_td3"])
 
 
 def rows(run_dir):
@@ -198,7 +196,7 @@ def job(folder, seed):
     return next(c.parent for c in configs if yaml.safe_load(c.read_text())["seed"] == seed)
 
 
-@ALGOS_TD3_SLOW
+@BOTH_LEARNERS
 def test_a_killed_population_resumes_every_member_to_identical_metrics(tmp_path, expert_root, algo):
     whole = tmp_path / "whole"
     command = sweep(whole, expert_root, algo=algo)
@@ -276,7 +274,7 @@ def test_a_member_on_hopper_scores_within_the_spread_of_separate_runs(tmp_path):
         )
 
 
-@ALGOS_TD3_SLOW
+@BOTH_LEARNERS
 def test_a_member_checkpoint_resumes_as_a_population_of_one(
     tmp_path, expert_root, monkeypatch, algo
 ):

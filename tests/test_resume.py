@@ -76,16 +76,13 @@ def uninterrupted(expert_root, tmp_path_factory):
     "algo_args",
     [
         PPO_ARGS,
-        pytest.param(
-            [
-                "algo=gail_td3",
-                "rl.start_steps=256",
-                "total_steps=3072",
-                "rl.batch_size=32",
-                "checkpoint.interval=3000",
-            ],
-            marks=pytest.mark.slow,
-        ),  # fmt: skip
+        [
+            "algo=gail_td3",
+            "rl.start_steps=256",
+            "total_steps=3072",
+            "rl.batch_size=32",
+            "checkpoint.interval=3000",
+        ],
         # Box2D keeps state across an env's resets: resumed segments need envs of their own
         ["env=bipedalwalker", "reward=env", "rl.rollout_steps=256", "total_steps=3072"],
     ],
@@ -116,7 +113,6 @@ def test_finished_run_is_not_run_again(tmp_path, expert_root):
     assert (tmp_path / "metrics.csv").stat().st_mtime == mtime
 
 
-@pytest.mark.slow
 def test_a_finished_td3_run_runs_on_to_a_larger_budget_as_if_run_whole(
     tmp_path, expert_root, monkeypatch
 ):
@@ -297,7 +293,6 @@ def start_sweep_until_checkpointed(tmp_path, args, seeds, running, stderr):
     return proc, command, env, jobs
 
 
-@pytest.mark.slow
 def test_sigterm_to_a_population_sweep_checkpoints_every_job_where_it_is(tmp_path, expert_root):
     """A sweep on the population launcher (two processes, three populations of one) stops on
     SIGTERM with every running job checkpointed at its current step and the waiting one never
@@ -344,7 +339,6 @@ def _alive(pid: int) -> bool:
         return False
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads processes from /proc")
 def test_workers_of_a_killed_sweep_checkpoint_and_stop(tmp_path, expert_root):
     """SIGKILL to the sweep process (nothing passes the stop on): each worker notices it is

@@ -1,7 +1,7 @@
 """Checkpoints: what a population's loop holds (`Parts`, `Member`, `Counters`), saved into each
 member's folder and restored from there; and the evaluated policies (best.pt, policies/).
 
-A checkpoint is everything `ail.train.build` made, in the layout of a one-member population:
+A checkpoint is everything `ail.factory.build` made, in the layout of a one-member population:
 each member's rows of every stacked state, so a member resumes alone or in any population.
 TD3's replay buffers are copied once per checkpoint for all members. `checkpoint.portable_dir`
 also receives a copy without the replay buffer, small enough to commit (the experts' training

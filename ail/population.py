@@ -31,14 +31,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from ail import formats
 from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
 from ail.config import flatten
-from ail.train import (
-    NumericalError,
-    _label,
-    discriminator_schedules,
-    expert_samples,
-    member_key,
-    train_population,
-)
+from ail.schedule import discriminator_schedules, expert_samples
+from ail.train import NumericalError, _label, member_key, train_population
 from ail.validation import FolderConflict, check_folder_config, find_checkpoint, finished, validate
 
 log = logging.getLogger("ail.population")

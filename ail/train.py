@@ -28,13 +28,10 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl import timeit
 
 from ail import CONF_DIR, demonstrations, formats
-from ail import members as members_
-from ail.absorbing import absorbing_sample
 from ail.checkpoints import (
     Counters,
     Member,
@@ -50,13 +47,11 @@ from ail.checkpoints import (
     stopped_after_checkpoint,
 )
 from ail.config import NEUTRAL_KEYS, differing_keys, register_configs
-from ail.discriminator import Discriminator
-from ail.envs import Collector, Policy, make_resumable_env, recorded_features, run_episodes
-from ail.learners import make_learner
+from ail.envs import Policy, make_resumable_env, run_episodes
+from ail.factory import build
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
 from ail.networks import matmul_precision, native_bf16
-from ail.normalization import ObservationNormalizer
-from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
+from ail.schedule import discriminator_due, discriminator_schedule
 from ail.validation import (
     ConfigError,
     FolderConflict,
@@ -135,66 +130,6 @@ def merge(metrics: list[dict], more: list[dict]) -> list[dict]:
     return [a | b for a, b in zip(metrics, more, strict=True)]
 
 
-def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
-    """The population's parts; `cfgs` differ only in MEMBER_KEYS."""
-    cfg, members = cfgs[0], len(cfgs)
-    gens = members_.generators([c.seed for c in cfgs])
-    envs = [make_resumable_env(cfg.env, cfg.absorbing) for _ in cfgs]
-    eval_envs = [make_resumable_env(cfg.env, cfg.absorbing) for _ in cfgs]
-    # obs_dim: the networks' inputs (with absorbing states, the task's features + indicator)
-    obs_dim, action_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
-    features = obs_dim - cfg.absorbing
-    obs_normalizer = ObservationNormalizer(
-        features, max_count=cfg.obs_norm_steps, members=members, absorbing=cfg.absorbing
-    ).to(device)
-    learner = make_learner(cfg, obs_dim, envs[0].action_space, obs_normalizer, device, gens)
-    collector = Collector(envs, device)
-    # the learner's reward, whichever it is, divided by the running std of its return
-    scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None
-    if cfg.reward.shape is None:  # the environment's reward: no discriminator, no experts
-        folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
-        try:
-            anchors = demonstrations.read_metadata(folder)
-        except demonstrations.DemonstrationError:
-            anchors = None
-        return Parts(
-            collector, eval_envs, obs_normalizer, learner, None, None, EnvironmentReward(scaler),
-            anchors, gens,
-        )  # fmt: skip
-
-    recorded, columns = recorded_features(cfg.env)  # what the demonstrations hold of it
-    experts = [
-        demonstrations.load(
-            c.env.name, c.env.id, recorded, action_dim, c.experts, c.demonstrations.subsample,
-            c.demonstrations.root, c.demonstrations.selection, c.seed, c.absorbing, columns,
-        ).to(device)
-        for c in cfgs
-    ]  # fmt: skip
-    schedules = {discriminator_schedules(cfg.discriminator, len(e)) for e in experts}
-    if len(schedules) > 1:  # members step in lockstep
-        raise ConfigError(
-            f"the members' expert data ({sorted({len(e) for e in experts})} samples) give them "
-            "different discriminator schedules: train them in separate populations"
-        )
-    d_cfg = cfg.discriminator
-    discriminator = Discriminator(
-        obs_dim, action_dim, obs_normalizer if d_cfg.normalize_observations else None,
-        d_cfg.name, d_cfg.hidden_sizes, d_cfg.lr, d_cfg.gradient_penalty, d_cfg.critic_squash,
-        gens,
-    ).to(device)  # fmt: skip
-    instances: dict[str, object] = {}  # one function per distinct shape config
-    shapes = [
-        instances.setdefault(OmegaConf.to_yaml(c.reward.shape), instantiate(c.reward.shape))
-        for c in cfgs
-    ]
-    absorbing = absorbing_sample(obs_dim, action_dim, members, device) if cfg.absorbing else None
-    reward_fn = DiscriminatorReward(shapes, discriminator, scaler, absorbing)
-    return Parts(
-        collector, eval_envs, obs_normalizer, learner, discriminator, experts, reward_fn,
-        experts[0].metadata, gens,
-    )  # fmt: skip
-
-
 def collect(cfgs: list[DictConfig], parts: Parts, counters: Counters):
     """Training batches [members, frames] from `counters.steps` to `total_steps`, as
     (batch, ends_segment).
@@ -264,49 +199,6 @@ def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Mem
             raise NumericalError(
                 f"non-finite {', '.join(bad)} at step {step}; last good checkpoint: {last}", index
             )
-
-
-def discriminator_due(d_cfg, counters: Counters) -> bool:
-    """Once at each multiple of `update_every` from `start_steps` on (DOIL: 20480 for 20000)."""
-    index = counters.steps // d_cfg.update_every
-    first = (d_cfg.start_steps - 1) // d_cfg.update_every + 1
-    return index >= first and index > counters.discriminator_interval
-
-
-def discriminator_schedule(d_cfg, updates_done: int, expert_samples: int) -> tuple[int, int]:
-    """(batch size, gradient steps) of the next discriminator update: `epochs` epochs
-    (`warmup_epochs` for the first `warmup_updates` updates), each of as many batches as
-    `epoch_over` says, with batches no larger than the expert data."""
-    batch = min(d_cfg.batch_size, expert_samples)
-    per_epoch = {
-        "min": min(d_cfg.update_every // batch, expert_samples // batch),
-        "expert": expert_samples // batch,
-        "policy": d_cfg.update_every // batch,
-    }[d_cfg.epoch_over]
-    epochs = d_cfg.warmup_epochs if updates_done < d_cfg.warmup_updates else d_cfg.epochs
-    return batch, max(per_epoch, 1) * epochs
-
-
-def discriminator_schedules(d_cfg, expert_samples: int) -> tuple:
-    """The schedules of warm-up and later updates, for `expert_samples` expert samples."""
-    return tuple(
-        discriminator_schedule(d_cfg, done, expert_samples) for done in (0, d_cfg.warmup_updates)
-    )
-
-
-def expert_samples(cfg: DictConfig) -> int | None:
-    """How many expert samples a run's discriminator learns from; None without experts."""
-    if cfg.reward.shape is None:
-        return None
-    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
-    metadata = demonstrations.read_metadata(folder)
-    return len(
-        demonstrations.load(
-            cfg.env.name, cfg.env.id, metadata.get("obs_dim"), metadata.get("action_dim"),
-            cfg.experts, cfg.demonstrations.subsample, cfg.demonstrations.root,
-            cfg.demonstrations.selection, cfg.seed, cfg.absorbing,
-        )
-    )  # fmt: skip
 
 
 def check_members(cfgs: list[DictConfig]) -> None:

@@ -14,8 +14,9 @@ from omegaconf import OmegaConf
 from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts
 from ail.checkpoints import Member, restore, resume_checkpoint
 from ail.envs import make_env
+from ail.factory import build
 from ail.files import sha256_of
-from ail.train import build, train
+from ail.train import train
 from tests.conftest import make_cfg
 
 

@@ -14,7 +14,8 @@ from omegaconf import OmegaConf
 from ail import PROJECT_ROOT, formats
 from ail.checkpoints import restore
 from ail.experts import expert_config
-from ail.train import Member, build, train
+from ail.factory import build
+from ail.train import Member, train
 from ail.validation import ConfigError
 from tests.conftest import make_cfg
 

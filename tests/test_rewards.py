@@ -93,7 +93,7 @@ def test_each_reward_yaml_targets_its_shape(name):
 
 def test_a_user_shape_is_a_yaml_file_naming_a_function(tmp_path, expert_root):
     """The README's conf/reward/tanh.yaml, as written there, is a shape a run trains with."""
-    from ail.train import build
+    from ail.factory import build
 
     readme = (PROJECT_ROOT / "README.md").read_text()
     (tmp_path / "reward").mkdir()

@@ -12,7 +12,8 @@ from ail.config import DiscriminatorConfig
 from ail.discriminator import Discriminator
 from ail.metrics import COLUMNS
 from ail.provenance import CPU_FLAGS
-from ail.train import ConfigError, discriminator_schedule, run, train
+from ail.schedule import discriminator_schedule
+from ail.train import ConfigError, run, train
 
 
 def read_metrics(run_dir):

@@ -1,6 +1,6 @@
-"""The report's statistics: percentile-bootstrap intervals of a mean over seeds, the interquartile
-mean (IQM) and the probability of improvement with rliable's stratified bootstrap (Agarwal et
-al., 2021). Every interval is drawn from one seed: the same runs give the same numbers.
+"""The report's statistics: percentile-bootstrap intervals of a mean over seeds (the aggregates
+across tasks are rliable's, `ail.report.aggregate`). Every interval is drawn from one seed:
+the same runs give the same numbers.
 """
 
 from dataclasses import dataclass
@@ -64,42 +64,3 @@ def difference_with_ci(before: np.ndarray, after: np.ndarray) -> MeanCI:
     low, high = _interval(means[1] - means[0])
     difference = float(np.mean(after) - np.mean(before))
     return MeanCI(difference, float(low), float(high), len(before) + len(after))
-
-
-def iqm(values: np.ndarray) -> np.ndarray:
-    """Interquartile mean over the last axis: the mean once the lowest and highest quarter are
-    cut, as scipy.stats.trim_mean(values, 0.25) (rliable's IQM)."""
-    ordered = np.sort(np.asarray(values, dtype=float), axis=-1)
-    cut = int(0.25 * ordered.shape[-1])
-    return ordered[..., cut : ordered.shape[-1] - cut].mean(axis=-1)
-
-
-def pooled_iqm(scores_by_task: list[np.ndarray]) -> np.ndarray:
-    """IQM of the runs of all tasks together (last axis: runs)."""
-    return iqm(np.concatenate(scores_by_task, axis=-1))
-
-
-def probability_of_improvement(
-    x_by_task: list[np.ndarray], y_by_task: list[np.ndarray]
-) -> np.ndarray:
-    """P(X > Y) as in rliable: on each task the chance that a run of X scores above a run of Y
-    (the Mann-Whitney U statistic over n*m, a tie counting 1/2), averaged over the tasks. Both
-    lists hold the same tasks in the same order; the last axis is runs."""
-    per_task = []
-    for x, y in zip(x_by_task, y_by_task, strict=True):
-        difference = x[..., :, None] - y[..., None, :]
-        per_task.append(((difference > 0) + 0.5 * (difference == 0)).mean(axis=(-2, -1)))
-    return np.mean(per_task, axis=0)
-
-
-def stratified_bootstrap_ci(statistic, *groups: list[np.ndarray]) -> tuple[float, float]:
-    """Percentile interval of `statistic(*groups)`, each task's runs resampled among themselves
-    (rliable's stratified bootstrap: a task never gains or loses runs). `statistic` takes lists
-    of per-task arrays whose last axis is runs and whose first axis is the resamples."""
-    rng = np.random.default_rng(RNG_SEED)
-    resampled = [
-        [scores[rng.integers(0, len(scores), size=(RESAMPLES, len(scores)))] for scores in group]
-        for group in groups
-    ]
-    low, high = _interval(statistic(*resampled))
-    return float(low), float(high)

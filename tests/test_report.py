@@ -449,7 +449,11 @@ def test_final_is_the_mean_of_the_last_5_evaluations_or_the_best(tmp_path, final
     )
     summary = (out / "summary.md").read_text()
     assert f"Statistic: each run's {FINALS[final]}" in summary
-    assert f"GAIL-PPO, 5 expert trajectories, 7000 steps, each run's {FINALS[final]}" in summary
+    aggregate = (out / "aggregate.md").read_text()
+    assert (
+        f"1 task (hopper) x seeds 0, 1 (those every cell holds), each run's {FINALS[final]}."
+        in (" ".join(aggregate.split()))
+    )
     assert json.loads((out / "inputs.json").read_text())["final"] == final
 
 
@@ -617,6 +621,49 @@ def test_headline_md_says_when_no_run_of_the_sweep_has_finished(grid_report):
     ]
 
 
+def test_aggregate_md_holds_rliables_iqm_and_probability_of_improvement(tmp_path):
+    """Two tasks x three shapes x three seeds of known scores: the IQM of each shape's six
+    scores (the middle four), P(R3 > shape) averaged over the tasks, each inside its interval,
+    and the performance profiles drawn."""
+    scores = {  # shape -> task -> the three seeds' final normalized returns
+        "positive_log": {"hopper": [0.9, 1.0, 0.8], "walker2d": [0.7, 0.95, 0.85]},
+        "prob": {"hopper": [0.9, 0.6, 0.7], "walker2d": [0.5, 0.9, 0.4]},
+        "negative_log": {"hopper": [0.0, 0.1, 0.05], "walker2d": [0.0, -0.02, 0.02]},
+    }
+    for shape, by_task in scores.items():
+        for env, values in by_task.items():
+            for seed, value in enumerate(values):
+                write_run(tmp_path / "runs" / f"{shape}{env}{seed}", env, "gail_ppo", shape, 5,
+                          seed, value)  # fmt: skip
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    assert {"aggregate.md", "aggregate.png"} <= set(report["files"])
+    text = (tmp_path / "out" / "aggregate.md").read_text()
+    assert "2 tasks (hopper, walker2d) x seeds 0, 1, 2 (those every cell holds)" in text
+    rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in text.splitlines()
+            if line.startswith("| R")}  # fmt: skip
+
+    def interval(text):  # "0.850 [0.700, 0.950]" -> (0.85, 0.7, 0.95)
+        value, rest = text.split(" [")
+        low, high = rest.rstrip("] |").split(", ")
+        return float(value), float(low), float(high)
+
+    for shape, by_task in scores.items():
+        pooled = sorted(v for values in by_task.values() for v in values)
+        iqm, low, high = interval(rows[f"{PAPER_IDS[shape]} {shape}"][0])
+        assert iqm == pytest.approx(np.mean(pooled[1:5]), abs=5e-4) and low <= iqm <= high
+        if shape == "positive_log":
+            assert rows["R3 positive_log"][1] == "(the baseline) |"
+            continue
+        per_task = [
+            np.mean([(x > y) + 0.5 * (x == y) for x in scores["positive_log"][env] for y in ys])
+            for env, ys in by_task.items()
+        ]
+        p, low, high = interval(rows[f"{PAPER_IDS[shape]} {shape}"][1])
+        assert p == pytest.approx(np.mean(per_task), abs=5e-4) and low <= p <= high
+    assert interval(rows["R4 negative_log"][1])[0] == 1.0  # R3 beats every R4 run
+    assert (tmp_path / "out" / "aggregate.png").stat().st_size > 1000
+
+
 def test_a_report_of_the_same_runs_writes_the_same_bytes(grid_report, tmp_path):
     # a committed docs/results must not change when nothing it reads did
     report, out = grid_report
@@ -695,8 +742,11 @@ def test_the_figures_mark_the_papers_values():
 def test_summary_counts_runs_and_compares_shapes_with_positive_log(grid_report):
     text = (grid_report[1] / "summary.md").read_text()
     assert "Runs found: 32 (32 finished, 0 unfinished)" in text
-    assert "R2 prob | 4 | 2 |" in text  # 4 runs on 2 tasks in GAIL-PPO, 5 experts
-    assert "no task has runs of both" in text  # there is no positive_log run to compare with
+    assert "aggregate.md: per shape the IQM and P(R3 > it)" in text
+    aggregate = (grid_report[1] / "aggregate.md").read_text()
+    assert "2 tasks (bipedalwalker, hopper) x seeds 0, 1" in aggregate  # GAIL-PPO, 5 experts
+    prob = next(line for line in aggregate.splitlines() if line.startswith("| R2 prob |"))
+    assert prob.endswith("| — |")  # there is no positive_log run to compare with
     assert "## Warnings" not in text and grid_report[0]["warnings"] == []
 
 

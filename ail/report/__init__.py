@@ -36,6 +36,9 @@ by the keys that differ (`ail.report.runs`). Into --out go:
 - headline.md, headline.png: the README's first sweep (`+experiment=headline`, WGAIL-TD3 R8 on
   hopper), each seed and the mean, beside Table I's GAIL-PPO R8 hopper cell and the TD3 and
   PPO backends on hopper's true reward (`+experiment=reference`), as a table and as curves;
+- aggregate.md, aggregate.png: across tasks, with rliable: per shape the IQM of every task's
+  and seed's score and P(R3 > shape), each with its 95% stratified-bootstrap interval, for
+  Table I's runs and the absorbing ablation's; performance profiles of Table I's runs;
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
 - summary.md: the runs found, unfinished ones by folder, warnings, and over all tasks the
@@ -58,6 +61,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ail.report.aggregate import write_aggregate
 from ail.report.figures import (
     draw_absorbing,
     draw_budget,
@@ -66,6 +70,7 @@ from ail.report.figures import (
     draw_fig3,
     draw_fig3_curves,
     draw_headline,
+    draw_profiles,
 )
 from ail.report.references import PAPER_ALGO, PAPER_EXPERTS
 from ail.report.runs import (
@@ -107,6 +112,7 @@ FIGURES = {
     "absorbing": ("png",),
     "budget": ("png",),
     "headline": ("png",),
+    "aggregate": ("png",),
 }
 
 
@@ -179,6 +185,11 @@ def build_report(
         written.append("fig3.md")
     write_headline(cells, finals_by_cell(cells, final), final, out_dir)
     written.append("headline.md")
+    skipped = write_aggregate(every_cell, setting, final, out_dir)
+    if skipped:
+        notes.append(f"aggregate.md skipped: {skipped}")
+    else:
+        written.append("aggregate.md")
     ablation = ablation_pairs(every_final)
     if ablation:
         write_absorbing(ablation, every_final, final, out_dir)
@@ -198,6 +209,7 @@ def build_report(
         "fig3_curves": draw_fig3_curves(shape_cells, fig3_env),
         "curves": draw_curves(shape_cells, setting),
         "headline": draw_headline(cells),
+        "aggregate": draw_profiles(cells, setting, final),
     }
     if ablation:
         figures["absorbing"] = draw_absorbing(ablation, every_final, final)

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from ail.report import aggregate
 from ail.report.references import PAPER_EXPERTS, paper_value
 from ail.report.runs import (
     FINALS,
@@ -399,4 +400,29 @@ def draw_headline(cells: dict[CellKey, list[Run]]) -> Figure | str:
     ax.set_title(f"{HEADLINE_COMMAND}\nthin lines: each seed of the sweep", fontsize=9)
     ax.grid(alpha=0.3)
     fig.legend(loc="outside lower center", ncols=2, fontsize=8)
+    return fig
+
+
+def draw_profiles(cells: dict[CellKey, list[Run]], setting, statistic: str) -> Figure | str:
+    """Performance profiles of Table I's runs (`ail.report.aggregate`): per shape the fraction
+    of runs scoring above each normalized return, with rliable's 95% bands."""
+    if setting is None:
+        return NOTHING_FINISHED
+    scores, tasks, seeds = aggregate.table1_scores(cells, setting, statistic)
+    if len(seeds) < 2:
+        return "too few seeds shared by Table I's cells for performance profiles"
+    profile, profile_ci = aggregate.profiles(scores)
+    fig = Figure(figsize=(7.5, 4.6), layout="constrained")
+    ax = fig.subplots()
+    for shape in scores:
+        color = SHAPE_STYLES[shape]["color"]
+        ax.plot(aggregate.TAUS, profile[shape], color=color, label=shape_label(shape))
+        ax.fill_between(aggregate.TAUS, *profile_ci[shape], color=color, alpha=0.15, linewidth=0)
+    ax.set(xlabel="normalized return τ", ylabel="fraction of runs above τ")
+    ax.set_title(
+        f"Performance profiles, {setting_label(*setting)}: {len(tasks)} tasks x {len(seeds)} "
+        f"seeds, {FINALS[statistic]}\n95% stratified-bootstrap bands (rliable)", fontsize=9,
+    )  # fmt: skip
+    ax.grid(alpha=0.3)
+    fig.legend(loc="outside lower center", ncols=4, fontsize=8)
     return fig

@@ -47,9 +47,6 @@ from ail.statistics import (
     MeanCI,
     difference_with_ci,
     mean_with_ci,
-    pooled_iqm,
-    probability_of_improvement,
-    stratified_bootstrap_ci,
 )
 
 BASELINE = "positive_log"  # R3, GAIL's usual reward: what the probability of improvement beats
@@ -300,35 +297,6 @@ def folders_read(paths: list[Path]) -> str:
     return f"{len(paths)} folders in {', '.join(parents)}"
 
 
-def aggregate_rows(finals: dict[CellKey, np.ndarray], setting) -> list[list[str]]:
-    """Per shape (and variant) over all tasks: runs, tasks, IQM and P(shape > R3 positive_log)
-    of the same variant, with 95% stratified-bootstrap intervals."""
-    by_row = defaultdict(dict)  # (reward, variant) -> {env: finals}
-    for key, values in finals.items():
-        if (key.algo, key.experts) == setting:
-            by_row[(key.reward, key.variant)][key.env] = values
-    rows = []
-    for reward, variant in sorted(by_row, key=lambda r: (reward_order(r[0]), variant_order(r[1]))):
-        scores = by_row[(reward, variant)]
-        baseline = by_row.get((BASELINE, variant), {})
-        value = float(pooled_iqm(list(scores.values())))
-        low, high = stratified_bootstrap_ci(pooled_iqm, list(scores.values()))
-        paired = [env for env in scores if env in baseline]
-        if reward == BASELINE:
-            improvement = "(the reference)"
-        elif not paired:
-            improvement = f"{NO_VALUE} (no task has runs of both)"
-        else:
-            x, y = [scores[env] for env in paired], [baseline[env] for env in paired]
-            p = float(probability_of_improvement(x, y))
-            p_low, p_high = stratified_bootstrap_ci(probability_of_improvement, x, y)
-            improvement = f"{p:.3f} [{p_low:.3f}, {p_high:.3f}] over {len(paired)} tasks"
-        runs = sum(map(len, scores.values()))
-        iqm_text = f"{value:.3f} [{low:.3f}, {high:.3f}]"
-        rows.append([row_label(reward, variant), runs, len(scores), iqm_text, improvement])
-    return rows
-
-
 def write_summary(
     paths: list[Path],
     runs: list[Run],
@@ -344,7 +312,6 @@ def write_summary(
 ) -> None:
     unfinished = [run for run in runs if not run.finished]
     no_value = [run for run in runs if run.finished and not math.isfinite(run.final(statistic))]
-    table_keys = [key for key in finals if (key.algo, key.experts) == setting]
     lines = [
         "# Report",
         "",
@@ -369,22 +336,13 @@ def write_summary(
         lines += ["## Unreadable run folders", ""]
         lines += [f"- {shown(folder)}: {why}" for folder, why in unreadable] + [""]
 
-    lines += ["## Over all tasks: Table I's runs", ""]
-    if setting is None:
-        lines += [f"Nothing to aggregate: {NOTHING_FINISHED}.", ""]
-    else:
-        lines += [
-            f"{setting_label(*setting)}, {budget_label(table_keys)}, each run's "
-            f"{FINALS[statistic]}. IQM: the interquartile mean of all runs, every task pooled. "
-            "P(> R3 positive_log): on each task run with both (and the same variant), the "
-            "probability that a run with the shape scores above a run with R3 (Mann-Whitney U "
-            "/ nm, ties counting 1/2), averaged over those tasks. Intervals: 95% stratified "
-            f"bootstrap, {RESAMPLES} resamples; as in rliable.",
-            "",
-        ]
-        header = ["reward", "runs", "tasks", "IQM [95% CI]", "P(> R3 positive_log) [95% CI]"]
-        lines += markdown_table(header, aggregate_rows(finals, setting)) + [""]
-
+    lines += [
+        "## Over all tasks",
+        "",
+        "aggregate.md: per shape the IQM and P(R3 > it) with rliable's intervals, and "
+        "aggregate.png, the performance profiles.",
+        "",
+    ]
     if warnings:
         lines += ["## Warnings", ""] + [f"- {warning}" for warning in warnings] + [""]
     lines += ["## Outputs", ""] + [f"- {name}" for name in written]

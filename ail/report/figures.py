@@ -419,10 +419,11 @@ def draw_profiles(cells: dict[CellKey, list[Run]], setting, statistic: str) -> F
         ax.plot(aggregate.TAUS, profile[shape], color=color, label=shape_label(shape))
         ax.fill_between(aggregate.TAUS, *profile_ci[shape], color=color, alpha=0.15, linewidth=0)
     ax.set(xlabel="normalized return τ", ylabel="fraction of runs above τ")
-    ax.set_title(
+    title = (
         f"Performance profiles, {setting_label(*setting)}: {len(tasks)} tasks x {len(seeds)} "
-        f"seeds, {FINALS[statistic]}\n95% stratified-bootstrap bands (rliable)", fontsize=9,
-    )  # fmt: skip
+        f"seeds, each run's {FINALS[statistic]}; 95% stratified-bootstrap bands (rliable)"
+    )
+    ax.set_title(textwrap.fill(title, width=95), fontsize=9)
     ax.grid(alpha=0.3)
     fig.legend(loc="outside lower center", ncols=4, fontsize=8)
     return fig

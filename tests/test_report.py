@@ -354,6 +354,17 @@ def test_a_long_figure_title_is_wrapped_inside_a_one_panel_figure():
     assert 0 <= title.x0 and title.x1 <= fig.bbox.width
 
 
+def test_a_figure_titles_lines_stay_lines_when_wrapped():
+    from ail.report.figures import _panels
+
+    fig, _ = _panels(
+        2, "Learning curves, GAIL-PPO, 3000 steps\nnormalized return at each evaluation"
+    )
+    assert fig.get_suptitle().splitlines() == [
+        "Learning curves, GAIL-PPO, 3000 steps", "normalized return at each evaluation",
+    ]  # fmt: skip
+
+
 def test_a_cell_pooling_runs_of_different_library_versions_is_warned_of(tmp_path):
     same = {"torch": "2.13.0", "mujoco": "4.1.0"}
     for seed, mujoco in enumerate(["4.0.1", "4.1.0"]):

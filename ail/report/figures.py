@@ -70,7 +70,9 @@ def _panels(count: int, title: str) -> tuple[Figure, list]:
         unused.set_visible(False)
     # Wrapped to the figure's width: the constrained layout does not shrink a suptitle, so a
     # long one on a narrow figure was cut at both edges.
-    fig.suptitle(textwrap.fill(title, width=int(width * TITLE_CHARS_PER_INCH)))
+    # Each line wrapped on its own: fill() alone would join them ("3000 steps normalized ...").
+    chars = int(width * TITLE_CHARS_PER_INCH)
+    fig.suptitle("\n".join(textwrap.fill(line, width=chars) for line in title.splitlines()))
     return fig, list(axes[:count])
 
 

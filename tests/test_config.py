@@ -19,10 +19,12 @@ EXPERTS = [1, 5, 10, 20]
 
 
 def test_the_groups_hold_the_papers_options():
-    assert ALGOS == ["gail_ppo", "gail_td3", "wgail_ppo", "wgail_td3"]
-    assert set(REWARDS) == set(SHAPES) | {"env"}
-    assert ENVS == ["ant", "ant_without_contact_forces", "bipedalwalker", "halfcheetah", "hopper",
-                    "reacher", "walker2d"]  # fmt: skip
+    """The paper's options are all there; a user's own (a reward shape added as a YAML file,
+    as the README shows) may sit beside them."""
+    assert {"gail_ppo", "gail_td3", "wgail_ppo", "wgail_td3"} <= set(ALGOS)
+    assert set(SHAPES) | {"env"} <= set(REWARDS)
+    assert {"ant", "ant_without_contact_forces", "bipedalwalker", "halfcheetah", "hopper",
+            "reacher", "walker2d"} <= set(ENVS)  # fmt: skip
 
 
 def test_every_combination_composes():

@@ -172,24 +172,23 @@ def build_report(
     table_runs = [run for group in cells.values() for run in group]  # the reference's too
     write_table1(estimates, setting, final, table_runs, out_dir, reference)
     written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
-    skipped = write_fig2(finals, setting[0], final, out_dir) if setting else NOTHING_FINISHED
-    if skipped:
+
+    def page(name: str, skipped: str) -> None:
+        """A page written, or the note of why it was not (its writer removed any old one)."""
+        if skipped:
+            notes.append(f"{name} skipped: {skipped}")
+        else:
+            written.append(name)
+
+    if setting is None:
         (out_dir / "fig2.md").unlink(missing_ok=True)
-        notes.append(f"fig2.md skipped: {skipped}")
+        page("fig2.md", NOTHING_FINISHED)
     else:
-        written.append("fig2.md")
-    skipped = write_fig3(finals, fig3_env, final, out_dir)
-    if skipped:
-        notes.append(f"fig3.md skipped: {skipped}")
-    else:
-        written.append("fig3.md")
+        page("fig2.md", write_fig2(finals, setting[0], final, out_dir))
+    page("fig3.md", write_fig3(finals, fig3_env, final, out_dir))
     write_headline(cells, finals_by_cell(cells, final), final, out_dir)
     written.append("headline.md")
-    skipped = write_aggregate(every_cell, setting, final, out_dir)
-    if skipped:
-        notes.append(f"aggregate.md skipped: {skipped}")
-    else:
-        written.append("aggregate.md")
+    page("aggregate.md", write_aggregate(every_cell, setting, final, out_dir))
     ablation = ablation_pairs(every_final)
     if ablation:
         write_absorbing(ablation, every_final, final, out_dir)

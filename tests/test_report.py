@@ -675,6 +675,21 @@ def test_aggregate_md_holds_rliables_iqm_and_probability_of_improvement(tmp_path
     assert (tmp_path / "out" / "aggregate.png").stat().st_size > 1000
 
 
+def test_aggregate_intervals_do_not_depend_on_numpys_global_generator():
+    """rliable draws its bootstrap from numpy's global generator: seeded for the call, the
+    intervals are the same whatever state it was in, and that state is given back."""
+    from ail.report.aggregate import interval_estimates
+
+    rng = np.random.default_rng(1)
+    scores = {"prob": rng.random((3, 6)), "positive_log": rng.random((3, 6))}
+    estimates = []
+    for seed in (1, 2):
+        np.random.seed(seed)
+        estimates.append(interval_estimates(scores))
+        assert np.random.rand() == np.random.RandomState(seed).rand()  # its state given back
+    assert estimates[0] == estimates[1]
+
+
 def test_a_report_of_the_same_runs_writes_the_same_bytes(grid_report, tmp_path):
     # a committed docs/results must not change when nothing it reads did
     report, out = grid_report

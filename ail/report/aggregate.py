@@ -2,7 +2,7 @@
 shape the interquartile mean (IQM) of the normalized scores of every task and seed with its 95%
 stratified-bootstrap interval, the probability that R3 positive_log scores above each other
 shape, and performance profiles (the fraction of runs above each score). Every interval is
-rliable's, drawn from a fixed seed so the same runs give the same bytes.
+rliable's, drawn from a fixed seed so the same runs give the same bytes (in any process).
 
 rliable takes a [runs, tasks] matrix per shape, so a group is read over the seeds that all of
 its cells share (named in aggregate.md); a task is in a group only where every shape of it ran.
@@ -47,14 +47,21 @@ def score_matrices(
 
 
 def _estimates(*args, **kwargs):
-    """rliable's `get_interval_estimates`, seeded; arch warns that the RandomState rliable
-    hands it is deprecated, which is rliable's to change."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        return rly.get_interval_estimates(
-            *args, reps=REPS, confidence_interval_size=CONFIDENCE,
-            random_state=np.random.RandomState(RNG_SEED), **kwargs,
-        )  # fmt: skip
+    """rliable's `get_interval_estimates`, seeded. Its stratified bootstrap draws its indices
+    from numpy's global generator (`np.random.choice`), whatever `random_state` says, so that
+    generator is seeded for the call and given back its state after; arch warns that the
+    RandomState rliable hands it is deprecated, which is rliable's to change."""
+    saved = np.random.get_state()
+    np.random.seed(RNG_SEED)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+            return rly.get_interval_estimates(
+                *args, reps=REPS, confidence_interval_size=CONFIDENCE,
+                random_state=np.random.RandomState(RNG_SEED), **kwargs,
+            )  # fmt: skip
+    finally:
+        np.random.set_state(saved)
 
 
 def interval_estimates(scores: dict[str, np.ndarray]) -> tuple[dict, dict, dict]:

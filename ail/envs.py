@@ -251,13 +251,16 @@ class ActionLog(gym.Wrapper):
             )
 
 
+def is_mujoco(env: gym.Env) -> bool:
+    """Whether `env` simulates with MuJoCo, whose state `env_state` saves as it is."""
+    return isinstance(getattr(env.unwrapped, "model", None), mujoco.MjModel)
+
+
 def make_resumable_env(cfg: EnvConfig, absorbing: bool = False) -> gym.Env:
     """`make_env`, as the training loop makes its envs: one whose state `env_state` can save
     mid-episode, MuJoCo's directly and any other simulator's through its `ActionLog`."""
     env = make_env(cfg, absorbing)
-    return (
-        env if isinstance(getattr(env.unwrapped, "model", None), mujoco.MjModel) else ActionLog(env)
-    )
+    return env if is_mujoco(env) else ActionLog(env)
 
 
 def env_state(env: gym.Env) -> dict | None:
@@ -266,9 +269,9 @@ def env_state(env: gym.Env) -> dict | None:
     env's generator; an `ActionLog`'s log; None for any other env whose state cannot be saved."""
     if isinstance(env, ActionLog):
         return {"replay": env.state_dict()}
-    base = env.unwrapped
-    if not isinstance(getattr(base, "model", None), mujoco.MjModel):
+    if not is_mujoco(env):
         return None
+    base = env.unwrapped
     physics = np.empty(mujoco.mj_stateSize(base.model, STATE_SPEC))
     mujoco.mj_getState(base.model, base.data, physics, STATE_SPEC)
     limit = _time_limit(env)

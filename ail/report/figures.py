@@ -40,6 +40,7 @@ from ail.report.tables import (
     HEADLINE_COMMAND,
     algo_order,
     budget_milestones,
+    fig2_panels,
     headline_cells,
     table1_cell_of,
 )
@@ -109,10 +110,7 @@ def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> F
     an interval); the paper's Table I value at 5 trajectories in the shape's colour. Needs
     runs of more than one expert count on some task (else the reason it is skipped)."""
     finals = {key: values for key, values in finals.items() if key.algo == algo}
-    panels = [
-        panel for panel in _panel_order(finals)
-        if len({key.experts for key in finals if (key.env, key.variant) == panel}) > 1
-    ]  # fmt: skip
+    panels = fig2_panels(finals)
     if not panels:
         counts = ", ".join(map(str, sorted({key.experts for key in finals}))) or "none"
         return (

@@ -131,6 +131,12 @@ class CellKey:
         return self.absorbing or self.extended
 
     @property
+    def budget_only(self) -> bool:
+        """Whether its variant names at most its budget: the plain config of its task,
+        algorithm, reward and expert count, run for some number of steps."""
+        return all(name == "total_steps" for name, _ in self.variant)
+
+    @property
     def variant_label(self) -> str:
         return variant_label(self.variant)
 

@@ -97,8 +97,7 @@ def reference_cells(
         budgets[key.env].add(key.total_steps)
     reference = {}
     for key, values in finals.items():
-        only_budget = all(name == "total_steps" for name, _ in key.variant)
-        if key.reward == REFERENCE_REWARD and key.algo == backend and only_budget:
+        if key.reward == REFERENCE_REWARD and key.algo == backend and key.budget_only:
             if key.total_steps in budgets.get(key.env, {key.total_steps}):
                 reference[key.env, key.total_steps] = mean_with_ci(values)
     return dict(sorted(reference.items()))
@@ -618,7 +617,7 @@ def plain_cell(
     """The cell of these (experts: any for the environment's reward) whose config is the
     plain one: no variant but, at most, its budget (`budget`: the task's Table I budget)."""
     for key in keys:
-        plain = all(name == "total_steps" for name, _ in key.variant) and not key.apart
+        plain = key.budget_only and not key.apart
         if plain and (key.env, key.algo, key.reward) == (env, algo, reward):
             if (experts is None or key.experts == experts) and key.total_steps == budget:
                 return key
@@ -710,6 +709,13 @@ def write_headline(
 # ------------------------------------------------------------------------------ Fig. 2
 
 
+def fig2_panels(keys) -> list[tuple[str, tuple]]:
+    """The (task, variant) panels of Fig. 2 among some cells: those holding more than one
+    expert count, in order."""
+    panels = sorted({(k.env, k.variant) for k in keys}, key=lambda p: (p[0], variant_order(p[1])))
+    return [p for p in panels if len({k.experts for k in keys if (k.env, k.variant) == p}) > 1]
+
+
 def write_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str, out_dir: Path) -> str:
     """fig2.md: the paper's Fig. 2 as tables, one per task (and variant) whose `algo` runs
     hold more than one expert count: a row per shape, a column per count, each cell the mean
@@ -717,11 +723,7 @@ def write_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str, out
     the note of a skipped page ('' when written)."""
     path = out_dir / "fig2.md"
     keys = [key for key in finals if key.algo == algo]
-    panels = [
-        panel for panel in sorted({(k.env, k.variant) for k in keys},
-                                  key=lambda p: (p[0], variant_order(p[1])))
-        if len({k.experts for k in keys if (k.env, k.variant) == panel}) > 1
-    ]  # fmt: skip
+    panels = fig2_panels(keys)
     if not panels:
         path.unlink(missing_ok=True)
         counts = ", ".join(map(str, sorted({key.experts for key in keys}))) or "none"

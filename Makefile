@@ -6,8 +6,9 @@ RUNS ?= multirun
 EXPERT_ENVS ?= hopper halfcheetah walker2d ant reacher bipedalwalker
 OUT ?= report
 RENDER_PACKAGES = libegl1 libegl-mesa0 libgl1-mesa-dri
+SLURM_PACKAGES = slurm-wlm munge
 
-.PHONY: install lock render-libs test test-slow train lint report bench experts results
+.PHONY: install lock render-libs slurm test test-slow test-slurm train lint report bench experts results
 
 # Everything but torch at the exact versions of the committed lock (`make lock` refreshes it).
 LOCK ?= requirements.lock
@@ -34,6 +35,18 @@ test:
 
 test-slow:
 	$(PYTHON) -m pytest -q -m slow -n auto --dist loadfile
+
+# SLURM's daemons and clients (Debian's packages) for tests/test_slurm.py, whose fixture starts
+# a one-node cluster of its own (as root) and stops it; where they are missing the test skips.
+slurm:
+	@if command -v apt-get >/dev/null && ! dpkg -s $(SLURM_PACKAGES) >/dev/null 2>&1; then \
+		export DEBIAN_FRONTEND=noninteractive; \
+		apt-get install -y -q --no-install-recommends $(SLURM_PACKAGES) || \
+		{ apt-get update -q && apt-get install -y -q --no-install-recommends $(SLURM_PACKAGES); }; fi
+
+# The SLURM launcher on that cluster: a sweep whose jobs SLURM stops and requeues (about a minute).
+test-slurm: slurm
+	$(PYTHON) -m pytest -q -m slow tests/test_slurm.py
 
 train:
 	$(PYTHON) -m ail.train

@@ -17,8 +17,17 @@ from ail.metrics import COLUMNS, FINAL_WINDOW
 from ail.report import README_BEGIN, README_END, build_report, main
 from ail.report.figures import draw_fig2, draw_fig3
 from ail.report.references import read_paper_results
-from ail.report.runs import FINALS, CellKey, ReportError, input_listing
+from ail.report.runs import (
+    FINALS,
+    CellKey,
+    ReportError,
+    find_run_folders,
+    group_cells,
+    input_listing,
+    load_runs,
+)
 from ail.rewards import PAPER_IDS
+from ail.statistics import mean_with_ci
 from tests.conftest import fake_demonstrations, make_cfg
 
 EVAL_STEPS = [2000, 4000, 6000, 8000, 10000, 12000]
@@ -31,7 +40,7 @@ def final_value(env, algo, reward, experts, seed):
         + {"prob": 0.3, "sqrt": 0.1}[reward]
         + {"gail_ppo": 0.0, "wgail_td3": -0.1}[algo]
         + 0.01 * experts
-        + 0.05 * seed
+        + 0.01 * seed  # seeds close enough for two of them to give a narrow t-interval
     )
 
 
@@ -175,11 +184,11 @@ def test_paper_in_ci_and_the_zero_action_row(tmp_path):
     rows = {(r["reward"], r["env"]): r for r in read_table(tmp_path / "out" / "table1.csv")}
     assert (rows[("prob", "hopper")]["paper"], rows[("prob", "hopper")]["paper_in_ci"]) == (
         "1.007",
-        "true",  # inside [0.95, 1.05]
+        "true",  # inside the t-interval of 0.95 and 1.05, [0.365, 1.635]
     )
     assert (rows[("sqrt", "hopper")]["paper"], rows[("sqrt", "hopper")]["paper_in_ci"]) == (
         "1.005",
-        "false",  # far above [0.2, 0.3]
+        "false",  # far above that of 0.2 and 0.3, [-0.385, 0.885]
     )
     assert (rows[("prob", "pendulum")]["paper"], rows[("prob", "pendulum")]["paper_in_ci"]) == (
         "",
@@ -188,14 +197,14 @@ def test_paper_in_ci_and_the_zero_action_row(tmp_path):
     assert float(rows[("zero_action", "hopper")]["mean"]) == pytest.approx(0.123)
     assert rows[("zero_action", "pendulum")]["mean"] == ""
     text = (tmp_path / "out" / "table1.md").read_text()
-    assert "| R2 prob | 1.000 [0.950, 1.050] (n=2); paper 1.007 inside | 0.500" in text
+    assert "| R2 prob | 1.000 [0.365, 1.635] (n=2); paper 1.007 inside | 0.500" in text
     assert "paper 1.005 outside" in text
     assert "| zero-action policy | 0.123 | — |" in text
     brief = (tmp_path / "out" / "table1_brief.md").read_text()
     assert "| reward | hopper | pendulum |" in brief
     assert "| R2 prob | 1.000 (2) / 1.007 ✓ | 0.500 (2) |" in brief
     assert "| R8 sqrt | 0.250 (2) / 1.005 ✗ | — |" in brief
-    assert "| paper inside our interval | 1 of 2 | — |" in brief  # the paper ran no pendulum
+    assert "| paper inside our 95% t-interval | 1 of 2 | — |" in brief  # the paper ran no pendulum
     assert "| zero-action policy | 0.123 | — |" in brief
 
 
@@ -223,13 +232,13 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
     assert float(reference["mean"]) == pytest.approx(0.9)
     assert ("env", "walker2d") not in rows  # no true-reward run there
     table = (tmp_path / "out" / "table1.md").read_text()
-    assert "| PPO on the true reward | 0.100 [0.100, 0.100] (n=1) | 0.900 [" in table
+    assert "| PPO on the true reward | 0.100 (n=1) | 0.900 [" in table
     # the tasks as the runs made them, the reference-only one with its gym.make kwargs
     assert "tasks ant Ant-v5 (include_cfrc_ext_in_observation=False), hopper Hopper-v5" in table
     brief = (tmp_path / "out" / "table1_brief.md").read_text()
     assert "| reward | ant | hopper | walker2d |" in brief
     assert "| budget (steps) | 4k | 12k | 12k |" in brief
-    assert "| — | 0.100 (3) / 1.007 ✗ | 0.500 (1) / 1.080 ✗ |" in brief  # R2: no ant cell
+    assert "| — | 0.100 (3) / 1.007 ✗ | 0.500 (1) / 1.080 · |" in brief  # R2: no ant cell
     assert "| PPO on the true reward | 0.100 (1) | 0.900 (3) | — |" in brief
 
 
@@ -254,8 +263,8 @@ def test_the_absorbing_ablation_sets_each_shape_beside_its_table1_cell_and_stays
     assert "## hopper, GAIL-PPO, 5 expert trajectories, 12000 steps" in text
     rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in text.splitlines()
             if line.startswith("| R")}  # fmt: skip
-    assert rows["R4 negative_log"][1].startswith("0.110 [0.100, 0.120] (n=3)")
-    assert rows["R4 negative_log"][2].startswith("0.710 [0.700, 0.720] (n=3)")
+    assert rows["R4 negative_log"][1].startswith("0.110 [0.085, 0.135] (n=3)")
+    assert rows["R4 negative_log"][2].startswith("0.710 [0.685, 0.735] (n=3)")
     assert rows["R4 negative_log"][3].startswith("+0.600 [")
     assert rows["R2 prob"][3].startswith("+0.000 [")
     assert list(rows) == ["R2 prob", "R4 negative_log"]  # paper order
@@ -609,12 +618,12 @@ def test_headline_md_reads_the_first_sweep_beside_table1s_cell_and_the_backends(
     for seed, final in enumerate(finals):
         assert f"| {seed} | {final:.3f} | {max(sweep[seed]):.3f} |" in lines
     sweep_row = next(line for line in lines if line.startswith("| WGAIL-TD3 R8 sqrt (this sweep)"))
-    assert f"{np.mean(finals):.3f}; seeds " in sweep_row
-    assert f"range {min(finals):.3f} to {max(finals):.3f} (n = 5)" in sweep_row
+    assert f"{mean_with_ci(np.array(finals))}; seeds " in sweep_row
+    assert " / ".join(f"{final:.3f}" for final in finals) in sweep_row
     table1_row = next(line for line in lines if "(Table I's cell)" in line)
-    assert "0.900; seeds 0.800 / 0.900 / 1.000; range 0.800 to 1.000 (n = 3)" in table1_row
+    assert "0.900 [0.652, 1.148] (n=3); seeds 0.800 / 0.900 / 1.000" in table1_row
     td3_row = next(line for line in lines if line.startswith("| TD3 on the true reward"))
-    assert "0.500; seeds 0.500 / 0.500 / 0.500" in td3_row
+    assert "0.500 [0.500, 0.500] (n=3); seeds 0.500 / 0.500 / 0.500" in td3_row
     assert "| PPO on the true reward (Table I's reference row) | — |" in lines
     paper = read_paper_results()[("sqrt", "hopper")]
     assert f"| the paper's Table I, GAIL-PPO R8 sqrt | {paper:.3f} |" in lines
@@ -815,8 +824,8 @@ def test_every_cell_gets_its_final_in_the_runs_by_config_table(tmp_path):
     build_report([tmp_path / "runs"], tmp_path / "out")
     table = (tmp_path / "out" / "summary.md").read_text().split("## Runs by config")[1]
     rows = {line.split(" | ")[4]: line for line in table.splitlines() if "precision=" in line}
-    assert rows["precision=fp32"].endswith("| 0, 1 | — | 0.600 [0.500, 0.700] (n=2) |")
-    assert rows["precision=bf16"].endswith("| 0 | — | 0.400 [0.400, 0.400] (n=1) |")
+    assert rows["precision=fp32"].endswith("| 0, 1 | — | 0.600 [-0.671, 1.871] (n=2) |")
+    assert rows["precision=bf16"].endswith("| 0 | — | 0.400 (n=1) |")
 
 
 # ------------------------------------------------------------------------------ inputs.json
@@ -917,3 +926,87 @@ def test_report_of_a_real_multirun(tmp_path):
         ("sqrt", "hopper", "2", "1280"),
         ("zero_action", "hopper", "", ""),  # fake_demonstrations records no zero-action score
     ]
+
+
+def test_a_short_look_is_not_compared_with_the_papers_value(tmp_path):
+    """The paper's value ends a whole budget's learning: a run short of its task's Table I
+    budget is shown beside it, not marked against it."""
+    for seed in range(2):
+        write_run(tmp_path / "runs" / f"short{seed}", "hopper", "gail_ppo", "prob", 5, seed,
+                  0.1 + 0.01 * seed, overrides=["env.budget=1000000"])  # fmt: skip
+    build_report([tmp_path / "runs"], tmp_path / "out")
+    row = next(r for r in read_table(tmp_path / "out" / "table1.csv") if r["reward"] == "prob")
+    assert (row["paper"], row["paper_in_ci"]) == ("1.007", "")
+    brief = (tmp_path / "out" / "table1_brief.md").read_text()
+    assert "| R2 prob | 0.105 (2) / 1.007 · |" in brief
+    assert "| paper inside our 95% t-interval | — |" in brief
+    assert "paper 1.007 not compared" in (tmp_path / "out" / "table1.md").read_text()
+
+
+def test_table1_md_lists_each_seeds_value(tmp_path):
+    for seed, value in enumerate([0.9, 0.7, 0.8]):
+        write_run(tmp_path / "runs" / f"p{seed}", "hopper", "gail_ppo", "prob", 5, seed, value)
+    build_report([tmp_path / "runs"], tmp_path / "out")
+    seeds = (
+        (tmp_path / "out" / "table1.md").read_text().split("Each seed's value, lowest first:")[1]
+    )
+    assert "| R2 prob | 0.700, 0.800, 0.900 |" in seeds
+
+
+def test_the_statistics_table_reads_each_cell_under_last5_last30_and_best(tmp_path):
+    values = [0.0] * 30 + [1.0] * 5  # the last 5 at 1, the 30 before at 0
+    for seed in range(2):
+        write_run(tmp_path / "runs" / f"p{seed}", "hopper", "gail_ppo", "prob", 5, seed,
+                  values=values, steps=[2000 * (i + 1) for i in range(35)])  # fmt: skip
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    assert "table1_statistics.md" in report["files"]
+    text = (tmp_path / "out" / "table1_statistics.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| hopper | R2 prob |"))
+    last5, last30, best = row.split(" | ")[2:5]
+    assert last5.startswith("1.000 [1.000, 1.000] (n=2)")  # the paper's 1.007 rounds outside
+    assert last30.startswith(f"{5 / 30:.3f} ")  # DOIL's window: 25 zeros and 5 ones
+    assert best.startswith("1.000 ")
+    assert "| hopper | 0 of 1 | 0 of 1 | 0 of 1 |" in text
+
+
+@pytest.fixture
+def user_shape(tmp_path, monkeypatch):
+    """A shape added as the README says, conf/reward/tanh.yaml, in a conf folder of its own."""
+    from ail.report import runs
+
+    conf = tmp_path / "conf_reward"
+    conf.mkdir()
+    (conf / "tanh.yaml").write_text('name: tanh\npaper_id: ""\nformula: "tanh(x)"\n')
+    monkeypatch.setattr(runs, "REWARD_CONF", conf)
+    runs.shape_formula.cache_clear()
+    runs.user_shapes.cache_clear()
+    yield
+    runs.shape_formula.cache_clear()
+    runs.user_shapes.cache_clear()
+
+
+def test_a_users_own_shape_is_in_every_table_and_figure_after_the_papers(tmp_path, user_shape):
+    from ail.report.figures import draw_curves, shape_style
+
+    for env in ("hopper", "bipedalwalker"):
+        for reward in ("prob", "tanh"):
+            for seed in range(2):
+                write_run(tmp_path / "runs" / f"{env}{reward}{seed}", env, "gail_ppo", reward,
+                          5, seed, 0.4 + 0.01 * seed)  # fmt: skip
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    out = tmp_path / "out"
+    brief = (out / "table1_brief.md").read_text().splitlines()
+    labels = [line.split(" | ")[0].lstrip("| ") for line in brief if line.startswith("| R")]
+    assert labels[-1] == "R8 sqrt"
+    assert "| tanh: tanh(x) | 0.405 (2) | 0.405 (2) |" in brief  # after R8, no paper value
+    assert "| tanh: tanh(x) | 0.405 [" in (out / "table1.md").read_text()
+    rows = {r["reward"]: r for r in read_table(out / "table1.csv")}
+    assert (rows["tanh"]["paper_id"], rows["tanh"]["paper"]) == ("", "")
+    assert "tanh: tanh(x)" in (out / "aggregate.md").read_text()
+    assert "| hopper | tanh: tanh(x) |" in (out / "table1_statistics.md").read_text()
+    assert "tanh: tanh(x)" in (out / "fig3.md").read_text()
+    assert {"curves.png", "fig3.png", "aggregate.png"} <= set(report["files"])
+    cells = group_cells(load_runs(find_run_folders([tmp_path / "runs"]))[0])
+    legend = [text.get_text() for text in draw_curves(cells, ("gail_ppo", 5)).legends[0].texts]
+    assert legend == ["R2 prob", "tanh: tanh(x)"]
+    assert shape_style("tanh") != shape_style("prob") and shape_style("tanh")["linestyle"] == "--"

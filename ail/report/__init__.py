@@ -4,7 +4,7 @@ them (the paper's values, the zero-action scores), `tables` and `figures` write 
 module builds the whole report.
 
     python -m ail.report multirun/2025-01-31 runs/hopper --out report/ \
-        [--fig3-env bipedalwalker] [--final last5|best]
+        [--fig3-env bipedalwalker] [--final last5|best|last30]
 
 Every run folder under the given folders (a `config.yaml` beside a `metrics.csv`) is grouped by
 what its config says it ran, never by folder names: runs are seeds of one cell only when their
@@ -17,15 +17,20 @@ by the keys that differ (`ail.report.runs`). Into --out go:
   cells hold the paper's value), which `--readme README.md` writes into the README between its
   `<!-- table1 -->` markers (`make results` does);
 - table1.md, table1.csv: Table I, each shape on each task: the mean over seeds of a run's final
-  normalized return with a 95% percentile-bootstrap interval and n, the paper's value and
-  whether it lies inside our interval, the budget of the runs, and a zero-action-policy row
-  (`ail.report.tables`);
+  normalized return with its 95% t-interval and n, each seed's value, the paper's value and
+  whether it lies inside our interval (compared only for runs of the task's Table I budget),
+  the budget of the runs, and a zero-action-policy row (`ail.report.tables`; why t and not a
+  bootstrap: `ail.statistics`);
+- table1_statistics.md: the same cells under each statistic a run's number can be (last5,
+  last30 as DOIL's plots, best), each beside the paper's value, and per task how many cells
+  hold it under each;
 - fig2.md, fig2.png/.pdf: normalized return against the number of expert trajectories (paper
   Fig. 2), per task with runs of more than one count: each cell's mean and every seed;
 - fig3.md, fig3.png/.pdf, fig3_curves.png: one task (--fig3-env), 5 expert trajectories (paper
   Fig. 3): a table of every algorithm and shape with its budget, a group of bars per
   algorithm, and learning curves, a panel per algorithm;
-- curves.png: learning curves, mean over seeds with a 95% bootstrap band (`ail.report.figures`);
+- curves.png: learning curves, mean over seeds with a band of the seeds' range
+  (`ail.report.figures`);
 - absorbing.md, absorbing.png: the absorbing-state ablation (`+experiment=absorbing`): each
   shape without and with absorbing states, and the difference; runs with absorbing states
   are in no other table or figure;
@@ -41,13 +46,13 @@ by the keys that differ (`ail.report.runs`). Into --out go:
   Table I's runs and the absorbing ablation's; performance profiles of Table I's runs;
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
-- summary.md: the runs found, unfinished ones by folder, warnings, and over all tasks the
-  interquartile mean (IQM) per shape and each shape's probability of improvement over R3
-  positive_log, computed as in rliable (Agarwal et al., 2021; `ail.statistics`).
+- summary.md: the runs found, unfinished ones by folder, warnings, and every cell's number.
+A shape added as conf/reward/<name>.yaml is a row of every table and a line of every figure
+after the paper's eight, labelled by its name and formula.
 
 A run's final normalized return (`--final`) is the mean of its last 5 evaluations' normalized
-return in metrics.csv (`last5`, the default: summary.json's `final_normalized_return`), or its
-best evaluation (`best`). A run without summary.json is unfinished: it is listed, and left out
+return in metrics.csv (`last5`, the default: summary.json's `final_normalized_return`), its
+best evaluation (`best`), or the mean of its last 30 (`last30`, what DOIL's plots show). A run without summary.json is unfinished: it is listed, and left out
 of every table and figure. Table I, Fig. 2 and the curves show the paper's GAIL-PPO with 5
 expert trajectories where such runs exist (see `choose_setting`). Every warning in summary.md
 is also printed.
@@ -74,6 +79,7 @@ from ail.report.figures import (
 )
 from ail.report.references import PAPER_ALGO, PAPER_EXPERTS
 from ail.report.runs import (
+    ENV_REWARD,
     FINALS,
     LAST,
     NOTHING_FINISHED,
@@ -99,10 +105,10 @@ from ail.report.tables import (
     write_fig2,
     write_fig3,
     write_headline,
+    write_statistics,
     write_summary,
     write_table1,
 )
-from ail.rewards import PAPER_IDS
 
 FIGURES = {
     "fig2": ("png", "pdf"),
@@ -164,7 +170,7 @@ def build_report(
     cells = {key: group for key, group in every_cell.items() if not key.apart}
     every_final = finals_by_cell(every_cell, final)
     # Runs of the environment's reward (plain RL) are listed, but have no place in R1-R8.
-    shape_cells = {key: group for key, group in cells.items() if key.reward in PAPER_IDS}
+    shape_cells = {key: group for key, group in cells.items() if key.reward != ENV_REWARD}
     finals = finals_by_cell(shape_cells, final)
     setting = choose_setting(finals)
     estimates = table1_cells(finals, setting)
@@ -189,6 +195,8 @@ def build_report(
     write_headline(cells, finals_by_cell(cells, final), final, out_dir)
     written.append("headline.md")
     page("aggregate.md", write_aggregate(every_cell, setting, final, out_dir))
+    by_statistic = {statistic: finals_by_cell(shape_cells, statistic) for statistic in FINALS}
+    page("table1_statistics.md", write_statistics(by_statistic, setting, out_dir))
     ablation = ablation_pairs(every_final)
     if ablation:
         write_absorbing(ablation, every_final, final, out_dir)

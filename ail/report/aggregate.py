@@ -15,10 +15,11 @@ import numpy as np
 from rliable import library as rly
 from rliable import metrics
 
-from ail.report.runs import FINALS, CellKey, Run, in_paper_order, setting_label, shape_label
-from ail.statistics import CONFIDENCE, RNG_SEED
+from ail.report.runs import FINALS, CellKey, Run, setting_label, shape_label, shapes_in_order
+from ail.statistics import CONFIDENCE
 
 BASELINE = "positive_log"  # R3, GAIL's usual reward
+RNG_SEED = 0  # the bootstrap's
 REPS = 2000  # bootstrap replications (rliable's default for profiles; its IQM examples use 2000)
 TAUS = np.linspace(-0.25, 1.25, 61)  # the scores a performance profile reads
 
@@ -34,7 +35,7 @@ def score_matrices(
             finals[key.reward, key.env] = {
                 run.seed: run.final(statistic) for run in runs if run.finished
             }
-    shapes = in_paper_order({reward for reward, _ in finals})
+    shapes = shapes_in_order({reward for reward, _ in finals})
     tasks = sorted({env for _, env in finals if all((reward, env) in finals for reward in shapes)})
     if not tasks:
         return {}, [], []

@@ -26,11 +26,13 @@ from ail.report.runs import (
     Run,
     algo_label,
     budget_label,
-    in_paper_order,
     reward_order,
     setting_label,
+    shape_id,
     shape_label,
+    shapes_in_order,
     steps_label,
+    user_shapes,
     variant_label,
     variant_order,
 )
@@ -44,16 +46,30 @@ from ail.report.tables import (
     headline_cells,
     table1_cell_of,
 )
-from ail.rewards import PAPER_IDS
-from ail.statistics import mean_ci, mean_with_ci
 
-# One colour and marker per shape, shared by every figure.
-SHAPE_STYLES = {
-    shape: {"color": color, "marker": marker}
-    for shape, color, marker in zip(
-        PAPER_IDS, matplotlib.colormaps["tab10"].colors, "os^vDPX*", strict=False
-    )
-}
+# One colour and marker per shape, shared by every figure: the paper's eight first, then a
+# user's own shapes (conf/reward/*.yaml) in the order of `reward_order`, cycling after these.
+PAPER_STYLES = [
+    {"color": color, "marker": marker}
+    for color, marker in zip(matplotlib.colormaps["tab10"].colors, "os^vDPX*", strict=False)
+]
+OTHER_STYLES = [
+    {"color": color, "marker": marker, "linestyle": "--"}
+    for color, marker in zip(matplotlib.colormaps["Dark2"].colors, "<>phd8H+", strict=True)
+]
+
+
+def shape_style(reward: str) -> dict:
+    """A shape's colour and marker (a user's shapes dashed); the same in every figure for the
+    same set of shapes."""
+    order = reward_order(reward)
+    if order[0] == 0:
+        return PAPER_STYLES[order[1]]
+    others = user_shapes()
+    index = others.index(reward) if reward in others else len(others)
+    return OTHER_STYLES[index % len(OTHER_STYLES)]
+
+
 PAPER_MARK = {"marker": "_", "markersize": 12, "markeredgewidth": 2.5, "linestyle": "none"}
 PAPER_LABEL = "paper's Table I"
 TITLE_CHARS_PER_INCH = 8  # of a suptitle at matplotlib's default size (12 pt)
@@ -93,9 +109,9 @@ def _panel_title(env: str, variant: tuple, keys) -> str:
 def _shape_legend(fig: Figure, rewards: list[str], bars: bool = False, paper=None) -> None:
     """A legend of the shapes, and of the paper's mark when `paper` holds its style."""
     handles = [
-        Patch(color=SHAPE_STYLES[r]["color"], label=shape_label(r))
+        Patch(color=shape_style(r)["color"], label=shape_label(r))
         if bars
-        else Line2D([], [], label=shape_label(r), **SHAPE_STYLES[r])
+        else Line2D([], [], label=shape_label(r), **shape_style(r))
         for r in rewards
     ]
     if paper:
@@ -119,7 +135,7 @@ def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> F
         )
     finals = {key: values for key, values in finals.items() if (key.env, key.variant) in panels}
     expert_counts = sorted({key.experts for key in finals})
-    rewards = in_paper_order(key.reward for key in finals)
+    rewards = shapes_in_order(key.reward for key in finals)
     fig, axes = _panels(
         len(panels),
         f"{algo_label(algo)}: {FINALS[statistic]} by number of expert trajectories\n"
@@ -135,7 +151,7 @@ def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> F
             if not points:
                 continue
             x = np.array([key.experts for key in points]) + offset * (i - (len(rewards) - 1) / 2)
-            style = SHAPE_STYLES[reward]
+            style = shape_style(reward)
             ax.plot(x, [finals[key].mean() for key in points], markersize=4, **style)
             for at, key in zip(x, points, strict=True):
                 seeds = finals[key]
@@ -169,7 +185,7 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     found |= {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in found)}
     groups = sorted(found, key=lambda g: (algo_order(g[0]), variant_order(g[1])))
     by_bar = {(key.algo, key.variant, key.reward): key for key in finals}
-    rewards = in_paper_order(key.reward for key in finals)
+    rewards = shapes_in_order(key.reward for key in finals)
     fig = Figure(figsize=(max(6.0, 2.4 * len(groups) + 1.5), 4.6), layout="constrained")
     ax = fig.subplots()
     width = 0.8 / len(rewards)
@@ -179,11 +195,10 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
             key = by_bar.get((algo, variant, reward))
             if key is None:
                 continue
-            c = mean_with_ci(finals[key])
             x = j + width * (i - (len(rewards) - 1) / 2)
-            yerr = [[c.mean - c.low], [c.high - c.mean]]
-            color = SHAPE_STYLES[reward]["color"]
-            ax.bar(x, c.mean, width, yerr=yerr, capsize=2, color=color)
+            color = shape_style(reward)["color"]
+            mean, yerr = _mean_and_range(finals[key])
+            ax.bar(x, mean, width, yerr=yerr, capsize=2, color=color)
             paper = paper_value(key)
             if paper is not None:
                 ax.hlines(paper, x - width / 2, x + width / 2, color="black", lw=2, gid="paper")
@@ -193,7 +208,7 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     ax.set(
         ylabel="normalized return",
         title=f"{env}, {PAPER_EXPERTS} expert trajectories, {budget_label(finals)}\n"
-        f"{FINALS[statistic]}, mean over seeds, 95% bootstrap CI",
+        f"{FINALS[statistic]}, mean over seeds, bars: the seeds' range",
     )
     ax.axhline(0, color="black", linewidth=0.8)
     ax.grid(axis="y", alpha=0.3)
@@ -202,21 +217,27 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     return fig
 
 
+def _mean_and_range(values: np.ndarray) -> tuple[float, list[list[float]]]:
+    """A bar's height (the mean over seeds) and its error bar: the seeds' range, which says
+    what the runs did without claiming a coverage that a few seeds cannot give."""
+    mean = float(np.mean(values))
+    return mean, [[mean - float(np.min(values))], [float(np.max(values)) - mean]]
+
+
 def draw_absorbing(pairs: dict[tuple, dict[str, tuple]], finals, statistic: str) -> Figure:
     """The absorbing-state ablation (see `ail.report.tables.ablation_pairs`): a panel per task
     and algorithm, a pair of bars per shape, without absorbing states (pale) and with them."""
     fig, axes = _panels(len(pairs), f"Absorbing states: {FINALS[statistic]}, mean over seeds, "
-                        "95% bootstrap CI")  # fmt: skip
+                        "bars: the seeds' range")  # fmt: skip
     for ax, ((env, algo, experts, budget), rows) in zip(axes, pairs.items(), strict=True):
         for i, (reward, cells) in enumerate(rows.items()):
-            color = SHAPE_STYLES[reward]["color"]
+            color = shape_style(reward)["color"]
             for offset, key, alpha in zip((-0.2, 0.2), cells, (0.35, 1.0), strict=True):
                 if key is None:
                     continue
-                c = mean_with_ci(finals[key])
-                yerr = [[c.mean - c.low], [c.high - c.mean]]
-                ax.bar(i + offset, c.mean, 0.4, yerr=yerr, capsize=2, color=color, alpha=alpha)
-        ax.set_xticks(range(len(rows)), [PAPER_IDS[reward] for reward in rows])
+                mean, yerr = _mean_and_range(finals[key])
+                ax.bar(i + offset, mean, 0.4, yerr=yerr, capsize=2, color=color, alpha=alpha)
+        ax.set_xticks(range(len(rows)), [shape_id(reward) for reward in rows])
         ax.set(title=f"{env}, {setting_label(algo, experts)}\n{budget} steps",
                ylabel="normalized return")  # fmt: skip
         ax.axhline(0, color="black", linewidth=0.8)
@@ -257,7 +278,7 @@ def _aligned(cells: dict[CellKey, list[Run]], chosen) -> dict:
 
 def draw_curves(cells: dict[CellKey, list[Run]], setting) -> Figure | str:
     """Normalized return against steps, a panel per task and variant and a line per shape,
-    over the finished runs of `setting`: mean over seeds with a 95% bootstrap band."""
+    over the finished runs of `setting`: mean over seeds with a band of the seeds' range."""
     if setting is None:
         return NOTHING_FINISHED
     aligned = _aligned(cells, lambda key: (key.algo, key.experts) == setting)
@@ -296,17 +317,17 @@ def draw_fig3_curves(cells: dict[CellKey, list[Run]], env: str) -> Figure | str:
 
 def _curve_panels(aligned: dict, panel_of, titles: dict, title: str) -> Figure:
     """A panel per `titles` key (`panel_of(cell)`), a line per shape: mean over seeds with a
-    95% bootstrap band."""
+    band of the seeds' range."""
     fig, axes = _panels(
         len(titles),
-        f"{title}\nnormalized return at each evaluation, mean over seeds, 95% bootstrap band",
+        f"{title}\nnormalized return at each evaluation, mean over seeds, band: the seeds' range",
     )
     for ax, (panel, panel_title) in zip(axes, titles.items(), strict=True):
         keys = [key for key in aligned if panel_of(key) == panel]
         for key in sorted(keys, key=lambda k: reward_order(k.reward)):
             grid, curves = aligned[key]
-            low, high = mean_ci(curves)
-            style = SHAPE_STYLES[key.reward]
+            low, high = curves.min(axis=0), curves.max(axis=0)
+            style = shape_style(key.reward)
             ax.plot(
                 grid,
                 curves.mean(axis=0),
@@ -319,7 +340,7 @@ def _curve_panels(aligned: dict, panel_of, titles: dict, title: str) -> Figure:
         ax.set(title=panel_title, xlabel="environment steps")
         ax.set(ylabel="normalized return")
         ax.grid(alpha=0.3)
-    _shape_legend(fig, in_paper_order(key.reward for key in aligned))
+    _shape_legend(fig, shapes_in_order(key.reward for key in aligned))
     return fig
 
 
@@ -342,7 +363,7 @@ def draw_budget(
     for ax, ((env, algo, experts, table_budget, total, horizon), key) in zip(
         axes, panels, strict=True
     ):
-        color = SHAPE_STYLES[key.reward]["color"]
+        color = shape_style(key.reward)["color"]
         for run in sorted((run for run in cells[key] if run.finished), key=lambda r: r.seed):
             stopped_there = [run.final_at(step, statistic) for step in run.steps]
             ax.plot(run.steps, stopped_there, color=color, linewidth=0.9, alpha=0.8)
@@ -382,7 +403,7 @@ def draw_headline(cells: dict[CellKey, list[Run]]) -> Figure | str:
     fig = Figure(figsize=(7.5, 4.8), layout="constrained")
     ax = fig.subplots()
     styles = [  # the sweep, Table I's cell, the TD3 and the PPO backend
-        {"color": SHAPE_STYLES[HEADLINE["reward"]]["color"], "linewidth": 2.0},
+        {"color": shape_style(HEADLINE["reward"])["color"], "linewidth": 2.0},
         {"color": "gray", "linewidth": 1.4, "linestyle": ":"},
         {"color": "black", "linewidth": 1.4, "linestyle": "--"},
         {"color": "black", "linewidth": 1.0, "linestyle": "-."},
@@ -415,7 +436,7 @@ def draw_profiles(cells: dict[CellKey, list[Run]], setting, statistic: str) -> F
     fig = Figure(figsize=(7.5, 4.6), layout="constrained")
     ax = fig.subplots()
     for shape in scores:
-        color = SHAPE_STYLES[shape]["color"]
+        color = shape_style(shape)["color"]
         ax.plot(aggregate.TAUS, profile[shape], color=color, label=shape_label(shape))
         ax.fill_between(aggregate.TAUS, *profile_ci[shape], color=color, alpha=0.15, linewidth=0)
     ax.set(xlabel="normalized return τ", ylabel="fraction of runs above τ")

@@ -30,6 +30,12 @@ def paper_value(key: CellKey) -> float | None:
     return read_paper_results().get((key.reward, key.env))
 
 
+def at_table_budget(key: CellKey) -> bool:
+    """Whether the cell's runs trained their task's Table I budget, so that the paper's value
+    (of runs that ended learning) compares with them: a short look does not."""
+    return key.table_budget is None or key.total_steps == key.table_budget
+
+
 def zero_action_scores(runs: list[Run], env: str) -> list[float]:
     """The zero-action normalized return of `env`, from the expert metadata its runs used
     (`<demonstrations.root>/<env>`, or experts/<env>; experts/ without runs): one value per

@@ -12,7 +12,8 @@ import csv
 import json
 import math
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -20,17 +21,26 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from ail import CONF_DIR
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, env_kwargs, flatten
 from ail.files import sha256_of
 from ail.metrics import FINAL_WINDOW, algo_name
 from ail.rewards import PAPER_IDS
 
 IGNORED_KEYS = SEED_NEUTRAL_KEYS  # the seeds of one cell may differ in these
+ENV_REWARD = "env"  # the environment's own reward (plain RL): not a shape
+REWARD_CONF = CONF_DIR / "reward"  # a shape's YAML, with its formula
 LAST = f"last{FINAL_WINDOW}"
+# DOIL's own plots (plot_reward.py) draw each run's sliding mean over its last 30 evaluations,
+# and keep the window's value at the run's end: the mean of its last 30 evaluations.
+DOIL_WINDOW = 30
+DOIL = f"last{DOIL_WINDOW}"
+WINDOWS = {LAST: FINAL_WINDOW, DOIL: DOIL_WINDOW}
 # What a run's single number can be (`--final`), and how tables and figures name it.
 FINALS = {
     LAST: f"final normalized return (mean of the last {FINAL_WINDOW} evaluations)",
     "best": "best normalized return (the highest evaluation)",
+    DOIL: f"DOIL's plotted return (mean of the last {DOIL_WINDOW} evaluations)",
 }
 NOTHING_FINISHED = "no finished run of R1-R8 has a normalized return"
 INPUT_FILES = ("config.yaml", "metrics.csv", "summary.json")  # what inputs.json checksums
@@ -84,8 +94,8 @@ class Run:
 
     def final(self, statistic: str) -> float:
         """The run's number under `statistic` (a key of FINALS), NaN where unknown: the mean of
-        its last FINAL_WINDOW evaluations (as summary.json's final_normalized_return), or its
-        best evaluation."""
+        its last FINAL_WINDOW evaluations (as summary.json's final_normalized_return), its best
+        evaluation, or the mean of its last DOIL_WINDOW."""
         return summarized(self.normalized, statistic)
 
     def final_at(self, step: int, statistic: str) -> float:
@@ -100,8 +110,8 @@ class Run:
 
 def summarized(normalized: np.ndarray, statistic: str) -> float:
     """A run's evaluations' normalized returns as one number (see `Run.final`)."""
-    if statistic == LAST:
-        tail = normalized[-FINAL_WINDOW:]
+    if statistic in WINDOWS:
+        tail = normalized[-WINDOWS[statistic] :]
         return float(tail.mean()) if len(tail) else math.nan
     if statistic == "best":
         known = normalized[np.isfinite(normalized)]
@@ -123,6 +133,9 @@ class CellKey:
     # so that Table I's cells keep their labels when the ablation's runs are read too.
     absorbing: bool = False
     extended: bool = False  # past its task's Table I budget (Run.extended): likewise
+    # Its task's Table I budget (env.budget), which decides whether the paper's value compares
+    # with it; not part of what a cell is (every run of a task has the same).
+    table_budget: int | None = field(default=None, compare=False)
 
     @property
     def apart(self) -> bool:
@@ -293,7 +306,9 @@ def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
     cells = defaultdict(list)
     for run in runs:
         variant = tuple((k, run.settings[k]) for k in sorted(label_keys) if k in run.settings)
-        key = CellKey(*run.what, variant, run.total_steps, run.absorbing, run.extended)
+        key = CellKey(
+            *run.what, variant, run.total_steps, run.absorbing, run.extended, run.table_budget
+        )
         cells[key].append(run)
     return dict(sorted(cells.items(), key=lambda item: item[0].order))
 
@@ -387,7 +402,33 @@ def _same(a: float, b: float) -> bool:
 
 
 def shape_label(reward: str) -> str:
-    return f"{PAPER_IDS[reward]} {reward}" if reward in PAPER_IDS else reward
+    """`R8 sqrt` for the paper's shapes; a user's own shape by its name and the formula of its
+    conf/reward/<name>.yaml (`tanh: tanh(x)`), where that file is found."""
+    if reward in PAPER_IDS:
+        return f"{PAPER_IDS[reward]} {reward}"
+    formula = None if reward == ENV_REWARD else shape_formula(reward)
+    return f"{reward}: {formula}" if formula else reward
+
+
+def shape_id(reward: str) -> str:
+    """The short label of an axis tick: `R8`, or a user's shape by its name."""
+    return PAPER_IDS.get(reward, reward)
+
+
+@cache
+def user_shapes() -> list[str]:
+    """The reward shapes of conf/reward/ besides the paper's (and the environment's reward)."""
+    names = {path.stem for path in REWARD_CONF.glob("*.yaml")}
+    return sorted(names - set(PAPER_IDS) - {ENV_REWARD})
+
+
+@cache
+def shape_formula(reward: str) -> str | None:
+    path = REWARD_CONF / f"{reward}.yaml"
+    if not path.is_file():
+        return None
+    formula = (yaml.safe_load(path.read_text()) or {}).get("formula")
+    return str(formula) if formula else None
 
 
 def algo_label(algo: str) -> str:
@@ -427,9 +468,11 @@ def describe(run: Run) -> str:
     )
 
 
-def reward_order(reward: str) -> int:
-    """Paper order, R1 to R8, then any other reward (the environment's)."""
-    return list(PAPER_IDS).index(reward) if reward in PAPER_IDS else len(PAPER_IDS)
+def reward_order(reward: str) -> tuple[int, int | str]:
+    """Paper order, R1 to R8; then a user's own shapes by name; then the environment's reward."""
+    if reward in PAPER_IDS:
+        return 0, list(PAPER_IDS).index(reward)
+    return (2, "") if reward == ENV_REWARD else (1, reward)
 
 
 def variant_label(variant: tuple[tuple[str, str], ...]) -> str:
@@ -448,6 +491,6 @@ def variant_order(variant: tuple[tuple[str, str], ...]) -> tuple:
     return tuple(order)
 
 
-def in_paper_order(rewards) -> list[str]:
-    found = set(rewards)
-    return [reward for reward in PAPER_IDS if reward in found]
+def shapes_in_order(rewards) -> list[str]:
+    """The reward shapes among `rewards` (not the environment's reward), in `reward_order`."""
+    return sorted(set(rewards) - {ENV_REWARD}, key=reward_order)

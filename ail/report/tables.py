@@ -3,8 +3,9 @@ ablation (absorbing.md), the budget question (budget.md), the README's first swe
 (headline.md) and summary.md.
 
 table1.csv has a row per cell of Table I's setting, with the statistic and budget of its runs,
-our mean with its 95% interval and n, the paper's value where the paper has one and whether it
-lies inside our interval (`paper_in_ci`: true, false, or empty without a paper value); then a
+our mean with its 95% t-interval and n, the paper's value where the paper has one and whether it
+lies inside our interval (`paper_in_ci`: true, false, or empty without a paper value or where
+they do not compare: see `compared_with_paper`); then a
 `zero_action` row per task, the normalized return of a policy that always outputs zeros.
 """
 
@@ -19,12 +20,16 @@ from ail.report.references import (
     PAPER_ALGO,
     PAPER_EXPERTS,
     ZERO_ACTION,
+    at_table_budget,
     paper_value,
     read_paper_results,
     zero_action_scores,
 )
 from ail.report.runs import (
+    DOIL,
+    ENV_REWARD,
     FINALS,
+    LAST,
     NOTHING_FINISHED,
     CellKey,
     Run,
@@ -32,25 +37,19 @@ from ail.report.runs import (
     budget_label,
     describe,
     finals_by_cell,
-    in_paper_order,
     reward_order,
     setting_label,
     shape_label,
+    shapes_in_order,
     shown,
     steps_label,
     variant_label,
     variant_order,
 )
 from ail.rewards import PAPER_IDS
-from ail.statistics import (
-    RESAMPLES,
-    MeanCI,
-    difference_with_ci,
-    mean_with_ci,
-)
+from ail.statistics import INTERVAL, MeanCI, difference_with_ci, mean_with_ci
 
 BASELINE = "positive_log"  # R3, GAIL's usual reward: what the probability of improvement beats
-REFERENCE_REWARD = "env"  # the environment's own reward: the RL backend alone
 TABLE1_COLUMNS = (
     "reward paper_id env algo experts variant total_steps statistic "
     "mean ci_low ci_high n_seeds paper paper_in_ci"
@@ -61,6 +60,10 @@ PAPER = (
     "(GAIL-PPO, 5 expert trajectories, five seeds; MuJoCo -v2 tasks and BipedalWalker-v3)"
 )
 PAPER_ROUNDING = 0.0005  # the paper prints 3 decimals
+CELL_INTERVAL = (
+    f"[{INTERVAL} of that mean, which covers it 95% of the time where the seeds' values are "
+    "normal; none for one seed] (n = seeds)"
+)
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -97,7 +100,7 @@ def reference_cells(
         budgets[key.env].add(key.total_steps)
     reference = {}
     for key, values in finals.items():
-        if key.reward == REFERENCE_REWARD and key.algo == backend and key.budget_only:
+        if key.reward == ENV_REWARD and key.algo == backend and key.budget_only:
             if key.total_steps in budgets.get(key.env, {key.total_steps}):
                 reference[key.env, key.total_steps] = mean_with_ci(values)
     return dict(sorted(reference.items()))
@@ -107,10 +110,19 @@ def reference_label(setting) -> str:
     return f"{setting[0].split('_')[-1].upper()} on the true reward"
 
 
-def compared_with_paper(key: CellKey, estimate: MeanCI) -> tuple[float, bool] | None:
-    """(the paper's value, whether it lies inside our interval); None without a paper value."""
+def compared_with_paper(key: CellKey, estimate: MeanCI) -> tuple[float, bool | None] | None:
+    """(the paper's value, whether it lies inside our interval: None where they do not
+    compare, for runs short of the task's Table I budget or a single seed without an
+    interval); None without a paper value."""
     paper = paper_value(key)
-    return None if paper is None else (paper, estimate.contains(paper, PAPER_ROUNDING))
+    if paper is None:
+        return None
+    if not at_table_budget(key) or estimate.n < 2:
+        return paper, None
+    return paper, estimate.contains(paper, PAPER_ROUNDING)
+
+
+VERDICTS = {True: ("inside", "✓"), False: ("outside", "✗"), None: ("not compared", "·")}
 
 
 def _cell_text(key: CellKey, estimate: MeanCI) -> str:
@@ -118,7 +130,7 @@ def _cell_text(key: CellKey, estimate: MeanCI) -> str:
     if compared is None:
         return str(estimate)
     paper, inside = compared
-    return f"{estimate}; paper {paper:.3f} {'inside' if inside else 'outside'}"
+    return f"{estimate}; paper {paper:.3f} {VERDICTS[inside][0]}"
 
 
 def _brief_text(key: CellKey, estimate: MeanCI) -> str:
@@ -127,7 +139,11 @@ def _brief_text(key: CellKey, estimate: MeanCI) -> str:
     if compared is None:
         return text
     paper, inside = compared
-    return f"{text} / {paper:.3f} {'✓' if inside else '✗'}"
+    return f"{text} / {paper:.3f} {VERDICTS[inside][1]}"
+
+
+def _runs_text(estimate: MeanCI) -> str:
+    return ", ".join(f"{value:.3f}" for value in sorted(estimate.values))
 
 
 def _scores_text(scores: list[float]) -> str:
@@ -155,13 +171,13 @@ def write_table1(
         for key, c in estimates.items():
             comparison = compared_with_paper(key, c)
             paper, inside = (
-                ("", "") if comparison is None else (f"{comparison[0]:.3f}", comparison[1])
+                ("", None) if comparison is None else (f"{comparison[0]:.3f}", comparison[1])
             )
             writer.writerow(
-                [key.reward, PAPER_IDS[key.reward], key.env, key.algo, key.experts]
+                [key.reward, PAPER_IDS.get(key.reward, ""), key.env, key.algo, key.experts]
                 + [key.variant_label, key.total_steps, statistic]
                 + [f"{value:.6f}" for value in (c.mean, c.low, c.high)]
-                + [c.n, paper, str(inside).lower()]
+                + [c.n, paper, "" if inside is None else str(inside).lower()]
             )
         for env in envs:
             for score in zero_action[env] or [None]:
@@ -169,7 +185,7 @@ def write_table1(
                 row = ["zero_action", "", env, "", "", "", "", ZERO_ACTION, value]
                 writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))  # every column
         for (env, budget), c in reference.items():
-            row = [REFERENCE_REWARD, "", env, setting[0].split("_")[-1], "", "", budget]
+            row = [ENV_REWARD, "", env, setting[0].split("_")[-1], "", "", budget]
             row += [statistic] + [f"{value:.6f}" for value in (c.mean, c.low, c.high)] + [c.n]
             writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))
 
@@ -191,12 +207,16 @@ def write_table1(
             "not directly comparable."
         ),
         "",
-        f"Each cell: the mean over seeds of a run's {FINALS[statistic]}, [95% percentile-"
-        f"bootstrap interval of that mean, {RESAMPLES} resamples] (n = seeds)"
+        f"Each cell: the mean over seeds of a run's {FINALS[statistic]}, [{INTERVAL} of that "
+        "mean: it covers the mean 95% of the time if the seeds' values are normal, whatever "
+        "their number, so it is wide for few seeds; no interval for one] (n = seeds)"
         + (
-            "; then the paper's value and whether it lies inside our interval."
+            "; then the paper's value and whether it lies inside our interval (inside: a "
+            "two-sided t-test at 5% does not tell it from our mean; not compared: runs short of "
+            "the task's Table I budget, or a single seed). Each seed's value is in the table "
+            "after this one."
             if is_papers
-            else "."
+            else ". Each seed's value is in the table after this one."
         )
         + f" Budget: each run's total_steps, in the first row. {NO_VALUE}: no finished run.",
         "",
@@ -216,9 +236,13 @@ def write_table1(
     brief = [
         ["budget (steps)"] + [", ".join(f"{b // 1000}k" for b in sorted(budgets[e])) for e in envs]
     ]
-    for reward in PAPER_IDS:
+    seed_cells = []
+    # The paper's eight rows always, then a row per user's own shape that ran.
+    shapes = shapes_in_order({*PAPER_IDS, *(key.reward for key in estimates)})
+    for reward in shapes:
         for variant in variants.get(reward) or [()]:
             cells = [by_row.get((reward, variant, env)) for env in envs]
+            seed_cells.append(([row_label(reward, variant)], cells))
             rows.append(
                 [row_label(reward, variant)]
                 + [_cell_text(*cell) if cell else NO_VALUE for cell in cells]
@@ -239,21 +263,28 @@ def write_table1(
     reference_brief = [reference_label(setting)] + [reference_text(e, True) for e in envs]
     rows.append(reference_row)
     lines += markdown_table(["reward", *envs], rows)
+    seed_rows = [
+        [row[0]] + [_runs_text(cell[1]) if cell else NO_VALUE for cell in cells]
+        for row, cells in seed_cells
+    ]
+    lines += ["", "Each seed's value, lowest first:", ""]
+    lines += markdown_table(["reward", *envs], seed_rows)
     if is_papers:
         compared, inside = defaultdict(int), defaultdict(int)  # cells per task
         for key, estimate in estimates.items():
             if (comparison := compared_with_paper(key, estimate)) is not None:
-                compared[key.env] += 1
-                inside[key.env] += comparison[1]
+                compared[key.env] += comparison[1] is not None
+                inside[key.env] += comparison[1] is True
         brief.append(
-            ["paper inside our interval"]
+            [f"paper inside our {INTERVAL}"]
             + [f"{inside[e]} of {compared[e]}" if compared[e] else NO_VALUE for e in envs]
         )
     brief += [zero_row, reference_brief]
     legend = (
         f"Each cell: our mean (seeds) / the paper's value where the paper has one, ✓ where it "
-        f"lies inside our 95% bootstrap interval; {setting_label(*setting)}, each run's "
-        f"{FINALS[statistic]}."
+        f"lies inside our {INTERVAL} (a two-sided t-test at 5% does not tell it from our mean), "
+        f"✗ where not, · not compared (short of the Table I budget, or one seed); "
+        f"{setting_label(*setting)}, each run's {FINALS[statistic]}."
     )
     brief_lines = markdown_table(["reward", *envs], brief) + ["", legend]
     (out_dir / "table1_brief.md").write_text("\n".join(brief_lines) + "\n")
@@ -280,6 +311,74 @@ def write_table1(
         + (f"; tasks {tasks}." if tasks else "."),
     ]
     (out_dir / "table1.md").write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------ statistics
+
+STATISTICS_ORDER = (LAST, DOIL, "best")  # the default, DOIL's plotted one, the most generous
+
+
+def write_statistics(finals_by_statistic: dict[str, dict[CellKey, np.ndarray]], setting, out_dir):
+    """table1_statistics.md: Table I's cells read under each statistic a run's number can be
+    (the paper does not say which its Table I shows), each with its t-interval, beside the
+    paper's value; then per task how many cells hold the paper's value under each."""
+    path = out_dir / "table1_statistics.md"
+    if setting is None:
+        path.unlink(missing_ok=True)
+        return NOTHING_FINISHED
+    estimates = {
+        statistic: table1_cells(finals_by_statistic[statistic], setting)
+        for statistic in STATISTICS_ORDER
+    }
+    keys = sorted(estimates[LAST], key=lambda key: (key.env, reward_order(key.reward), key.order))
+    header = ["task", "reward", *(f"{statistic}" for statistic in STATISTICS_ORDER), "paper"]
+    rows, inside, compared = [], defaultdict(int), defaultdict(int)
+    for key in keys:
+        row = [key.env, row_label(key.reward, key.variant)]
+        paper = None
+        for statistic in STATISTICS_ORDER:
+            estimate = estimates[statistic].get(key)
+            if estimate is None:
+                row.append(NO_VALUE)
+                continue
+            comparison = compared_with_paper(key, estimate)
+            verdict = None if comparison is None else comparison[1]
+            paper = None if comparison is None else comparison[0]
+            if verdict is not None:
+                compared[key.env, statistic] += 1
+                inside[key.env, statistic] += verdict
+            mark = "" if comparison is None else f" {VERDICTS[verdict][1]}"
+            row.append(f"{estimate}{mark}")
+        rows.append([*row, NO_VALUE if paper is None else f"{paper:.3f}"])
+    envs = sorted({key.env for key in keys})
+    counts = [
+        [env]
+        + [
+            f"{inside[env, statistic]} of {compared[env, statistic]}"
+            if compared[env, statistic]
+            else NO_VALUE
+            for statistic in STATISTICS_ORDER
+        ]
+        for env in envs
+    ]
+    lines = [
+        f"# Table I under three statistics, {budget_label(keys)}",
+        "",
+        f"**{setting_label(*setting)}.** The paper does not say which number of a run its "
+        "Table I shows. Each cell: the mean over seeds of a run's number under one statistic, "
+        f"{CELL_INTERVAL}, and whether the paper's value lies inside it (✓, ✗, · not "
+        "compared):",
+        "",
+        *(f"- `{statistic}`: {FINALS[statistic]}" for statistic in STATISTICS_ORDER),
+        "",
+        *markdown_table(header, rows),
+        "",
+        f"Cells holding the paper's value inside our {INTERVAL}, per task and statistic:",
+        "",
+        *markdown_table(["task", *STATISTICS_ORDER], counts),
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    return ""
 
 
 # ------------------------------------------------------------------------------ summary.md
@@ -410,7 +509,7 @@ def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_
         column_keys = [k for k in keys if (k.algo, k.variant) == column]
         budgets.append(budget_label(column_keys) if column_keys else NO_VALUE)
     rows = [["budget", *budgets]]
-    for reward in in_paper_order({key.reward for key in keys}):
+    for reward in shapes_in_order({key.reward for key in keys}):
         cells = []
         for algo, variant in columns:
             key = by_cell.get((reward, algo, variant))
@@ -420,10 +519,10 @@ def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_
         f"# Fig. 3: {FINALS[statistic]} by algorithm and reward shape, {env}",
         "",
         f"**{PAPER_EXPERTS} expert trajectories**, as in the paper's Fig. 3. Each cell: the mean "
-        f"over seeds of a run's {FINALS[statistic]}, [95% percentile-bootstrap interval of that "
-        f"mean, {RESAMPLES} resamples] (n = seeds); for {algo_label(PAPER_ALGO)} also the "
-        "paper's Table I value and whether it lies inside our interval (the paper gives Fig. 3 "
-        f"only as a plot). Budget: each column's total_steps. {NO_VALUE}: no finished run.",
+        f"over seeds of a run's {FINALS[statistic]}, {CELL_INTERVAL}; for "
+        f"{algo_label(PAPER_ALGO)} also the paper's Table I value and whether it lies inside "
+        "our interval (the paper gives Fig. 3 only as a plot). Budget: each column's "
+        f"total_steps. {NO_VALUE}: no finished run.",
         "",
         *markdown_table(header, rows),
     ]
@@ -452,6 +551,12 @@ def ablation_pairs(finals: dict[CellKey, np.ndarray]) -> dict[tuple, dict[str, t
     }
 
 
+def _difference_text(difference: MeanCI) -> str:
+    if math.isnan(difference.low):
+        return f"{difference.mean:+.3f}"
+    return f"{difference.mean:+.3f} [{difference.low:+.3f}, {difference.high:+.3f}]"
+
+
 def write_absorbing(
     pairs: dict[tuple, dict[str, tuple]],
     finals: dict[CellKey, np.ndarray],
@@ -468,9 +573,9 @@ def write_absorbing(
         "episodes, whose reward the discriminator learns): if the biases of termination "
         "explain the shapes' differences (paper, Section IV.A-B), the negative shapes learn "
         "once absorbing states are on and the gap between shapes shrinks. Each cell: the mean "
-        f"over seeds of a run's {FINALS[statistic]}, [95% percentile-bootstrap interval of "
-        f"that mean, {RESAMPLES} resamples] (n = seeds). Difference: with minus without, its "
-        f"interval from resampling each side's runs. {NO_VALUE}: no finished run.",
+        f"over seeds of a run's {FINALS[statistic]}, {CELL_INTERVAL}. Difference: with minus "
+        "without, with Welch's 95% t-interval of a difference of two means (unequal "
+        f"variances; none where a side has one seed). {NO_VALUE}: no finished run.",
     ]
     for (env, algo, experts, budget), rows in pairs.items():
         table = []
@@ -482,8 +587,7 @@ def write_absorbing(
                 shape_label(reward),
                 NO_VALUE if before is None else str(mean_with_ci(before)),
                 str(mean_with_ci(after)),
-                NO_VALUE if before is None else f"{difference.mean:+.3f} "
-                f"[{difference.low:+.3f}, {difference.high:+.3f}]",
+                NO_VALUE if before is None else _difference_text(difference),
             ])  # fmt: skip
         lines += [
             "",
@@ -636,25 +740,20 @@ def headline_cells(keys) -> dict[str, CellKey | None]:
             keys, env, PAPER_ALGO, reward, PAPER_EXPERTS, budget
         ),
         "TD3 on the true reward (its reference row)": plain_cell(
-            keys, env, "td3", REFERENCE_REWARD, budget=budget
+            keys, env, "td3", ENV_REWARD, budget=budget
         ),
         "PPO on the true reward (Table I's reference row)": plain_cell(
-            keys, env, "ppo", REFERENCE_REWARD, budget=budget
+            keys, env, "ppo", ENV_REWARD, budget=budget
         ),
     }
 
 
 def seed_values_text(values: np.ndarray) -> str:
-    """A cell's mean, its seeds' values and their range, named as a range: with 3 to 5 seeds
-    a percentile bootstrap of the mean cannot reach past the seeds' range, so a range is what
-    such an interval really shows."""
-    ordered = " / ".join(f"{value:.3f}" for value in values)
+    """A cell's mean with its t-interval, and each seed's value."""
     if len(values) == 1:
         return f"{values[0]:.3f} (one seed)"
-    return (
-        f"{np.mean(values):.3f}; seeds {ordered}; range {values.min():.3f} to "
-        f"{values.max():.3f} (n = {len(values)})"
-    )
+    ordered = " / ".join(f"{value:.3f}" for value in values)
+    return f"{mean_with_ci(values)}; seeds {ordered}"
 
 
 def write_headline(
@@ -696,12 +795,10 @@ def write_headline(
     if paper is not None:
         label = f"the paper's Table I, {algo_label(PAPER_ALGO)} {shape_label(reward)}"
         rows.append([label, f"{paper:.3f}"])
-    lines += markdown_table(["", "mean; each seed; their range"], rows)
+    lines += markdown_table(["", f"mean [{INTERVAL}] (n); each seed"], rows)
     lines += [
         "",
-        f"Ranges, not intervals: with 3 to 5 seeds the seeds' range is what a 95% percentile "
-        f"bootstrap of the mean can show at most. {NO_VALUE}: no finished run. The curves: "
-        "headline.png.",
+        f"The interval: {CELL_INTERVAL}. {NO_VALUE}: no finished run. The curves: headline.png.",
     ]
     (out_dir / "headline.md").write_text("\n".join(lines) + "\n")
 
@@ -741,7 +838,7 @@ def write_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str, out
         counts = sorted({k.experts for k in panel})
         by_cell = {(k.reward, k.experts): k for k in panel}
         rows = []
-        for reward in in_paper_order({k.reward for k in panel}):
+        for reward in shapes_in_order({k.reward for k in panel}):
             cells = []
             for experts in counts:
                 key = by_cell.get((reward, experts))

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ail import demonstrations, formats
+from ail import demonstrations, formats, run_folder
 from ail import members as members_
 from ail.discriminator import Discriminator
 from ail.envs import ActionLog, Collector, ReplayMismatch, env_state, load_env_state
@@ -28,9 +28,7 @@ from ail.learners import Learner
 from ail.metrics import IntervalMeans, Progress, RunRecorder
 from ail.normalization import ObservationNormalizer
 from ail.rewards import DiscriminatorReward, EnvironmentReward
-from ail.validation import ConfigError, check_folder_config, find_checkpoint
-
-POLICIES_DIR = "policies"  # with eval.keep_policies: each evaluated policy, <step>.pt
+from ail.validation import ConfigError, check_folder_config
 
 # Stopping on a signal: SIGTERM sets the flag (`request_stop`), and the loop ends its
 # iteration with a checkpoint of that step. Handlers a stop signal found installed (submitit's
@@ -155,10 +153,11 @@ def save_evaluated_policy(
         member.best_return = stats["eval_return"]
     snapshot = policy_snapshot(member, index, parts, counters, stats)
     if best:
-        atomic_torch_save(snapshot, member.out_dir / "best.pt")
+        atomic_torch_save(snapshot, member.out_dir / run_folder.BEST)
     if keep:
-        (member.out_dir / POLICIES_DIR).mkdir(exist_ok=True)
-        atomic_torch_save(snapshot, member.out_dir / POLICIES_DIR / f"{counters.steps:09d}.pt")
+        policies = member.out_dir / run_folder.POLICIES
+        policies.mkdir(exist_ok=True)
+        atomic_torch_save(snapshot, policies / f"{counters.steps:09d}.pt")
 
 
 def mid_segment_states(parts: Parts) -> list[dict] | None:
@@ -204,7 +203,7 @@ def save_checkpoint(
     without the replay buffer beside the run's best.pt and metrics.csv."""
     out_dir = member.out_dir
     state = checkpoint_state(member, index, parts, counters, learner_state) | {"envs": envs}
-    atomic_torch_save(state, out_dir / "checkpoint.pt")
+    atomic_torch_save(state, out_dir / run_folder.CHECKPOINT)
     if member.cfg.checkpoint.portable_dir:
         portable = Path(member.cfg.checkpoint.portable_dir)
         without_data = (
@@ -213,10 +212,10 @@ def save_checkpoint(
         state = checkpoint_state(member, index, parts, counters, without_data) | {"envs": envs}
         # checkpoint.pt last: a copy killed midway then has every metrics row up to its step
         # (a resume drops the rows past it)
-        for name in ("best.pt", "metrics.csv"):
+        for name in run_folder.PORTABLE_COPIES:
             if (out_dir / name).exists():
                 atomic_copy(out_dir / name, portable / name)
-        atomic_torch_save(state, portable / "checkpoint.pt")
+        atomic_torch_save(state, portable / run_folder.CHECKPOINT)
 
 
 def checkpoint_state(
@@ -256,7 +255,7 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     config, or a population whose members stopped at different steps."""
     for state, member in zip(states, members, strict=True):
         current = OmegaConf.to_container(member.cfg, resolve=True)
-        check_folder_config(state["config"], current, member.out_dir / "checkpoint.pt")
+        check_folder_config(state["config"], current, member.out_dir / run_folder.CHECKPOINT)
     steps = sorted({state["counters"]["steps"] for state in states})
     if len(steps) > 1:
         raise ConfigError(
@@ -300,13 +299,14 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
 
 
 def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
-    """`find_checkpoint`; a portable copy's best.pt and metrics.csv then seed the run folder."""
-    checkpoint = find_checkpoint(cfg, out_dir)
+    """`run_folder.find_checkpoint`; a portable copy's best.pt and metrics.csv then seed the
+    run folder."""
+    checkpoint = run_folder.find_checkpoint(out_dir, cfg.checkpoint.portable_dir)
     if checkpoint is None or checkpoint.parent == out_dir:
         return checkpoint
     portable = checkpoint.parent
     out_dir.mkdir(parents=True, exist_ok=True)
-    for name in ("best.pt", "metrics.csv"):
+    for name in run_folder.PORTABLE_COPIES:
         if (portable / name).exists() and not (out_dir / name).exists():
             atomic_copy(portable / name, out_dir / name)
-    return portable / "checkpoint.pt"
+    return checkpoint

@@ -23,7 +23,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
-from ail import CONF_DIR, demonstrations, formats
+from ail import CONF_DIR, demonstrations, formats, run_folder
 from ail.config import register_configs
 from ail.envs import Policy, make_env, run_episodes
 from ail.learners import make_learner
@@ -57,18 +57,22 @@ def load(folder: Path, which: str) -> Loaded:
             cfg = compose("config", overrides=[f"env={meta['env_name']}", "rl=td3", "reward=env"])
         OmegaConf.update(cfg, "rl", state["rl"], merge=True)
         return Loaded(cfg, {"actor": state["actor"]}, None, f"the shipped {folder.name} expert")
-    if not (folder / "config.yaml").exists():
-        raise EvaluateError(f"{folder} is neither a run folder (config.yaml) nor an expert's")
-    cfg = OmegaConf.load(folder / "config.yaml")
-    if which == "best" and (folder / "best.pt").exists():
-        state = formats.load(folder / "best.pt")
+    if not (folder / run_folder.CONFIG).exists():
+        raise EvaluateError(
+            f"{folder} is neither a run folder ({run_folder.CONFIG}) nor an expert's"
+        )
+    cfg = OmegaConf.load(folder / run_folder.CONFIG)
+    if which == "best" and (folder / run_folder.BEST).exists():
+        state = formats.load(folder / run_folder.BEST)
         step = state["counters"]["steps"]
         return Loaded(
             cfg, state["policy"], state["obs_normalizer"], f"the best policy (step {step})"
         )
-    if not (folder / "checkpoint.pt").exists():
-        raise EvaluateError(f"{folder} has no best.pt or checkpoint.pt to evaluate")
-    state = formats.load(folder / "checkpoint.pt", mmap=True)
+    if not (folder / run_folder.CHECKPOINT).exists():
+        raise EvaluateError(
+            f"{folder} has no {run_folder.BEST} or {run_folder.CHECKPOINT} to evaluate"
+        )
+    state = formats.load(folder / run_folder.CHECKPOINT, mmap=True)
     step = state["counters"]["steps"]
     return Loaded(
         cfg, state["learner"], state["obs_normalizer"], f"the last checkpoint (step {step})"
@@ -235,11 +239,11 @@ def main(argv: list[str]) -> int:
             raise EvaluateError(f"{folder} is not a folder")
         video = None
         if options["video"] == "true":  # beside the run; an expert's outside experts/
-            is_run = (folder / "config.yaml").exists()
+            is_run = (folder / run_folder.CONFIG).exists()
             video = (
-                folder / "videos" / f"{options['policy']}.mp4"
+                run_folder.video_path(folder, options["policy"])
                 if is_run
-                else Path("runs") / "videos" / f"{folder.name}-expert.mp4"
+                else Path("runs") / run_folder.VIDEOS / f"{folder.name}-expert.mp4"
             )
         result = evaluate(folder, int(options["episodes"]), options["policy"], video)
     except (EvaluateError, demonstrations.DemonstrationError) as err:

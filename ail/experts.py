@@ -22,8 +22,7 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail import CONF_DIR, demonstrations, formats
-from ail.checkpoints import POLICIES_DIR
+from ail import CONF_DIR, demonstrations, formats, run_folder
 from ail.config import differing_keys, env_kwargs, register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
@@ -163,8 +162,8 @@ def measure_anchors(cfg: DictConfig, env, expert_return: float) -> dict:
 def best_checkpoint(cfg: DictConfig) -> Path:
     """The best-evaluated training policy: the committed copy, else the training folder's."""
     for folder in (cfg.checkpoint.portable_dir, cfg.output_dir):
-        if folder and (Path(folder) / "best.pt").exists():
-            return Path(folder) / "best.pt"
+        if folder and (Path(folder) / run_folder.BEST).exists():
+            return Path(folder) / run_folder.BEST
     raise FileNotFoundError(
         f"no trained expert in {cfg.checkpoint.portable_dir} or {cfg.output_dir}: "
         f"run `python -m ail.experts train env={cfg.env.name}`"
@@ -177,7 +176,7 @@ def candidate_policies(cfg: DictConfig) -> list[dict]:
     training (lengthened or not): the SELECT_CANDIDATES of them with the highest training
     evaluations, best first."""
     recorded = Path(cfg.checkpoint.portable_dir) / EXPERT_SNAPSHOT
-    kept = sorted((Path(cfg.output_dir) / POLICIES_DIR).glob("*.pt"))
+    kept = sorted((Path(cfg.output_dir) / run_folder.POLICIES).glob("*.pt"))
     paths = [best_checkpoint(cfg), *([recorded] if recorded.exists() else []), *kept]
     states = [(path, formats.load(path)) for path in paths]
     training = states[0][1]["config"]  # best.pt's: policies of other trainings are not its

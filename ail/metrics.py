@@ -15,7 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from ail import PROJECT_ROOT
+from ail import PROJECT_ROOT, run_folder
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
 from ail.files import atomic_write_bytes
 from ail.provenance import provenance
@@ -131,13 +131,13 @@ class RunRecorder:
         self.cfg = cfg
         self.anchors = anchors
         self.rows: list[dict] = []
-        path = self.out_dir / "metrics.csv"
+        path = self.out_dir / run_folder.METRICS
         if resume_step is not None and path.exists():
             with open(path, newline="") as f:
                 self.rows = [_parse(r) for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
         self.start = time.time() - (self.rows[-1]["time"] if self.rows else 0.0)
         saved = OmegaConf.to_container(cfg, resolve=True) | {"output_dir": recorded(self.out_dir)}
-        (self.out_dir / "config.yaml").write_text(OmegaConf.to_yaml(saved))
+        (self.out_dir / run_folder.CONFIG).write_text(OmegaConf.to_yaml(saved))
         text = ",".join(COLUMNS) + "\n"
         atomic_write_bytes(path, lambda f: f.write(text.encode()))
         self.path = path
@@ -210,7 +210,7 @@ class RunRecorder:
             "provenance": self.provenance,
         }
         text = json.dumps(summary, indent=2, allow_nan=True).encode()
-        atomic_write_bytes(self.out_dir / "summary.json", lambda f: f.write(text))
+        atomic_write_bytes(self.out_dir / run_folder.SUMMARY, lambda f: f.write(text))
         if self.wandb is not None:
             kept = {k: v for k, v in summary.items() if k not in ("overrides", "provenance")}
             self.wandb.summary.update(kept)

@@ -20,7 +20,6 @@ import os
 import signal
 import threading
 import time
-import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
@@ -28,12 +27,12 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
-from ail import formats
+from ail import formats, run_folder
 from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
 from ail.config import flatten
 from ail.schedule import discriminator_schedules, expert_samples
 from ail.train import NumericalError, _label, member_key, train_population
-from ail.validation import FolderConflict, check_folder_config, find_checkpoint, finished, validate
+from ail.validation import FolderConflict, check_folder_config, finished, validate
 
 log = logging.getLogger("ail.population")
 LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log
@@ -56,7 +55,7 @@ def job_key(cfg: DictConfig) -> tuple | None:
     out_dir, current = Path(cfg.output_dir), OmegaConf.to_container(cfg, resolve=True)
     if finished(cfg, out_dir):
         return None
-    checkpoint, step = find_checkpoint(cfg, out_dir), None
+    checkpoint, step = run_folder.find_checkpoint(out_dir, cfg.checkpoint.portable_dir), None
     if checkpoint is not None:
         state = formats.load(checkpoint, mmap=True)
         check_folder_config(state["config"], current, checkpoint)
@@ -140,7 +139,7 @@ def train_members(cfgs: list[DictConfig], overrides: list[list[str]]) -> list:
     handlers = []
     for cfg in cfgs:
         Path(cfg.output_dir).mkdir(parents=True, exist_ok=True)
-        handler = logging.FileHandler(Path(cfg.output_dir) / "train.log")
+        handler = logging.FileHandler(Path(cfg.output_dir) / run_folder.LOG)
         handler.setFormatter(logging.Formatter(LOG_FORMAT))
         handler.addFilter(MemberLog(_label(cfg)))
         logging.getLogger("ail").addHandler(handler)
@@ -158,7 +157,7 @@ def _train_members(cfgs: list[DictConfig], overrides: list[list[str]]) -> list:
         return train_population(cfgs, overrides)
     except NumericalError as err:
         failed = err.member
-        Path(cfgs[failed].output_dir, "error.txt").write_text(traceback.format_exc())
+        run_folder.record_error(Path(cfgs[failed].output_dir))
         log.error("[%s] %s", _label(cfgs[failed]), err)
         rest = [i for i in range(len(cfgs)) if i != failed]
         results = _train_members([cfgs[i] for i in rest], [overrides[i] for i in rest])
@@ -169,7 +168,7 @@ def _train_members(cfgs: list[DictConfig], overrides: list[list[str]]) -> list:
         return [err] * len(cfgs)
     except Exception as err:
         for cfg in cfgs:
-            Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
+            run_folder.record_error(Path(cfg.output_dir))
         return [err] * len(cfgs)
 
 
@@ -200,8 +199,7 @@ def checked_keys(cfgs: list[DictConfig]) -> tuple[dict, dict]:
         except FolderConflict as err:
             failures[index] = err
         except Exception as err:
-            Path(cfg.output_dir).mkdir(parents=True, exist_ok=True)
-            Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
+            run_folder.record_error(Path(cfg.output_dir))
             failures[index] = err
     return keys, failures
 
@@ -340,7 +338,7 @@ def job_return(cfg: DictConfig, overrides: list[str], outcome) -> JobReturn:
         ret.status, ret.return_value = JobStatus.FAILED, outcome
         return ret
     if outcome is None:
-        outcome = json.loads((Path(cfg.output_dir) / "summary.json").read_text())
+        outcome = run_folder.read_summary(Path(cfg.output_dir))
     value = outcome["final_normalized_return"]  # as `ail.train.main` returns it
     ret.status = JobStatus.COMPLETED
     ret.return_value = value if not math.isnan(value) else outcome["final_return"]

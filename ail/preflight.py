@@ -12,7 +12,7 @@ from hydra.errors import OverrideParseException
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail import CONF_DIR
+from ail import CONF_DIR, run_folder
 from ail.config import job_folder_name
 from ail.sweep import list_jobs
 from ail.validation import ConfigError, finished, one_line, validate
@@ -72,7 +72,7 @@ def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> 
     """Each job folder that holds a finished run must hold it for the job's config, or one
     the job runs on to a larger budget from its checkpoint (`finished`)."""
     dirs = [folder / job_folder_name(o) if multirun else folder for o in jobs]
-    done = [(o, d) for o, d in zip(jobs, dirs, strict=True) if (d / "summary.json").exists()]
+    done = [(o, d) for o, d in zip(jobs, dirs, strict=True) if run_folder.is_finished(d)]
     if not done:
         return
     with initialize_config_dir(str(CONF_DIR), version_base=None):

@@ -5,7 +5,6 @@ python -m ail.sweep +experiment=fig3 seed=0       # command-line values replace 
 """
 
 import atexit
-import json
 import sys
 from collections import Counter
 from pathlib import Path
@@ -18,7 +17,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
-from ail import CONF_DIR
+from ail import CONF_DIR, run_folder
 from ail.config import job_folder_name, register_configs
 from ail.validation import one_line
 
@@ -44,17 +43,6 @@ def jobs_of(preset_params, overrides: list[str]) -> list[list[str]]:
     return BasicSweeper.split_arguments(parsed, max_batch_size=None)[0]
 
 
-def job_status(job_dir: Path) -> str:
-    """finished, resumed (finished after a resume), failed (its last attempt left error.txt),
-    unfinished (stopped with a checkpoint or still running) or not started."""
-    summary, error = job_dir / "summary.json", job_dir / "error.txt"
-    if error.exists() and (not summary.exists() or error.stat().st_mtime > summary.stat().st_mtime):
-        return "failed"
-    if summary.exists():
-        return "resumed" if json.loads(summary.read_text()).get("resumed_from_step") else "finished"
-    return "unfinished" if job_dir.exists() else "not started"
-
-
 class SweepReport(Callback):
     """When a multirun ends (also when a job failed, or on Ctrl-C): one line of counts per
     state over every job of the sweep, and where each failed job's traceback is."""
@@ -66,14 +54,14 @@ class SweepReport(Callback):
             sweep_dir / job_folder_name(job)
             for job in jobs_of(config.hydra.sweeper.params, overrides)
         ]
-        skipped = sum((job / "summary.json").exists() for job in jobs)  # finished before
+        skipped = sum(map(run_folder.is_finished, jobs))  # finished before
         atexit.register(report, sweep_dir, jobs, skipped)
 
 
 def report(sweep_dir: Path, jobs: list[Path], skipped: int = 0) -> None:
     """The sweep's line: its jobs by state, and how many of the finished ones this command
     skipped because they had finished before it."""
-    states = {job: job_status(job) for job in jobs}
+    states = {job: run_folder.job_status(job) for job in jobs}
     count = Counter(states.values())
     counts = ", ".join(
         [f"{count['finished'] + count['resumed']} finished ({count['resumed']} after a resume)"]
@@ -86,7 +74,7 @@ def report(sweep_dir: Path, jobs: list[Path], skipped: int = 0) -> None:
     )
     for job, state in states.items():
         if state == "failed":
-            print(f"  failed: {job} (see {job / 'error.txt'})", flush=True)
+            print(f"  failed: {job} (see {job / run_folder.ERROR})", flush=True)
 
 
 def main(argv: list[str]) -> int:

@@ -12,13 +12,11 @@ populations.
 """
 
 import functools
-import json
 import logging
 import math
 import shlex
 import sys
 import time
-import traceback
 from pathlib import Path
 
 import gymnasium as gym
@@ -31,7 +29,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from torchrl import timeit
 
-from ail import CONF_DIR, demonstrations, formats
+from ail import CONF_DIR, demonstrations, formats, run_folder
 from ail.checkpoints import (
     Counters,
     Member,
@@ -190,7 +188,7 @@ def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Mem
         bad = [name for name, value in metrics[index].items() if not math.isfinite(value)]
         bad += [f"{owner} parameters" for owner, ok in finite.items() if not ok[index]]
         if bad:
-            checkpoint = member.out_dir / "checkpoint.pt"
+            checkpoint = member.out_dir / run_folder.CHECKPOINT
             last = (
                 f"{checkpoint} (step {formats.load(checkpoint, mmap=True)['counters']['steps']})"
                 if checkpoint.exists()
@@ -244,7 +242,7 @@ def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list
     for index, (cfg, job_overrides) in enumerate(zip(cfgs, overrides, strict=True)):
         out_dir = Path(cfg.output_dir)
         if finished(cfg, out_dir):
-            summaries[index] = json.loads((out_dir / "summary.json").read_text())
+            summaries[index] = run_folder.read_summary(out_dir)
         else:
             members.append((index, Member(cfg, job_overrides, out_dir)))
     if members:
@@ -301,7 +299,7 @@ def run_population(members: list[Member]) -> list[dict]:
     for member in members:
         # A lengthened run is unfinished until its new budget: its old summary would answer
         # for the new config if it stopped on the way.
-        (member.out_dir / "summary.json").unlink(missing_ok=True)
+        (member.out_dir / run_folder.SUMMARY).unlink(missing_ok=True)
         member.recorder = RunRecorder(
             member.out_dir, member.cfg, parts.anchors, resume_step=counters.steps or None
         )
@@ -414,7 +412,7 @@ def run(*overrides: str, output_dir: str | Path | None = None) -> dict:
 def interrupted_line(out_dir: Path, overrides: list[str]) -> str:
     """Where an interrupted run stands, and the command that resumes it there."""
     command = shlex.join(["python", "-m", "ail.train", *overrides, f"hydra.run.dir={out_dir}"])
-    checkpoint = out_dir / "checkpoint.pt"
+    checkpoint = out_dir / run_folder.CHECKPOINT
     if not checkpoint.exists():
         return f"interrupted before the first checkpoint in {out_dir}; start again: {command}"
     step = formats.load(checkpoint, mmap=True)["counters"]["steps"]
@@ -489,7 +487,7 @@ def main(cfg: DictConfig) -> float:
         sys.exit(f"error: {err}")
     except Exception as err:
         # Kept beside the run so a sweep's summary can point at it.
-        Path(cfg.output_dir, "error.txt").write_text(traceback.format_exc())
+        run_folder.record_error(Path(cfg.output_dir))
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise  # the launcher records the failure and runs the other jobs
         if not isinstance(err, (ConfigError, NumericalError, demonstrations.DemonstrationError)):

@@ -3,7 +3,8 @@
 `validate` fails in one line on a config that cannot run. `check_folder_config` fails where a
 folder already holds a run (finished, or a checkpoint) of another config: a result is only ever
 reused for, or resumed into, the config that made it, or one that runs a TD3 run on to a larger
-budget (`ail.config.lengthens`). `finished` says whether a folder's run is done.
+budget (`ail.config.lengthens`). `finished` says whether a folder's run is done for a config
+(`ail.run_folder`: what the folder's files say).
 """
 
 import importlib
@@ -14,7 +15,7 @@ from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail import demonstrations
+from ail import demonstrations, run_folder
 from ail.config import PPOConfig, TD3Config, differing_keys, lengthens
 from ail.discriminator import CRITIC_SQUASHES
 from ail.envs import check_env, recorded_features
@@ -127,40 +128,33 @@ def check_folder_config(saved: dict, requested: dict, what: Path) -> None:
 
 def finished_config(folder: Path) -> dict:
     """The config that made a folder's summary.json."""
-    saved = Path(folder) / "config.yaml"
-    if not saved.exists():
-        raise FolderConflict(f"{folder} holds summary.json but no config.yaml: what ran is unknown")
-    return OmegaConf.to_container(OmegaConf.load(saved), resolve=False)
+    saved = run_folder.saved_config(folder)
+    if saved is None:
+        raise FolderConflict(
+            f"{folder} holds {run_folder.SUMMARY} but no {run_folder.CONFIG}: what ran is unknown"
+        )
+    return saved
 
 
 def check_finished_run(folder: Path, requested: dict) -> bool:
     """A folder's summary.json answers only for the config in its config.yaml. True: it
     answers for `requested`; False: `requested` runs it on to a larger budget (`lengthens`)."""
     saved = finished_config(folder)
-    check_folder_config(saved, requested, Path(folder) / "summary.json")
+    check_folder_config(saved, requested, Path(folder) / run_folder.SUMMARY)
     return not lengthens(saved, requested)
-
-
-def find_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
-    """The checkpoint a run resumes from: its folder's checkpoint.pt (an exact resume), else
-    the portable copy (TD3's replay buffer then refills from the policy), else None."""
-    for folder in (out_dir, Path(cfg.checkpoint.portable_dir or out_dir)):
-        if (folder / "checkpoint.pt").exists():
-            return folder / "checkpoint.pt"
-    return None
 
 
 def finished(cfg: DictConfig, out_dir: Path) -> bool:
     """Whether `out_dir` holds the finished run of `cfg`. False where it holds none, or one
     that `cfg` runs on to a larger budget from its checkpoint; a FolderConflict where it holds
     another config's, or one to run on with no checkpoint left."""
-    if not (out_dir / "summary.json").exists():
+    if not run_folder.is_finished(out_dir):
         return False
     if check_finished_run(out_dir, OmegaConf.to_container(cfg, resolve=True)):
         return True
-    if find_checkpoint(cfg, out_dir) is None:
+    if run_folder.find_checkpoint(out_dir, cfg.checkpoint.portable_dir) is None:
         raise FolderConflict(
-            f"{out_dir} finished a shorter budget and holds no checkpoint.pt to run on from: "
-            "use a new output folder"
+            f"{out_dir} finished a shorter budget and holds no {run_folder.CHECKPOINT} to run "
+            "on from: use a new output folder"
         )
     return False

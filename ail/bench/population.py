@@ -20,7 +20,7 @@ import numpy as np
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from ail import CONF_DIR, demonstrations
+from ail import CONF_DIR, demonstrations, run_folder
 from ail.networks import native_bf16
 
 FULL_LENGTH_ID = "ail-bench/HopperFullLength-v5"
@@ -99,7 +99,7 @@ def population_rate(
     for population in group(keys, cfgs, members):
         train_population([cfgs[i] for i in population], [[] for _ in population])
     wall = time.perf_counter() - start
-    evaluations = len((out / "seed=0" / "metrics.csv").read_text().splitlines()) - 1
+    evaluations = len((out / "seed=0" / run_folder.METRICS).read_text().splitlines()) - 1
     eval_steps = evaluations * sizes["pop_eval_episodes"] * 1000  # every episode at the limit
     return {
         "members": members,

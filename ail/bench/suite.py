@@ -36,7 +36,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl import timeit
 
-from ail import EXPERTS_DIR, PROJECT_ROOT
+from ail import EXPERTS_DIR, PROJECT_ROOT, run_folder
 from ail.bench import population as bench_population
 from ail.bench import td3 as bench_td3
 
@@ -518,7 +518,7 @@ def training_rate(algo: str, sizes: dict, root: Path, out_dir: Path) -> dict:
     wall = time.perf_counter() - wall
     policy_seconds = built[0].collector.policy_seconds
 
-    with open(out_dir / "metrics.csv") as f:
+    with open(out_dir / run_folder.METRICS) as f:
         rows = [r for r in csv.DictReader(f)]
     start_step = sizes["td3_start"] if td3 else 0
     measured = [r for r in rows if int(r["step"]) > start_step]

@@ -1,0 +1,80 @@
+"""What a run folder holds, by name, and what its files say of the run: every module that
+writes or reads a run folder takes the names and the states from here.
+
+A run folder holds `config.yaml` (the resolved config, written at the start), `metrics.csv`
+(one row per evaluation), `summary.json` (written at the end: the run finished), `train.log`,
+`checkpoint.pt` and `best.pt`; `error.txt` where its last attempt failed, `policies/<step>.pt`
+with `eval.keep_policies`, and `videos/` once evaluated with `video=true`. A
+`checkpoint.portable_dir` holds a checkpoint.pt without the replay buffer, with copies of the
+run's best.pt and metrics.csv.
+
+Whether a finished run answers for a requested config is `ail.validation.finished`'s to say.
+"""
+
+import json
+import traceback
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+CONFIG = "config.yaml"
+METRICS = "metrics.csv"
+SUMMARY = "summary.json"
+CHECKPOINT = "checkpoint.pt"
+BEST = "best.pt"  # the best-evaluated policy
+# Hydra names a job's log after the task's module (ail.train); a population writes each
+# member's own under the same name.
+LOG = "train.log"
+ERROR = "error.txt"  # the traceback of the last attempt that failed
+POLICIES = "policies"  # with eval.keep_policies: each evaluated policy, <step>.pt
+VIDEOS = "videos"
+PORTABLE_COPIES = (BEST, METRICS)  # beside a portable checkpoint.pt
+
+
+def is_finished(folder: Path) -> bool:
+    """Whether the run in `folder` finished (for the config in its config.yaml)."""
+    return (Path(folder) / SUMMARY).exists()
+
+
+def read_summary(folder: Path) -> dict:
+    return json.loads((Path(folder) / SUMMARY).read_text())
+
+
+def saved_config(folder: Path) -> dict | None:
+    """The config that made the run in `folder`, as its config.yaml records it; None without one."""
+    path = Path(folder) / CONFIG
+    if not path.exists():
+        return None
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+
+
+def find_checkpoint(folder: Path, portable_dir: str | Path | None) -> Path | None:
+    """The checkpoint a run resumes from: its folder's checkpoint.pt (an exact resume), else
+    the portable copy's (TD3's replay buffer then refills from the policy), else None."""
+    for candidate in (Path(folder), Path(portable_dir or folder)):
+        if (candidate / CHECKPOINT).exists():
+            return candidate / CHECKPOINT
+    return None
+
+
+def job_status(folder: Path) -> str:
+    """finished, resumed (finished after a resume), failed (its last attempt left error.txt),
+    unfinished (stopped with a checkpoint or still running) or not started."""
+    summary, error = Path(folder) / SUMMARY, Path(folder) / ERROR
+    if error.exists() and (not summary.exists() or error.stat().st_mtime > summary.stat().st_mtime):
+        return "failed"
+    if summary.exists():
+        return "resumed" if read_summary(folder).get("resumed_from_step") else "finished"
+    return "unfinished" if Path(folder).exists() else "not started"
+
+
+def record_error(folder: Path) -> None:
+    """The exception being handled, its traceback, as the folder's error.txt: a sweep's line
+    points at it."""
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    (Path(folder) / ERROR).write_text(traceback.format_exc())
+
+
+def video_path(folder: Path, policy: str) -> Path:
+    """Where `python -m ail.evaluate <folder> policy=<policy> video=true` writes its video."""
+    return Path(folder) / VIDEOS / f"{policy}.mp4"

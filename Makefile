@@ -44,7 +44,7 @@ slurm:
 		apt-get install -y -q --no-install-recommends $(SLURM_PACKAGES) || \
 		{ apt-get update -q && apt-get install -y -q --no-install-recommends $(SLURM_PACKAGES); }; fi
 
-# The SLURM launcher on that cluster: a sweep whose jobs SLURM stops and requeues (about a minute).
+# The SLURM launcher on that cluster: a sweep whose jobs SLURM stops and requeues (a minute or two).
 test-slurm: slurm
 	$(PYTHON) -m pytest -q -m slow tests/test_slurm.py
 

@@ -1,8 +1,11 @@
-"""The README's links and pictures point at committed files, and its training commands compose."""
+"""The README's and docs/*.md's links and pictures point at committed files (and their anchors at
+headings that exist), the README stays a page a newcomer reads in minutes, and every training
+command in them composes."""
 
 import re
 import shlex
 import subprocess
+from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -11,14 +14,24 @@ from ail import CONF_DIR, PROJECT_ROOT
 from ail.preflight import multirun_flag_first, named_sweep_dir
 from ail.sweep import list_jobs
 
-README = (PROJECT_ROOT / "README.md").read_text()
-TARGETS = sorted(
-    {
-        target.split("#")[0]
-        for target in re.findall(r"\]\(([^)\s]+)\)", README)
-        if not target.startswith(("http://", "https://", "#"))
-    }
-)
+README = PROJECT_ROOT / "README.md"
+PAGES = [README, *sorted((PROJECT_ROOT / "docs").glob("*.md"))]
+README_LINES = 250  # what a newcomer reads in about ten minutes; the rest lives in docs/
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def links() -> list[tuple[str, str]]:
+    """(page, target) of every relative link, the target relative to the repository."""
+    found = set()
+    for page in PAGES:
+        for target in LINK.findall(page.read_text()):
+            if target.startswith(("http://", "https://")):
+                continue
+            path, _, anchor = target.partition("#")
+            resolved = (page.parent / path).resolve() if path else page.resolve()
+            relative = resolved.relative_to(PROJECT_ROOT.resolve()).as_posix()
+            found.add((page.relative_to(PROJECT_ROOT).as_posix(), f"{relative}#{anchor}"))
+    return sorted(found)
 
 
 def committed(path: str) -> bool:
@@ -28,31 +41,55 @@ def committed(path: str) -> bool:
     return listed.returncode == 0
 
 
-@pytest.mark.parametrize("target", TARGETS)
-def test_every_readme_link_resolves_to_a_committed_file(target):
-    assert (PROJECT_ROOT / target).exists(), target
-    assert committed(target), f"{target} exists but is not committed"
+def slug(heading: str) -> str:
+    """A heading's anchor as GitHub makes it: lower case, punctuation dropped, spaces to '-'."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
 
 
-def test_the_readme_has_links_to_check():
-    assert "docs/provenance.md" in TARGETS
+def anchors(path: Path) -> set[str]:
+    text = re.sub(r"```.*?```", "", path.read_text(), flags=re.S)  # no headings in code
+    return {slug(line.lstrip("#")) for line in text.splitlines() if line.startswith("#")}
 
 
-def readme_commands(prefix: str) -> list[str]:
-    """The README's command lines starting with `prefix`, from its code blocks, without their
+@pytest.mark.parametrize("page, target", links())
+def test_every_link_resolves_to_a_committed_file_and_heading(page, target):
+    path, _, anchor = target.partition("#")
+    assert (PROJECT_ROOT / path).exists(), f"{page}: {path}"
+    assert committed(path), f"{page}: {path} exists but is not committed"
+    if anchor and path.endswith(".md"):
+        assert anchor in anchors(PROJECT_ROOT / path), f"{page}: no heading for #{anchor}"
+
+
+def test_the_pages_have_links_to_check():
+    targets = {target.split("#")[0] for _, target in links()}
+    assert {"docs/provenance.md", "docs/readings.md", "docs/results/table1.md"} <= targets
+    assert {page.name for page in PAGES} >= {"README.md", "readings.md", "sweeps.md"}
+
+
+def test_the_readme_is_short_and_links_every_docs_page():
+    text = README.read_text()
+    assert len(text.splitlines()) < README_LINES
+    for page in PAGES[1:]:
+        assert f"](docs/{page.name})" in text, f"the README does not link docs/{page.name}"
+
+
+def commands(prefix: str) -> list[str]:
+    """The pages' command lines starting with `prefix`, from their code blocks, without their
     trailing comments."""
-    blocks = re.findall(r"```[a-z]*\n(.*?)```", README, re.S)
+    blocks = [block for page in PAGES for block in re.findall(r"```[a-z]*\n(.*?)```",
+                                                              page.read_text(), re.S)]  # fmt: skip
     lines = [line.split("  #")[0].strip() for block in blocks for line in block.splitlines()]
-    return [line for line in lines if line.startswith(prefix)]
+    return sorted({line for line in lines if line.startswith(prefix)})
 
 
-TRAIN_COMMANDS = readme_commands("python -m ail.train")
+TRAIN_COMMANDS = commands("python -m ail.train")
 
 
 @pytest.mark.parametrize("line", TRAIN_COMMANDS)
-def test_every_readme_training_command_composes_as_written(line):
+def test_every_training_command_composes_as_written(line):
     """Each command's argv as `python -m ail.train` rewrites it (`-m` anywhere, an ad-hoc
-    sweep's folder named), its first job composed: a command of the README that would fail
+    sweep's folder named), its first job composed: a command of the pages that would fail
     fails here."""
     argv = named_sweep_dir(multirun_flag_first(shlex.split(line)[3:]))
     overrides = [a for a in argv if a not in ("-m", "--multirun")]
@@ -61,6 +98,12 @@ def test_every_readme_training_command_composes_as_written(line):
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         cfg = compose("config", overrides=jobs[0], return_hydra_config=True)
     assert cfg.total_steps > 0 and cfg.reward.name and cfg.env.id
+
+
+def test_the_docs_commands_are_checked_too():
+    readme_only = re.findall(r"```[a-z]*\n(.*?)```", README.read_text(), re.S)
+    in_readme = {line.split("  #")[0].strip() for b in readme_only for line in b.splitlines()}
+    assert set(TRAIN_COMMANDS) - in_readme, "no docs page's training command is collected"
 
 
 def test_the_headline_sweep_is_five_seeds_in_a_folder_named_after_it():

@@ -1,0 +1,381 @@
+"""Every reading of the results is a comparison the committed record checks.
+
+The README and docs/*.md tag each claim they make about the runs with `<!-- claim: NAME -->`;
+CLAIMS below holds the check of each name, run against the committed jobs (multirun/*/<job>/
+as `make results` reads them). A new run that changes a conclusion fails its claim's test
+instead of leaving a false sentence, a tag without a check fails, and so does a check no text
+makes.
+"""
+
+import csv
+import re
+import subprocess
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ail import PROJECT_ROOT
+from ail.demonstrations import folder_for, read_metadata
+from ail.report.references import ZERO_ACTION, read_paper_results
+from ail.report.runs import LAST, Run, group_cells, load_runs
+from ail.statistics import difference_with_ci, mean_with_ci
+
+TEXTS = [PROJECT_ROOT / "README.md", *sorted((PROJECT_ROOT / "docs").glob("*.md"))]
+TAG = re.compile(r"<!-- claim: ([a-z0-9-]+) -->")
+NEGATIVE = ("logit", "negative_log", "inverse")  # R1, R4, R6: negative wherever D < 1/2
+POSITIVE = ("prob", "positive_log", "square", "sqrt")  # R2, R3, R7, R8 (R5 read on its own)
+PAPER_ALGO = "gail_ppo"
+# What `make results` reads (the Makefile's RECORD), and Ant's reference on its whole
+# observation; not bf16_check, whose fp32 and bf16 runs are a question of their own.
+# A config group's env as the record's cells name it: the task and the keys telling it apart.
+TASKS = {
+    "ant_without_contact_forces": ("ant", {"env.kwargs.include_cfrc_ext_in_observation": "false"})
+}
+PRESETS = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fig2",
+           "contact_forces")  # fmt: skip
+
+
+@cache
+def record() -> dict:
+    """{cell: runs} of the committed jobs of PRESETS."""
+    patterns = [f"multirun/{preset}/*/summary.json" for preset in PRESETS]
+    listed = subprocess.run(
+        ["git", "ls-files", *patterns],
+        cwd=PROJECT_ROOT, capture_output=True, text=True, check=True,
+    ).stdout.split()  # fmt: skip
+    runs, unreadable = load_runs([PROJECT_ROOT / Path(path).parent for path in listed])
+    assert not unreadable, unreadable
+    return group_cells(runs)
+
+
+def runs_of(env, reward, algo=PAPER_ALGO, *, absorbing=False, extended=False) -> list[Run]:
+    """The finished runs of the plain cell of these: its variant names at most its budget (and,
+    for the presets' Ant, the observation without contact forces)."""
+    task, variant = TASKS.get(env, (env, {}))
+    found = [
+        runs
+        for key, runs in record().items()
+        if (key.env, key.reward, key.algo, key.experts) == (task, reward, algo, 5)
+        and (key.absorbing, key.extended) == (absorbing, extended)
+        and {k: v for k, v in key.variant if k != "total_steps"} == variant
+    ]
+    assert len(found) == 1, (env, reward, algo, absorbing, extended, len(found))
+    return [run for run in found[0] if run.finished]
+
+
+def seeds(env, reward, algo=PAPER_ALGO, statistic=LAST, **where) -> np.ndarray:
+    return np.array([run.final(statistic) for run in runs_of(env, reward, algo, **where)])
+
+
+def cell(env, reward, algo=PAPER_ALGO, statistic=LAST, **where) -> float:
+    return float(seeds(env, reward, algo, statistic, **where).mean())
+
+
+def reference(env) -> np.ndarray:
+    """PPO on the environment's own reward (the reference row)."""
+    return seeds(env, "env", "ppo")
+
+
+def zero_action(env) -> float:
+    return float(read_metadata(folder_for(env, None))[ZERO_ACTION])
+
+
+def paper(env, reward) -> float:
+    return read_paper_results()[reward, env]
+
+
+def last_lengths(run: Run, evaluations: int = 5) -> np.ndarray:
+    """The mean episode length of each of its last evaluations (metrics.csv's eval_length)."""
+    with open(run.folder / "metrics.csv", newline="") as f:
+        rows = [row for row in csv.DictReader(f) if row["eval_length"]]
+    return np.array([float(row["eval_length"]) for row in rows[-evaluations:]])
+
+
+def aggregate_rows(section: str) -> dict[str, list[tuple[float, float, float]]]:
+    """{shape label: [(value, low, high) per column]} of a table of aggregate.md."""
+    text = (PROJECT_ROOT / "docs/results/aggregate.md").read_text()
+    body = text.split(f"## {section}")[1].split("\n## ")[0]
+    rows = {}
+    for line in body.splitlines():
+        if line.startswith("| R"):
+            label, *columns = [part.strip() for part in line.strip("|").split("|")]
+            numbers = [re.findall(r"-?\d+\.\d+", column) for column in columns]
+            rows[label] = [tuple(map(float, n)) for n in numbers if len(n) == 3]
+    return rows
+
+
+# ------------------------------------------------------------------------------ the claims
+
+CLAIMS = {}  # claim name -> its check
+
+
+def claim(check):
+    """Register a check under its claim's name (underscores as dashes)."""
+    CLAIMS[check.__name__.replace("_", "-")] = check
+    return check
+
+
+@claim
+def across_tasks_positive_above_negative():
+    iqm = {label: columns[0] for label, columns in aggregate_rows("Table I").items()}
+    positive = [iqm[label] for label in ("R2 prob", "R3 positive_log", "R5 exp", "R7 square",
+                                         "R8 sqrt")]  # fmt: skip
+    negative = [iqm[label] for label in ("R1 logit", "R4 negative_log", "R6 inverse")]
+    assert min(low for _, low, _ in positive) > max(high for _, _, high in negative)
+
+
+@claim
+def across_tasks_r3_beats_negative_not_positive():
+    rows = aggregate_rows("Table I")
+    improvement = {label: columns[1] for label, columns in rows.items() if len(columns) > 1}
+    for label in ("R1 logit", "R4 negative_log", "R6 inverse"):
+        assert improvement[label][1] > 0.5, label  # the whole interval above a coin toss
+    for label in ("R2 prob", "R5 exp", "R7 square", "R8 sqrt"):
+        assert improvement[label][1] < 0.5 < improvement[label][2], label
+
+
+@claim
+def hopper_negative_shapes_fail():
+    for reward in NEGATIVE:
+        assert seeds("hopper", reward).max() < zero_action("hopper"), reward
+
+
+@claim
+def hopper_positive_shapes_reach_the_expert():
+    for reward in POSITIVE:
+        assert seeds("hopper", reward).min() >= 0.95, reward
+
+
+@claim
+def hopper_positive_above_one_and_the_paper():
+    for reward in POSITIVE:
+        assert cell("hopper", reward) > max(1.0, paper("hopper", reward)), reward
+
+
+@claim
+def hopper_experts_episodes_fall():
+    with np.load(PROJECT_ROOT / "experts/hopper/demonstrations.npz") as data:
+        assert (data["episode_lengths"] < 1000).any()
+
+
+@claim
+def hopper_r5_fails_less_often_than_the_paper_says():
+    values = seeds("hopper", "exp")
+    assert (values >= 0.95).sum() >= 2 and values.mean() > paper("hopper", "exp")
+
+
+@claim
+def hopper_positive_at_least_the_backend():
+    for reward in POSITIVE:
+        assert cell("hopper", reward) >= reference("hopper").mean(), reward
+
+
+@claim
+def hopper_backend_has_one_seed_far_below():
+    values = np.sort(reference("hopper"))
+    assert values[0] < 0.6 < 1.0 < values[1]
+
+
+@claim
+def reacher_every_cell_just_below_the_paper():
+    for reward in (*POSITIVE, *NEGATIVE, "exp"):
+        gap = paper("reacher", reward) - cell("reacher", reward)
+        assert 0 < gap < 0.07, reward
+
+
+@claim
+def reacher_r1_r4_at_the_zero_action_score():
+    for reward in ("logit", "negative_log"):
+        assert abs(cell("reacher", reward) - zero_action("reacher")) < 0.01, reward
+    for reward in ("prob", "positive_log", "exp", "inverse", "square", "sqrt"):
+        assert cell("reacher", reward) > max(cell("reacher", r) for r in ("logit", "negative_log"))
+
+
+@claim
+def reacher_backend_reaches_the_expert():
+    assert reference("reacher").mean() >= 0.99
+    assert all(reference("reacher").mean() > cell("reacher", r) for r in (*POSITIVE, *NEGATIVE))
+
+
+@claim
+def halfcheetah_every_cell_below_the_paper():
+    for reward in (*POSITIVE, *NEGATIVE, "exp"):
+        assert cell("halfcheetah", reward) < min(0.75, paper("halfcheetah", reward)), reward
+        assert cell("halfcheetah", reward, statistic="best") < 0.8, reward
+
+
+@claim
+def halfcheetah_negative_shapes_learn():
+    for reward in NEGATIVE:
+        assert cell("halfcheetah", reward) > 0.3, reward
+
+
+@claim
+def halfcheetah_backend_among_the_imitators():
+    means = [cell("halfcheetah", r) for r in (*POSITIVE, *NEGATIVE, "exp")]
+    assert min(means) < reference("halfcheetah").mean() < max(means) < 0.75
+
+
+@claim
+def walker2d_negative_shapes_fail():
+    for reward in NEGATIVE:
+        assert seeds("walker2d", reward).max() < zero_action("walker2d"), reward
+
+
+@claim
+def walker2d_positive_below_one_and_the_paper():
+    for reward in POSITIVE:
+        assert cell("walker2d", reward) < min(1.0, paper("walker2d", reward)), reward
+
+
+@claim
+def walker2d_best_evaluation_near_the_paper():
+    for reward in POSITIVE:
+        assert abs(cell("walker2d", reward, statistic="best") - paper("walker2d", reward)) < 0.05
+
+
+@claim
+def walker2d_backend_above_the_expert():
+    assert reference("walker2d").min() > 1.1
+
+
+@claim
+def walker2d_r5_learns():
+    assert cell("walker2d", "exp") > 0.5 > paper("walker2d", "exp")
+
+
+@claim
+def walker2d_falls_and_slow_walking_both_hold_cells_below_one():
+    runs = [run for reward in POSITIVE for run in runs_of("walker2d", reward)]
+    below = [run for run in runs if run.final(LAST) < 1.0]
+    assert any((last_lengths(run) < 1000).any() for run in below)  # falls
+    assert any((last_lengths(run) == 1000).all() for run in below)  # no fall, still below 1
+
+
+@claim
+def ant_negative_shapes_fail_at_the_papers_level():
+    for reward in NEGATIVE:
+        assert seeds("ant_without_contact_forces", reward).max() < zero_action("ant")
+        assert abs(cell("ant_without_contact_forces", reward) - paper("ant", reward)) < 0.01
+
+
+@claim
+def ant_positive_shapes_far_below_the_paper():
+    for reward in POSITIVE:
+        assert seeds("ant_without_contact_forces", reward).max() < 0.25 < 1.0 < paper("ant", reward)
+
+
+@claim
+def ant_backend_above_every_imitator():
+    best = max(cell("ant_without_contact_forces", r) for r in (*POSITIVE, *NEGATIVE, "exp"))
+    assert reference("ant_without_contact_forces").min() > best
+
+
+@claim
+def ant_contact_forces_stop_the_backend():
+    with_forces = reference("ant")
+    assert with_forces.max() < zero_action("ant")
+    assert with_forces.max() < reference("ant_without_contact_forces").min()
+
+
+@claim
+def ant_r8_still_climbing_at_1m():
+    for run in runs_of("ant_without_contact_forces", "sqrt"):
+        assert run.final(LAST) > run.final_at(500_000, LAST), run.seed
+
+
+@claim
+def bipedalwalker_split():
+    for reward in ("positive_log", "square", "sqrt"):
+        assert cell("bipedalwalker", reward) >= 0.95, reward
+    assert seeds("bipedalwalker", "negative_log").max() < 0.1
+
+
+@claim
+def bipedalwalker_r3_at_the_backend():
+    assert abs(cell("bipedalwalker", "positive_log") - reference("bipedalwalker").mean()) < 0.05
+
+
+@claim
+def bipedalwalker_r1_and_r5_above_the_paper():
+    assert cell("bipedalwalker", "logit") > 0.9 > paper("bipedalwalker", "logit") + 0.5
+    assert cell("bipedalwalker", "exp") > paper("bipedalwalker", "exp") + 0.2
+
+
+@claim
+def bipedalwalker_r6_inconsistent():
+    values = seeds("bipedalwalker", "inverse")
+    assert values.min() < 0.1 and values.max() > 0.5
+
+
+@claim
+def budget_walker2d_closes_on_the_expert_not_the_paper():
+    (run,) = runs_of("walker2d", "positive_log", extended=True)
+    at_1m, at_10m = run.final_at(1_000_000, LAST), run.final(LAST)
+    assert at_1m < at_10m < 1.0 < paper("walker2d", "positive_log")
+
+
+@claim
+def budget_halfcheetah_stays_where_table1_has_it():
+    for reward in ("positive_log", "negative_log"):
+        values = seeds("halfcheetah", reward, extended=True)
+        assert len(values) == 2 and values.max() < 0.75 < paper("halfcheetah", reward)
+
+
+@claim
+def absorbing_negative_shapes_learn():
+    for reward in NEGATIVE:
+        after = seeds("hopper", reward, absorbing=True)
+        difference = difference_with_ci(seeds("hopper", reward), after)
+        assert after.min() >= 0.85 and difference.low > 0, reward
+
+
+@claim
+def absorbing_positive_shapes_unchanged():
+    for reward in ("exp", "square", "sqrt"):
+        difference = difference_with_ci(seeds("hopper", reward), seeds("hopper", reward,
+                                                                       absorbing=True))  # fmt: skip
+        assert difference.low < 0 < difference.high, reward
+
+
+@claim
+def absorbing_r2_r3_lower_but_undecided():
+    for reward in ("prob", "positive_log"):
+        before, after = seeds("hopper", reward), seeds("hopper", reward, absorbing=True)
+        difference = difference_with_ci(before, after)
+        assert difference.mean < 0 and difference.low < 0 < difference.high, reward
+    assert (seeds("hopper", "positive_log", absorbing=True) >= 0.95).sum() == 1
+
+
+@claim
+def fig3_wgail_ppo_split():
+    assert seeds("bipedalwalker", "positive_log", "wgail_ppo").min() >= 0.95
+    assert seeds("bipedalwalker", "negative_log", "wgail_ppo").max() < 0.1
+
+
+@claim
+def cells_of_three_seeds_have_wide_intervals():
+    estimate = mean_with_ci(seeds("walker2d", "square"))
+    assert estimate.n == 3 and estimate.high - estimate.low > 0.5
+
+
+def tags() -> dict[str, list[str]]:
+    """{claim name: the texts that make it}."""
+    found = {}
+    for path in TEXTS:
+        for name in TAG.findall(path.read_text()):
+            found.setdefault(name, []).append(path.name)
+    return found
+
+
+@pytest.mark.parametrize("name", sorted(CLAIMS))
+def test_the_record_supports_the_claim(name):
+    CLAIMS[name]()
+
+
+def test_every_claim_of_the_texts_has_a_check_and_every_check_a_claim():
+    made = tags()
+    assert sorted(set(made) - set(CLAIMS)) == [], "claims without a check"
+    assert sorted(set(CLAIMS) - set(made)) == [], "checks no text makes"

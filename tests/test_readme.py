@@ -79,7 +79,8 @@ def commands(prefix: str) -> list[str]:
     trailing comments."""
     blocks = [block for page in PAGES for block in re.findall(r"```[a-z]*\n(.*?)```",
                                                               page.read_text(), re.S)]  # fmt: skip
-    lines = [line.split("  #")[0].strip() for block in blocks for line in block.splitlines()]
+    joined = [re.sub(r"\\\n\s*", "", block) for block in blocks]  # continued lines as one
+    lines = [line.split("  #")[0].strip() for block in joined for line in block.splitlines()]
     return sorted({line for line in lines if line.startswith(prefix)})
 
 

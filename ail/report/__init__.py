@@ -52,10 +52,10 @@ after the paper's eight, labelled by its name and formula.
 
 A run's final normalized return (`--final`) is the mean of its last 5 evaluations' normalized
 return in metrics.csv (`last5`, the default: summary.json's `final_normalized_return`), its
-best evaluation (`best`), or the mean of its last 30 (`last30`, what DOIL's plots show). A run without summary.json is unfinished: it is listed, and left out
-of every table and figure. Table I, Fig. 2 and the curves show the paper's GAIL-PPO with 5
-expert trajectories where such runs exist (see `choose_setting`). Every warning in summary.md
-is also printed.
+best evaluation (`best`), or the mean of its last 30 (`last30`, what DOIL's plots show). A
+run without summary.json is unfinished: it is listed, and left out of every table and figure.
+Table I, Fig. 2 and the curves show the paper's GAIL-PPO with 5 expert trajectories where such
+runs exist (see `choose_setting`). Every warning in summary.md is also printed.
 """
 
 import argparse

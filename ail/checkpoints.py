@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ail import demonstrations, formats, run_folder
+from ail import compat, demonstrations, formats, run_folder
 from ail import members as members_
 from ail.discriminator import Discriminator
 from ail.envs import ActionLog, Collector, ReplayMismatch, env_state, load_env_state
@@ -292,7 +292,7 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
                     load_env_state(env, state["envs"]["eval_env"])
                 else:
                     env.np_random.bit_generator.state = state["envs"]["eval_rng"]
-        except ReplayMismatch as err:
+        except (ReplayMismatch, compat.MissingPrivateAPI) as err:
             folders = ", ".join(str(member.out_dir) for member in members)
             raise ConfigError(f"cannot resume {folders} mid-episode: {err}") from None
     return Counters(**states[0]["counters"])

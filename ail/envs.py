@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from ail import compat
 from ail.absorbing import IndicatorObservation
 from ail.config import EnvConfig, env_kwargs
 
@@ -266,18 +267,23 @@ def make_resumable_env(cfg: EnvConfig, absorbing: bool = False) -> gym.Env:
 def env_state(env: gym.Env) -> dict | None:
     """What continues an env exactly where it is: MuJoCo's integration state (positions,
     velocities, actuators, the solver's warm start, time), the time limit's step count and the
-    env's generator; an `ActionLog`'s log; None for any other env whose state cannot be saved."""
+    env's generator; an `ActionLog`'s log; None for any other env whose state cannot be saved,
+    and for a MuJoCo env where gymnasium's time limit hides its count (`compat.elapsed_steps`)."""
     if isinstance(env, ActionLog):
         return {"replay": env.state_dict()}
     if not is_mujoco(env):
         return None
+    limit = _time_limit(env)
+    try:
+        elapsed = None if limit is None else compat.elapsed_steps(limit)
+    except compat.MissingPrivateAPI:
+        return None
     base = env.unwrapped
     physics = np.empty(mujoco.mj_stateSize(base.model, STATE_SPEC))
     mujoco.mj_getState(base.model, base.data, physics, STATE_SPEC)
-    limit = _time_limit(env)
     return {
         "physics": physics,
-        "elapsed_steps": None if limit is None else limit._elapsed_steps,
+        "elapsed_steps": elapsed,
         "rng": base.np_random.bit_generator.state,
     }
 
@@ -292,7 +298,7 @@ def load_env_state(env: gym.Env, state: dict) -> None:
     mujoco.mj_setState(base.model, base.data, state["physics"], STATE_SPEC)
     limit = _time_limit(env)
     if limit is not None:
-        limit._elapsed_steps = state["elapsed_steps"]
+        compat.set_elapsed_steps(limit, state["elapsed_steps"])
     base.np_random.bit_generator.state = state["rng"]
 
 

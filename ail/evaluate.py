@@ -23,7 +23,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
-from ail import CONF_DIR, demonstrations, formats, run_folder
+from ail import CONF_DIR, compat, demonstrations, formats, run_folder
 from ail.config import register_configs
 from ail.envs import Policy, make_env, run_episodes
 from ail.learners import make_learner
@@ -111,7 +111,7 @@ def lighten_rendering(env) -> None:
         return  # Box2D renders with pygame
     base.model.vis.quality.offsamples = 0  # read when the render context is made
     base.model.vis.quality.shadowsize = 0
-    scene = base.mujoco_renderer._get_viewer("rgb_array").scn  # made here, with the context
+    scene = compat.offscreen_scene(base.mujoco_renderer)  # made here, with the context
     for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                  mujoco.mjtRndFlag.mjRND_SKYBOX):  # fmt: skip
         scene.flags[flag] = 0

@@ -26,6 +26,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from ail import compat
+
 # name -> (torch function, in place on a layer's fresh output; numpy function)
 ACTIVATIONS = {
     "tanh": (torch.tanh_, np.tanh),
@@ -42,8 +44,7 @@ def native_bf16() -> bool:
     """Whether this CPU computes bf16 matmuls in hardware (AVX512-BF16 or AMX). Without it
     torch runs them through a fallback far slower than fp32 (measured on an AVX2 core: 1.3
     against 80 GFLOP/s), so `precision=bf16` pays only on such CPUs and on CUDA."""
-    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")  # private in torch.cpu
-    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
+    return any(compat.cpu_supports(feature) for feature in ("avx512_bf16", "amx_tile"))
 
 
 @contextlib.contextmanager

@@ -10,14 +10,13 @@ from collections import Counter
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
-from ail import CONF_DIR, run_folder
+from ail import CONF_DIR, compat, run_folder
 from ail.config import job_folder_name, register_configs
 from ail.validation import one_line
 
@@ -40,7 +39,7 @@ def jobs_of(preset_params, overrides: list[str]) -> list[list[str]]:
         key, _, value = item.partition("=")
         params[key] = value
     parsed = parser.parse_overrides([f"{k}={v}" for k, v in params.items()])
-    return BasicSweeper.split_arguments(parsed, max_batch_size=None)[0]
+    return compat.sweep_jobs(parsed)
 
 
 class SweepReport(Callback):

@@ -33,6 +33,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
+from ail import compat
 from ail import members as members_
 from ail.absorbing import absorbing_state
 from ail.config import TD3Config
@@ -260,7 +261,7 @@ class TD3:
                 actor_loss.sum().backward()
                 self.actor_optimizer.step()
                 with torch.no_grad():
-                    torch._foreach_lerp_(self.target_params, self.online_params, self.cfg.tau)
+                    compat.lerp_(self.target_params, self.online_params, self.cfg.tau)
                 sums["rl/actor_loss"] += actor_loss.detach()
                 actor_steps += 1
         metrics: list[dict[str, float]] = [{} for _ in range(self.members)]

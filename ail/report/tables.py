@@ -458,8 +458,8 @@ def write_summary(
         )
     lines += ["## Runs by config", ""]
     lines += [
-        f"Final: the mean over finished seeds of each run's {FINALS[statistic]}, 95% "
-        "bootstrap interval; every cell, Table I's or not (e.g. fp32 against bf16).",
+        f"Final: the mean over finished seeds of each run's {FINALS[statistic]}, {CELL_INTERVAL}; "
+        "every cell, Table I's or not (e.g. fp32 against bf16).",
         "",
     ]
     header = ["task", "algorithm", "reward", "experts", "variant", "total_steps"]

@@ -69,16 +69,23 @@ def test_every_committed_training_state_restores_into_freshly_built_parts(path):
 def test_a_format_1_td3_run_resumes_and_runs_on_as_a_run_of_this_code_from_the_start(tmp_path):
     """A TD3 run's folder saved before formats were numbered (MLP actor layout aside, the
     layout of the running record jobs' checkpoints), lengthened from 1024 to 2048 steps: the
-    same metrics as a run of 2048 steps made now, every row."""
+    same metrics as a run of 2048 steps made now, every row, where this CPU's kernels round
+    as those of the machine that saved it did (a run made now repeats its first 1024 steps).
+    On any CPU, it runs on exactly as the same state saved in the current format does."""
     assert torch.load(FORMAT_1_RUN / "checkpoint.pt", weights_only=False).get("format") is None
-    folder = tmp_path / "format1"
-    shutil.copytree(FORMAT_1_RUN, folder)
-    lengthened = train(make_cfg([*FORMAT_1_OVERRIDES, "total_steps=2048"], output_dir=folder))
-    whole_dir = tmp_path / "whole"
-    whole = train(make_cfg([*FORMAT_1_OVERRIDES, "total_steps=2048"], output_dir=whole_dir))
-    assert lengthened["steps"] == whole["steps"] == 2048
-    assert metrics(folder) == metrics(whole_dir)
-    assert formats.load(folder / "checkpoint.pt")["format"] == formats.FORMAT
+    old, current, whole = tmp_path / "format1", tmp_path / "current", tmp_path / "whole"
+    for folder in (old, current):
+        shutil.copytree(FORMAT_1_RUN, folder)
+    torch.save(formats.load(current / "checkpoint.pt"), current / "checkpoint.pt")
+    for folder in (old, current, whole):
+        done = train(make_cfg([*FORMAT_1_OVERRIDES, "total_steps=2048"], output_dir=folder))
+        assert done["steps"] == 2048
+    rows = metrics(old)
+    assert [row for row in rows if int(row["step"]) <= 1024] == metrics(FORMAT_1_RUN)
+    assert rows == metrics(current) and int(rows[-1]["step"]) >= 2048
+    if metrics(whole)[: len(metrics(FORMAT_1_RUN))] == metrics(FORMAT_1_RUN):  # same rounding
+        assert rows == metrics(whole)
+    assert formats.load(old / "checkpoint.pt")["format"] == formats.FORMAT
 
 
 def test_format_1_pieces_upgrade_to_the_stacked_layout():

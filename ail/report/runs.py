@@ -26,6 +26,7 @@ from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, env_kwargs, flatten
 from ail.files import sha256_of
 from ail.metrics import FINAL_WINDOW, algo_name
 from ail.rewards import PAPER_IDS
+from ail.run_folder import CONFIG, METRICS, SUMMARY
 
 IGNORED_KEYS = SEED_NEUTRAL_KEYS  # the seeds of one cell may differ in these
 ENV_REWARD = "env"  # the environment's own reward (plain RL): not a shape
@@ -43,7 +44,7 @@ FINALS = {
     DOIL: f"DOIL's plotted return (mean of the last {DOIL_WINDOW} evaluations)",
 }
 NOTHING_FINISHED = "no finished run of R1-R8 has a normalized return"
-INPUT_FILES = ("config.yaml", "metrics.csv", "summary.json")  # what inputs.json checksums
+INPUT_FILES = (CONFIG, METRICS, SUMMARY)  # what inputs.json checksums
 ABSENT = "(absent)"  # the value of a key a config does not have
 
 
@@ -182,9 +183,9 @@ def find_run_folders(paths: list[Path]) -> list[Path]:
     for path in map(Path, paths):
         if not path.is_dir():
             raise ReportError(f"no such folder: {path}")
-        for config in path.rglob("config.yaml"):
+        for config in path.rglob(CONFIG):
             # Hydra's .hydra/config.yaml is the unresolved config of the job folder above it.
-            if ".hydra" not in config.parent.parts and (config.parent / "metrics.csv").is_file():
+            if ".hydra" not in config.parent.parts and (config.parent / METRICS).is_file():
                 folders.add(config.parent.resolve())
     return sorted(folders)
 
@@ -232,10 +233,10 @@ def task_label(env: DictConfig) -> str:
 
 
 def load_run(folder: Path) -> Run:
-    cfg = OmegaConf.load(folder / "config.yaml")
+    cfg = OmegaConf.load(folder / CONFIG)
     settings = _flatten(OmegaConf.to_container(cfg, resolve=True))
-    steps, normalized = read_evaluations(folder / "metrics.csv")
-    summary = folder / "summary.json"
+    steps, normalized = read_evaluations(folder / METRICS)
+    summary = folder / SUMMARY
     recorded, versions = None, None
     if summary.is_file():
         written = json.loads(summary.read_text())

@@ -50,18 +50,20 @@ def record() -> dict:
     return group_cells(runs)
 
 
-def runs_of(env, reward, algo=PAPER_ALGO, *, absorbing=False, extended=False) -> list[Run]:
+def runs_of(
+    env, reward, algo=PAPER_ALGO, *, experts=5, absorbing=False, extended=False
+) -> list[Run]:
     """The finished runs of the plain cell of these: its variant names at most its budget (and,
     for the presets' Ant, the observation without contact forces)."""
     task, variant = TASKS.get(env, (env, {}))
     found = [
         runs
         for key, runs in record().items()
-        if (key.env, key.reward, key.algo, key.experts) == (task, reward, algo, 5)
+        if (key.env, key.reward, key.algo, key.experts) == (task, reward, algo, experts)
         and (key.absorbing, key.extended) == (absorbing, extended)
         and {k: v for k, v in key.variant if k != "total_steps"} == variant
     ]
-    assert len(found) == 1, (env, reward, algo, absorbing, extended, len(found))
+    assert len(found) == 1, (env, reward, algo, experts, absorbing, extended, len(found))
     return [run for run in found[0] if run.finished]
 
 

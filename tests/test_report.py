@@ -1010,3 +1010,20 @@ def test_a_users_own_shape_is_in_every_table_and_figure_after_the_papers(tmp_pat
     legend = [text.get_text() for text in draw_curves(cells, ("gail_ppo", 5)).legends[0].texts]
     assert legend == ["R2 prob", "tanh: tanh(x)"]
     assert shape_style("tanh") != shape_style("prob") and shape_style("tanh")["linestyle"] == "--"
+
+
+def test_fig2_marks_what_a_zero_action_policy_scores_on_the_task(tmp_path):
+    root = f"demonstrations.root={tmp_path / 'experts'}"
+    write_metadata(tmp_path / "experts" / "hopper", {"zero_action_normalized_return": 0.123})
+    for experts in (1, 5):
+        write_run(tmp_path / "runs" / f"e{experts}", "hopper", "gail_ppo", "prob", experts, 0,
+                  0.5, overrides=[root])  # fmt: skip
+    build_report([tmp_path / "runs"], tmp_path / "out")
+    assert (
+        "A zero-action policy scores 0.123 on hopper." in (tmp_path / "out" / "fig2.md").read_text()
+    )
+    finals = {CellKey("hopper", "gail_ppo", "prob", n, (), 12000): np.array([0.5]) for n in (1, 5)}
+    fig = draw_fig2(finals, "gail_ppo", "last5", {"hopper": [0.123]})
+    (line,) = [line for line in fig.axes[0].lines if line.get_gid() == "zero_action"]
+    assert line.get_ydata()[0] == pytest.approx(0.123)
+    assert "zero-action policy" in [text.get_text() for text in fig.legends[0].texts]

@@ -77,7 +77,7 @@ from ail.report.figures import (
     draw_headline,
     draw_profiles,
 )
-from ail.report.references import PAPER_ALGO, PAPER_EXPERTS
+from ail.report.references import PAPER_ALGO, PAPER_EXPERTS, zero_action_scores
 from ail.report.runs import (
     ENV_REWARD,
     FINALS,
@@ -176,6 +176,7 @@ def build_report(
     estimates = table1_cells(finals, setting)
     reference = reference_cells(finals_by_cell(cells, final), setting, estimates)
     table_runs = [run for group in cells.values() for run in group]  # the reference's too
+    zero_action = {env: zero_action_scores(table_runs, env) for env in {r.env for r in table_runs}}
     write_table1(estimates, setting, final, table_runs, out_dir, reference)
     written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
 
@@ -190,7 +191,7 @@ def build_report(
         (out_dir / "fig2.md").unlink(missing_ok=True)
         page("fig2.md", NOTHING_FINISHED)
     else:
-        page("fig2.md", write_fig2(finals, setting[0], final, out_dir))
+        page("fig2.md", write_fig2(finals, setting[0], final, out_dir, zero_action))
     page("fig3.md", write_fig3(finals, fig3_env, final, out_dir))
     write_headline(cells, finals_by_cell(cells, final), final, out_dir)
     written.append("headline.md")
@@ -211,7 +212,7 @@ def build_report(
         (out_dir / "budget.md").unlink(missing_ok=True)
 
     figures = {
-        "fig2": draw_fig2(finals, setting[0], final) if setting else NOTHING_FINISHED,
+        "fig2": draw_fig2(finals, setting[0], final, zero_action) if setting else NOTHING_FINISHED,
         "fig3": draw_fig3(finals, fig3_env, final),
         "fig3_curves": draw_fig3_curves(shape_cells, fig3_env),
         "curves": draw_curves(shape_cells, setting),

@@ -72,6 +72,7 @@ def shape_style(reward: str) -> dict:
 
 PAPER_MARK = {"marker": "_", "markersize": 12, "markeredgewidth": 2.5, "linestyle": "none"}
 PAPER_LABEL = "paper's Table I"
+ZERO_ACTION_LINE = Line2D([], [], color="gray", linestyle=":", label="zero-action policy")
 TITLE_CHARS_PER_INCH = 8  # of a suptitle at matplotlib's default size (12 pt)
 
 
@@ -106,8 +107,11 @@ def _panel_title(env: str, variant: tuple, keys) -> str:
     return f"{title}\n{variant_label(variant)}" if variant else title
 
 
-def _shape_legend(fig: Figure, rewards: list[str], bars: bool = False, paper=None) -> None:
-    """A legend of the shapes, and of the paper's mark when `paper` holds its style."""
+def _shape_legend(
+    fig: Figure, rewards: list[str], bars: bool = False, paper=None, extra=()
+) -> None:
+    """A legend of the shapes, of the paper's mark when `paper` holds its style, and of the
+    `extra` handles."""
     handles = [
         Patch(color=shape_style(r)["color"], label=shape_label(r))
         if bars
@@ -116,15 +120,20 @@ def _shape_legend(fig: Figure, rewards: list[str], bars: bool = False, paper=Non
     ]
     if paper:
         handles.append(Line2D([], [], label=PAPER_LABEL, **paper))
+    handles += list(extra)
     fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4))
 
 
-def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> Figure | str:
+def draw_fig2(
+    finals: dict[CellKey, np.ndarray], algo: str, statistic: str, zero_action: dict | None = None
+) -> Figure | str:
     """Normalized return against the number of expert trajectories, as the paper's Fig. 2: a
     panel per task (and variant) with runs of more than one count, a line per shape through
     its means over seeds, each seed a dot beside it (the spread of so few seeds is shown, not
     an interval); the paper's Table I value at 5 trajectories in the shape's colour. Needs
-    runs of more than one expert count on some task (else the reason it is skipped)."""
+    runs of more than one expert count on some task (else the reason it is skipped).
+    `zero_action` ({task: scores}): what a policy that always outputs zeros scores there, a
+    dotted line, where doing nothing is already a score to beat (reacher)."""
     finals = {key: values for key, values in finals.items() if key.algo == algo}
     panels = fig2_panels(finals)
     if not panels:
@@ -143,7 +152,7 @@ def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> F
     )
     # Shapes often score alike: a small sideways offset each keeps their seeds apart.
     offset = 0.012 * ((expert_counts[-1] - expert_counts[0]) or 1)
-    marked = False
+    marked = zero_marked = False
     for ax, (env, variant) in zip(axes, panels, strict=True):
         keys = [key for key in finals if (key.env, key.variant) == (env, variant)]
         for i, reward in enumerate(rewards):
@@ -161,12 +170,17 @@ def draw_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str) -> F
                 if paper is not None:
                     ax.plot(at, paper, color=style["color"], gid="paper", **PAPER_MARK)
                     marked = True
+        for score in (zero_action or {}).get(env, []):
+            ax.axhline(score, color="gray", linestyle=":", linewidth=1.2, gid="zero_action")
+            zero_marked = True
         ax.set(title=_panel_title(env, variant, keys), xlabel="expert trajectories")
         ax.set(ylabel="normalized return")
         ax.set_xticks(expert_counts)
         ax.set_xlim(expert_counts[0] - 1, expert_counts[-1] + 1)
         ax.grid(alpha=0.3)
-    _shape_legend(fig, rewards, paper={**PAPER_MARK, "color": "gray"} if marked else None)
+    extra = [ZERO_ACTION_LINE] if zero_marked else []
+    _shape_legend(fig, rewards, paper={**PAPER_MARK, "color": "gray"} if marked else None,
+                  extra=extra)  # fmt: skip
     return fig
 
 

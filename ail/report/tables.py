@@ -813,11 +813,14 @@ def fig2_panels(keys) -> list[tuple[str, tuple]]:
     return [p for p in panels if len({k.experts for k in keys if (k.env, k.variant) == p}) > 1]
 
 
-def write_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str, out_dir: Path) -> str:
+def write_fig2(
+    finals: dict[CellKey, np.ndarray], algo: str, statistic: str, out_dir: Path, zero_action=None
+) -> str:
     """fig2.md: the paper's Fig. 2 as tables, one per task (and variant) whose `algo` runs
     hold more than one expert count: a row per shape, a column per count, each cell the mean
-    over seeds and each seed's value, and at 5 trajectories the paper's Table I value. Returns
-    the note of a skipped page ('' when written)."""
+    over seeds and each seed's value, and at 5 trajectories the paper's Table I value; under
+    each table what a zero-action policy scores on the task (`zero_action`: {task: scores}).
+    Returns the note of a skipped page ('' when written)."""
     path = out_dir / "fig2.md"
     keys = [key for key in finals if key.algo == algo]
     panels = fig2_panels(keys)
@@ -847,6 +850,8 @@ def write_fig2(finals: dict[CellKey, np.ndarray], algo: str, statistic: str, out
         title = f"{env}, {budget_label(panel)}" + (f", {variant_label(variant)}" if variant else "")
         lines += ["", f"## {title}", ""]
         lines += markdown_table(["reward", *(f"{n} trajectories" for n in counts)], rows)
+        if scores := (zero_action or {}).get(env):
+            lines += ["", f"A zero-action policy scores {_scores_text(scores)} on {env}."]
     path.write_text("\n".join(lines) + "\n")
     return ""
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT
 from ail.demonstrations import folder_for, read_metadata
@@ -355,6 +356,28 @@ def absorbing_r2_r3_lower_but_undecided():
 def fig3_wgail_ppo_split():
     assert seeds("bipedalwalker", "positive_log", "wgail_ppo").min() >= 0.95
     assert seeds("bipedalwalker", "negative_log", "wgail_ppo").max() < 0.1
+
+
+@claim
+def fig2_reacher_one_trajectory_below_doing_nothing():
+    for reward in (*POSITIVE, *NEGATIVE, "exp"):
+        one = cell("reacher", reward, experts=1)
+        assert one < zero_action("reacher") and one < cell("reacher", reward), reward
+
+
+@claim
+def fig2_reacher_negative_shapes_lose_most():
+    negative = [cell("reacher", reward, experts=1) for reward in NEGATIVE]
+    positive = [cell("reacher", reward, experts=1) for reward in (*POSITIVE, "exp")]
+    assert max(negative) < 0.6 < min(positive)
+
+
+@claim
+def fig2_reacher_one_trajectory_is_three_expert_samples():
+    for run in runs_of("reacher", "logit", experts=1):
+        cfg = OmegaConf.load(run.folder / "config.yaml")
+        samples = -(-cfg.env.max_episode_steps // cfg.demonstrations.subsample)  # ceiling
+        assert cfg.experts * samples <= 3
 
 
 @claim

@@ -9,7 +9,8 @@ defaults:
   - override /env: bipedalwalker
 experts: 5
 # The PPO algorithms run the task's budget (2M steps); the TD3 ones 1M, the shipped experts' own
-# TD3 training length: at ~100 steps/s a TD3 job costs about 2.8 h of a core per 1M steps.
+# TD3 training length. A TD3 job alone runs about 65 steps/s on a core (docs/performance.md), so
+# 1M steps cost about 4.3 h of a core, more as a member of a population sharing it.
 total_steps: ${ail.by:${rl.name},{ppo:${env.budget},td3:1000000}}
 hydra:
   sweep:

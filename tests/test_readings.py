@@ -381,6 +381,13 @@ def fig2_reacher_one_trajectory_is_three_expert_samples():
 
 
 @claim
+def fig2_reacher_r2_r3_rise_with_trajectories():
+    for reward in ("prob", "positive_log"):
+        means = [cell("reacher", reward, experts=n) for n in (1, 5, 10)]
+        assert means == sorted(means) and len(seeds("reacher", reward, experts=10)) >= 3, reward
+
+
+@claim
 def cells_of_three_seeds_have_wide_intervals():
     estimate = mean_with_ci(seeds("walker2d", "square"))
     assert estimate.n == 3 and estimate.high - estimate.low > 0.5

@@ -21,7 +21,7 @@ from ail.rewards import DiscriminatorReward, negative_log
 from ail.td3 import TD3, q_values
 from ail.train import train
 from ail.validation import ConfigError
-from tests.conftest import HOPPER_ACT, HOPPER_OBS, checkpointed_overrides, make_cfg
+from tests.conftest import HOPPER_ACT, HOPPER_OBS, checkpointed_overrides, make_cfg, small_td3
 from tests.test_resume import kill_after_first_checkpoint, metrics_without_wall_clock
 
 CPU = torch.device("cpu")
@@ -345,9 +345,9 @@ def test_the_indicator_is_zero_on_every_real_observation_and_normalization_skips
 ALGOS = [
     ["algo=gail_ppo", "rl.rollout_steps=256", "rl.minibatches=4"],
     ["algo=wgail_ppo", "rl.rollout_steps=256", "rl.minibatches=4"],
-    ["algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32", "checkpoint.interval=2000"],
+    [*small_td3(), "checkpoint.interval=2000"],
     pytest.param(  # the TD3 absorbing path is gail_td3's; only the discriminator differs
-        ["algo=wgail_td3", "rl.start_steps=256", "rl.batch_size=32", "checkpoint.interval=2000"],
+        [*small_td3("wgail_td3"), "checkpoint.interval=2000"],
         marks=pytest.mark.slow,
     ),
 ]

@@ -27,11 +27,24 @@ def test_the_groups_hold_the_papers_options():
             "reacher", "walker2d"} <= set(ENVS)  # fmt: skip
 
 
-def test_every_combination_composes():
+def pairwise_rows() -> list[tuple]:
+    """Option rows in which every pair of options of two groups meets: each (reward, env) once,
+    the algo and the expert count cycling against them."""
+    return [
+        (ALGOS[(r + e) % len(ALGOS)], reward, env, EXPERTS[(r + e // 2) % len(EXPERTS)])
+        for r, reward in enumerate(REWARDS) for e, env in enumerate(ENVS)
+    ]  # fmt: skip
+
+
+def test_every_pair_of_options_composes():
+    """The groups' interpolations join two groups at a time (e.g. total_steps from the rl and
+    the env): every pair of options composing covers them at a quarter of the full product."""
+    rows = pairwise_rows()
+    for i, j in itertools.combinations(range(4), 2):
+        options = [ALGOS, REWARDS, ENVS, EXPERTS]
+        assert {(row[i], row[j]) for row in rows} == set(itertools.product(options[i], options[j]))
     with initialize_config_dir(str(CONF_DIR), version_base=None):
-        for (algo, reward, env), experts in zip(
-            itertools.product(ALGOS, REWARDS, ENVS), itertools.cycle(EXPERTS), strict=False
-        ):
+        for algo, reward, env, experts in rows:
             overrides = [f"algo={algo}", f"reward={reward}", f"env={env}", f"experts={experts}"]
             cfg = compose("config", overrides=overrides)
             task = env.removesuffix("_without_contact_forces")  # an observation of ant's

@@ -21,15 +21,13 @@ from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
 from ail.population import checked_keys, describe, group, train_members
 from ail.train import ConfigError, FolderConflict, train, train_population
-from tests.conftest import checkpointed_overrides, make_cfg
+from tests.conftest import checkpointed_overrides, make_cfg, small_td3
 
 SMALL_PPO = ["rl.rollout_steps=256", "rl.minibatches=4", "rl.epochs=2"]
 # TD3 learning from step 256, its discriminator from the start
 SMALL = {
     "gail_ppo": ["algo=gail_ppo", *SMALL_PPO],
-    "gail_td3": [
-        "algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32", "discriminator.start_steps=0"
-    ],
+    "gail_td3": [*small_td3(), "discriminator.start_steps=0"],
 }  # fmt: skip
 ALGOS = pytest.mark.parametrize("algo", list(SMALL))
 # The kill/resume checks of both learners (TD3's take about a minute together, in CI too)

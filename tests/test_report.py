@@ -107,6 +107,15 @@ def section(text, heading):
     return [line[2:] for line in body.splitlines() if line.startswith("- ")]
 
 
+@pytest.fixture(autouse=True, scope="module")
+def few_bootstrap_replications():
+    """rliable's 2000 bootstrap replications cost seconds a report; what these tests check of
+    the intervals (where they lie, how they are written and drawn) 200 show as well."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr("ail.report.aggregate.REPS", 200)
+        yield
+
+
 @pytest.fixture(scope="module")
 def grid_report(tmp_path_factory):
     """2 tasks x 2 shapes x experts 1, 5 x 2 algorithms x 2 seeds, in numbered job folders

@@ -22,7 +22,7 @@ from ail.config import job_folder_name
 from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
 from ail.preflight import check_finished_jobs
 from ail.train import ConfigError, train
-from tests.conftest import checkpointed_overrides, make_cfg
+from tests.conftest import checkpointed_overrides, make_cfg, small_td3
 
 
 def metrics_without_wall_clock(run_dir):
@@ -76,13 +76,7 @@ def uninterrupted(expert_root, tmp_path_factory):
     "algo_args",
     [
         PPO_ARGS,
-        [
-            "algo=gail_td3",
-            "rl.start_steps=256",
-            "total_steps=3072",
-            "rl.batch_size=32",
-            "checkpoint.interval=3000",
-        ],
+        [*small_td3(), "total_steps=3072", "checkpoint.interval=3000"],
         # Box2D keeps state across an env's resets: resumed segments need envs of their own
         ["env=bipedalwalker", "reward=env", "rl.rollout_steps=256", "total_steps=3072"],
     ],
@@ -116,9 +110,7 @@ def test_finished_run_is_not_run_again(tmp_path, expert_root):
 def test_a_finished_td3_run_runs_on_to_a_larger_budget_as_if_run_whole(
     tmp_path, expert_root, monkeypatch
 ):
-    args = checkpointed_overrides(
-        expert_root, "algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32"
-    )
+    args = checkpointed_overrides(expert_root, *small_td3())
     whole = train(make_cfg([*args, "total_steps=3072"], output_dir=tmp_path / "whole"))
     run_dir = tmp_path / "lengthened"
     assert train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))["steps"] == 1024
@@ -222,8 +214,8 @@ def test_a_bipedalwalker_td3_run_stopped_mid_episode_resumes_to_an_uninterrupted
     resets and actions since the segment made it, evaluations included), and the resumed run
     re-plays it and goes on as a run never stopped."""
     args = checkpointed_overrides(
-        expert_root, "env=bipedalwalker", "reward=env", "algo=gail_td3", "rl.start_steps=256",
-        "rl.batch_size=32", "checkpoint.interval=2048", "total_steps=4096",
+        expert_root, "env=bipedalwalker", "reward=env", *small_td3(), "checkpoint.interval=2048",
+        "total_steps=4096",
     )  # fmt: skip
     whole = train(make_cfg(args, output_dir=tmp_path / "whole"))
     kill_after_first_checkpoint(args, tmp_path / "stopped", sig=signal.SIGTERM, past=2560)
@@ -432,9 +424,7 @@ def test_a_wandb_group_stays_when_a_key_is_added_at_its_old_value(tmp_path):
 def test_the_command_line_check_lets_a_td3_run_lengthen_and_refuses_a_ppo_one(
     tmp_path, expert_root
 ):
-    td3 = checkpointed_overrides(
-        expert_root, "algo=gail_td3", "rl.start_steps=256", "rl.batch_size=32"
-    )
+    td3 = checkpointed_overrides(expert_root, *small_td3())
     train(make_cfg([*td3, "total_steps=512"], output_dir=tmp_path / "td3"))
     check_finished_jobs(tmp_path / "td3", [[*td3, "total_steps=1024"]], multirun=False)
     with pytest.raises(ConfigError, match=r"differs in total_steps"):  # shorter: refused

@@ -14,6 +14,7 @@ from ail.metrics import COLUMNS
 from ail.provenance import CPU_FLAGS
 from ail.schedule import discriminator_schedule
 from ail.train import ConfigError, run, train
+from tests.conftest import small_td3
 
 
 def read_metrics(run_dir):
@@ -47,7 +48,7 @@ def test_td3_smoke_run_writes_metrics_and_its_critic_follows_the_rewards_sign(
 ):
     """A short TD3 run writes its rows; its actor's loss, -Q(s, pi(s)), has the sign opposite
     to the shape's rewards (R8 > 0, R4 < 0): the critic learns from the relabelled reward."""
-    summary = train(small_run(f"algo={algo}", "rl.start_steps=512", f"reward={reward}"))
+    summary = train(small_run(*small_td3(algo), "rl.start_steps=512", f"reward={reward}"))
     rows = read_metrics(tmp_path / "run")
     assert [int(r["step"]) for r in rows] == [1024, 2048]
     for row in rows:

@@ -5,6 +5,7 @@ import pytest
 from ail.bench.suite import ALGOS, SIZES, main, torchrl_comparison
 
 
+@pytest.mark.slow  # a minute and a half of every part of the bench: CI runs it (`make test-bench`)
 def test_quick_bench_writes_well_formed_json(tmp_path):
     out = tmp_path / "bench.json"
     main(["--quick", "--out", str(out)])

@@ -6,11 +6,13 @@ observed (`multirun/contact_forces/`). Every job folder
 is what its preset runs, ran to its budget, holds only the three files, and docs/results was
 generated from exactly these jobs."""
 
+import copy
+import functools
 import json
 import subprocess
 
 import pytest
-from omegaconf import OmegaConf
+from omegaconf import OmegaConf, open_dict
 
 from ail import PROJECT_ROOT
 from ail.config import differing_keys
@@ -46,12 +48,39 @@ def preset_budget(preset: str, cfg) -> int:
     return cfg.env.budget
 
 
+@functools.cache
+def composed_without_seed(overrides: tuple[str, ...]):
+    return make_cfg(overrides)
+
+
+def job_config(preset: str, job):
+    """The config `+experiment=<preset>` composes with the job's overrides, composed once for
+    the jobs that differ only in the seed: a plain value, which nothing interpolates (the test
+    below checks), set afterwards."""
+    overrides = job.name.split(",")
+    seeds = [int(o.removeprefix("seed=")) for o in overrides if o.startswith("seed=")]
+    rest = tuple(o for o in overrides if not o.startswith("seed="))
+    cfg = copy.deepcopy(composed_without_seed((f"+experiment={preset}", *rest)))
+    with open_dict(cfg):
+        cfg.output_dir = str(job)
+        if seeds:
+            cfg.seed = seeds[0]
+    return cfg
+
+
+def test_a_job_config_set_to_its_seed_is_the_config_composed_with_it():
+    preset, job = next((p, j) for p, j in ALL_JOBS if "seed=2" in j.name)
+    composed = make_cfg([f"+experiment={preset}", *job.name.split(",")], output_dir=job)
+    assert OmegaConf.to_container(job_config(preset, job), resolve=True) == OmegaConf.to_container(
+        composed, resolve=True
+    )
+
+
 @pytest.mark.parametrize(
     "preset, job", ALL_JOBS, ids=[f"{preset}/{job.name}" for preset, job in ALL_JOBS]
 )
 def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(preset, job):
-    overrides = [f"+experiment={preset}", *job.name.split(",")]
-    cfg = make_cfg(overrides, output_dir=job)
+    cfg = job_config(preset, job)
     saved = OmegaConf.to_container(OmegaConf.load(job / "config.yaml"))
     assert differing_keys(saved, OmegaConf.to_container(cfg, resolve=True)) == []
     summary = json.loads((job / "summary.json").read_text())

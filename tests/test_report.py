@@ -173,7 +173,9 @@ def test_table1_md_says_what_it_covers_and_sets_the_paper_beside_it(grid_report)
     assert "paper 0.895 outside" in prob_row and "paper 1.007 outside" in prob_row
     assert "| R5 exp | — | — |" in text  # a shape without runs keeps its row
     assert "| zero-action policy |" in text
-    assert "On reacher it scores" in text and "cannot separate the shapes" in text
+    # the reacher sentence gives the paper's range, and ours only where reacher has runs
+    assert "On reacher it scores" in text and "the paper's 0.887 to 0.924." in text
+    assert "our shapes' means" not in text
 
 
 def test_paper_in_ci_and_the_zero_action_row(tmp_path):

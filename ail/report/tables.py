@@ -290,6 +290,11 @@ def write_table1(
     (out_dir / "table1_brief.md").write_text("\n".join(brief_lines) + "\n")
 
     paper_reacher = [value for (_, env), value in read_paper_results().items() if env == "reacher"]
+    ours_reacher = [estimate.mean for key, estimate in estimates.items() if key.env == "reacher"]
+    ours_text = (
+        f"our shapes' means there span {min(ours_reacher):.3f} to {max(ours_reacher):.3f}, "
+        if ours_reacher else ""
+    )  # fmt: skip
     env_ids = {run.env: run.env_label for run in runs if run.env_label}
     tasks = ", ".join(f"{env} {env_ids[env]}" for env in envs if env in env_ids)
     lines += [
@@ -297,9 +302,8 @@ def write_table1(
         "zero-action policy: the normalized return of a policy that always outputs zeros "
         f"(`{ZERO_ACTION}` in each task's expert metadata.json). On reacher it scores "
         f"{_scores_text(zero_action_scores(runs, 'reacher'))}: a policy that does nothing is "
-        "already close to the expert, so reacher's column cannot separate the shapes, and "
-        f"neither could the paper's (every shape {min(paper_reacher):.3f} to "
-        f"{max(paper_reacher):.3f} there).",
+        f"already close to the expert (1.0); {ours_text}the paper's {min(paper_reacher):.3f} "
+        f"to {max(paper_reacher):.3f}.",
         "",
         f"{reference_label(setting)}: the RL backend of {setting_label(*setting)} with its "
         "generator settings, trained on the environment's own reward (divided by the running "

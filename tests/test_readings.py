@@ -27,6 +27,7 @@ TEXTS = [PROJECT_ROOT / "README.md", *sorted((PROJECT_ROOT / "docs").glob("*.md"
 TAG = re.compile(r"<!-- claim: ([a-z0-9-]+) -->")
 NEGATIVE = ("logit", "negative_log", "inverse")  # R1, R4, R6: negative wherever D < 1/2
 POSITIVE = ("prob", "positive_log", "square", "sqrt")  # R2, R3, R7, R8 (R5 read on its own)
+SHAPES = (*POSITIVE, "exp", *NEGATIVE)  # the paper's eight
 PAPER_ALGO = "gail_ppo"
 # What `make results` reads (the Makefile's RECORD), and Ant's reference on its whole
 # observation; not bf16_check, whose fp32 and bf16 runs are a question of their own.
@@ -183,7 +184,7 @@ def hopper_backend_has_one_seed_far_below():
 
 @claim
 def reacher_every_cell_just_below_the_paper():
-    for reward in (*POSITIVE, *NEGATIVE, "exp"):
+    for reward in SHAPES:
         gap = paper("reacher", reward) - cell("reacher", reward)
         assert 0 < gap < 0.07, reward
 
@@ -204,7 +205,7 @@ def reacher_backend_reaches_the_expert():
 
 @claim
 def halfcheetah_every_cell_below_the_paper():
-    for reward in (*POSITIVE, *NEGATIVE, "exp"):
+    for reward in SHAPES:
         assert cell("halfcheetah", reward) < min(0.75, paper("halfcheetah", reward)), reward
         assert cell("halfcheetah", reward, statistic="best") < 0.8, reward
 
@@ -360,7 +361,7 @@ def fig3_wgail_ppo_split():
 
 @claim
 def fig2_reacher_one_trajectory_below_doing_nothing():
-    for reward in (*POSITIVE, *NEGATIVE, "exp"):
+    for reward in SHAPES:
         one = cell("reacher", reward, experts=1)
         assert one < zero_action("reacher") and one < cell("reacher", reward), reward
 
@@ -380,11 +381,44 @@ def fig2_reacher_one_trajectory_is_three_expert_samples():
         assert cfg.experts * samples <= 3
 
 
+FIG2_COUNTS = (1, 5, 10, 20)  # Fig. 2's expert trajectories, Table I's 5 among them
+
+
 @claim
-def fig2_reacher_r2_r3_rise_with_trajectories():
-    for reward in ("prob", "positive_log"):
-        means = [cell("reacher", reward, experts=n) for n in (1, 5, 10)]
-        assert means == sorted(means) and len(seeds("reacher", reward, experts=10)) >= 3, reward
+def fig2_reacher_positive_shapes_rise_with_trajectories():
+    for reward in (*POSITIVE, "exp"):
+        means = [cell("reacher", reward, experts=n) for n in FIG2_COUNTS]
+        if reward == "square":  # 1 < 5 < 20; at 10 within 0.01 of 5
+            assert means[0] < means[1] < means[3] and abs(means[2] - means[1]) < 0.01
+            assert means[2] < means[1]
+        else:
+            assert means == sorted(means), reward
+    assert all(len(seeds("reacher", r, experts=n)) >= 3 for r in SHAPES for n in FIG2_COUNTS)
+
+
+@claim
+def fig2_reacher_twenty_trajectories_above_five():
+    decided = []
+    for reward in SHAPES:
+        gain = difference_with_ci(seeds("reacher", reward), seeds("reacher", reward, experts=20))
+        assert gain.mean > 0, reward
+        if gain.low > 0:
+            decided.append(reward)
+    assert sorted(decided) == sorted(set(SHAPES) - {"exp", "sqrt"})
+
+
+@claim
+def fig2_reacher_shapes_converge_with_trajectories():
+    one, twenty = ([cell("reacher", r, experts=n) for r in SHAPES] for n in (1, 20))
+    assert max(one) - min(one) > 0.2 and max(twenty) - min(twenty) < 0.03
+
+
+@claim
+def fig2_reacher_r5_stands_with_the_best():
+    for n in (5, 10, 20):
+        best = max(cell("reacher", r, experts=n) for r in SHAPES)
+        assert best - cell("reacher", "exp", experts=n) < 0.03, n
+        assert seeds("reacher", "exp", experts=n).min() > zero_action("reacher"), n
 
 
 @claim

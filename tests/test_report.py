@@ -1038,3 +1038,13 @@ def test_fig2_marks_what_a_zero_action_policy_scores_on_the_task(tmp_path):
     (line,) = [line for line in fig.axes[0].lines if line.get_gid() == "zero_action"]
     assert line.get_ydata()[0] == pytest.approx(0.123)
     assert "zero-action policy" in [text.get_text() for text in fig.legends[0].texts]
+
+
+def test_table1s_reacher_sentence_gives_the_range_of_our_reacher_means(tmp_path):
+    for reward, value in (("prob", 0.85), ("negative_log", 0.61)):
+        for seed in (0, 1):
+            write_run(tmp_path / "runs" / f"{reward}{seed}", "reacher", "gail_ppo", reward, 5,
+                      seed, value)  # fmt: skip
+    build_report([tmp_path / "runs"], tmp_path / "out")
+    text = (tmp_path / "out" / "table1.md").read_text()
+    assert "our shapes' means there span 0.610 to 0.850, the paper's 0.887 to 0.924." in text

@@ -414,6 +414,13 @@ def fig2_reacher_shapes_converge_with_trajectories():
 
 
 @claim
+def fig2_reacher_r4_loses_one_seed_at_ten():
+    r4 = np.sort(seeds("reacher", "negative_log", experts=10))
+    assert r4[0] < 0.4 < 0.8 < r4[1]
+    assert min(seeds("reacher", r, experts=10).min() for r in SHAPES if r != "negative_log") > 0.8
+
+
+@claim
 def fig2_reacher_r5_stands_with_the_best():
     for n in (5, 10, 20):
         best = max(cell("reacher", r, experts=n) for r in SHAPES)

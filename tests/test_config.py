@@ -39,9 +39,8 @@ def pairwise_rows() -> list[tuple]:
 def test_every_pair_of_options_composes():
     """The groups' interpolations join two groups at a time (e.g. total_steps from the rl and
     the env): every pair of options composing covers them at a quarter of the full product."""
-    rows = pairwise_rows()
+    rows, options = pairwise_rows(), [ALGOS, REWARDS, ENVS, EXPERTS]
     for i, j in itertools.combinations(range(4), 2):
-        options = [ALGOS, REWARDS, ENVS, EXPERTS]
         assert {(row[i], row[j]) for row in rows} == set(itertools.product(options[i], options[j]))
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         for algo, reward, env, experts in rows:

@@ -21,14 +21,19 @@ from ail.config import job_folder_name, register_configs
 from ail.validation import one_line
 
 
-def list_jobs(overrides: list[str]) -> list[list[str]]:
-    """The overrides of every job `python -m ail.train -m <overrides>` would launch."""
+def sweep_config(overrides: list[str]) -> DictConfig:
+    """The config of a sweep's fixed (not swept) overrides, Hydra's included: its
+    `hydra.sweep.dir` and the preset's `hydra.sweeper.params`."""
     given = OverridesParser.create().parse_overrides(overrides)
     register_configs()
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         fixed = [o.input_line for o in given if not o.is_sweep_override()]
-        cfg = compose("config", overrides=fixed, return_hydra_config=True)
-    return jobs_of(cfg.hydra.sweeper.params, overrides)
+        return compose("config", overrides=fixed, return_hydra_config=True)
+
+
+def list_jobs(overrides: list[str]) -> list[list[str]]:
+    """The overrides of every job `python -m ail.train -m <overrides>` would launch."""
+    return jobs_of(sweep_config(overrides).hydra.sweeper.params, overrides)
 
 
 def jobs_of(preset_params, overrides: list[str]) -> list[list[str]]:

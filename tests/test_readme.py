@@ -12,6 +12,7 @@ from hydra import compose, initialize_config_dir
 
 from ail import CONF_DIR, PROJECT_ROOT
 from ail.preflight import multirun_flag_first, named_sweep_dir
+from ail.status import main as status_main
 from ail.sweep import list_jobs
 
 README = PROJECT_ROOT / "README.md"
@@ -116,3 +117,12 @@ def test_the_headline_sweep_is_five_seeds_in_a_folder_named_after_it():
     assert sorted(next(a for a in job if a.startswith("seed=")) for job in jobs) == [
         f"seed={seed}" for seed in range(5)
     ]
+
+
+STATUS_COMMANDS = commands("python -m ail.status")
+
+
+@pytest.mark.parametrize("line", STATUS_COMMANDS)
+def test_every_status_command_runs_as_written(line, capsys):
+    assert status_main(shlex.split(line)[3:]) == 0, capsys.readouterr().err
+    assert re.match(r"\d+ jobs: ", capsys.readouterr().out.splitlines()[-1])

@@ -1,0 +1,139 @@
+"""Where each job of a sweep stands, read from its folder; runs nothing and writes nothing.
+
+python -m ail.status +experiment=headline                     # the preset's 5 jobs
+python -m ail.status reward=sqrt algo=wgail_td3 seed=0,1,2    # an ad-hoc sweep (-m optional)
+
+One line a job: its state, the step of its last evaluation and its budget, that evaluation's
+normalized return, its rate over the last evaluations (steps per second while it ran: the
+pauses of a stopped run do not count) and the time left at that rate, and how long ago its
+metrics.csv was last written (a running job writes it at every evaluation). Then the totals.
+"""
+
+import csv
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from hydra.errors import HydraException
+from omegaconf.errors import OmegaConfBaseException
+
+from ail import run_folder
+from ail.config import job_folder_name
+from ail.preflight import MULTIRUN_FLAGS, named_sweep_dir
+from ail.sweep import jobs_of, sweep_config
+from ail.validation import one_line
+
+RATE_ROWS = 10  # the rate is measured over the last 10 evaluations (20k steps by default)
+
+
+@dataclass
+class JobStatus:
+    folder: Path
+    state: str  # run_folder.job_status's
+    step: int | None = None  # the last evaluation's
+    total_steps: int | None = None
+    normalized_return: float | None = None
+    steps_per_s: float | None = None  # over the last RATE_ROWS evaluations' running time
+    updated_s_ago: float | None = None  # since metrics.csv was last written
+
+    @property
+    def steps_left(self) -> int:
+        if self.state in ("finished", "resumed") or self.total_steps is None:
+            return 0
+        return self.total_steps - (self.step or 0)
+
+    @property
+    def eta_s(self) -> float | None:
+        if not self.steps_left or not self.steps_per_s:
+            return None
+        return self.steps_left / self.steps_per_s
+
+
+def job_status(folder: Path, now: float | None = None) -> JobStatus:
+    """What `folder`'s files say of its run (see `ail.run_folder`)."""
+    status = JobStatus(folder, run_folder.job_status(folder))
+    config = run_folder.saved_config(folder)
+    if config is not None:
+        status.total_steps = config.get("total_steps")
+    metrics = folder / run_folder.METRICS
+    if not metrics.exists():
+        return status
+    with open(metrics, newline="") as f:
+        rows = [row for row in csv.DictReader(f) if row.get("step")]
+    status.updated_s_ago = (time.time() if now is None else now) - metrics.stat().st_mtime
+    if not rows:
+        return status
+    last, first = rows[-1], rows[-min(len(rows), RATE_ROWS + 1)]
+    status.step = int(last["step"])
+    status.normalized_return = float(last["normalized_return"])
+    running_s = float(last["time"]) - float(first["time"])
+    if running_s > 0:
+        status.steps_per_s = (status.step - int(first["step"])) / running_s
+    elif len(rows) == 1 and float(last["time"]) > 0:
+        status.steps_per_s = status.step / float(last["time"])
+    return status
+
+
+def duration(seconds: float | None) -> str:
+    if seconds is None:
+        return "-"
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def lines(jobs: list[JobStatus]) -> list[str]:
+    """The table of `jobs` and the line of totals."""
+    header = ("job", "state", "step", "of", "normalized", "steps/s", "time left", "updated")
+    rows = [
+        (
+            job.folder.name,
+            job.state,
+            "-" if job.step is None else str(job.step),
+            "-" if job.total_steps is None else str(job.total_steps),
+            "-" if job.normalized_return is None else f"{job.normalized_return:.3f}",
+            "-" if job.steps_per_s is None else f"{job.steps_per_s:.1f}",
+            duration(job.eta_s),
+            "-" if job.updated_s_ago is None else duration(job.updated_s_ago) + " ago",
+        )
+        for job in jobs
+    ]
+    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
+    table = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
+             for row in [header, *rows]]  # fmt: skip
+    count = Counter("finished" if j.state == "resumed" else j.state for j in jobs)
+    states = ", ".join(
+        f"{count[s]} {s}" for s in ("finished", "unfinished", "failed", "not started") if count[s]
+    )
+    left = sum(job.steps_left for job in jobs)
+    of = " of the started jobs" if count["not started"] else ""  # a budget is in config.yaml
+    etas = [job.eta_s for job in jobs if job.eta_s is not None]
+    last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
+    return [*table, f"{len(jobs)} jobs: {states}; {left} steps left{of}{last}"]
+
+
+def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__.strip())
+        return 0
+    given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    try:
+        named = [a for a in named_sweep_dir(["-m", *given]) if a != "-m"]
+        cfg = sweep_config(named)
+        folder, jobs = Path(cfg.hydra.sweep.dir), jobs_of(cfg.hydra.sweeper.params, named)
+    except (HydraException, OmegaConfBaseException, ValueError) as err:
+        print(f"error: {one_line(err)}", file=sys.stderr)
+        return 1
+    now = time.time()
+    print(f"sweep {folder}:")
+    for line in lines([job_status(folder / job_folder_name(job), now) for job in jobs]):
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,85 @@
+import csv
+import json
+
+import pytest
+
+from ail import run_folder
+from ail.metrics import COLUMNS
+from ail.status import job_status, lines, main
+
+
+def make_run(folder, total_steps, rows, finished=False):
+    """A run folder as training leaves it: `rows` of (step, cumulative running time in s,
+    normalized return)."""
+    folder.mkdir(parents=True)
+    (folder / run_folder.CONFIG).write_text(f"total_steps: {total_steps}\nseed: 0\n")
+    with open(folder / run_folder.METRICS, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS, restval="")
+        writer.writeheader()
+        for step, seconds, norm in rows:
+            writer.writerow({"step": step, "time": seconds, "normalized_return": norm})
+    if finished:
+        (folder / run_folder.SUMMARY).write_text(json.dumps({"steps": total_steps}))
+    return folder
+
+
+def test_an_unfinished_run_reads_as_its_step_its_recent_rate_and_the_time_left(tmp_path):
+    # 2000 steps every 100 s of running time at first, then every 20 s: the rate is the last
+    # 10 evaluations' (a slow start, as TD3's warm-up is fast, does not count)
+    rows = [(2000 * i, 100.0 * i, 0.01 * i) for i in range(1, 6)]
+    rows += [(10_000 + 2000 * i, 500.0 + 20.0 * i, 0.5) for i in range(1, 11)]
+    folder = make_run(tmp_path / "seed=0", 100_000, rows)
+    status = job_status(folder)
+    assert (status.state, status.step, status.total_steps) == ("unfinished", 30_000, 100_000)
+    assert status.normalized_return == 0.5
+    assert status.steps_per_s == pytest.approx(100.0)  # 20k steps in 200 s
+    assert status.eta_s == pytest.approx(700.0)  # 70k steps left
+    assert 0 <= status.updated_s_ago < 60
+
+
+def test_a_finished_run_has_nothing_left_and_a_folder_without_metrics_no_step(tmp_path):
+    done = job_status(make_run(tmp_path / "a", 4000, [(2000, 10.0, 0.3), (4000, 20.0, 0.9)], True))
+    assert (done.state, done.step, done.steps_left, done.eta_s) == ("finished", 4000, 0, None)
+    assert done.steps_per_s == pytest.approx(200.0)
+    (tmp_path / "b").mkdir()
+    started = job_status(tmp_path / "b")  # killed before its first evaluation
+    assert (started.state, started.step, started.eta_s) == ("unfinished", None, None)
+    assert job_status(tmp_path / "c").state == "not started"
+
+
+def test_the_totals_line_counts_the_states_and_the_steps_left(tmp_path):
+    runs = [
+        make_run(tmp_path / "seed=0", 10_000, [(2000, 10.0, 0.2), (4000, 20.0, 0.4)]),
+        make_run(tmp_path / "seed=1", 10_000, [(2000, 10.0, 0.2), (4000, 50.0, 0.1)]),
+        make_run(tmp_path / "seed=2", 4000, [(4000, 20.0, 1.0)], finished=True),
+        tmp_path / "seed=3",
+    ]
+    table = lines([job_status(run) for run in runs])
+    assert table[0].split() == ["job", "state", "step", "of", "normalized", "steps/s",
+                                "time", "left", "updated"]  # fmt: skip
+    assert table[1].split()[:6] == ["seed=0", "unfinished", "4000", "10000", "0.400", "200.0"]
+    assert table[2].split()[5:8] == ["50.0", "2", "min"]  # 6000 steps at 2000 steps / 40 s
+    assert table[3].split()[:2] == ["seed=2", "finished"]
+    assert table[4].split()[:3] == ["seed=3", "not", "started"]
+    assert table[-1] == (
+        "4 jobs: 1 finished, 2 unfinished, 1 not started; 12000 steps left of the started "
+        "jobs; the slowest ends in 2 min at its rate"
+    )
+
+
+def test_the_command_reads_a_presets_folders(tmp_path, capsys):
+    make_run(tmp_path / "seed=1", 1_000_000, [(2000, 100.0, 0.1), (4000, 200.0, 0.2)])
+    assert main(["+experiment=headline", f"hydra.sweep.dir={tmp_path}"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"sweep {tmp_path}:"
+    assert [line.split()[:2] for line in out[2:7]] == [
+        ["seed=0", "not"], ["seed=1", "unfinished"], ["seed=2", "not"], ["seed=3", "not"],
+        ["seed=4", "not"],
+    ]  # fmt: skip
+    assert out[-1].startswith("5 jobs: 1 unfinished, 4 not started; 996000 steps left")
+
+
+def test_bad_input_is_one_error_line(capsys):
+    assert main(["reward=nope"]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "reward/nope" in err[0]

@@ -113,7 +113,8 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     of = " of the started jobs" if count["not started"] else ""  # a budget is in config.yaml
     etas = [job.eta_s for job in jobs if job.eta_s is not None]
     last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
-    return [*table, f"{len(jobs)} jobs: {states}; {left} steps left{of}{last}"]
+    jobs_word = "job" if len(jobs) == 1 else "jobs"
+    return [*table, f"{len(jobs)} {jobs_word}: {states}; {left} steps left{of}{last}"]
 
 
 def main(argv: list[str]) -> int:

@@ -8,7 +8,7 @@ OUT ?= report
 RENDER_PACKAGES = libegl1 libegl-mesa0 libgl1-mesa-dri
 SLURM_PACKAGES = slurm-wlm munge
 
-.PHONY: install lock render-libs slurm test test-slow test-bench test-slurm train lint report bench experts results
+.PHONY: install lock render-libs slurm test test-slow test-bench test-results test-slurm train lint report bench experts results
 
 # Everything but torch at the exact versions of the committed lock (`make lock` refreshes it).
 LOCK ?= requirements.lock
@@ -39,6 +39,10 @@ test-slow:
 # The whole benchmark at tiny sizes, its bench.json checked (a minute or two; CI runs it).
 test-bench:
 	$(PYTHON) -m pytest -q -m slow tests/test_bench.py
+
+# docs/results rebuilt from the committed record and compared byte for byte (a few minutes).
+test-results:
+	$(PYTHON) -m pytest -q -m slow tests/test_record.py
 
 # SLURM's daemons and clients (Debian's packages) for tests/test_slurm.py, whose fixture starts
 # a one-node cluster of its own (as root) and stops it; where they are missing the test skips.

@@ -210,6 +210,16 @@ def flatten(tree: dict, prefix: str = "") -> dict:
 ADDED_KEYS = {"precision": Config.precision, "rl.lr_horizon": None, "absorbing": False}
 
 
+def load_saved(path) -> DictConfig:
+    """A run's saved config.yaml as the code reads a config now: each of ADDED_KEYS that it
+    lacks, at the value it ran with."""
+    cfg = OmegaConf.load(path)
+    for key, value in ADDED_KEYS.items():
+        if OmegaConf.select(cfg, key, default=MISSING) is MISSING:
+            OmegaConf.update(cfg, key, value, force_add=True)
+    return cfg
+
+
 def differing_keys(saved: dict, current: dict) -> list[str]:
     """The keys that change results and differ between two resolved configs (plain dicts)."""
     unused = IMITATION_PREFIXES if current["reward"]["shape"] is None else ()

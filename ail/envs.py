@@ -193,7 +193,9 @@ class ActionLog(gym.Wrapper):
     whose state cannot be saved (Box2D) continues mid-episode after a resume. Box2D's world
     carries state across an env's resets, so the log runs from the env's making, not from its
     episode's start; the loop makes fresh envs at every checkpoint segment (`renew_envs`), so a
-    log holds at most a segment's steps."""
+    training env's log holds at most a segment's steps, and an evaluation env's the segment's
+    evaluation episodes (bipedalwalker's defaults: up to 25 evaluations of 5 episodes of 1600
+    steps), all stepped again on a resume mid-segment."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)

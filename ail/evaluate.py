@@ -24,11 +24,12 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
 from ail import CONF_DIR, compat, demonstrations, formats, run_folder
-from ail.config import register_configs
+from ail.config import load_saved, register_configs
 from ail.envs import Policy, make_env, run_episodes
 from ail.learners import make_learner
 from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
+from ail.validation import ConfigError
 
 EVAL_SEED = 30_000  # episodes use seeds no training or recording used
 
@@ -61,7 +62,7 @@ def load(folder: Path, which: str) -> Loaded:
         raise EvaluateError(
             f"{folder} is neither a run folder ({run_folder.CONFIG}) nor an expert's"
         )
-    cfg = OmegaConf.load(folder / run_folder.CONFIG)
+    cfg = load_saved(folder / run_folder.CONFIG)
     if which == "best" and (folder / run_folder.BEST).exists():
         state = formats.load(folder / run_folder.BEST)
         step = state["counters"]["steps"]
@@ -81,12 +82,11 @@ def load(folder: Path, which: str) -> Loaded:
 
 def acting_policy(loaded: Loaded, env) -> Policy:
     obs_dim = env.observation_space.shape[0]
-    absorbing = bool(OmegaConf.select(loaded.cfg, "absorbing", default=False))
+    absorbing = bool(loaded.cfg.absorbing)
     normalizer = ObservationNormalizer(obs_dim - absorbing, absorbing=absorbing)
     if loaded.obs_normalizer is not None:
         normalizer.load_state_dict(loaded.obs_normalizer)
-    cfg = OmegaConf.merge(loaded.cfg, {"absorbing": absorbing})  # older configs lack it
-    learner = make_learner(cfg, obs_dim, env.action_space, normalizer, torch.device("cpu"))
+    learner = make_learner(loaded.cfg, obs_dim, env.action_space, normalizer, torch.device("cpu"))
     learner.load_policy_state_dict(loaded.policy_state)
     return learner.acting_policy(explore=False)
 
@@ -246,7 +246,7 @@ def main(argv: list[str]) -> int:
                 else Path("runs") / run_folder.VIDEOS / f"{folder.name}-expert.mp4"
             )
         result = evaluate(folder, int(options["episodes"]), options["policy"], video)
-    except (EvaluateError, demonstrations.DemonstrationError) as err:
+    except (EvaluateError, ConfigError, demonstrations.DemonstrationError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(f"{result['env']}: {result['what']} of {folder}")

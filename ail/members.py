@@ -16,8 +16,8 @@ ROWS = (torch.Tensor, TensorDictBase)
 
 
 def generators(seeds: list[int]) -> list[torch.Generator]:
-    """One generator per member, seeded from the member's seed (a stream apart from torch's
-    global one, which the seed also seeds)."""
+    """One generator per member, seeded from the member's seed: a member's draws in training
+    come from it, so its run does not depend on the population it is in."""
     return [torch.Generator().manual_seed(int(seed) * 1_000_003 + 17) for seed in seeds]
 
 

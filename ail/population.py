@@ -215,12 +215,7 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
         for i, o in enumerate(overrides)
     ]
     keys, results = checked_keys(cfgs)
-    processes = launcher.processes or available_cores()
-    if processes < 1 or launcher.size < 1:
-        raise ValueError(
-            f"hydra.launcher.processes and size must be positive, got {processes} and "
-            f"{launcher.size}"
-        )
+    processes = available_cores() if launcher.processes is None else launcher.processes
     populations = group(keys, cfgs, launcher.size, processes)
     done = sum(key is None for key in keys.values())
     log.info(

@@ -223,9 +223,11 @@ class PPO:
         )
 
     def losses(self, normalized_obs, preactivation, old_log_prob, advantage, target, old_value):
-        """Each member's clipped surrogate, value and (sample-estimated) entropy losses of one
-        minibatch [members, batch, ...], as [members] tensors; the log-probabilities are the
-        Gaussian parts (see `add`). The value loss is half the squared error, with
+        """Each member's loss to minimize (the clipped surrogate plus the value loss, and with
+        `entropy_coef` the sample-estimated entropy bonus), its surrogate loss, its value loss
+        and the approximate KL of one minibatch [members, batch, ...], as [members] tensors;
+        the log-probabilities are the Gaussian parts (see `add`). The value loss is half the
+        squared error, with
         `clip_value_loss` the larger of it and that of the value clipped to within
         clip_epsilon of the rollout's (Kostrikov's and baselines' PPO)."""
         cfg = self.cfg

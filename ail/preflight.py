@@ -52,6 +52,11 @@ def preflight(argv: list[str]) -> None:
                 sys.exit(f"error: {err}")
             except Exception as err:  # any composition failure is the user's input
                 sys.exit(f"error: {one_line(err)}")
+    if multirun:
+        try:
+            check_launcher(cfg.hydra.launcher)
+        except ConfigError as err:
+            sys.exit(f"error: {err}")
     try:
         folder = Path(OmegaConf.select(cfg, "hydra.sweep.dir" if multirun else "hydra.run.dir"))
     except OmegaConfBaseException:
@@ -66,6 +71,18 @@ def preflight(argv: list[str]) -> None:
         check_finished_jobs(folder, jobs, multirun)
     except ConfigError as err:
         sys.exit(f"error: {err}")
+
+
+def check_launcher(launcher) -> None:
+    """The population launcher's `size` (members at most) and `processes` (null: every core)."""
+    if "size" not in launcher:
+        return  # another launcher: its own settings
+    for key in ("size", "processes"):
+        value = launcher[key]
+        if key == "processes" and value is None:
+            continue
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ConfigError(f"hydra.launcher.{key} must be a positive integer, got {value!r}")
 
 
 def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> None:

@@ -17,7 +17,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from ail import demonstrations, run_folder
 from ail.config import PPOConfig, TD3Config, differing_keys, lengthens
-from ail.discriminator import CRITIC_SQUASHES
+from ail.discriminator import CRITIC_SQUASHES, LOSSES
 from ail.envs import check_env, recorded_features
 from ail.networks import PRECISIONS
 
@@ -33,15 +33,39 @@ class FolderConflict(ConfigError):
     """The output folder holds a run of another config; nothing in it was changed."""
 
 
+# Counts and sizes that a run divides by or loops over; the learner's own by its schema.
+POSITIVE_INTEGERS = ("total_steps", "eval.interval", "eval.episodes", "threads",
+                     "checkpoint.interval", "demonstrations.subsample", "discriminator.batch_size",
+                     "discriminator.update_every", "discriminator.epochs",
+                     "discriminator.warmup_epochs")  # fmt: skip
+RL_POSITIVE_INTEGERS = {
+    "ppo": ("rollout_steps", "epochs", "minibatches"),
+    "td3": ("batch_size", "actor_delay", "steps_per_batch", "buffer_size"),
+}
+NON_NEGATIVE_INTEGERS = ("discriminator.start_steps", "discriminator.warmup_updates")
+SEEDS = 2**32  # numpy's global generator takes seeds in [0, 2**32)
+
+
+def check_integer(cfg: DictConfig, key: str, low: int, words: str, high: int | None = None):
+    value = OmegaConf.select(cfg, key)
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        raise ConfigError(f"{key} must be {words}, got {value!r}")
+    if high is not None and value >= high:
+        raise ConfigError(f"{key} must be {words}, got {value!r}")
+
+
 def validate(cfg: DictConfig) -> None:
-    optional = ("rl.lr_horizon",)  # null or a positive integer
-    for key in ("total_steps", "eval.interval", "eval.episodes", "threads", "checkpoint.interval",
-                *optional):  # fmt: skip
-        value = OmegaConf.select(cfg, key)
-        if key in optional and value is None:
-            continue
-        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-            raise ConfigError(f"{key} must be a positive integer, got {value!r}")
+    if cfg.rl.name not in RL_SCHEMAS:
+        raise ConfigError(f"rl={cfg.rl.name!r} is not one of {sorted(RL_SCHEMAS)}")
+    rl_keys = [f"rl.{key}" for key in RL_POSITIVE_INTEGERS[cfg.rl.name]]
+    for key in (*POSITIVE_INTEGERS, *rl_keys):
+        check_integer(cfg, key, 1, "a positive integer")
+    if cfg.rl.get("lr_horizon") is not None:  # null: the run's total_steps
+        check_integer(cfg, "rl.lr_horizon", 1, "a positive integer")
+    rl_start = ("rl.start_steps",) if "start_steps" in cfg.rl else ()
+    for key in (*rl_start, *NON_NEGATIVE_INTEGERS):  # the discriminator's may follow the rl's
+        check_integer(cfg, key, 0, "a non-negative integer")
+    check_integer(cfg, "seed", 0, f"an integer in [0, {SEEDS})", SEEDS)
     minutes = OmegaConf.select(cfg, "checkpoint.every_minutes")
     if minutes is not None and not minutes > 0:
         raise ConfigError(f"checkpoint.every_minutes must be positive or null, got {minutes!r}")
@@ -50,13 +74,12 @@ def validate(cfg: DictConfig) -> None:
         "discriminator.critic_squash": tuple(CRITIC_SQUASHES),
         "demonstrations.selection": demonstrations.SELECTIONS,
         "precision": tuple(PRECISIONS),
+        "discriminator.name": LOSSES,
     }
     for key, allowed in choices.items():
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
             raise ConfigError(f"{key} must be one of {', '.join(allowed)}, got {value!r}")
-    if cfg.rl.name not in RL_SCHEMAS:
-        raise ConfigError(f"rl={cfg.rl.name!r} is not one of {sorted(RL_SCHEMAS)}")
     try:  # `rl` options are typed by their own schema; `+rl.key=...` must not slip past it
         OmegaConf.merge(
             OmegaConf.structured(RL_SCHEMAS[cfg.rl.name]), OmegaConf.to_container(cfg.rl)

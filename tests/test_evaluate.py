@@ -1,6 +1,7 @@
 """`python -m ail.evaluate`: a run's or an expert's policy, its returns, and a video."""
 
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -8,9 +9,12 @@ import time
 import gymnasium as gym
 import imageio.v2 as imageio
 import pytest
+import torch
+from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT
-from ail.evaluate import FrameLog, lighten_rendering
+from ail.config import ADDED_KEYS
+from ail.evaluate import FrameLog, evaluate, lighten_rendering
 from ail.train import train
 from tests.conftest import make_cfg
 
@@ -112,3 +116,28 @@ def test_evaluates_a_shipped_expert():
     assert result.returncode == 0, result.stderr[-2000:]
     assert "the shipped hopper expert" in result.stdout
     assert float(result.stdout.split("normalized=")[1]) > 0.8
+
+
+def test_a_run_saved_before_keys_were_added_evaluates_as_it_ran(run_dir, tmp_path):
+    """config.yaml files from before `ail.config.ADDED_KEYS` existed (Table I's record) lack
+    them: the policy is built with the values those runs had."""
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    saved = OmegaConf.load(old / "config.yaml")
+    for key in ADDED_KEYS:
+        parent, _, leaf = key.rpartition(".")
+        del (OmegaConf.select(saved, parent) if parent else saved)[leaf]
+    OmegaConf.save(saved, old / "config.yaml")
+    assert "lr_horizon" not in (old / "config.yaml").read_text()
+    assert evaluate(old, episodes=1)["returns"] == evaluate(run_dir, episodes=1)["returns"]
+
+
+def test_a_policy_file_of_a_newer_format_is_one_error_line(run_dir, tmp_path):
+    newer = tmp_path / "newer"
+    shutil.copytree(run_dir, newer)
+    state = torch.load(newer / "best.pt", weights_only=False)
+    state["format"] = 999
+    torch.save(state, newer / "best.pt")
+    result = evaluate_cli(newer, "episodes=1")
+    assert result.returncode == 1
+    assert result.stderr.startswith("error: ") and len(result.stderr.splitlines()) == 1

@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT
+from ail.config import load_saved
 from ail.demonstrations import folder_for, read_metadata
 from ail.report.references import ZERO_ACTION, read_paper_results
 from ail.report.runs import LAST, Run, group_cells, load_runs
+from ail.schedule import expert_samples
 from ail.statistics import difference_with_ci, mean_with_ci
 
 TEXTS = [PROJECT_ROOT / "README.md", *sorted((PROJECT_ROOT / "docs").glob("*.md"))]
@@ -200,7 +201,12 @@ def reacher_r1_r4_at_the_zero_action_score():
 @claim
 def reacher_backend_reaches_the_expert():
     assert reference("reacher").mean() >= 0.99
-    assert all(reference("reacher").mean() > cell("reacher", r) for r in (*POSITIVE, *NEGATIVE))
+    assert all(reference("reacher").mean() > cell("reacher", r) for r in SHAPES)
+
+
+@claim
+def reacher_five_trajectories_are_11_to_13_expert_samples():
+    assert expert_samples_of("reacher", 5) == {11, 12, 13}
 
 
 @claim
@@ -373,12 +379,18 @@ def fig2_reacher_negative_shapes_lose_most():
     assert max(negative) < 0.6 < min(positive)
 
 
+def expert_samples_of(env, experts) -> set[int]:
+    """How many expert samples each run of the cells had, drawn as its training drew them."""
+    return {
+        expert_samples(load_saved(run.folder / "config.yaml"))
+        for reward in SHAPES
+        for run in runs_of(env, reward, experts=experts)
+    }
+
+
 @claim
 def fig2_reacher_one_trajectory_is_three_expert_samples():
-    for run in runs_of("reacher", "logit", experts=1):
-        cfg = OmegaConf.load(run.folder / "config.yaml")
-        samples = -(-cfg.env.max_episode_steps // cfg.demonstrations.subsample)  # ceiling
-        assert cfg.experts * samples <= 3
+    assert expert_samples_of("reacher", 1) == {2, 3}
 
 
 FIG2_COUNTS = (1, 5, 10, 20)  # Fig. 2's expert trajectories, Table I's 5 among them

@@ -144,6 +144,21 @@ def test_the_results_were_generated_from_exactly_the_committed_jobs(monkeypatch)
     assert len(written["runs"]) == len(jobs) > 0
 
 
+@pytest.mark.slow  # the whole report: about two minutes of a core (`make test-results`)
+def test_docs_results_are_what_make_results_writes_from_the_committed_jobs(monkeypatch, tmp_path):
+    """No generated file was edited by hand or left behind by a change of the report: every
+    file is byte for byte what the report writes from the record now."""
+    from ail.report import build_report
+
+    monkeypatch.chdir(PROJECT_ROOT)
+    # as `make results` lists them: git's order, the folders' paths sorted
+    jobs = sorted(job.relative_to(PROJECT_ROOT) for preset, job in ALL_JOBS if preset in RECORD)
+    report = build_report(jobs, tmp_path)
+    assert set(report["files"]) == {path.name for path in RESULTS.iterdir()}
+    for name in report["files"]:
+        assert (tmp_path / name).read_bytes() == (RESULTS / name).read_bytes(), name
+
+
 def test_the_readme_shows_the_brief_table_of_exactly_these_results():
     from ail.report import README_BEGIN, README_END
 

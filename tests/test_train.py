@@ -119,9 +119,8 @@ def test_extra_rl_key_is_rejected(small_run):
         train(small_run("+rl.lrr=3"))
 
 
-def test_cuda_without_gpu_is_a_clear_error(small_run):
-    if torch.cuda.is_available():
-        pytest.skip("a GPU is present")
+def test_cuda_without_gpu_is_a_clear_error(small_run, monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # also on a GPU machine
     with pytest.raises(ConfigError, match="no CUDA GPU"):
         train(small_run("device=cuda"))
 

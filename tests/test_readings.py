@@ -205,6 +205,25 @@ def reacher_backend_reaches_the_expert():
 
 
 @claim
+def bf16_check_three_seeds():
+    """docs/performance.md's table of the committed bf16_check jobs, and what it reads."""
+    runs, unreadable = load_runs(sorted((PROJECT_ROOT / "multirun" / "bf16_check").glob("*/")))
+    assert not unreadable and len(runs) == 6
+    table = {"fp32": ([0.10, 0.47, 0.34], 0.31, -0.16, 0.77),
+             "bf16": ([0.84, 0.12, 0.82], 0.59, -0.42, 1.61)}  # fmt: skip
+    estimates = {}
+    for precision, (per_seed, mean, low, high) in table.items():
+        finals = [run.final(LAST) for run in sorted(runs, key=lambda run: run.seed)
+                  if run.settings.get("precision") == precision]  # fmt: skip
+        estimates[precision] = estimate = mean_with_ci(np.array(finals))
+        assert np.round(finals, 2).tolist() == per_seed, precision
+        rounded = [round(v, 2) for v in (estimate.mean, estimate.low, estimate.high)]
+        assert rounded == [mean, low, high], precision
+    for one, other in (("fp32", "bf16"), ("bf16", "fp32")):
+        assert estimates[one].low < estimates[other].mean < estimates[one].high
+
+
+@claim
 def reacher_five_trajectories_are_11_to_13_expert_samples():
     assert expert_samples_of("reacher", 5) == {11, 12, 13}
 

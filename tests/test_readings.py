@@ -162,7 +162,7 @@ def hopper_positive_above_one_and_the_paper():
 @claim
 def hopper_experts_episodes_fall():
     with np.load(PROJECT_ROOT / "experts/hopper/demonstrations.npz") as data:
-        assert (data["episode_lengths"] < 1000).any()
+        assert len(data["episode_lengths"]) == 20 and (data["episode_lengths"] < 1000).any()
 
 
 @claim
@@ -226,6 +226,12 @@ def bf16_check_three_seeds():
 @claim
 def reacher_five_trajectories_are_11_to_13_expert_samples():
     assert expert_samples_of("reacher", 5) == {11, 12, 13}
+
+
+@claim
+def halfcheetah_paper_values():
+    values = [paper("halfcheetah", reward) for reward in SHAPES]
+    assert (min(values), max(values)) == (1.085, 1.107)
 
 
 @claim
@@ -461,8 +467,16 @@ def fig2_reacher_r5_stands_with_the_best():
 
 @claim
 def cells_of_three_seeds_have_wide_intervals():
+    for env in ("ant_without_contact_forces", "bipedalwalker", "halfcheetah", "hopper",
+                "reacher", "walker2d"):  # fmt: skip
+        for reward in SHAPES:
+            five = env == "reacher" or (env == "hopper" and reward in HOPPER_FIVE_SEEDS)
+            assert len(seeds(env, reward)) == (5 if five else 3), (env, reward)
     estimate = mean_with_ci(seeds("walker2d", "square"))
     assert estimate.n == 3 and estimate.high - estimate.low > 0.5
+
+
+HOPPER_FIVE_SEEDS = ("logit", "prob", "positive_log", "negative_log")  # R1-R4
 
 
 def tags() -> dict[str, list[str]]:

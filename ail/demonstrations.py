@@ -142,6 +142,16 @@ def read_metadata(folder: Path) -> dict:
         raise DemonstrationError(f"{path} is not valid JSON ({err})") from None
 
 
+def anchors(env_name: str, root: str | Path | None) -> dict | None:
+    """The metadata of a task's expert folder, whose returns normalize a run's (see
+    `ail.metrics.normalized`); None where the folder has none (a run on the true reward needs
+    no demonstrations, and then reports raw returns only)."""
+    try:
+        return read_metadata(folder_for(env_name, root))
+    except DemonstrationError:
+        return None
+
+
 def load_arrays(folder: Path, metadata: dict | None = None) -> dict[str, np.ndarray]:
     """All arrays of the npz, after checking the file against the metadata's checksum."""
     folder = Path(folder)

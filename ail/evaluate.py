@@ -91,15 +91,6 @@ def acting_policy(loaded: Loaded, env) -> Policy:
     return learner.acting_policy(explore=False)
 
 
-def anchors_for(cfg: DictConfig) -> dict | None:
-    try:
-        return demonstrations.read_metadata(
-            demonstrations.folder_for(cfg.env.name, OmegaConf.select(cfg, "demonstrations.root"))
-        )
-    except demonstrations.DemonstrationError:
-        return None
-
-
 def lighten_rendering(env) -> None:
     """MuJoCo's offscreen renderer without multisampling, shadows, reflections or skybox:
     8x the frames per second on a software renderer (EGL through Mesa, 480x480: measured
@@ -172,9 +163,7 @@ def evaluate(
         render = {"render_mode": "rgb_array"}
         if "mujoco" in str(gym.spec(cfg.env.id).entry_point):
             render["camera_name"] = "track"  # follows the body; the default camera stays put
-    env = RewardTerms(
-        make_env(cfg.env, bool(OmegaConf.select(cfg, "absorbing", default=False)), **render)
-    )
+    env = RewardTerms(make_env(cfg.env, bool(cfg.absorbing), **render))
     frames = None
     if video is not None:
         lighten_rendering(env)
@@ -189,6 +178,7 @@ def evaluate(
         imageio.mimwrite(video, frames, fps=env.metadata.get("render_fps", 30), macro_block_size=1)
     env.close()
     mean = float(np.mean(returns))
+    anchors = demonstrations.anchors(cfg.env.name, OmegaConf.select(cfg, "demonstrations.root"))
     return {
         "what": loaded.what,
         "env": cfg.env.id,
@@ -200,7 +190,7 @@ def evaluate(
             for name in dict.fromkeys(name for terms in env.episodes for name in terms)
         },
         "mean_return": mean,
-        "normalized_return": normalized(mean, anchors_for(cfg)),
+        "normalized_return": normalized(mean, anchors),
         "video": video,
     }
 

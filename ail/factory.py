@@ -37,11 +37,7 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
     # the learner's reward, whichever it is, divided by the running std of its return
     scaler = ReturnScaler(learner.gamma, members) if cfg.reward.normalize else None
     if cfg.reward.shape is None:  # the environment's reward: no discriminator, no experts
-        folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
-        try:
-            anchors = demonstrations.read_metadata(folder)
-        except demonstrations.DemonstrationError:
-            anchors = None
+        anchors = demonstrations.anchors(cfg.env.name, cfg.demonstrations.root)
         return Parts(
             collector, eval_envs, obs_normalizer, learner, None, None, EnvironmentReward(scaler),
             anchors, gens,

@@ -30,10 +30,10 @@ def cpu_model() -> str:
 CPU_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
 
 
-def cpu_flags() -> list[str]:
+def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> list[str]:
     """Which of CPU_FLAGS this CPU has (empty where the kernel does not say)."""
     try:
-        with open("/proc/cpuinfo") as f:
+        with open(cpuinfo) as f:
             flags = next(line.split(":", 1)[1].split() for line in f if line.startswith("flags"))
     except (OSError, StopIteration):
         return []

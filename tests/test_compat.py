@@ -28,6 +28,11 @@ def test_cpu_features_read_from_the_kernel_are_torchs(feature, monkeypatch):
     private = compat.cpu_supports(feature)
     monkeypatch.delattr(torch.cpu, f"_is_{feature}_supported")
     assert compat.cpu_supports(feature) == private
+    # the fallback reads the kernel's flags, whatever this machine has
+    monkeypatch.setattr(compat, "cpu_flags", lambda: ["avx2", feature])
+    assert compat.cpu_supports(feature)
+    monkeypatch.setattr(compat, "cpu_flags", lambda: ["avx2"])
+    assert not compat.cpu_supports(feature)
 
 
 def test_lerp_tensor_by_tensor_is_bitwise_the_foreach_lerp(monkeypatch):

@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from ail.config import DiscriminatorConfig
 from ail.discriminator import Discriminator
 from ail.metrics import COLUMNS
-from ail.provenance import CPU_FLAGS
+from ail.provenance import cpu_flags
 from ail.schedule import discriminator_schedule
 from ail.train import ConfigError, run, train
 from tests.conftest import small_td3
@@ -242,11 +242,15 @@ def test_the_summary_records_the_commit_the_libraries_and_the_machine(tmp_path, 
     )  # fmt: skip
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
     assert written["cpu"] and written["gpu"] == gpu
-    # the features that decide bf16's speed, as the kernel lists them
-    with open("/proc/cpuinfo") as f:
-        flags = next(line for line in f if line.startswith("flags")).split(":", 1)[1].split()
-    assert written["cpu_flags"] == [flag for flag in CPU_FLAGS if flag in flags]
-    assert set(written["cpu_flags"]) <= {"avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile"}
+    assert written["cpu_flags"] == cpu_flags()  # the features that decide bf16's speed
+
+
+def test_the_cpu_features_are_the_kernels_flags_of_interest(tmp_path):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nflags\t\t: fpu amx_tile sse avx2 avx512fx\n"
+                       "processor\t: 1\nflags\t\t: fpu avx512f\n")  # fmt: skip
+    assert cpu_flags(str(cpuinfo)) == ["avx2", "amx_tile"]  # CPU_FLAGS' order, the first CPU's
+    assert cpu_flags(str(tmp_path / "absent")) == []
 
 
 def test_a_td3_runs_redirected_output_holds_no_terminal_colours(tmp_path, expert_root):

@@ -143,6 +143,28 @@ def test_a_replay_that_does_not_reach_the_saved_observation_fails_in_one_line():
         load_env_state(bipedalwalker(), state)
 
 
-def test_mujoco_envs_save_their_state_without_a_log():
-    env = make_resumable_env(EnvConfig(name="hopper", id="Hopper-v5", max_episode_steps=1000))
-    assert not isinstance(env, ActionLog)
+def test_a_mujoco_env_restored_from_its_saved_state_goes_on_as_the_saved_one_does():
+    """MuJoCo's physics is saved as it is (no log): a fresh env loaded with it steps exactly
+    as the saved one, through the time limit's truncation and the next reset's draw."""
+
+    def hopper():
+        return make_resumable_env(EnvConfig(name="hopper", id="Hopper-v5", max_episode_steps=40))
+
+    actions = np.random.default_rng(0).uniform(-1, 1, (80, 3)).astype(np.float32) * 0.1
+    saved = hopper()
+    assert not isinstance(saved, ActionLog)
+    saved.reset(seed=3)
+    for action in actions[:20]:
+        saved.step(action)
+    state = env_state(saved)
+    assert "replay" not in state
+    resumed = hopper()
+    load_env_state(resumed, state)
+    truncated_once = False
+    for action in actions[20:]:
+        expected, got = saved.step(action), resumed.step(action)
+        assert np.array_equal(expected[0], got[0]) and expected[1:4] == got[1:4]
+        if expected[2] or expected[3]:
+            truncated_once |= expected[3]
+            assert np.array_equal(saved.reset()[0], resumed.reset()[0])
+    assert truncated_once  # small actions: the 40-step limit ends the episode, not a fall

@@ -10,21 +10,30 @@ from ail import CONF_DIR, PROJECT_ROOT
 from ail.sweep import list_jobs
 from tests.conftest import make_cfg
 
+GRIDS = [
+    ("table1", 240),
+    ("reference", 18),
+    ("budget", 4),
+    ("fig2", 720),
+    ("fig3", 120),
+    ("absorbing", 24),
+    ("smoke", 8),
+    ("headline", 5),
+    ("contact_forces", 3),
+    ("bf16_check", 6),
+    ("reference algo=gail_td3 env=hopper", 3),  # the TD3 backend's reference row
+]  # fmt: skip
 
-@pytest.mark.parametrize(
-    "preset, jobs",
-    [
-        ("table1", 240),
-        ("reference", 18),
-        ("budget", 4),
-        ("fig2", 720),
-        ("fig3", 120),
-        ("absorbing", 24),
-        ("smoke", 8),
-    ],  # fmt: skip
-)
+
+@pytest.mark.parametrize("preset, jobs", GRIDS)
 def test_each_preset_has_the_expected_grid(preset, jobs):
-    assert len(list_jobs([f"+experiment={preset}"])) == jobs
+    name, *overrides = preset.split()
+    assert len(list_jobs([f"+experiment={name}", *overrides])) == jobs
+
+
+def test_every_preset_has_its_grid_checked():
+    presets = {path.stem for path in (CONF_DIR / "experiment").glob("*.yaml")}
+    assert {preset.split()[0] for preset, _ in GRIDS} == presets
 
 
 @pytest.mark.parametrize("algo, steps", [("wgail_ppo", 2_000_000), ("gail_td3", 1_000_000),

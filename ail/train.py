@@ -35,6 +35,7 @@ from ail.checkpoints import (
     Member,
     Parts,
     Terminated,
+    checkpoint_step,
     install_stop_handlers,
     mid_segment_states,
     restore,
@@ -85,6 +86,11 @@ class NumericalError(FloatingPointError):
 def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
     np.random.seed(seed)
+
+
+def segment_batches(cfg: DictConfig, per_batch: int) -> int:
+    """The batches of a checkpoint segment: `checkpoint.interval` steps in whole batches."""
+    return math.ceil(cfg.checkpoint.interval / per_batch)
 
 
 def segment_seed(seed: int, segment: int, stream: int) -> int:
@@ -140,7 +146,7 @@ def collect(cfgs: list[DictConfig], parts: Parts, counters: Counters):
     """
     cfg = cfgs[0]
     per_batch = parts.learner.frames_per_batch
-    batches_per_segment = math.ceil(cfg.checkpoint.interval / per_batch)
+    batches_per_segment = segment_batches(cfg, per_batch)
     fresh = True  # build()'s envs have run nothing yet
     while counters.steps < cfg.total_steps:
         # A checkpoint saved inside a segment (on SIGTERM) restored its envs: go on there.
@@ -190,7 +196,7 @@ def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Mem
         if bad:
             checkpoint = member.out_dir / run_folder.CHECKPOINT
             last = (
-                f"{checkpoint} (step {formats.load(checkpoint, mmap=True)['counters']['steps']})"
+                f"{checkpoint} (step {checkpoint_step(checkpoint)})"
                 if checkpoint.exists()
                 else "none yet"
             )
@@ -382,7 +388,7 @@ def warn_if_lengthened_apart(cfg: DictConfig, old_budget: int, learner) -> None:
     if old_budget >= cfg.total_steps:
         return
     per_batch = learner.frames_per_batch
-    segment = math.ceil(cfg.checkpoint.interval / per_batch) * per_batch
+    segment = segment_batches(cfg, per_batch) * per_batch
     if old_budget % segment or old_budget % cfg.eval.interval:
         log.warning(
             "[%s] runs on from its old budget of %d steps, which is not a multiple of its "
@@ -415,7 +421,7 @@ def interrupted_line(out_dir: Path, overrides: list[str]) -> str:
     checkpoint = out_dir / run_folder.CHECKPOINT
     if not checkpoint.exists():
         return f"interrupted before the first checkpoint in {out_dir}; start again: {command}"
-    step = formats.load(checkpoint, mmap=True)["counters"]["steps"]
+    step = checkpoint_step(checkpoint)
     return f"interrupted; {out_dir} keeps its checkpoint of step {step}. Resume: {command}"
 
 

@@ -47,10 +47,15 @@ class Loaded:
 
 
 def load(folder: Path, which: str) -> Loaded:
-    """The policy of a run folder (best.pt, or checkpoint.pt for `last`) or of a shipped
-    expert folder (actor.pt)."""
+    """The policy of a run folder (best.pt, or checkpoint.pt for `last` and where a run has
+    no best.pt yet) or of a shipped expert folder (actor.pt, its one policy)."""
     folder = Path(folder)
     if (folder / "actor.pt").exists() and (folder / demonstrations.METADATA_FILE).exists():
+        if which != "best":
+            raise EvaluateError(
+                f"{folder} is an expert's folder, whose one policy is actor.pt: policy={which} "
+                "is for run folders"
+            )
         state = formats.load(folder / "actor.pt")
         meta = demonstrations.read_metadata(folder)
         register_configs()

@@ -6,6 +6,7 @@ import gymnasium as gym
 import pytest
 import torch
 
+from ail import EXPERTS_DIR
 from ail.config import EnvConfig
 from ail.envs import check_env
 from ail.rewards import SHAPES
@@ -105,6 +106,8 @@ OTHER_CASES = [
     ("ail.evaluate", ["{interrupted}", "episodes=0"], "episodes must be a positive integer"),
     ("ail.evaluate", ["{interrupted}", "policy=worst"], "policy must be best or last"),
     ("ail.evaluate", ["{interrupted}", "colour=red"], "unknown option 'colour=red'"),
+    ("ail.evaluate", [str(EXPERTS_DIR / "hopper"), "policy=last"], "is an expert's folder, whose one policy is actor.pt: policy=last is for run folders"),
+    ("ail.status", ["reward=nosuch"], "Could not find 'reward/nosuch'"),
 ]  # fmt: skip
 EXPERT_COUNTS = [["experts=0"], ["experts=21"], ["-m", "experts=5,21"]]
 

@@ -112,14 +112,18 @@ def test_only_a_terminated_episode_gains_an_absorbing_sample_and_only_it_has_the
     assert torch.equal(data.actions[5], torch.zeros(HOPPER_ACT))
     real = torch.cat([data.observations[:5], data.observations[6:]])
     assert torch.equal(real[:, :-1], plain.observations)
-    # subsampled like any transition: every 2nd from each episode's offset, s_a being the
-    # terminated episode's step 5
-    every_second = demonstrations.load(*args[:5], 2, tmp_path, "first", absorbing=True)
-    rng = np.random.default_rng(np.random.SeedSequence([0, demonstrations.SELECTION_STREAM]))
-    offsets = rng.integers(0, 2, size=2)
-    kept = [np.arange(offsets[0], 6, 2), np.arange(offsets[1], 4, 2)]
-    assert len(every_second) == sum(map(len, kept))
-    assert every_second.observations[:, -1].sum().item() == int(5 in kept[0])
+    # subsampled like any transition: every 2nd of each episode from an offset below 2, s_a
+    # being the terminated episode's step 5 (its rows 0-5 in `data`, the other's 6-9)
+    where = {tuple(row): i for i, row in enumerate(data.observations.tolist())}
+    absorbing_kept = set()
+    for seed in range(8):  # offsets drawn from the seed: both offsets of each episode occur
+        subsampled = demonstrations.load(*args[:5], 2, tmp_path, "first", seed, absorbing=True)
+        kept = [where[tuple(row)] for row in subsampled.observations.tolist()]
+        first = [i for i in kept if i < 6]
+        assert first in ([0, 2, 4], [1, 3, 5]) and [i for i in kept if i >= 6] in ([6, 8], [7, 9])
+        assert subsampled.observations[:, -1].sum().item() == (5 in first)
+        absorbing_kept.add(5 in first)
+    assert absorbing_kept == {True, False}
 
 
 def test_expert_and_policy_data_are_augmented_the_same_way(tmp_path):

@@ -33,6 +33,7 @@ from ail.config import PPOConfig
 from ail.envs import ActionBounds, Policy
 from ail.networks import StackedMLP, host_array
 from ail.normalization import ObservationNormalizer
+from ail.validation import ConfigError
 
 MIN_SCALE = 1e-4
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -181,6 +182,12 @@ class PPO:
             s_a = self.absorbing_sample()  # row `steps` stands for every absorbing row
             obs = torch.cat([obs, s_a["observation"]], dim=1)
             act = torch.cat([act, s_a["action"]], dim=1)
+        if steps + min(extra) < batch_size:  # a setting's error, one line (ail.train.main)
+            raise ConfigError(
+                f"a discriminator batch is {batch_size} samples of the policy's rollout of "
+                f"rl.rollout_steps={steps}: raise rl.rollout_steps or lower "
+                "discriminator.batch_size"
+            )
         for idx in virtual_rows(self.generators, steps, extra, batch_size, count):
             idx = idx.clamp_max(steps)
             yield members_.gather_rows(obs, idx), members_.gather_rows(act, idx)

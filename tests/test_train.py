@@ -12,7 +12,7 @@ from ail.config import DiscriminatorConfig
 from ail.discriminator import Discriminator
 from ail.metrics import COLUMNS
 from ail.provenance import cpu_flags
-from ail.schedule import discriminator_schedule
+from ail.schedule import discriminator_schedule, expert_samples
 from ail.train import ConfigError, run, train
 from tests.conftest import small_td3
 
@@ -112,6 +112,17 @@ def test_same_seed_same_metrics_other_seed_differs(small_run, tmp_path):
 def test_bad_budget_fails_before_training(small_run):
     with pytest.raises(ConfigError, match="total_steps must be a positive integer"):
         train(small_run("total_steps=0"))
+
+
+def test_a_rollout_smaller_than_a_discriminator_batch_is_a_clear_error(small_run):
+    """Found only at the first discriminator update (the batch is capped by the expert samples,
+    known once they are loaded), and then as a setting's error."""
+    cfg = small_run("rl.rollout_steps=8", "rl.minibatches=2", "discriminator.update_every=8")
+    batch = min(cfg.discriminator.batch_size, expert_samples(cfg))
+    assert batch > 8
+    with pytest.raises(ConfigError, match=f"batch is {batch} samples of the policy's rollout of "
+                       "rl.rollout_steps=8: raise rl.rollout_steps"):  # fmt: skip
+        train(cfg)
 
 
 def test_extra_rl_key_is_rejected(small_run):

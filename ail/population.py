@@ -29,9 +29,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 from ail import formats, run_folder
 from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
-from ail.config import flatten
 from ail.schedule import discriminator_schedules, expert_samples
-from ail.train import NumericalError, _label, member_key, train_population
+from ail.train import NumericalError, _label, shared_config, train_population
 from ail.validation import FolderConflict, check_folder_config, finished, validate
 
 log = logging.getLogger("ail.population")
@@ -39,11 +38,8 @@ LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's j
 
 
 def identity(cfg: DictConfig) -> str:
-    """What the members of one population share: the config but for seed, reward shape and
-    folder (`ail.train.member_key`)."""
-    flat = flatten(OmegaConf.to_container(cfg, resolve=True))
-    shared = {k: v for k, v in flat.items() if not member_key(k)}
-    return json.dumps([shared, cfg.reward.shape is None], sort_keys=True, default=str)
+    """What the members of one population share (`ail.train.shared_config`), as one string."""
+    return json.dumps(shared_config(cfg), sort_keys=True, default=str)
 
 
 def job_key(cfg: DictConfig) -> tuple | None:

@@ -45,7 +45,7 @@ from ail.checkpoints import (
     stop_requested,
     stopped_after_checkpoint,
 )
-from ail.config import NEUTRAL_KEYS, differing_keys, register_configs
+from ail.config import IMITATION_PREFIXES, NEUTRAL_KEYS, flatten, register_configs
 from ail.envs import Policy, make_resumable_env, run_episodes
 from ail.factory import build
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
@@ -205,15 +205,28 @@ def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Mem
             )
 
 
+ENVIRONMENT_REWARD = "reward.shape (the environment's reward or a discriminator's)"
+
+
+def shared_config(cfg: DictConfig) -> dict:
+    """What the members of one population share: the flattened config but for the keys they
+    may differ in (`member_key`) and, on the environment's reward, the imitation keys that
+    nothing reads; and whether the reward is the environment's."""
+    unused = IMITATION_PREFIXES if cfg.reward.shape is None else ()
+    flat = flatten(OmegaConf.to_container(cfg, resolve=True))
+    shared = {k: v for k, v in flat.items() if not member_key(k) and not k.startswith(unused)}
+    return shared | {ENVIRONMENT_REWARD: cfg.reward.shape is None}
+
+
 def check_members(cfgs: list[DictConfig]) -> None:
     """A population's members may differ only in seed and reward shape (`member_key`), and
     not share a folder."""
-    first = OmegaConf.to_container(cfgs[0], resolve=True)
+    first = shared_config(cfgs[0])
     for cfg in cfgs[1:]:
-        current = OmegaConf.to_container(cfg, resolve=True)
-        other = [k for k in differing_keys(first, current) if not member_key(k)]
-        if (cfg.reward.shape is None) != (cfgs[0].reward.shape is None):
-            other.append("reward.shape (the environment's reward or a discriminator's)")
+        current = shared_config(cfg)
+        other = sorted(k for k in first.keys() | current.keys() if first.get(k) != current.get(k))
+        if first[ENVIRONMENT_REWARD] != current[ENVIRONMENT_REWARD]:
+            other = [ENVIRONMENT_REWARD]  # the imitation keys differ with it
         if other:
             raise ConfigError(
                 f"population members differ in {', '.join(other)}, not only in seed and "

@@ -19,8 +19,8 @@ from omegaconf import OmegaConf
 from ail import checkpoints, ppo
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
-from ail.population import checked_keys, describe, group, train_members
-from ail.train import ConfigError, FolderConflict, train, train_population
+from ail.population import checked_keys, describe, group, identity, train_members
+from ail.train import ConfigError, FolderConflict, check_members, train, train_population
 from tests.conftest import checkpointed_overrides, make_cfg, small_td3
 
 SMALL_PPO = ["rl.rollout_steps=256", "rl.minibatches=4", "rl.epochs=2"]
@@ -175,6 +175,30 @@ def test_members_must_differ_only_in_seed_and_shape(tmp_path, expert_root):
     cfgs[1] = member_cfgs(expert_root, tmp_path / "env", [1], "total_steps=512", "reward=env")[0]
     with pytest.raises(ConfigError, match="reward.shape"):
         train_population(cfgs, [[], []])
+
+
+@pytest.mark.parametrize(
+    "first, second, together",
+    [
+        (["reward=sqrt"], ["reward=logit"], True),  # seed and shape: members of one population
+        (["reward=sqrt"], ["reward=sqrt", "rl.lr=1e-3"], False),
+        (["reward=sqrt"], ["reward=env"], False),  # a discriminator's reward or the env's
+        (["reward=env"], ["reward=env", "discriminator.lr=1e-3"], True),  # no discriminator
+        (["reward=env"], ["reward=env", "experts=3"], True),  # no demonstrations
+        (["reward=sqrt"], ["reward=sqrt", "experts=3"], False),
+    ],
+)  # fmt: skip
+def test_the_launcher_groups_exactly_the_jobs_a_population_accepts(
+    tmp_path, expert_root, first, second, together
+):
+    cfgs = member_cfgs(expert_root, tmp_path / "a", [0], *first)
+    cfgs += member_cfgs(expert_root, tmp_path / "b", [1], *second)
+    assert (identity(cfgs[0]) == identity(cfgs[1])) == together
+    if together:
+        check_members(cfgs)
+    else:
+        with pytest.raises(ConfigError, match="population members differ in"):
+            check_members(cfgs)
 
 
 def sweep(folder, expert_root, *extra, launcher="population", algo="gail_ppo"):

@@ -27,7 +27,6 @@ from ail.report.runs import (
     load_runs,
 )
 from ail.rewards import PAPER_IDS
-from ail.statistics import mean_with_ci
 from tests.conftest import fake_demonstrations, make_cfg
 
 EVAL_STEPS = [2000, 4000, 6000, 8000, 10000, 12000]
@@ -629,7 +628,8 @@ def test_headline_md_reads_the_first_sweep_beside_table1s_cell_and_the_backends(
     for seed, final in enumerate(finals):
         assert f"| {seed} | {final:.3f} | {max(sweep[seed]):.3f} |" in lines
     sweep_row = next(line for line in lines if line.startswith("| WGAIL-TD3 R8 sqrt (this sweep)"))
-    assert f"{mean_with_ci(np.array(finals))}; seeds " in sweep_row
+    # finals 0.40-0.48 by 0.02: sd 0.0316, t(4) 2.776 -> half-width 0.039
+    assert "0.440 [0.401, 0.479] (n=5); seeds " in sweep_row
     assert " / ".join(f"{final:.3f}" for final in finals) in sweep_row
     table1_row = next(line for line in lines if "(Table I's cell)" in line)
     assert "0.900 [0.652, 1.148] (n=3); seeds 0.800 / 0.900 / 1.000" in table1_row

@@ -46,11 +46,17 @@ NON_NEGATIVE_INTEGERS = ("discriminator.start_steps", "discriminator.warmup_upda
 SEEDS = 2**32  # numpy's global generator takes seeds in [0, 2**32)
 
 
-def check_integer(cfg: DictConfig, key: str, low: int, words: str, high: int | None = None):
+def check_integer(
+    cfg: DictConfig, key: str, low: int, words: str, high: int | None = None, null: bool = False
+) -> None:
+    """`key` is an integer in [low, high) (`words` says so in the error); with `null`, or None."""
     value = OmegaConf.select(cfg, key)
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise ConfigError(f"{key} must be {words}, got {value!r}")
-    if high is not None and value >= high:
+    if value is None and null:
+        return
+    if (
+        not isinstance(value, int) or isinstance(value, bool) or value < low
+        or (high is not None and value >= high)
+    ):  # fmt: skip
         raise ConfigError(f"{key} must be {words}, got {value!r}")
 
 
@@ -60,8 +66,7 @@ def validate(cfg: DictConfig) -> None:
     rl_keys = [f"rl.{key}" for key in RL_POSITIVE_INTEGERS[cfg.rl.name]]
     for key in (*POSITIVE_INTEGERS, *rl_keys):
         check_integer(cfg, key, 1, "a positive integer")
-    if cfg.rl.get("lr_horizon") is not None:  # null: the run's total_steps
-        check_integer(cfg, "rl.lr_horizon", 1, "a positive integer")
+    check_integer(cfg, "rl.lr_horizon", 1, "a positive integer", null=True)  # null: total_steps
     rl_start = ("rl.start_steps",) if "start_steps" in cfg.rl else ()
     for key in (*rl_start, *NON_NEGATIVE_INTEGERS):  # the discriminator's may follow the rl's
         check_integer(cfg, key, 0, "a non-negative integer")

@@ -9,6 +9,7 @@ its own argv, working folder, exit code and file-level stdout/stderr, and report
 """
 
 import json
+import logging
 import os
 import runpy
 import subprocess
@@ -43,10 +44,20 @@ def run_commands(commands: list[tuple[str, list[str], Path]], timeout: int = 600
     return [Outcome(**row) for row in json.loads(child.stdout.splitlines()[-1])]
 
 
+def _fresh_root_logger() -> None:
+    """The root logger as a new process has it: an earlier command's Hydra handlers at INFO
+    would print a later one's library lines (matplotlib building its font cache) to stdout."""
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        root.removeHandler(handler)
+    root.setLevel(logging.WARNING)
+
+
 def _run_one(module: str, args: list[str], cwd: str) -> dict:
     from hydra.core.global_hydra import GlobalHydra
 
     GlobalHydra.instance().clear()  # each entry point initializes Hydra once, as a process would
+    _fresh_root_logger()
     streams = tempfile.TemporaryFile(), tempfile.TemporaryFile()
     saved = os.dup(1), os.dup(2)
     sys.stdout.flush(), sys.stderr.flush()

@@ -72,8 +72,10 @@ def report(sweep_dir: Path, jobs: list[Path], skipped: int = 0) -> None:
         + [f"{count[state]} {state}" for state in ("failed", "unfinished")]
         + ([f"{count['not started']} not started"] if count["not started"] else [])
     )
+    jobs_word = "job" if len(jobs) == 1 else "jobs"
     print(
-        f"sweep {sweep_dir}: {len(jobs)} jobs, {counts}; {skipped} skipped (finished before)",
+        f"sweep {sweep_dir}: {len(jobs)} {jobs_word}, {counts}; "
+        f"{skipped} skipped (finished before)",
         flush=True,
     )
     for job, state in states.items():
@@ -92,7 +94,7 @@ def main(argv: list[str]) -> int:
         return 1
     for job in jobs:
         print(" ".join(job))
-    print(f"{len(jobs)} jobs")
+    print(f"{len(jobs)} {'job' if len(jobs) == 1 else 'jobs'}")
     return 0
 
 

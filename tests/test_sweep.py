@@ -7,7 +7,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from ail import CONF_DIR, PROJECT_ROOT
-from ail.sweep import list_jobs
+from ail.sweep import list_jobs, main, report
 from tests.conftest import make_cfg
 
 GRIDS = [
@@ -170,6 +170,15 @@ def test_a_sweep_into_folders_of_another_config_stops_before_running(tmp_path, e
 def test_sweep_values_on_the_command_line_multiply_the_grid():
     assert len(list_jobs(["seed=0,1,2", "reward=prob,sqrt"])) == 6
     assert len(list_jobs(["+experiment=fig3", "seed=0,1"])) == 48
+
+
+def test_one_job_is_counted_as_one_job(tmp_path, capsys):
+    assert main(["+experiment=headline", "seed=3"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == "1 job"
+    report(tmp_path, [tmp_path / "seed=3"])
+    assert capsys.readouterr().out.startswith(f"sweep {tmp_path}: 1 job, 0 finished")
+    report(tmp_path, [tmp_path / "seed=3", tmp_path / "seed=4"])
+    assert capsys.readouterr().out.startswith(f"sweep {tmp_path}: 2 jobs, 0 finished")
 
 
 @pytest.mark.skipif(

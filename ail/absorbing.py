@@ -9,8 +9,9 @@ does, each switched by the same flag:
   see real states with indicator 0 and never s_a;
 - the expert data gain one (s_a, 0) sample per trajectory that terminated
   (`ail.demonstrations.load`), subsampled like every transition, and the policy data one per
-  terminated step: PPO's rollout and TD3's replay buffer hold them as virtual rows
-  (`virtual_rows`), so s_a weighs the same per termination on both sides;
+  terminated step: PPO's rollout and TD3's replay buffer hold them as virtual rows (indices
+  past the real ones, all standing for s_a), so s_a weighs the same per termination on both
+  sides;
 - TD3 (as DAC): a terminal transition's next state is s_a and it is not done, and the
   transitions s_a -> s_a are sampled too, so Q(s_a) is learned from r(s_a);
 - PPO: a terminated step bootstraps from the absorbing state's value, the geometric sum of its
@@ -58,25 +59,3 @@ def absorbing_sample(
         },
         batch_size=[members, 1],
     )
-
-
-def virtual_rows(
-    generators: list[torch.Generator], real: int, extra: list[int], batch_size: int, count: int
-):
-    """`count` minibatches of row indices [members, batch_size], from shuffled passes over
-    each member's `real` rows and its `extra[m]` absorbing rows (indices real..
-    real + extra[m] - 1), each pass without replacement and without its short last batch.
-    Lazy: a member draws its next pass's permutation when its last one runs out, so with no
-    extra rows each generator draws exactly what a loop over `ail.members.randperm` passes
-    would, interleaved alike with other draws from it."""
-    sizes = [real + rows for rows in extra]
-    if min(sizes) < batch_size:
-        raise ValueError(f"{min(sizes)} rows make no minibatch of {batch_size}")
-    passes: list[list[torch.Tensor]] = [[] for _ in generators]
-    for _ in range(count):
-        for generator, size, batches in zip(generators, sizes, passes, strict=True):
-            if not batches:
-                order = torch.randperm(size, generator=generator)
-                batches.extend(order[: size // batch_size * batch_size].split(batch_size))
-                batches.reverse()
-        yield torch.stack([batches.pop() for batches in passes])

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from ail import EXPERTS_DIR
+from ail import members as members_
 from ail.files import atomic_write_bytes, sha256_of
 
 DATA_FILE = "demonstrations.npz"
@@ -67,33 +68,25 @@ class Demonstrations:
             self, observations=self.observations.to(device), actions=self.actions.to(device)
         )
 
-    def batches(self, batch_size: int, count: int, generator: torch.Generator | None = None):
-        """`count` batches of (obs, action) from shuffled passes over the data, each pass
-        without replacement and without its short last batch (a data loader's epochs)."""
-        per_pass = len(self) // batch_size
-        if per_pass == 0 and count > 0:
-            raise DemonstrationError(
-                f"{len(self)} demonstration samples make no batch of {batch_size}"
-            )
-        given = 0
-        while given < count:
-            order = torch.randperm(len(self), generator=generator).to(self.observations.device)
-            for idx in order[: per_pass * batch_size].split(batch_size):
-                if given == count:
-                    return
-                given += 1
-                yield self.observations[idx], self.actions[idx]
-
 
 def member_batches(
     datasets: list[Demonstrations], batch_size: int, count: int, gens: list[torch.Generator]
 ):
-    """Each member's `batches` from its own data (`datasets[m]`) and generator, stacked:
-    [members, batch, ...]."""
-    streams = [d.batches(batch_size, count, g) for d, g in zip(datasets, gens, strict=True)]
-    for parts in zip(*streams, strict=True):
-        obs, act = zip(*parts, strict=True)
-        yield torch.stack(obs), torch.stack(act)
+    """`count` batches of (obs, action) [members, batch, ...], member m's from shuffled passes
+    over its own data (`datasets[m]`) drawn with gens[m] (`ail.members.shuffled_batches`)."""
+    sizes = [len(data) for data in datasets]
+    if min(sizes) < batch_size and count > 0:
+        raise DemonstrationError(
+            f"{min(sizes)} demonstration samples make no batch of {batch_size}"
+        )
+    for idx in members_.shuffled_batches(gens, sizes, batch_size, count):
+        rows = [
+            (data, i.to(data.observations.device)) for data, i in zip(datasets, idx, strict=True)
+        ]
+        yield (
+            torch.stack([data.observations[i] for data, i in rows]),
+            torch.stack([data.actions[i] for data, i in rows]),
+        )
 
 
 def save(folder: Path, arrays: dict[str, np.ndarray], metadata: dict) -> dict:

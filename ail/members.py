@@ -36,6 +36,24 @@ def randperm(gens: list[torch.Generator], n: int) -> torch.Tensor:
     return torch.stack([torch.randperm(n, generator=g) for g in gens])
 
 
+def shuffled_batches(gens: list[torch.Generator], sizes: list[int], batch_size: int, count: int):
+    """`count` minibatches of row indices [members, batch_size], member m's from shuffled passes
+    over its `sizes[m]` rows, each pass without replacement and without its short last batch
+    (a data loader's epochs). Lazy: a member draws its next pass's permutation from gens[m]
+    when its last one runs out, so its draws interleave with its other draws in the order the
+    batches are used."""
+    if min(sizes) < batch_size:
+        raise ValueError(f"{min(sizes)} rows make no minibatch of {batch_size}")
+    passes: list[list[torch.Tensor]] = [[] for _ in gens]
+    for _ in range(count):
+        for generator, size, batches in zip(gens, sizes, passes, strict=True):
+            if not batches:
+                order = torch.randperm(size, generator=generator)
+                batches.extend(order[: size // batch_size * batch_size].split(batch_size))
+                batches.reverse()
+        yield torch.stack([batches.pop() for batches in passes])
+
+
 def gather_rows(data: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """Member m's rows index[m] of data[m]: [members, n, ...], [members, k] -> [members, k, ...]."""
     return data[torch.arange(data.shape[0], device=data.device)[:, None], index.to(data.device)]

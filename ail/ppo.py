@@ -28,7 +28,7 @@ from torch import nn
 from torchrl.objectives.value.functional import vec_generalized_advantage_estimate
 
 from ail import members as members_
-from ail.absorbing import absorbing_sample, virtual_rows
+from ail.absorbing import absorbing_sample
 from ail.config import PPOConfig
 from ail.envs import ActionBounds, Policy
 from ail.networks import StackedMLP, host_array
@@ -188,7 +188,8 @@ class PPO:
                 f"rl.rollout_steps={steps}: raise rl.rollout_steps or lower "
                 "discriminator.batch_size"
             )
-        for idx in virtual_rows(self.generators, steps, extra, batch_size, count):
+        sizes = [steps + rows for rows in extra]  # an absorbing row's index is steps or more
+        for idx in members_.shuffled_batches(self.generators, sizes, batch_size, count):
             idx = idx.clamp_max(steps)
             yield members_.gather_rows(obs, idx), members_.gather_rows(act, idx)
 

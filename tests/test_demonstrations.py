@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from ail import demonstrations
-from ail.demonstrations import DemonstrationError
+from ail.demonstrations import DemonstrationError, member_batches
+from ail.members import generators
 from tests.conftest import HOPPER_ACT, HOPPER_OBS, fake_demonstrations
 
 
@@ -78,21 +79,24 @@ def test_first_selection_ignores_the_seed(tmp_path):
     assert load(tmp_path, 5, selection="first", seed=4).trajectories == [0, 1, 2, 3, 4]
 
 
-def test_batches_pass_over_the_data_without_replacement(tmp_path):
-    fake_demonstrations(tmp_path, episodes=2, length=40)
-    demos = load(tmp_path, 2)  # 80 samples: two batches of 32 per pass, 16 left out
-    batches = [obs for obs, _ in demos.batches(32, 4)]
-    assert len(batches) == 4 and all(b.shape == (32, HOPPER_OBS) for b in batches)
-    for first, second in (batches[0:2], batches[2:4]):
-        rows = {tuple(r) for r in torch.cat([first, second]).tolist()}
-        assert len(rows) == 64  # no row twice within a pass
+def test_batches_pass_over_each_members_data_without_replacement(tmp_path):
+    fake_demonstrations(tmp_path, episodes=3, length=40)
+    two, three = load(tmp_path, 2), load(tmp_path, 3)  # 80 and 120 samples, 2 and 3 batches
+    batches = [obs for obs, _ in member_batches([two, three], 32, 6, generators([0, 1]))]
+    assert len(batches) == 6 and all(b.shape == (2, 32, HOPPER_OBS) for b in batches)
+    for member, data, per_pass in ((0, two, 2), (1, three, 3)):
+        own = {tuple(r) for r in data.observations.tolist()}
+        for start in range(0, 6, per_pass):
+            drawn = torch.cat([b[member] for b in batches[start : start + per_pass]]).tolist()
+            assert len({tuple(r) for r in drawn}) == 32 * per_pass  # no row twice in a pass
+            assert {tuple(r) for r in drawn} <= own  # and every row its own data's
 
 
 def test_data_shorter_than_a_batch_fails_in_one_line_instead_of_looping(tmp_path):
     fake_demonstrations(tmp_path, episodes=2, length=40)
     demos = load(tmp_path, 2)  # 80 samples
     with pytest.raises(DemonstrationError, match=r"80 demonstration samples make no batch of 128"):
-        next(demos.batches(128, 1))
+        next(member_batches([demos], 128, 1, generators([0])))
 
 
 def test_missing_files_say_how_to_record(tmp_path):

@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
@@ -241,11 +240,7 @@ def checkpoint_state(
             else {"net": own(disc.state_dict()), "optimizer": own(disc.optimizer.state_dict())},
             "reward_scaler": None if scaler is None else own(scaler.state_dict()),
             "interval": member.interval.state_dict(),
-            "rng": {
-                "member": parts.generators[index].get_state(),
-                "torch": torch.get_rng_state(),
-                "numpy": np.random.get_state(),
-            },
+            "rng": {"member": parts.generators[index].get_state()},
         }
     )
 
@@ -282,8 +277,6 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
         member.interval.load_state_dict(state["interval"])
         member.best_return = state["counters"].pop("best_return")
         generator.set_state(state["rng"]["member"])
-    torch.set_rng_state(states[0]["rng"]["torch"])
-    np.random.set_state(states[0]["rng"]["numpy"])
     if states[0].get("envs") is not None:  # saved inside a segment: its envs go on from there
         try:
             parts.collector.load_state_dict([state["envs"]["collector"] for state in states])

@@ -121,7 +121,8 @@ class ActionBounds:
         return lambda preactivation: center + half_range * np.tanh(preactivation)
 
     def uniform(self, count: int) -> torch.Tensor:
-        """`count` uniform actions from torch's generator (so `seed_everything` fixes them)."""
+        """`count` uniform actions from torch's global generator (`ail.experts` seeds it for the
+        random-policy anchor); training draws nothing from it."""
         noise = torch.rand(count, *self.low.shape, device=self.low.device)
         return torch.addcmul(self.low, self.high - self.low, noise)
 

@@ -83,11 +83,6 @@ class NumericalError(FloatingPointError):
         self.member = member
 
 
-def seed_everything(seed: int) -> None:
-    torch.manual_seed(seed)
-    np.random.seed(seed)
-
-
 def segment_batches(cfg: DictConfig, per_batch: int) -> int:
     """The batches of a checkpoint segment: `checkpoint.interval` steps in whole batches."""
     return math.ceil(cfg.checkpoint.interval / per_batch)
@@ -289,7 +284,6 @@ def run_population(members: list[Member]) -> list[dict]:
             "matmuls run emulated, tens of times slower than precision=fp32"
         )
     torch.set_num_threads(cfg.threads)
-    seed_everything(cfg.seed)
     parts = build(cfgs, device)
     learner, discriminator, experts = parts.learner, parts.discriminator, parts.experts
     if experts is not None:  # None on the environment's reward

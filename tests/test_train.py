@@ -4,6 +4,7 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -107,6 +108,19 @@ def test_same_seed_same_metrics_other_seed_differs(small_run, tmp_path):
 
     assert run(0, "a") == run(0, "b")
     assert run(0, "a") != run(1, "c")
+
+
+@pytest.mark.parametrize("algo", [["algo=gail_ppo", "rl.rollout_steps=512"], small_td3()])
+def test_a_run_draws_nothing_from_torchs_or_numpys_global_generators(small_run, algo):
+    """Every draw comes from the members' own generators and the envs' segment seeds, so a
+    run's results cannot depend on what else its process drew (a population's other members,
+    a notebook's earlier cells); checkpoints need not save the global states."""
+    torch.manual_seed(7)
+    np.random.seed(7)
+    torch_state, numpy_state = torch.get_rng_state(), np.random.get_state()[1].copy()
+    train(small_run(*algo, "checkpoint.interval=1024"))
+    assert torch.equal(torch.get_rng_state(), torch_state)
+    assert np.array_equal(np.random.get_state()[1], numpy_state)
 
 
 def test_bad_budget_fails_before_training(small_run):

@@ -190,8 +190,17 @@ NEUTRAL_KEYS = {"output_dir", "checkpoint.portable_dir", "checkpoint.every_minut
 # Keys in which the seeds of one result may differ: the neutral keys, the seed, and where the
 # run computed and read its data (report cells, wandb groups).
 SEED_NEUTRAL_KEYS = NEUTRAL_KEYS | {"seed", "device", "threads", "demonstrations.root"}
-# Unused where a run learns from the environment's reward (training an expert).
-IMITATION_PREFIXES = ("discriminator.", "demonstrations.", "experts", "obs_norm_steps")
+
+
+def unused_prefixes(cfg) -> tuple[str, ...]:
+    """The keys a run of `cfg` (a config or its plain dict) never reads: on the environment's
+    reward the discriminator's, the demonstrations' and the expert count; there TD3, which acts
+    on raw observations, leaves the observation normalizer (`obs_norm_steps`) unread too,
+    while PPO's policy reads it."""
+    if cfg["reward"]["shape"] is not None:
+        return ()
+    imitation = ("discriminator.", "demonstrations.", "experts")
+    return (*imitation, "obs_norm_steps") if cfg["rl"]["name"] == "td3" else imitation
 
 
 def flatten(tree: dict, prefix: str = "") -> dict:
@@ -222,7 +231,7 @@ def load_saved(path) -> DictConfig:
 
 def differing_keys(saved: dict, current: dict) -> list[str]:
     """The keys that change results and differ between two resolved configs (plain dicts)."""
-    unused = IMITATION_PREFIXES if current["reward"]["shape"] is None else ()
+    unused = unused_prefixes(current)
     saved, current = {**ADDED_KEYS, **flatten(saved)}, {**ADDED_KEYS, **flatten(current)}
     return sorted(
         key

@@ -23,7 +23,8 @@ MULTIRUN_FLAGS = ("-m", "--multirun")
 def preflight(argv: list[str]) -> None:
     """Compose each distinct choice on the command line, check the output folder can be made,
     and check every finished run the command would reuse was made by the config it asks for."""
-    if os.environ.get("HYDRA_FULL_ERROR") == "1" or any(a.startswith("--") for a in argv):
+    hydras_own = [a for a in argv if a.startswith("--") and a not in MULTIRUN_FLAGS]
+    if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydras_own:  # --help, --cfg, --info ...
         return
     multirun = any(a in MULTIRUN_FLAGS for a in argv)
     given = [a for a in argv if a not in MULTIRUN_FLAGS]

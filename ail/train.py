@@ -45,7 +45,7 @@ from ail.checkpoints import (
     stop_requested,
     stopped_after_checkpoint,
 )
-from ail.config import IMITATION_PREFIXES, NEUTRAL_KEYS, flatten, register_configs
+from ail.config import NEUTRAL_KEYS, flatten, register_configs, unused_prefixes
 from ail.envs import Policy, make_resumable_env, run_episodes
 from ail.factory import build
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
@@ -205,9 +205,9 @@ ENVIRONMENT_REWARD = "reward.shape (the environment's reward or a discriminator'
 
 def shared_config(cfg: DictConfig) -> dict:
     """What the members of one population share: the flattened config but for the keys they
-    may differ in (`member_key`) and, on the environment's reward, the imitation keys that
-    nothing reads; and whether the reward is the environment's."""
-    unused = IMITATION_PREFIXES if cfg.reward.shape is None else ()
+    may differ in (`member_key`) and the keys nothing reads (`unused_prefixes`); and whether
+    the reward is the environment's."""
+    unused = unused_prefixes(cfg)
     flat = flatten(OmegaConf.to_container(cfg, resolve=True))
     shared = {k: v for k, v in flat.items() if not member_key(k) and not k.startswith(unused)}
     return shared | {ENVIRONMENT_REWARD: cfg.reward.shape is None}

@@ -73,6 +73,7 @@ CASES = [
     (["discriminator.name=lsgan"], "discriminator.name must be one of gan, wgan, got 'lsgan'"),
     (["-m", "seed=0,1", "hydra.launcher.processes=0"], "hydra.launcher.processes must be a positive integer, got 0"),
     (["-m", "seed=0,1", "hydra.launcher.size=0"], "hydra.launcher.size must be a positive integer, got 0"),
+    (["--multirun", "seed=0,1", "total_steps=1024", "hydra.launcher.size=0"], "hydra.launcher.size must be a positive integer, got 0"),  # short: unchecked, it would train
     (["experts=50", "demonstrations.root={good}"], "experts must be between 1 and 20 (the trajectories recorded in {good}/hopper/demonstrations.npz), got 50"),
     (["demonstrations.root={empty}"], "record it with `python -m ail.experts record env=hopper`"),
     (["demonstrations.root={corrupt}"], "demonstrations.npz is corrupt: sha256"),

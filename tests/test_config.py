@@ -93,6 +93,17 @@ def test_a_config_saved_before_a_key_existed_ran_with_the_keys_old_value():
     assert differing_keys(saved, saved) == []  # both from before the key
 
 
+def test_on_the_environments_reward_only_ppo_reads_the_observation_normalizers_steps():
+    def resolved(*overrides):
+        return OmegaConf.to_container(make_cfg(["reward=env", *overrides], "run"), resolve=True)
+
+    for algo, read in (("gail_ppo", True), ("gail_td3", False)):
+        saved = resolved(f"algo={algo}")
+        other = resolved(f"algo={algo}", "obs_norm_steps=4096")
+        assert differing_keys(saved, other) == (["obs_norm_steps"] if read else [])
+        assert differing_keys(saved, resolved(f"algo={algo}", "discriminator.lr=1e-3")) == []
+
+
 def test_an_env_option_that_observes_less_reads_those_columns_of_the_demonstrations():
     recorded, columns = recorded_features(make_cfg(["env=ant_without_contact_forces"]).env)
     assert (recorded, columns) == (105, list(range(27)))  # cfrc_ext: Ant-v5's last 78

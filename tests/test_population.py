@@ -178,21 +178,23 @@ def test_members_must_differ_only_in_seed_and_shape(tmp_path, expert_root):
 
 
 @pytest.mark.parametrize(
-    "first, second, together",
+    "algo, first, second, together",
     [
-        (["reward=sqrt"], ["reward=logit"], True),  # seed and shape: members of one population
-        (["reward=sqrt"], ["reward=sqrt", "rl.lr=1e-3"], False),
-        (["reward=sqrt"], ["reward=env"], False),  # a discriminator's reward or the env's
-        (["reward=env"], ["reward=env", "discriminator.lr=1e-3"], True),  # no discriminator
-        (["reward=env"], ["reward=env", "experts=3"], True),  # no demonstrations
-        (["reward=sqrt"], ["reward=sqrt", "experts=3"], False),
+        ("gail_ppo", ["reward=sqrt"], ["reward=logit"], True),  # seed and shape: one population
+        ("gail_ppo", ["reward=sqrt"], ["reward=sqrt", "rl.lr=1e-3"], False),
+        ("gail_ppo", ["reward=sqrt"], ["reward=env"], False),  # a discriminator's or the env's
+        ("gail_ppo", ["reward=env"], ["reward=env", "discriminator.lr=1e-3"], True),  # unread
+        ("gail_ppo", ["reward=env"], ["reward=env", "experts=3"], True),  # no demonstrations
+        ("gail_ppo", ["reward=sqrt"], ["reward=sqrt", "experts=3"], False),
+        ("gail_ppo", ["reward=env"], ["reward=env", "obs_norm_steps=null"], False),  # PPO reads it
+        ("gail_td3", ["reward=env"], ["reward=env", "obs_norm_steps=4096"], True),  # raw obs
     ],
 )  # fmt: skip
 def test_the_launcher_groups_exactly_the_jobs_a_population_accepts(
-    tmp_path, expert_root, first, second, together
+    tmp_path, expert_root, algo, first, second, together
 ):
-    cfgs = member_cfgs(expert_root, tmp_path / "a", [0], *first)
-    cfgs += member_cfgs(expert_root, tmp_path / "b", [1], *second)
+    cfgs = member_cfgs(expert_root, tmp_path / "a", [0], *first, algo=algo)
+    cfgs += member_cfgs(expert_root, tmp_path / "b", [1], *second, algo=algo)
     assert (identity(cfgs[0]) == identity(cfgs[1])) == together
     if together:
         check_members(cfgs)

@@ -40,8 +40,8 @@ test-slow:
 test-bench:
 	$(PYTHON) -m pytest -q -m slow tests/test_bench.py
 
-# docs/results rebuilt from the committed record and compared: texts byte for byte, figures
-# pixel for pixel to within 0.1% of their pixels (a few minutes).
+# docs/results rebuilt from the committed record and compared: texts byte for byte, PNG figures
+# pixel for pixel to within 0.1% of their pixels, PDFs present (a few minutes).
 test-results:
 	$(PYTHON) -m pytest -q -m slow tests/test_record.py
 

@@ -31,7 +31,9 @@ from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
 from ail.validation import ConfigError
 
-EVAL_SEED = 30_000  # episodes use seeds no training or recording used
+# Episodes of seeds that neither recorded an expert nor chose it (ail.experts: 20000-20059 and
+# 30000-30019): on those an expert's mean would be the best of its candidates', biased up.
+EVAL_SEED = 40_000
 
 
 class EvaluateError(ValueError):

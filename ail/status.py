@@ -22,7 +22,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import run_folder
 from ail.config import job_folder_name
 from ail.preflight import MULTIRUN_FLAGS, named_sweep_dir
-from ail.sweep import jobs_of, sweep_config
+from ail.sweep import counted_jobs, jobs_of, sweep_config
 from ail.validation import one_line
 
 RATE_ROWS = 10  # the rate is measured over the last 10 evaluations (20k steps by default)
@@ -113,8 +113,7 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     of = " of the started jobs" if count["not started"] else ""  # a budget is in config.yaml
     etas = [job.eta_s for job in jobs if job.eta_s is not None]
     last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
-    jobs_word = "job" if len(jobs) == 1 else "jobs"
-    return [*table, f"{len(jobs)} {jobs_word}: {states}; {left} steps left{of}{last}"]
+    return [*table, f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}"]
 
 
 def main(argv: list[str]) -> int:

@@ -62,6 +62,10 @@ class SweepReport(Callback):
         atexit.register(report, sweep_dir, jobs, skipped)
 
 
+def counted_jobs(count: int) -> str:
+    return f"{count} job" if count == 1 else f"{count} jobs"
+
+
 def report(sweep_dir: Path, jobs: list[Path], skipped: int = 0) -> None:
     """The sweep's line: its jobs by state, and how many of the finished ones this command
     skipped because they had finished before it."""
@@ -72,9 +76,8 @@ def report(sweep_dir: Path, jobs: list[Path], skipped: int = 0) -> None:
         + [f"{count[state]} {state}" for state in ("failed", "unfinished")]
         + ([f"{count['not started']} not started"] if count["not started"] else [])
     )
-    jobs_word = "job" if len(jobs) == 1 else "jobs"
     print(
-        f"sweep {sweep_dir}: {len(jobs)} {jobs_word}, {counts}; "
+        f"sweep {sweep_dir}: {counted_jobs(len(jobs))}, {counts}; "
         f"{skipped} skipped (finished before)",
         flush=True,
     )
@@ -94,7 +97,7 @@ def main(argv: list[str]) -> int:
         return 1
     for job in jobs:
         print(" ".join(job))
-    print(f"{len(jobs)} {'job' if len(jobs) == 1 else 'jobs'}")
+    print(counted_jobs(len(jobs)))
     return 0
 
 

@@ -43,7 +43,7 @@ RL_POSITIVE_INTEGERS = {
     "td3": ("batch_size", "actor_delay", "steps_per_batch", "buffer_size"),
 }
 NON_NEGATIVE_INTEGERS = ("discriminator.start_steps", "discriminator.warmup_updates")
-SEEDS = 2**32  # 32-bit: a member's generator seed, seed * 1_000_003 + 17, fits torch's 64 bits
+SEEDS = 2**32  # 32-bit seeds, as the official TD3 code's np.random.seed(seed) takes them
 
 
 def check_integer(

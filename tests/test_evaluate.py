@@ -14,7 +14,15 @@ from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT
 from ail.config import ADDED_KEYS
-from ail.evaluate import FrameLog, evaluate, lighten_rendering
+from ail.evaluate import EVAL_SEED, FrameLog, evaluate, lighten_rendering
+from ail.experts import (
+    EPISODES,
+    RANDOM_EPISODES,
+    RECORD_SEED,
+    SELECT_EPISODES,
+    SELECT_SEED,
+    ZERO_EPISODES,
+)
 from ail.train import train
 from tests.conftest import make_cfg
 
@@ -141,3 +149,10 @@ def test_a_policy_file_of_a_newer_format_is_one_error_line(run_dir, tmp_path):
     result = evaluate_cli(newer, "episodes=1")
     assert result.returncode == 1
     assert result.stderr.startswith("error: ") and len(result.stderr.splitlines()) == 1
+
+
+def test_evaluation_episodes_are_none_that_recorded_or_chose_the_expert():
+    recorded = range(RECORD_SEED, RECORD_SEED + EPISODES + RANDOM_EPISODES + ZERO_EPISODES)
+    selected = range(SELECT_SEED, SELECT_SEED + SELECT_EPISODES)
+    evaluated = range(EVAL_SEED, EVAL_SEED + 1000)  # a look of up to 1000 episodes
+    assert not set(evaluated) & (set(recorded) | set(selected))

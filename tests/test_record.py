@@ -147,9 +147,10 @@ def test_the_results_were_generated_from_exactly_the_committed_jobs(monkeypatch)
 @pytest.mark.slow  # the whole report: about two minutes of a core (`make test-results`)
 def test_docs_results_are_what_make_results_writes_from_the_committed_jobs(monkeypatch, tmp_path):
     """No generated file was edited by hand or left behind by a change of the report: every
-    text is byte for byte what the report writes from the record now, and every figure pixel
-    for pixel but for at most 0.1% of its pixels (another CPU's last bits may move a line's
-    antialiasing by a level)."""
+    text is byte for byte what the report writes from the record now, and every PNG figure
+    pixel for pixel but for at most 0.1% of its pixels (another CPU's last bits may move a
+    line's antialiasing by a level); the PDFs, the same figures drawn as vectors, are only
+    checked to be there (their PNGs check what they draw)."""
     import imageio.v2 as imageio
 
     from ail.report import build_report
@@ -165,7 +166,7 @@ def test_docs_results_are_what_make_results_writes_from_the_committed_jobs(monke
             new, old = imageio.imread(written), imageio.imread(committed)
             assert new.shape == old.shape, name
             assert (new != old).any(-1).mean() <= 1e-3, name
-        elif not name.endswith(".pdf"):  # the PDFs draw what the PNGs do
+        elif not name.endswith(".pdf"):
             assert written.read_bytes() == committed.read_bytes(), name
 
 

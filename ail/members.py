@@ -42,7 +42,7 @@ def shuffled_batches(gens: list[torch.Generator], sizes: list[int], batch_size: 
     (a data loader's epochs). Lazy: a member draws its next pass's permutation from gens[m]
     when its last one runs out, so its draws interleave with its other draws in the order the
     batches are used."""
-    if min(sizes) < batch_size:
+    if count > 0 and min(sizes) < batch_size:  # a pass would never yield: an endless loop
         raise ValueError(f"{min(sizes)} rows make no minibatch of {batch_size}")
     passes: list[list[torch.Tensor]] = [[] for _ in gens]
     for _ in range(count):

@@ -97,6 +97,7 @@ def test_data_shorter_than_a_batch_fails_in_one_line_instead_of_looping(tmp_path
     demos = load(tmp_path, 2)  # 80 samples
     with pytest.raises(DemonstrationError, match=r"80 demonstration samples make no batch of 128"):
         next(member_batches([demos], 128, 1, generators([0])))
+    assert list(member_batches([demos], 128, 0, generators([0]))) == []  # none asked for
 
 
 def test_missing_files_say_how_to_record(tmp_path):

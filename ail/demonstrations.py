@@ -79,10 +79,9 @@ def member_batches(
         raise DemonstrationError(
             f"{min(sizes)} demonstration samples make no batch of {batch_size}"
         )
+    device = datasets[0].observations.device  # every member's data is on the run's device
     for idx in members_.shuffled_batches(gens, sizes, batch_size, count):
-        rows = [
-            (data, i.to(data.observations.device)) for data, i in zip(datasets, idx, strict=True)
-        ]
+        rows = list(zip(datasets, idx.to(device), strict=True))  # one transfer per batch
         yield (
             torch.stack([data.observations[i] for data, i in rows]),
             torch.stack([data.actions[i] for data, i in rows]),

@@ -31,7 +31,13 @@ from ail import formats, run_folder
 from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
 from ail.schedule import discriminator_schedules, expert_samples
 from ail.train import NumericalError, _label, shared_config, train_population
-from ail.validation import FolderConflict, check_folder_config, finished, validate
+from ail.validation import (
+    FolderConflict,
+    check_folder_config,
+    check_launcher,
+    finished,
+    validate,
+)
 
 log = logging.getLogger("ail.population")
 LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log
@@ -203,6 +209,7 @@ def checked_keys(cfgs: list[DictConfig]) -> tuple[dict, dict]:
 def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
     """The launcher's work (see `PopulationLauncher` in hydra_plugins)."""
     config = launcher.config
+    check_launcher(config)  # preflight's check, here too for HYDRA_FULL_ERROR=1, which skips it
     configure_log(config.hydra.hydra_logging, config.hydra.verbose)
     Path(str(config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
     overrides = [list(o) for o in job_overrides]

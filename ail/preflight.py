@@ -9,13 +9,13 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import OverrideParseException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, run_folder
 from ail.config import job_folder_name
 from ail.sweep import list_jobs
-from ail.validation import ConfigError, check_integer, finished, one_line, validate
+from ail.validation import ConfigError, check_launcher, finished, one_line, validate
 
 MULTIRUN_FLAGS = ("-m", "--multirun")
 
@@ -72,14 +72,6 @@ def preflight(argv: list[str]) -> None:
         check_finished_jobs(folder, jobs, multirun)
     except ConfigError as err:
         sys.exit(f"error: {err}")
-
-
-def check_launcher(cfg: DictConfig) -> None:
-    """The population launcher's `size` (members at most) and `processes` (null: every core)."""
-    if "size" not in cfg.hydra.launcher:
-        return  # another launcher: its own settings
-    check_integer(cfg, "hydra.launcher.size", 1, "a positive integer")
-    check_integer(cfg, "hydra.launcher.processes", 1, "a positive integer", null=True)
 
 
 def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> None:

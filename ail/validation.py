@@ -60,6 +60,14 @@ def check_integer(
         raise ConfigError(f"{key} must be {words}, got {value!r}")
 
 
+def check_launcher(cfg: DictConfig) -> None:
+    """The population launcher's `size` (members at most) and `processes` (null: every core)."""
+    if "size" not in cfg.hydra.launcher:
+        return  # another launcher: its own settings
+    check_integer(cfg, "hydra.launcher.size", 1, "a positive integer")
+    check_integer(cfg, "hydra.launcher.processes", 1, "a positive integer", null=True)
+
+
 def validate(cfg: DictConfig) -> None:
     if cfg.rl.name not in RL_SCHEMAS:
         raise ConfigError(f"rl={cfg.rl.name!r} is not one of {sorted(RL_SCHEMAS)}")

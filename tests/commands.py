@@ -5,7 +5,7 @@ then fails at its first line of config. `run_commands` pays that once for a whol
 commands: a single child process runs each module as `__main__` (`runpy`, as `-m` does) with
 its own argv, working folder, exit code and file-level stdout/stderr, and reports them back.
 
-    python -m tests.commands '[["ail.train", ["reward=nosuch"], "/tmp/x"]]'
+    python -m tests.commands '[["ail.train", ["reward=nosuch"], "/tmp/x"]]' outcomes.json
 """
 
 import json
@@ -35,13 +35,17 @@ class Outcome:
 def run_commands(commands: list[tuple[str, list[str], Path]], timeout: int = 600) -> list[Outcome]:
     """Each (module, args, cwd)'s outcome, in order, all run in one child process."""
     rows = [[module, [str(a) for a in args], str(cwd)] for module, args, cwd in commands]
-    child = subprocess.run(
-        [sys.executable, "-m", "tests.commands", json.dumps(rows)],
-        cwd=ROOT, capture_output=True, text=True, timeout=timeout,
-    )  # fmt: skip
-    if child.returncode != 0:
-        raise RuntimeError(f"the command runner failed:\n{child.stderr[-3000:]}")
-    return [Outcome(**row) for row in json.loads(child.stdout.splitlines()[-1])]
+    with tempfile.TemporaryDirectory() as folder:
+        # A file of its own: what a command's exit handlers (`ail.sweep`'s closing line) print
+        # when the child ends comes after the last command's streams.
+        results = Path(folder) / "outcomes.json"
+        child = subprocess.run(
+            [sys.executable, "-m", "tests.commands", json.dumps(rows), str(results)],
+            cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+        )  # fmt: skip
+        if child.returncode != 0 or not results.exists():
+            raise RuntimeError(f"the command runner failed:\n{child.stderr[-3000:]}")
+        return [Outcome(**row) for row in json.loads(results.read_text())]
 
 
 def _fresh_root_logger() -> None:
@@ -101,4 +105,4 @@ if __name__ == "__main__":
     # would not have, and the note is not the command's output.
     warnings.filterwarnings("ignore", "'.*' found in sys.modules after import", RuntimeWarning)
     outcomes = [_run_one(*row) for row in json.loads(sys.argv[1])]
-    print(json.dumps(outcomes))
+    Path(sys.argv[2]).write_text(json.dumps(outcomes))

@@ -196,3 +196,22 @@ def test_failed_commands_write_nothing(outcomes, roots):
 def test_sweep_help_prints_the_usage(outcomes):
     result, _ = outcomes["help", "ail.sweep", ("--help",)]
     assert result.returncode == 0 and "python -m ail.sweep +experiment=table1" in result.stdout
+
+
+@pytest.mark.parametrize("setting", ["processes=0", "size=0"])
+def test_the_launcher_checks_its_settings_when_preflight_is_skipped(tmp_path, monkeypatch, setting):
+    """HYDRA_FULL_ERROR=1 skips preflight; the launcher's own check names the setting (not a
+    ZeroDivisionError or a population of one) before any job folder is made (Hydra has
+    written the sweep's multirun.yaml)."""
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
+    sweep = tmp_path / "sweep"
+    (result,) = run_commands(
+        [("ail.train", ["-m", "seed=0,1", f"hydra.launcher.{setting}", f"hydra.sweep.dir={sweep}"],
+          tmp_path)]
+    )  # fmt: skip
+    assert result.returncode == 1
+    name, value = setting.split("=")
+    assert f"ConfigError: hydra.launcher.{name} must be a positive integer, got {value}" in (
+        result.stderr
+    ), result.stderr[-1500:]
+    assert [path.name for path in sweep.iterdir()] == ["multirun.yaml"]

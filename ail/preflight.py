@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, run_folder
-from ail.config import job_folder_name
+from ail.config import job_folder_name, register_configs
 from ail.sweep import list_jobs
 from ail.validation import ConfigError, check_launcher, finished, one_line, validate
 
@@ -105,6 +105,7 @@ def named_sweep_dir(argv: list[str]) -> list[str]:
     try:
         parsed = OverridesParser.create().parse_overrides(given)
         fixed = [o.input_line for o in parsed if not o.is_sweep_override()]
+        register_configs()  # the schemas: `ail.status` imports no module that registers them
         with initialize_config_dir(str(CONF_DIR), version_base=None):
             cfg = compose("config", overrides=fixed, return_hydra_config=True)
     except Exception:  # bad input: `preflight` names it

@@ -6,6 +6,7 @@ import pytest
 from ail import run_folder
 from ail.metrics import COLUMNS
 from ail.status import job_status, lines, main
+from tests.commands import run_commands
 
 
 def make_run(folder, total_steps, rows, finished=False):
@@ -83,3 +84,12 @@ def test_bad_input_is_one_error_line(capsys):
     assert main(["reward=nope"]) == 1
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "reward/nope" in err[0]
+
+
+def test_an_ad_hoc_sweep_reads_its_named_folder_in_a_process_of_its_own(tmp_path):
+    """As the README's command runs it: a new process, where nothing registered the config
+    schemas before `ail.status` composes the sweep's folder name."""
+    args = ["reward=sqrt", "algo=wgail_td3", "-m", "seed=0,1"]
+    (result,) = run_commands([("ail.status", args, tmp_path)])
+    assert result.returncode == 0, result.stderr[-1500:]
+    assert result.stdout.splitlines()[0] == "sweep multirun/sweeps/algo=wgail_td3,reward=sqrt:"

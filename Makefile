@@ -23,11 +23,14 @@ lock:
 	$(PYTHON) -m pip freeze --exclude-editable | grep -v -i '^torch==' > $(LOCK)
 
 # MuJoCo renders videos offscreen through EGL (Mesa's software renderer where there is no GPU);
-# installed from the system's packages when missing and apt-get is there to do it.
+# installed from the system's packages when missing and apt-get is there to do it, as root
+# (anyone else is told how, and installs the rest: only videos need it).
 render-libs:
 	@if command -v apt-get >/dev/null && ! ldconfig -p | grep -q libEGL_mesa; then \
-		apt-get install -y -q $(RENDER_PACKAGES) || \
-		{ apt-get update -q && apt-get install -y -q $(RENDER_PACKAGES); }; fi
+		if [ "$$(id -u)" != 0 ]; then \
+			echo "note: EGL for videos is missing: sudo apt-get install $(RENDER_PACKAGES)"; \
+		else apt-get install -y -q $(RENDER_PACKAGES) || \
+			{ apt-get update -q && apt-get install -y -q $(RENDER_PACKAGES); }; fi; fi
 
 # Every core runs test files (pytest-xdist); a file's tests share one worker and its fixtures.
 test:

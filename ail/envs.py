@@ -21,7 +21,7 @@ from ail.config import EnvConfig, env_kwargs
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION  # everything that integration reads
 
 # What to install when a simulator is missing, by the module gymnasium fails to import.
-SIMULATOR_EXTRAS = {"Box2D": "box2d pygame", "mujoco": "'gymnasium[mujoco]' mujoco"}
+SIMULATOR_EXTRAS = {"Box2D": "'gymnasium[box2d]'", "mujoco": "'gymnasium[mujoco]' mujoco"}
 
 # One observation per member [members, obs_dim] -> (actions [members, action_dim], extra
 # per-step arrays to keep, each [members, ...]), in numpy: the envs speak numpy, and at one

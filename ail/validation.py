@@ -141,8 +141,13 @@ def resolve_device(name: str) -> torch.device:
 
 
 def one_line(err: Exception) -> str:
-    """A composition error in one line: its first line, its cause, the valid options."""
-    message = str(err).splitlines()[0]
+    """A composition error in one line: its first line (with the next where the first only
+    announces it, as Hydra's "... raised while composing config:"), its cause, the valid
+    options."""
+    lines = str(err).splitlines()
+    message = lines[0]
+    if message.endswith(":") and len(lines) > 1:
+        message += f" {lines[1].strip()}"
     if err.__cause__ is not None:
         message += f": {str(err.__cause__).splitlines()[0]}"
     if isinstance(err, MissingConfigException) and err.options:

@@ -48,6 +48,7 @@ CASES = [
     (["env=nosuch"], "(valid: ant, ant_without_contact_forces, bipedalwalker, halfcheetah, hopper, reacher, walker2d)"),
     (["discriminator=lsgan"], "(valid: gan, wgan)"),
     (["rl=sac"], "(valid: ppo, td3)"),
+    (["algo=gail_td3", "rl=ppo"], "In 'algo/gail_td3': ConfigKeyError raised while composing config: Key 'start_steps' not in 'PPOConfig'"),
     (["-m", "seed=0,1", "reward=prob,nosuch"], "Could not find 'reward/nosuch'"),
     (["totl_steps=5"], "Key 'totl_steps' not in 'Config'"),
     (["rl.lrr=3"], "Could not override 'rl.lrr'"),
@@ -170,7 +171,8 @@ def test_missing_simulator_says_what_to_install(monkeypatch):
 
     monkeypatch.setattr(gym, "make", make)
     with pytest.raises(
-        ValueError, match="BipedalWalker-v3 needs a simulator .*: pip install box2d"
+        ValueError,
+        match=r"BipedalWalker-v3 needs a simulator .*: pip install 'gymnasium\[box2d\]' \(",
     ):
         check_env(EnvConfig(name="bipedalwalker", id="BipedalWalker-v3", max_episode_steps=1600))
 

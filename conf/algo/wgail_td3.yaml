@@ -1,6 +1,7 @@
 # @package _global_
 # wgail_td3: the wgan discriminator with the td3 generator, trained as in the paper's own TD3 code
-# (DOIL; see docs/provenance.md). `discriminator=` and `rl=` on the command line win.
+# (DOIL; see docs/provenance.md). `discriminator=` on the command line wins; `rl=ppo` fails
+# (`rl.start_steps` is TD3's): the PPO algorithms are their own presets.
 defaults:
   - override /discriminator: wgan
   - override /rl: td3

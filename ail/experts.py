@@ -2,6 +2,7 @@
 
     python -m ail.experts train env=hopper      # TD3 on the env reward -> experts/hopper/training/
     python -m ail.experts record env=hopper     # 20 expert, random, zero-action episodes
+                                                # (replace=true: may ship another policy)
     python -m ail.experts anchors env=hopper    # re-measure the random and zero-action anchors
     python -m ail.experts evaluate env=hopper episodes=5   # last line: mean_return=<value>
 
@@ -190,11 +191,26 @@ def candidate_policies(cfg: DictConfig) -> list[dict]:
     return ranked[:SELECT_CANDIDATES]
 
 
-def select_expert(cfg: DictConfig, env) -> tuple[TD3, dict, list[dict]]:
+def check_shipped_is_a_candidate(folder: Path, candidates: list[dict]) -> None:
+    """Recording again must be able to choose the expert the folder ships: where that policy's
+    training step is not among the candidates (a clone without the training's kept policies,
+    recorded before `expert.pt` was committed), a recording would ship another policy."""
+    if not (folder / demonstrations.METADATA_FILE).exists():
+        return
+    shipped = demonstrations.read_metadata(folder)["training_steps"]
+    steps = sorted(int(state["counters"]["steps"]) for state in candidates)
+    if shipped not in steps:
+        raise ValueError(
+            f"{folder} ships the expert of training step {shipped}, which is not among the "
+            f"candidates (steps {', '.join(map(str, steps))}): recording now would ship another "
+            f"policy; add replace=true to do that"
+        )
+
+
+def select_expert(cfg: DictConfig, env, candidates: list[dict]) -> tuple[TD3, dict, list[dict]]:
     """An actor holding the candidate policy with the highest mean return over
     SELECT_EPISODES episodes from seed SELECT_SEED; that candidate; and each candidate's step,
     training evaluation and selection return (none where there is only one candidate)."""
-    candidates = candidate_policies(cfg)
     learner = build_actor(cfg, env)
     if len(candidates) == 1:
         learner.load_policy_state_dict(candidates[0]["policy"])
@@ -216,12 +232,16 @@ def select_expert(cfg: DictConfig, env) -> tuple[TD3, dict, list[dict]]:
     return learner, candidates[chosen], scored
 
 
-def record(cfg: DictConfig) -> dict:
+def record(cfg: DictConfig, replace: bool = False) -> dict:
     """Roll out the chosen training policy (`select_expert`) for 20 episodes; write the
-    demonstrations and the normalization anchors."""
+    demonstrations and the normalization anchors. Without `replace`, only where the expert the
+    folder ships is among the candidates."""
     folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
+    candidates = candidate_policies(cfg)
+    if not replace:
+        check_shipped_is_a_candidate(folder, candidates)
     env = make_env(cfg.env)
-    learner, state, selection = select_expert(cfg, env)
+    learner, state, selection = select_expert(cfg, env, candidates)
     expert = rollout_episodes(cfg, learner.acting_policy(explore=False), EPISODES, RECORD_SEED)
 
     def cat(key):
@@ -334,13 +354,20 @@ def run_command(command: str, overrides: list[str]) -> None:
             raise ValueError(f"episodes must be a positive integer, got {value!r}")
         episodes = int(value)
         overrides.remove(item)
+    replace = False
+    for item in [o for o in overrides if o.startswith("replace=")]:
+        value = item.split("=", 1)[1]
+        if value not in ("true", "false"):
+            raise ValueError(f"replace must be true or false, got {value!r}")
+        replace = value == "true"
+        overrides.remove(item)
     cfg = expert_config(overrides)
     if command == "train":
         validate(cfg)
         summary = train(cfg, overrides)
         print(f"final_return={summary['final_return']:.1f}")
     elif command == "record":
-        metadata = record(cfg)
+        metadata = record(cfg, replace)
         folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
         print(
             f"recorded {EPISODES} episodes to {folder}: "

@@ -17,7 +17,8 @@ from tests.conftest import fake_demonstrations, make_cfg
 
 @pytest.fixture(scope="module")
 def roots(tmp_path_factory):
-    """Expert folders: good, empty, corrupted, and another task's data under walker2d."""
+    """Expert folders: good, empty, corrupted, another task's data under walker2d, and the
+    shipped ant expert as a fresh clone has it (its recorded policy not among the candidates)."""
     base = tmp_path_factory.mktemp("roots")
     good = base / "good"
     fake_demonstrations(good)
@@ -28,6 +29,10 @@ def roots(tmp_path_factory):
     wrong = base / "wrong"
     shutil.copytree(good / "hopper", wrong / "walker2d")
     (base / "empty").mkdir()
+    shipped = base / "shipped" / "ant"
+    (shipped / "training_state").mkdir(parents=True)
+    shutil.copy(EXPERTS_DIR / "ant" / "metadata.json", shipped)
+    shutil.copy(EXPERTS_DIR / "ant" / "training_state" / "best.pt", shipped / "training_state")
     (base / "a_file").write_text("not a folder")
     # A run interrupted after its checkpoint, to be resumed with another reward.
     interrupted = base / "interrupted"
@@ -97,6 +102,8 @@ OTHER_CASES = [
     ("ail.experts", ["train", "env=nosuch"], "Could not find 'env/nosuch' (valid: ant,"),
     ("ail.experts", ["record", "env=hopper", "demonstrations.root={empty}"], "no trained expert in"),
     ("ail.experts", ["evaluate", "env=hopper", "episodes=x"], "episodes must be a positive integer"),
+    ("ail.experts", ["record", "env=ant", "demonstrations.root={shipped}"], "ships the expert of training step 640000, which is not among the candidates (steps 780032): recording now would ship another policy; add replace=true"),
+    ("ail.experts", ["record", "env=ant", "replace=yes"], "replace must be true or false, got 'yes'"),
     ("ail.experts", ["train", "env=hopper", "total_steps=0", "demonstrations.root={empty}"], "total_steps must be a positive integer"),
     ("ail.experts", ["evaluate", "env=ant_without_contact_forces"], "experts train and record on Ant-v5 as gymnasium makes it"),
     ("ail.sweep", ["env=nosuch"], "Could not find 'env/nosuch'"),

@@ -71,6 +71,7 @@ def test_train_record_load_evaluate(tmp_path):
     shutil.rmtree(tmp_path / "hopper" / "training")
     cfg = experts.expert_config(["env=hopper", root])
     assert chosen["step"] in [c["counters"]["steps"] for c in experts.candidate_policies(cfg)]
+    experts.check_shipped_is_a_candidate(tmp_path / "hopper", experts.candidate_policies(cfg))
 
     demos = demonstrations.load("hopper", "Hopper-v5", 11, 3, 5, root=tmp_path)
     assert len(demos) == arrays["episode_lengths"][:5].sum()

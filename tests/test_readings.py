@@ -360,6 +360,28 @@ def budget_halfcheetah_stays_where_table1_has_it():
 
 
 @claim
+def budget_ant_above_table1_below_the_backend():
+    (run,) = runs_of("ant_without_contact_forces", "positive_log", extended=True)
+    at_10m = run.final(LAST)
+    assert seeds("ant_without_contact_forces", "positive_log").max() < at_10m
+    assert at_10m < reference("ant_without_contact_forces").min()
+    assert at_10m < paper("ant", "positive_log") / 2
+
+
+@claim
+def budget_ant_plateaus_after_2m():
+    (run,) = runs_of("ant_without_contact_forces", "positive_log", extended=True)
+
+    def window(start, end):  # the mean of its evaluations in (start, end]
+        return run.normalized[(run.steps > start) & (run.steps <= end)].mean()
+
+    assert run.final_at(1_000_000, LAST) < 0.25
+    ends = range(2_500_000, 10_000_001, 500_000)
+    assert run.steps[-1] >= 10_000_000
+    assert all(0.30 <= window(end - 500_000, end) <= 0.51 for end in ends)
+
+
+@claim
 def absorbing_negative_shapes_learn():
     for reward in NEGATIVE:
         after = seeds("hopper", reward, absorbing=True)

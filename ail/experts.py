@@ -133,15 +133,15 @@ def episode_return(episode) -> float:
     return episode["next", "reward"].sum().item()
 
 
-def measure_anchors(cfg: DictConfig, env, expert_return: float) -> dict:
+def measure_anchors(cfg: DictConfig, action_space, expert_return: float) -> dict:
     """Random and zero-action returns over their own episode seeds, and the zero-action
     policy's normalized score against the random and expert returns."""
     torch.manual_seed(RECORD_SEED)  # as when the anchors were first recorded after the expert
     random = rollout_episodes(
-        cfg, random_policy(env.action_space), RANDOM_EPISODES, RECORD_SEED + EPISODES
+        cfg, random_policy(action_space), RANDOM_EPISODES, RECORD_SEED + EPISODES
     )
     zero = rollout_episodes(
-        cfg, zero_policy(env.action_space), ZERO_EPISODES, RECORD_SEED + EPISODES + RANDOM_EPISODES
+        cfg, zero_policy(action_space), ZERO_EPISODES, RECORD_SEED + EPISODES + RANDOM_EPISODES
     )
     random_returns = [episode_return(e) for e in random]
     zero_returns = [episode_return(e) for e in zero]
@@ -267,7 +267,7 @@ def record(cfg: DictConfig, replace: bool = False) -> dict:
         "expert_return_std": float(np.std(returns)),
         "expert_length_mean": float(arrays["episode_lengths"].mean()),
         "episode_returns": returns,
-        **measure_anchors(cfg, env, float(np.mean(returns))),
+        **measure_anchors(cfg, env.action_space, float(np.mean(returns))),
         "training_steps": int(state["counters"]["steps"]),
         "checkpoint_eval_return": float(state["eval_return"]),
         "seed": int(cfg.seed),
@@ -302,7 +302,7 @@ def update_anchors(cfg: DictConfig) -> dict:
     folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
     metadata = demonstrations.read_metadata(folder)
     env = make_env(cfg.env)
-    metadata |= measure_anchors(cfg, env, metadata["expert_return_mean"])
+    metadata |= measure_anchors(cfg, env.action_space, metadata["expert_return_mean"])
     env.close()
     demonstrations.write_metadata(folder, metadata)
     return metadata

@@ -9,7 +9,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import OverrideParseException
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, run_folder
@@ -28,6 +28,26 @@ def preflight(argv: list[str]) -> None:
         return
     multirun = any(a in MULTIRUN_FLAGS for a in argv)
     given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    cfg = check_choices(given, multirun)
+    try:
+        folder = Path(OmegaConf.select(cfg, "hydra.sweep.dir" if multirun else "hydra.run.dir"))
+    except OmegaConfBaseException:
+        return  # depends on values only known once Hydra runs
+    existing = next(p for p in [folder, *folder.parents] if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK):
+        sys.exit(
+            f"error: cannot create the output folder {folder}: {existing} is not a writable folder"
+        )
+    jobs = list_jobs(given) if multirun else [given]
+    try:
+        check_finished_jobs(folder, jobs, multirun)
+    except ConfigError as err:
+        sys.exit(f"error: {err}")
+
+
+def check_choices(given: list[str], multirun: bool) -> DictConfig:
+    """Compose and validate the first job and each variant that changes one swept value of it
+    (with the launcher's settings where it is a sweep); the last composed config."""
     try:
         parsed = OverridesParser.create().parse_overrides(given)
     except OverrideParseException as err:
@@ -58,20 +78,7 @@ def preflight(argv: list[str]) -> None:
             check_launcher(cfg)
         except ConfigError as err:
             sys.exit(f"error: {err}")
-    try:
-        folder = Path(OmegaConf.select(cfg, "hydra.sweep.dir" if multirun else "hydra.run.dir"))
-    except OmegaConfBaseException:
-        return  # depends on values only known once Hydra runs
-    existing = next(p for p in [folder, *folder.parents] if p.exists())
-    if not existing.is_dir() or not os.access(existing, os.W_OK):
-        sys.exit(
-            f"error: cannot create the output folder {folder}: {existing} is not a writable folder"
-        )
-    jobs = list_jobs(given) if multirun else [given]
-    try:
-        check_finished_jobs(folder, jobs, multirun)
-    except ConfigError as err:
-        sys.exit(f"error: {err}")
+    return cfg
 
 
 def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> None:

@@ -149,6 +149,7 @@ def test_a_policy_file_of_a_newer_format_is_one_error_line(run_dir, tmp_path):
     result = evaluate_cli(newer, "episodes=1")
     assert result.returncode == 1
     assert result.stderr.startswith("error: ") and len(result.stderr.splitlines()) == 1
+    assert "is of format 999, newer than this code's" in result.stderr
 
 
 def test_evaluation_episodes_are_none_that_recorded_or_chose_the_expert():

@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 
 from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts
 from ail.checkpoints import Member, restore, resume_checkpoint
-from ail.envs import make_env
+from ail.envs import make_env, random_policy
 from ail.factory import build
 from ail.files import sha256_of
 from ail.train import train
@@ -155,18 +155,32 @@ def test_candidates_are_the_trainings_own_policies(tmp_path):
 
 
 def test_anchors_do_not_depend_on_what_ran_before(monkeypatch):
-    """BipedalWalker's Box2D world keeps state across an env's resets: the anchors measured
-    with an env that has run other episodes are those of a fresh env."""
+    """BipedalWalker's Box2D world keeps state across an env's resets, so each rollout runs in
+    an env of its own: the anchors measured after other episodes ran in this process are
+    those measured before, and a reset env's episode is not a fresh env's."""
     monkeypatch.setattr(experts, "RANDOM_EPISODES", 2)
     monkeypatch.setattr(experts, "ZERO_EPISODES", 2)
     cfg = experts.expert_config(["env=bipedalwalker"])
-    fresh = experts.measure_anchors(cfg, make_env(cfg.env), 250.0)
+    space = make_env(cfg.env).action_space
+    before = experts.measure_anchors(cfg, space, 250.0)
+    experts.rollout_episodes(cfg, random_policy(space), 2, seed=7)
+    assert experts.measure_anchors(cfg, space, 250.0) == before
+
+    def episode(env, seed):  # the observations of a fixed random walk from reset(seed)
+        observations = [env.reset(seed=seed)[0]]
+        for action in np.random.default_rng(3).uniform(-1, 1, (400, 4)).astype(np.float32):
+            observation, _, terminated, truncated, _ = env.step(action)
+            observations.append(observation)
+            if terminated or truncated:
+                break
+        return np.array(observations)
+
     used = make_env(cfg.env)
-    used.reset(seed=7)
-    for action in np.random.default_rng(0).uniform(-1, 1, (300, 4)):
-        if any(used.step(action.astype(np.float32))[2:4]):
-            used.reset()
-    assert experts.measure_anchors(cfg, used, 250.0) == fresh
+    for seed in (7, 8):  # one episode before is not always enough to show it
+        episode(used, seed)
+    fresh, after = episode(make_env(cfg.env), seed=1), episode(used, seed=1)
+    assert np.array_equal(fresh, episode(make_env(cfg.env), seed=1))
+    assert fresh.shape != after.shape or not np.array_equal(fresh, after)
 
 
 def test_training_continues_from_the_committed_state_without_the_buffer(tmp_path):

@@ -66,26 +66,37 @@ def test_every_committed_training_state_restores_into_freshly_built_parts(path):
     assert torch.equal(parts.generators[0].get_state(), state["rng"]["member"])
 
 
-def test_a_format_1_td3_run_resumes_and_runs_on_as_a_run_of_this_code_from_the_start(tmp_path):
+def lengthened(folder):
+    """The run in `folder` (resumed where it holds a checkpoint) trained to 2048 steps: its rows."""
+    done = train(make_cfg([*FORMAT_1_OVERRIDES, "total_steps=2048"], output_dir=folder))
+    assert done["steps"] == 2048
+    return metrics(folder)
+
+
+def test_a_format_1_td3_run_resumes_as_the_same_state_in_the_current_format(tmp_path):
     """A TD3 run's folder saved before formats were numbered (MLP actor layout aside, the
-    layout of the running record jobs' checkpoints), lengthened from 1024 to 2048 steps: the
-    same metrics as a run of 2048 steps made now, every row, where this CPU's kernels round
-    as those of the machine that saved it did (a run made now repeats its first 1024 steps).
-    On any CPU, it runs on exactly as the same state saved in the current format does."""
+    layout of the running record jobs' checkpoints), lengthened from 1024 to 2048 steps, runs
+    on exactly as the same state saved in the current format does, on any CPU."""
     assert torch.load(FORMAT_1_RUN / "checkpoint.pt", weights_only=False).get("format") is None
-    old, current, whole = tmp_path / "format1", tmp_path / "current", tmp_path / "whole"
+    old, current = tmp_path / "format1", tmp_path / "current"
     for folder in (old, current):
         shutil.copytree(FORMAT_1_RUN, folder)
     torch.save(formats.load(current / "checkpoint.pt"), current / "checkpoint.pt")
-    for folder in (old, current, whole):
-        done = train(make_cfg([*FORMAT_1_OVERRIDES, "total_steps=2048"], output_dir=folder))
-        assert done["steps"] == 2048
-    rows = metrics(old)
+    rows = lengthened(old)
     assert [row for row in rows if int(row["step"]) <= 1024] == metrics(FORMAT_1_RUN)
-    assert rows == metrics(current) and int(rows[-1]["step"]) >= 2048
-    if metrics(whole)[: len(metrics(FORMAT_1_RUN))] == metrics(FORMAT_1_RUN):  # same rounding
-        assert rows == metrics(whole)
+    assert rows == lengthened(current) and int(rows[-1]["step"]) >= 2048
     assert formats.load(old / "checkpoint.pt")["format"] == formats.FORMAT
+
+
+def test_a_format_1_td3_run_runs_on_as_a_run_of_this_code_from_the_start(tmp_path):
+    """The same run, lengthened, gives every row of a 2048-step run made now, where this CPU's
+    kernels round as the saving machine's did (a run made now repeats its first 1024 steps'
+    rows); elsewhere the runs part by ~1e-9 at step 512, and chaos grows that to percents."""
+    whole = lengthened(tmp_path / "whole")
+    if whole[: len(metrics(FORMAT_1_RUN))] != metrics(FORMAT_1_RUN):
+        pytest.skip("this CPU's kernels round otherwise than those that saved the format-1 run")
+    shutil.copytree(FORMAT_1_RUN, tmp_path / "format1")
+    assert lengthened(tmp_path / "format1") == whole
 
 
 def test_format_1_pieces_upgrade_to_the_stacked_layout():

@@ -34,6 +34,7 @@ from ail.td3 import TD3
 OBS, ACT, BATCH, HIDDEN = 5, 3, 64, [16, 16]
 # Bounds with different centers and half-ranges, so the squash and the clamps are exercised.
 SPACE = Box(np.array([-1.0, 0.0, -3.0], np.float32), np.array([1.0, 2.0, 1.0], np.float32))
+HALF_RANGE = 2.0  # SPACE's largest (high - low) / 2
 CPU = torch.device("cpu")
 
 
@@ -81,9 +82,15 @@ def clip_ppo_loss(ppo: PPO) -> ClipPPOLoss:
         return_log_prob=True,
     )
     critic = TensorDictModule(ValueHead(ppo), ["observation"], ["state_value"])
-    return ClipPPOLoss(
-        actor, critic, **clip_ppo_loss_kwargs(cfg), normalize_advantage=False, functional=False
-    )
+    settings = {  # Kostrikov's PPO loss in TorchRL's terms, written out here, not taken from ail
+        "clip_epsilon": cfg.clip_epsilon,
+        "entropy_bonus": False,
+        "critic_coeff": 0.5 * cfg.value_coef,  # TorchRL's "l2" has no 1/2
+        "loss_critic_type": "l2",
+        "clip_value": cfg.clip_value_loss,
+    }
+    assert clip_ppo_loss_kwargs(cfg) == settings  # what `make bench` compares with
+    return ClipPPOLoss(actor, critic, **settings, normalize_advantage=False, functional=False)
 
 
 @pytest.mark.parametrize("clip_value_loss", [True, False])
@@ -204,8 +211,8 @@ def td3_loss(td3: TD3) -> TD3Loss:
         qvalue,
         bounds=(td3.bounds.low, td3.bounds.high),
         num_qvalue_nets=2,
-        policy_noise=td3.policy_noise,  # action units, as ours
-        noise_clip=td3.noise_clip,
+        policy_noise=td3.cfg.policy_noise * HALF_RANGE,  # action units: TD3's fraction of the
+        noise_clip=td3.cfg.noise_clip * HALF_RANGE,  # largest half-range, as Fujimoto's max_action
         loss_function="l2",
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=td3.cfg.gamma)
@@ -221,7 +228,8 @@ def test_td3_losses_match_torchrl_td3_loss():
     torch.manual_seed(0)
     cfg = OmegaConf.structured(TD3Config(hidden_sizes=HIDDEN, gamma=0.9))
     td3 = TD3(cfg, OBS, SPACE, CPU)
-    assert td3.policy_noise > 0
+    assert td3.policy_noise == cfg.policy_noise * HALF_RANGE > 0
+    assert td3.noise_clip == cfg.noise_clip * HALF_RANGE
     with torch.no_grad():  # targets that differ from the online networks
         for param in td3.target_params:
             param.add_(0.1 * torch.randn_like(param))

@@ -11,9 +11,10 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from ail import CONF_DIR, PROJECT_ROOT
-from ail.preflight import multirun_flag_first, named_sweep_dir
+from ail.preflight import MULTIRUN_FLAGS, check_choices, multirun_flag_first, named_sweep_dir
 from ail.status import main as status_main
 from ail.sweep import list_jobs
+from ail.validation import validate
 
 README = PROJECT_ROOT / "README.md"
 PAGES = [README, *sorted((PROJECT_ROOT / "docs").glob("*.md"))]
@@ -91,15 +92,31 @@ TRAIN_COMMANDS = commands("python -m ail.train")
 @pytest.mark.parametrize("line", TRAIN_COMMANDS)
 def test_every_training_command_composes_as_written(line):
     """Each command's argv as `python -m ail.train` rewrites it (`-m` anywhere, an ad-hoc
-    sweep's folder named), its first job composed: a command of the pages that would fail
-    fails here."""
+    sweep's folder named): every swept choice composed and validated as the preflight does
+    (the launcher's settings too), and its first job: a command of the pages that would fail
+    fails here (the preflight's `sys.exit`)."""
     argv = named_sweep_dir(multirun_flag_first(shlex.split(line)[3:]))
-    overrides = [a for a in argv if a not in ("-m", "--multirun")]
-    jobs = list_jobs(overrides) if len(overrides) < len(argv) else [overrides]
+    given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    multirun = len(given) < len(argv)
+    check_choices(given, multirun)
+    jobs = list_jobs(given) if multirun else [given]
     assert jobs, line
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         cfg = compose("config", overrides=jobs[0], return_hydra_config=True)
+    validate(cfg)
     assert cfg.total_steps > 0 and cfg.reward.name and cfg.env.id
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        "python -m ail.train env=hopper,walker2dd -m",
+        "python -m ail.train -m seed=0,1 hydra.launcher.processes=0",
+    ],
+)
+def test_a_command_that_would_fail_fails_the_check(line):
+    with pytest.raises(SystemExit, match="^error: "):
+        test_every_training_command_composes_as_written(line)
 
 
 def test_the_docs_commands_are_checked_too():

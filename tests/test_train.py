@@ -58,8 +58,8 @@ def test_td3_smoke_run_writes_metrics_and_its_critic_follows_the_rewards_sign(
     for key in ("rl/critic_loss", "rl/actor_loss", "discriminator/loss"):
         assert math.isfinite(float(rows[-1][key])), key
     assert float(rows[-1]["rl/actor_loss"]) * sign > 0
-    shaped = float(rows[-1]["reward/shaped_mean"])
-    assert shaped * -sign > 0
+    shaped = float(rows[-1]["reward/shaped_mean"])  # the premise, as logged: the relabelled
+    assert shaped * -sign > 0  # rewards' sign (a logging of another tensor would show here)
     assert summary["algo"] == algo and summary["steps"] == 2048
 
 

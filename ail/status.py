@@ -1,7 +1,9 @@
-"""Where each job of a sweep stands, read from its folder; runs nothing and writes nothing.
+"""Where each job of a sweep stands, read from its folder; runs nothing, and writes nothing
+but the plot that `--plot` asks for.
 
 python -m ail.status +experiment=headline                     # the preset's 5 jobs
 python -m ail.status reward=sqrt algo=wgail_td3 seed=0,1,2    # an ad-hoc sweep (-m optional)
+python -m ail.status +experiment=headline --plot now.png      # and each job's curve so far
 
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
 normalized return, its rate over the last evaluations (steps per second while it ran: the
@@ -116,10 +118,54 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     return [*table, f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}"]
 
 
+def plot_progress(folder: Path, jobs: list[JobStatus], out: Path) -> str:
+    """Each started job's normalized return at its evaluations so far, drawn to `out`
+    (`ail.report.figures.draw_progress`); what was written, or why nothing was."""
+    from ail.report.figures import draw_progress  # matplotlib: only for a plot
+    from ail.report.runs import read_evaluations
+
+    curves = {}
+    for job in jobs:
+        metrics = job.folder / run_folder.METRICS
+        if metrics.exists():
+            steps, normalized = read_evaluations(metrics)
+            if len(steps):
+                curves[f"{job.folder.name}, {job.state}"] = (steps, normalized)
+    if not curves:
+        raise ValueError(f"nothing to plot: no job in {folder} has an evaluation yet")
+    budget = max((job.total_steps for job in jobs if job.total_steps), default=None)
+    try:
+        draw_progress(curves, budget, f"sweep {folder}").savefig(out, dpi=120)
+    except (OSError, ValueError) as err:  # a missing folder, an unknown image format
+        raise ValueError(f"cannot write the plot {out}: {one_line(err)}") from None
+    return f"wrote {out}: {len(curves)} of {counted_jobs(len(jobs))}"
+
+
+def plot_option(argv: list[str]) -> tuple[list[str], Path | None]:
+    """`argv` without `--plot PATH` (or `--plot=PATH`), and that path."""
+    rest, out = [], None
+    items = iter(argv)
+    for item in items:
+        if item == "--plot":
+            out = next(items, None)
+            if out is None or out.startswith("-"):
+                raise ValueError("--plot needs a file to write, e.g. --plot progress.png")
+        elif item.startswith("--plot="):
+            out = item.split("=", 1)[1]
+        else:
+            rest.append(item)
+    return rest, None if out is None else Path(out)
+
+
 def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help") for a in argv):
         print(__doc__.strip())
         return 0
+    try:
+        argv, plot = plot_option(argv)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
     given = [a for a in argv if a not in MULTIRUN_FLAGS]
     try:
         named = [a for a in named_sweep_dir(["-m", *given]) if a != "-m"]
@@ -129,9 +175,16 @@ def main(argv: list[str]) -> int:
         print(f"error: {one_line(err)}", file=sys.stderr)
         return 1
     now = time.time()
+    statuses = [job_status(folder / job_folder_name(job), now) for job in jobs]
     print(f"sweep {folder}:")
-    for line in lines([job_status(folder / job_folder_name(job), now) for job in jobs]):
+    for line in lines(statuses):
         print(line)
+    if plot is not None:
+        try:
+            print(plot_progress(folder, statuses, plot))
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
     return 0
 
 

@@ -1,6 +1,7 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from ail import run_folder
@@ -93,3 +94,52 @@ def test_an_ad_hoc_sweep_reads_its_named_folder_in_a_process_of_its_own(tmp_path
     (result,) = run_commands([("ail.status", args, tmp_path)])
     assert result.returncode == 0, result.stderr[-1500:]
     assert result.stdout.splitlines()[0] == "sweep multirun/sweeps/algo=wgail_td3,reward=sqrt:"
+
+
+def test_plot_draws_each_started_jobs_curve_over_the_budget(tmp_path, capsys):
+    rows = [(2000 * i, 10.0 * i, 0.1 * i) for i in range(1, 8)]
+    make_run(tmp_path / "seed=1", 1_000_000, rows)
+    make_run(tmp_path / "seed=3", 1_000_000, rows[:2])
+    (tmp_path / "seed=4").mkdir()  # started, killed before its first evaluation
+    out = tmp_path / "now.png"
+    assert main(["+experiment=headline", f"hydra.sweep.dir={tmp_path}", "--plot", str(out)]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == f"wrote {out}: 2 of 5 jobs"
+    assert out.read_bytes().startswith(b"\x89PNG")
+
+    from ail.report.figures import draw_progress
+
+    steps = np.array([row[0] for row in rows])
+    normalized = np.array([row[2] for row in rows])
+    ax = draw_progress({"seed=1": (steps, normalized)}, 1_000_000, "sweep").axes[0]
+    raw, running = ax.get_lines()[:2]
+    assert np.array_equal(raw.get_ydata(), normalized)
+    # the mean of the last 5 evaluations, from the 5th on: 0.3 at step 10000 ... 0.5 at 14000
+    assert np.allclose(running.get_xdata(), steps[4:])
+    assert np.allclose(running.get_ydata(), [0.3, 0.4, 0.5])
+    assert ax.get_xlim() == (0, 1_000_000)
+
+
+@pytest.mark.parametrize(
+    "plot, message",
+    [
+        (["--plot"], "--plot needs a file to write"),
+        (["--plot={tmp}/nowhere/now.png"], "cannot write the plot {tmp}/nowhere/now.png"),
+        (["--plot", "{tmp}/now.xyz"], "cannot write the plot {tmp}/now.xyz: Format 'xyz'"),
+    ],
+)
+def test_a_plot_that_cannot_be_written_is_one_error_line(tmp_path, capsys, plot, message):
+    make_run(tmp_path / "seed=0", 1_000_000, [(2000, 10.0, 0.1)])
+    args = [a.format(tmp=tmp_path) for a in plot]
+    assert main(["+experiment=headline", f"hydra.sweep.dir={tmp_path}", *args]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {message.format(tmp=tmp_path)}"), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seed=0"]
+
+
+def test_a_plot_of_a_sweep_without_evaluations_says_so(tmp_path, capsys):
+    out = tmp_path / "now.png"
+    assert main(["+experiment=headline", f"hydra.sweep.dir={tmp_path}", f"--plot={out}"]) == 1
+    assert capsys.readouterr().err == (
+        f"error: nothing to plot: no job in {tmp_path} has an evaluation yet\n"
+    )
+    assert not out.exists()

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from ail.metrics import FINAL_WINDOW
 from ail.report import aggregate
 from ail.report.references import PAPER_EXPERTS, paper_value
 from ail.report.runs import (
@@ -461,4 +462,29 @@ def draw_profiles(cells: dict[CellKey, list[Run]], setting, statistic: str) -> F
     ax.set_title(textwrap.fill(title, width=95), fontsize=9)
     ax.grid(alpha=0.3)
     fig.legend(loc="outside lower center", ncols=4, fontsize=8)
+    return fig
+
+
+def draw_progress(curves: dict[str, tuple[np.ndarray, np.ndarray]], budget: int | None,
+                  title: str) -> Figure:  # fmt: skip
+    """A sweep's jobs as they stand (`ail.status --plot`): each job's evaluations, faint, and
+    their running mean over the final statistic's window (what the job would report had it
+    stopped there), one colour a job; the x axis spans the budget."""
+    fig = Figure(figsize=(7.5, 4.8), layout="constrained")
+    ax = fig.subplots()
+    colours = matplotlib.colormaps["tab10"].colors
+    for index, (label, (steps, normalized)) in enumerate(curves.items()):
+        colour = colours[index % len(colours)]
+        window = np.ones(min(FINAL_WINDOW, len(normalized)))
+        running = np.convolve(normalized, window, "valid") / len(window)
+        ax.plot(steps, normalized, color=colour, linewidth=0.5, alpha=0.35)
+        ax.plot(steps[len(window) - 1 :], running, color=colour, linewidth=1.6,
+                label=f"{label} ({steps[-1]} steps)")  # fmt: skip
+    ax.axhline(1, color="gray", linewidth=0.8)  # the expert
+    if budget:
+        ax.set_xlim(0, budget)
+    ax.set(xlabel="environment steps", ylabel="normalized return")
+    ax.set_title(f"{title}\nthick: mean of the last {FINAL_WINDOW} evaluations", fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8)
     return fig

@@ -120,7 +120,8 @@ def lines(jobs: list[JobStatus]) -> list[str]:
 
 def plot_progress(folder: Path, jobs: list[JobStatus], out: Path) -> str:
     """Each started job's normalized return at its evaluations so far, drawn to `out`
-    (`ail.report.figures.draw_progress`); what was written, or why nothing was."""
+    (`ail.report.figures.draw_progress`): the line that says what was written; a ValueError
+    says why nothing was."""
     from ail.report.figures import draw_progress  # matplotlib: only for a plot
     from ail.report.runs import read_evaluations
 
@@ -146,12 +147,10 @@ def plot_option(argv: list[str]) -> tuple[list[str], Path | None]:
     rest, out = [], None
     items = iter(argv)
     for item in items:
-        if item == "--plot":
-            out = next(items, None)
-            if out is None or out.startswith("-"):
+        if item == "--plot" or item.startswith("--plot="):
+            out = next(items, "") if item == "--plot" else item.split("=", 1)[1]
+            if not out or out.startswith("-"):
                 raise ValueError("--plot needs a file to write, e.g. --plot progress.png")
-        elif item.startswith("--plot="):
-            out = item.split("=", 1)[1]
         else:
             rest.append(item)
     return rest, None if out is None else Path(out)

@@ -123,6 +123,7 @@ def test_plot_draws_each_started_jobs_curve_over_the_budget(tmp_path, capsys):
     "plot, message",
     [
         (["--plot"], "--plot needs a file to write"),
+        (["--plot="], "--plot needs a file to write"),
         (["--plot={tmp}/nowhere/now.png"], "cannot write the plot {tmp}/nowhere/now.png"),
         (["--plot", "{tmp}/now.xyz"], "cannot write the plot {tmp}/now.xyz: Format 'xyz'"),
     ],

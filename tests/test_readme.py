@@ -89,12 +89,10 @@ def commands(prefix: str) -> list[str]:
 TRAIN_COMMANDS = commands("python -m ail.train")
 
 
-@pytest.mark.parametrize("line", TRAIN_COMMANDS)
-def test_every_training_command_composes_as_written(line):
-    """Each command's argv as `python -m ail.train` rewrites it (`-m` anywhere, an ad-hoc
+def check_command(line: str) -> None:
+    """A command's argv as `python -m ail.train` rewrites it (`-m` anywhere, an ad-hoc
     sweep's folder named): every swept choice composed and validated as the preflight does
-    (the launcher's settings too), and its first job: a command of the pages that would fail
-    fails here (the preflight's `sys.exit`)."""
+    (the launcher's settings too; a failure is the preflight's `sys.exit`), and its first job."""
     argv = named_sweep_dir(multirun_flag_first(shlex.split(line)[3:]))
     given = [a for a in argv if a not in MULTIRUN_FLAGS]
     multirun = len(given) < len(argv)
@@ -107,6 +105,11 @@ def test_every_training_command_composes_as_written(line):
     assert cfg.total_steps > 0 and cfg.reward.name and cfg.env.id
 
 
+@pytest.mark.parametrize("line", TRAIN_COMMANDS)
+def test_every_training_command_composes_as_written(line):
+    check_command(line)  # a command of the pages that would fail fails here
+
+
 @pytest.mark.parametrize(
     "line",
     [
@@ -116,7 +119,7 @@ def test_every_training_command_composes_as_written(line):
 )
 def test_a_command_that_would_fail_fails_the_check(line):
     with pytest.raises(SystemExit, match="^error: "):
-        test_every_training_command_composes_as_written(line)
+        check_command(line)
 
 
 def test_the_docs_commands_are_checked_too():

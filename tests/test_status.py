@@ -6,6 +6,7 @@ import pytest
 
 from ail import run_folder
 from ail.metrics import COLUMNS
+from ail.report.figures import draw_progress
 from ail.status import job_status, lines, main
 from tests.commands import run_commands
 
@@ -105,8 +106,6 @@ def test_plot_draws_each_started_jobs_curve_over_the_budget(tmp_path, capsys):
     assert main(["+experiment=headline", f"hydra.sweep.dir={tmp_path}", "--plot", str(out)]) == 0
     assert capsys.readouterr().out.splitlines()[-1] == f"wrote {out}: 2 of 5 jobs"
     assert out.read_bytes().startswith(b"\x89PNG")
-
-    from ail.report.figures import draw_progress
 
     steps = np.array([row[0] for row in rows])
     normalized = np.array([row[2] for row in rows])

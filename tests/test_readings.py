@@ -8,6 +8,7 @@ makes.
 """
 
 import csv
+import itertools
 import re
 import subprocess
 from functools import cache
@@ -168,7 +169,8 @@ def hopper_experts_episodes_fall():
 @claim
 def hopper_r5_fails_less_often_than_the_paper_says():
     values = seeds("hopper", "exp")
-    assert (values >= 0.95).sum() >= 2 and values.mean() > paper("hopper", "exp")
+    assert len(values) == 3 and (values >= 0.95).sum() == 2
+    assert values.mean() > paper("hopper", "exp")
 
 
 @claim
@@ -180,7 +182,7 @@ def hopper_positive_at_least_the_backend():
 @claim
 def hopper_backend_has_one_seed_far_below():
     values = np.sort(reference("hopper"))
-    assert values[0] < 0.6 < 1.0 < values[1]
+    assert len(values) == 3 and values[0] < 0.6 < 1.0 < values[1]
 
 
 @claim
@@ -245,6 +247,7 @@ def halfcheetah_every_cell_below_the_paper():
 def halfcheetah_negative_shapes_learn():
     for reward in NEGATIVE:
         assert cell("halfcheetah", reward) > 0.3, reward
+        assert seeds("halfcheetah", reward).min() > 0.17 > 5 * zero_action("halfcheetah"), reward
 
 
 @claim
@@ -325,6 +328,7 @@ def ant_r8_still_climbing_at_1m():
 def bipedalwalker_split():
     for reward in ("positive_log", "square", "sqrt"):
         assert cell("bipedalwalker", reward) >= 0.95, reward
+        assert (seeds("bipedalwalker", reward) < 0.95).sum() == 1, reward
     assert seeds("bipedalwalker", "negative_log").max() < 0.1
 
 
@@ -342,7 +346,7 @@ def bipedalwalker_r1_and_r5_above_the_paper():
 @claim
 def bipedalwalker_r6_inconsistent():
     values = seeds("bipedalwalker", "inverse")
-    assert values.min() < 0.1 and values.max() > 0.5
+    assert values.min() < 0.1 and (values > 0.5).sum() == 2
 
 
 @claim
@@ -401,6 +405,7 @@ def absorbing_positive_shapes_unchanged():
 def absorbing_r2_r3_lower_but_undecided():
     for reward in ("prob", "positive_log"):
         before, after = seeds("hopper", reward), seeds("hopper", reward, absorbing=True)
+        assert len(after) == 3, reward
         difference = difference_with_ci(before, after)
         assert difference.mean < 0 and difference.low < 0 < difference.high, reward
     assert (seeds("hopper", "positive_log", absorbing=True) >= 0.95).sum() == 1
@@ -451,8 +456,9 @@ def fig2_reacher_positive_shapes_rise_with_trajectories():
             assert means[0] < means[1] < means[3] and abs(means[2] - means[1]) < 0.01
             assert means[2] < means[1]
         else:
-            assert means == sorted(means), reward
-    assert all(len(seeds("reacher", r, experts=n)) >= 3 for r in SHAPES for n in FIG2_COUNTS)
+            assert all(a < b for a, b in itertools.pairwise(means)), reward
+    for n in FIG2_COUNTS:
+        assert all(len(seeds("reacher", r, experts=n)) == (5 if n == 5 else 3) for r in SHAPES)
 
 
 @claim
@@ -475,7 +481,7 @@ def fig2_reacher_shapes_converge_with_trajectories():
 @claim
 def fig2_reacher_r4_loses_one_seed_at_ten():
     r4 = np.sort(seeds("reacher", "negative_log", experts=10))
-    assert r4[0] < 0.4 < 0.8 < r4[1]
+    assert len(r4) == 3 and r4[0] < 0.4 < 0.8 < r4[1]
     assert min(seeds("reacher", r, experts=10).min() for r in SHAPES if r != "negative_log") > 0.8
 
 

@@ -302,7 +302,8 @@ def ant_negative_shapes_fail_at_the_papers_level():
 @claim
 def ant_positive_shapes_far_below_the_paper():
     for reward in POSITIVE:
-        assert seeds("ant_without_contact_forces", reward).max() < 0.25 < 1.0 < paper("ant", reward)
+        values = seeds("ant_without_contact_forces", reward)
+        assert values.max() < min(0.25, zero_action("ant")) and 1.0 < paper("ant", reward)
 
 
 @claim

@@ -31,12 +31,13 @@ NEGATIVE = ("logit", "negative_log", "inverse")  # R1, R4, R6: negative wherever
 POSITIVE = ("prob", "positive_log", "square", "sqrt")  # R2, R3, R7, R8 (R5 read on its own)
 SHAPES = (*POSITIVE, "exp", *NEGATIVE)  # the paper's eight
 PAPER_ALGO = "gail_ppo"
-# What `make results` reads (the Makefile's RECORD), and Ant's reference on its whole
-# observation; not bf16_check, whose fp32 and bf16 runs are a question of their own.
 # A config group's env as the record's cells name it: the task and the keys telling it apart.
 TASKS = {
     "ant_without_contact_forces": ("ant", {"env.kwargs.include_cfrc_ext_in_observation": "false"})
 }
+# What `make results` reads (the Makefile's RECORD), and Ant's reference on its whole
+# observation (contact_forces: read here only); not bf16_check, whose fp32 and bf16 runs are a
+# question of their own.
 PRESETS = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fig2",
            "contact_forces")  # fmt: skip
 

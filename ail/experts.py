@@ -346,21 +346,26 @@ def main(argv: list[str]) -> int:
     return 0
 
 
+def command_options(overrides: list[str], name: str) -> list[str]:
+    """The values of the `name=...` items, taken out of `overrides`: options of the command,
+    not of the config."""
+    items = [o for o in overrides if o.startswith(f"{name}=")]
+    for item in items:
+        overrides.remove(item)
+    return [item.split("=", 1)[1] for item in items]
+
+
 def run_command(command: str, overrides: list[str]) -> None:
     episodes = 5
-    for item in [o for o in overrides if o.startswith("episodes=")]:
-        value = item.split("=", 1)[1]
+    for value in command_options(overrides, "episodes"):
         if not value.isdigit() or int(value) < 1:
             raise ValueError(f"episodes must be a positive integer, got {value!r}")
         episodes = int(value)
-        overrides.remove(item)
     replace = False
-    for item in [o for o in overrides if o.startswith("replace=")]:
-        value = item.split("=", 1)[1]
+    for value in command_options(overrides, "replace"):
         if value not in ("true", "false"):
             raise ValueError(f"replace must be true or false, got {value!r}")
         replace = value == "true"
-        overrides.remove(item)
     cfg = expert_config(overrides)
     if command == "train":
         validate(cfg)

@@ -22,6 +22,7 @@ from ail.report import aggregate
 from ail.report.references import PAPER_EXPERTS, paper_value
 from ail.report.runs import (
     FINALS,
+    LAST,
     NOTHING_FINISHED,
     CellKey,
     Run,
@@ -33,6 +34,7 @@ from ail.report.runs import (
     shape_label,
     shapes_in_order,
     steps_label,
+    summarized,
     user_shapes,
     variant_label,
     variant_order,
@@ -475,10 +477,10 @@ def draw_progress(curves: dict[str, tuple[np.ndarray, np.ndarray]], budget: int 
     colours = matplotlib.colormaps["tab10"].colors
     for index, (label, (steps, normalized)) in enumerate(curves.items()):
         colour = colours[index % len(colours)]
-        window = np.ones(min(FINAL_WINDOW, len(normalized)))
-        running = np.convolve(normalized, window, "valid") / len(window)
+        first = min(FINAL_WINDOW, len(normalized)) - 1  # the first full window's end
+        stopped_there = [summarized(normalized[: i + 1], LAST) for i in range(first, len(steps))]
         ax.plot(steps, normalized, color=colour, linewidth=0.5, alpha=0.35)
-        ax.plot(steps[len(window) - 1 :], running, color=colour, linewidth=1.6,
+        ax.plot(steps[first:], stopped_there, color=colour, linewidth=1.6,
                 label=f"{label} ({steps[-1]} steps)")  # fmt: skip
     ax.axhline(1, color="gray", linewidth=0.8)  # the expert
     if budget:

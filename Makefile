@@ -76,7 +76,7 @@ report:
 RECORD = $$(git ls-files 'multirun/table1/*/summary.json' 'multirun/reference/*/summary.json' \
 	'multirun/fig3/*/summary.json' 'multirun/absorbing/*/summary.json' \
 	'multirun/budget/*/summary.json' 'multirun/headline/*/summary.json' \
-	'multirun/fig2/*/summary.json' | xargs -n1 dirname)
+	'multirun/fig2/*/summary.json' 'multirun/contact_forces/*/summary.json' | xargs -n1 dirname)
 results:
 	$(PYTHON) -m ail.report $(RECORD) --out docs/results --readme README.md
 

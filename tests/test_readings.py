@@ -31,13 +31,11 @@ NEGATIVE = ("logit", "negative_log", "inverse")  # R1, R4, R6: negative wherever
 POSITIVE = ("prob", "positive_log", "square", "sqrt")  # R2, R3, R7, R8 (R5 read on its own)
 SHAPES = (*POSITIVE, "exp", *NEGATIVE)  # the paper's eight
 PAPER_ALGO = "gail_ppo"
-# A config group's env as the record's cells name it: the task and the keys telling it apart.
-TASKS = {
-    "ant_without_contact_forces": ("ant", {"env.kwargs.include_cfrc_ext_in_observation": "false"})
-}
-# What `make results` reads (the Makefile's RECORD), and Ant's reference on its whole
-# observation (contact_forces: read here only); not bf16_check, whose fp32 and bf16 runs are a
-# question of their own.
+# A config group's env as the record's cells name it (ail.report.runs.task_name): Ant-v5
+# without its contact forces beside contact_forces's whole observation.
+TASKS = {"ant_without_contact_forces": "ant (include_cfrc_ext_in_observation=false)"}
+# What `make results` reads (the Makefile's RECORD); not bf16_check, whose fp32 and bf16 runs
+# are a question of their own.
 PRESETS = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fig2",
            "contact_forces")  # fmt: skip
 
@@ -58,15 +56,14 @@ def record() -> dict:
 def runs_of(
     env, reward, algo=PAPER_ALGO, *, experts=5, absorbing=False, extended=False
 ) -> list[Run]:
-    """The finished runs of the plain cell of these: its variant names at most its budget (and,
-    for the presets' Ant, the observation without contact forces)."""
-    task, variant = TASKS.get(env, (env, {}))
+    """The finished runs of the plain cell of these: its variant names at most its budget."""
+    task = TASKS.get(env, env)
     found = [
         runs
         for key, runs in record().items()
         if (key.env, key.reward, key.algo, key.experts) == (task, reward, algo, experts)
         and (key.absorbing, key.extended) == (absorbing, extended)
-        and {k: v for k, v in key.variant if k != "total_steps"} == variant
+        and key.budget_only
     ]
     assert len(found) == 1, (env, reward, algo, experts, absorbing, extended, len(found))
     return [run for run in found[0] if run.finished]

@@ -1,7 +1,8 @@
 """The committed record: Table I (`multirun/table1/`), its reference row (`multirun/reference/`,
 PPO on the true reward), Fig. 3's slice (`multirun/fig3/`, its GAIL-PPO jobs being Table I's
 bipedalwalker ones), the absorbing-state ablation (`multirun/absorbing/`), the budget
-question's longer runs (`multirun/budget/`) and Ant's reference row with the contact forces
+question's longer runs (`multirun/budget/`), the README's first sweep (`multirun/headline/`),
+Fig. 2's expert counts (`multirun/fig2/`) and Ant's reference row with the contact forces
 observed (`multirun/contact_forces/`). Every job folder
 is what its preset runs, ran to its budget, holds only the three files, and docs/results was
 generated from exactly these jobs."""
@@ -20,8 +21,8 @@ from ail.report.runs import input_listing
 from tests.conftest import make_cfg
 
 # Each writes multirun/<preset>/; docs/results is made from RECORD's (Makefile: `make results`).
-RECORD = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fig2")
-PRESETS = (*RECORD, "contact_forces")
+RECORD = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fig2",
+          "contact_forces")  # fmt: skip
 RESULTS = PROJECT_ROOT / "docs" / "results"
 
 
@@ -33,8 +34,8 @@ def committed_jobs(preset: str) -> list:
     return sorted((PROJECT_ROOT / line).parent for line in listed.stdout.split())
 
 
-JOBS = {preset: committed_jobs(preset) for preset in PRESETS}
-ALL_JOBS = [(preset, job) for preset in PRESETS for job in JOBS[preset]]
+JOBS = {preset: committed_jobs(preset) for preset in RECORD}
+ALL_JOBS = [(preset, job) for preset in RECORD for job in JOBS[preset]]
 
 
 def preset_budget(preset: str, cfg) -> int:
@@ -139,7 +140,7 @@ def test_fig3_runs_no_job_of_table1s_config():
 def test_the_results_were_generated_from_exactly_the_committed_jobs(monkeypatch):
     monkeypatch.chdir(PROJECT_ROOT)  # `make results` runs there: folders are shown relative to it
     written = json.loads((RESULTS / "inputs.json").read_text())
-    jobs = [job for preset, job in ALL_JOBS if preset in RECORD]
+    jobs = [job for _, job in ALL_JOBS]
     assert written["runs"] == input_listing([job.relative_to(PROJECT_ROOT) for job in jobs])
     assert len(written["runs"]) == len(jobs) > 0
 
@@ -157,7 +158,7 @@ def test_docs_results_are_what_make_results_writes_from_the_committed_jobs(monke
 
     monkeypatch.chdir(PROJECT_ROOT)
     # as `make results` lists them: git's order, the folders' paths sorted
-    jobs = sorted(job.relative_to(PROJECT_ROOT) for preset, job in ALL_JOBS if preset in RECORD)
+    jobs = sorted(job.relative_to(PROJECT_ROOT) for _, job in ALL_JOBS)
     report = build_report(jobs, tmp_path)
     assert set(report["files"]) == {path.name for path in RESULTS.iterdir()}
     for name in report["files"]:
@@ -178,7 +179,7 @@ def test_the_readme_shows_the_brief_table_of_exactly_these_results():
     assert block == "\n" + (RESULTS / "table1_brief.md").read_text()
 
 
-@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("preset", RECORD)
 def test_the_record_holds_only_finished_jobs_files(preset):
     listed = subprocess.run(
         ["git", "ls-files", f"multirun/{preset}"], cwd=PROJECT_ROOT, capture_output=True,

@@ -252,6 +252,36 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
     assert "| PPO on the true reward | 0.100 (1) | 0.900 (3) | — |" in brief
 
 
+def test_env_settings_that_differ_make_another_task_column_not_other_rows(tmp_path):
+    """Ant imitated without its contact forces beside PPO on both observations: the env key
+    names a second ant task, a column of its own with its own reference row, while every
+    task's shapes stay one row; the paper's and the zero-action values are ant's for both."""
+    for env in ("ant", "hopper"):
+        (tmp_path / "experts" / env).mkdir(parents=True)
+        write_metadata(tmp_path / "experts" / env, {"zero_action_normalized_return": 0.25})
+    root = [f"demonstrations.root={tmp_path / 'experts'}"]
+    cut = [*root, "env.kwargs.include_cfrc_ext_in_observation=false"]
+    for seed in range(2):
+        for env in ("ant", "hopper"):
+            write_run(tmp_path / "runs" / f"{env}{seed}", env, "gail_ppo", "prob", 5, seed, 0.4,
+                      overrides=cut if env == "ant" else root)  # fmt: skip
+        write_run(tmp_path / "runs" / f"cut{seed}", "ant", "gail_ppo", "env", 5, seed, 0.6,
+                  overrides=cut)  # fmt: skip
+        write_run(tmp_path / "runs" / f"whole{seed}", "ant", "gail_ppo", "env", 5, seed, 0.1,
+                  overrides=root)  # fmt: skip
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    assert not report["warnings"]  # two tasks, not one task's configs kept apart
+    cut_ant = "ant (include_cfrc_ext_in_observation=false)"
+    brief = (tmp_path / "out" / "table1_brief.md").read_text()
+    assert f"| reward | ant | {cut_ant} | hopper |" in brief
+    paper = read_paper_results()
+    assert f"| R2 prob | — | 0.400 (2) / {paper['prob', 'ant']:.3f} ✗ | 0.400 (2) /" in brief
+    assert "| PPO on the true reward | 0.100 (2) | 0.600 (2) | — |" in brief
+    assert "| zero-action policy | 0.250 | 0.250 | 0.250 |" in brief
+    table = (tmp_path / "out" / "table1.md").read_text()
+    assert f"ant Ant-v5, {cut_ant} Ant-v5 (include_cfrc_ext_in_observation=False)" in table
+
+
 def test_the_absorbing_ablation_sets_each_shape_beside_its_table1_cell_and_stays_out_of_it(
     tmp_path,
 ):

@@ -61,7 +61,7 @@ runs exist (see `choose_setting`). Every warning in summary.md is also printed.
 import argparse
 import json
 import sys
-from collections import Counter
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -175,9 +175,11 @@ def build_report(
     setting = choose_setting(finals)
     estimates = table1_cells(finals, setting)
     reference = reference_cells(finals_by_cell(cells, final), setting, estimates)
-    table_runs = [run for group in cells.values() for run in group]  # the reference's too
-    zero_action = {env: zero_action_scores(table_runs, env) for env in {r.env for r in table_runs}}
-    write_table1(estimates, setting, final, table_runs, out_dir, reference)
+    runs_of_task = defaultdict(list)  # the reference's too
+    for key, group in cells.items():
+        runs_of_task[key.env] += group
+    zero_action = {task: zero_action_scores(runs, task) for task, runs in runs_of_task.items()}
+    write_table1(estimates, setting, final, runs_of_task, out_dir, reference)
     written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
 
     def page(name: str, skipped: str) -> None:

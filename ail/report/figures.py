@@ -24,6 +24,7 @@ from ail.report.runs import (
     FINALS,
     LAST,
     NOTHING_FINISHED,
+    TASK_SETTINGS,
     CellKey,
     Run,
     algo_label,
@@ -102,11 +103,19 @@ def _panel_order(keys) -> list[tuple[str, tuple]]:
     return sorted({(k.env, k.variant) for k in keys}, key=lambda p: (p[0], variant_order(p[1])))
 
 
+def _split_task(task: str) -> tuple[str, str]:
+    """A task's env.name, and the env settings telling it apart as a title's next line ('' for
+    none): a panel is too narrow for both on one."""
+    name, _, settings = task.partition(TASK_SETTINGS)
+    return name, f"\n({settings}" if settings else ""
+
+
 def _panel_title(env: str, variant: tuple, keys) -> str:
     """The task, its budget unless the variant names it, and the variant."""
-    if any(name == "total_steps" for name, _ in variant):
-        return f"{env}\n{variant_label(variant)}"
-    title = f"{env}, {budget_label(keys)}"
+    name, told = _split_task(env)
+    if any(setting == "total_steps" for setting, _ in variant):
+        return f"{name}{told}\n{variant_label(variant)}"
+    title = f"{name}, {budget_label(keys)}{told}"
     return f"{title}\n{variant_label(variant)}" if variant else title
 
 
@@ -255,7 +264,8 @@ def draw_absorbing(pairs: dict[tuple, dict[str, tuple]], finals, statistic: str)
                 mean, yerr = _mean_and_range(finals[key])
                 ax.bar(i + offset, mean, 0.4, yerr=yerr, capsize=2, color=color, alpha=alpha)
         ax.set_xticks(range(len(rows)), [shape_id(reward) for reward in rows])
-        ax.set(title=f"{env}, {setting_label(algo, experts)}\n{budget} steps",
+        name, told = _split_task(env)
+        ax.set(title=f"{name}, {setting_label(algo, experts)}{told}\n{budget} steps",
                ylabel="normalized return")  # fmt: skip
         ax.axhline(0, color="black", linewidth=0.8)
         ax.grid(axis="y", alpha=0.3)
@@ -393,7 +403,8 @@ def draw_budget(
         if paper is not None:
             ax.axhline(paper, **paper_style)
         ax.axhline(1, color="gray", linewidth=0.8)  # the expert
-        title = f"{env} {shape_label(key.reward)}, {experts} experts\n{algo_label(algo)}, "
+        name, told = _split_task(env)
+        title = f"{name} {shape_label(key.reward)}, {experts} experts{told}\n{algo_label(algo)}, "
         title += f"{steps_label(total)} steps, "
         title += f"rate decayed over {steps_label(horizon)}" if horizon else "constant rate"
         ax.set(title=title, xlabel="environment steps", ylabel="normalized return")

@@ -8,7 +8,7 @@ from functools import cache
 from pathlib import Path
 
 from ail.demonstrations import DemonstrationError, folder_for, read_metadata
-from ail.report.runs import CellKey, Run
+from ail.report.runs import CellKey, Run, env_name_of
 
 PAPER_RESULTS = Path(__file__).with_name("paper_results.csv")
 PAPER_ALGO, PAPER_EXPERTS = "gail_ppo", 5  # the setting of the paper's Table I
@@ -27,7 +27,7 @@ def paper_value(key: CellKey) -> float | None:
     """The paper's Table I value of a cell in the paper's setting; None for any other cell."""
     if (key.algo, key.experts) != (PAPER_ALGO, PAPER_EXPERTS):
         return None
-    return read_paper_results().get((key.reward, key.env))
+    return read_paper_results().get((key.reward, key.env_name))
 
 
 def at_table_budget(key: CellKey) -> bool:
@@ -36,10 +36,11 @@ def at_table_budget(key: CellKey) -> bool:
     return key.table_budget is None or key.total_steps == key.table_budget
 
 
-def zero_action_scores(runs: list[Run], env: str) -> list[float]:
-    """The zero-action normalized return of `env`, from the expert metadata its runs used
-    (`<demonstrations.root>/<env>`, or experts/<env>; experts/ without runs): one value per
-    distinct one found, none where no metadata has it."""
+def zero_action_scores(runs: list[Run], task: str) -> list[float]:
+    """The zero-action normalized return of a task (a CellKey's env), from the expert metadata
+    the runs of its env used (`<demonstrations.root>/<env>`, or experts/<env>; experts/ without
+    runs): one value per distinct one found, none where no metadata has it."""
+    env = env_name_of(task)
     roots = {run.demonstrations_root for run in runs if run.env == env} or {None}
     scores = set()
     for root in roots:

@@ -5,7 +5,10 @@ marks it finished. Runs share a cell, as seeds of one result, only when their wh
 equal except for the keys that do not change results (`IGNORED_KEYS`).
 Where the runs of one task, algorithm, reward and expert count differ in other keys, each config
 is a cell of its own, told apart by its variant: the values of the keys that differ (for
-example `total_steps=2000` and `total_steps=20000`).
+example `total_steps=2000` and `total_steps=20000`). Keys of the env config that differ make
+other tasks rather than variants: such a task is named with them (`ant
+(include_cfrc_ext_in_observation=false)` beside plain `ant`), a column of its own in every
+table, so that a task's rows stay those of every other task.
 """
 
 import csv
@@ -46,6 +49,8 @@ FINALS = {
 NOTHING_FINISHED = "no finished run of R1-R8 has a normalized return"
 INPUT_FILES = (CONFIG, METRICS, SUMMARY)  # what inputs.json checksums
 ABSENT = "(absent)"  # the value of a key a config does not have
+TASK_KEYS = "env."  # the config keys that say what the task is
+TASK_SETTINGS = " ("  # opens the settings of a task's name: `ant (include_cfrc_ext_...=false)`
 
 
 class ReportError(ValueError):
@@ -124,7 +129,7 @@ def summarized(normalized: np.ndarray, statistic: str) -> float:
 class CellKey:
     """What the runs of one cell ran."""
 
-    env: str
+    env: str  # the task: its config's env.name, and any env settings telling it apart (task_name)
     algo: str
     reward: str
     experts: int
@@ -149,6 +154,11 @@ class CellKey:
         """Whether its variant names at most its budget: the plain config of its task,
         algorithm, reward and expert count, run for some number of steps."""
         return all(name == "total_steps" for name, _ in self.variant)
+
+    @property
+    def env_name(self) -> str:
+        """Its config's env.name: the expert data it imitates, the paper's column."""
+        return env_name_of(self.env)
 
     @property
     def variant_label(self) -> str:
@@ -294,7 +304,8 @@ def input_listing(paths: list[Path]) -> list[dict]:
 def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
     """The runs by cell, in the order of CellKey.order. A variant names the keys that differ
     between the configs of some task, algorithm, reward and expert count (the same keys for
-    every cell, so that rows line up), and leaves out any of them a config does not have."""
+    every cell, so that rows line up), and leaves out any of them a config does not have;
+    those of them under `env.` name the task instead (`task_name`)."""
     configs = defaultdict(set)  # run.what -> the distinct configs run with it
     for run in runs:
         configs[run.what, run.absorbing, run.extended].add(tuple(sorted(run.settings.items())))
@@ -306,10 +317,13 @@ def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
             label_keys |= {k for k in keys if len({c.get(k, ABSENT) for c in as_dicts}) > 1}
     cells = defaultdict(list)
     for run in runs:
-        variant = tuple((k, run.settings[k]) for k in sorted(label_keys) if k in run.settings)
+        told = [(k, run.settings[k]) for k in sorted(label_keys) if k in run.settings]
+        task = task_name(run.env, [(k, v) for k, v in told if k.startswith(TASK_KEYS)])
+        variant = tuple((k, v) for k, v in told if not k.startswith(TASK_KEYS))
         key = CellKey(
-            *run.what, variant, run.total_steps, run.absorbing, run.extended, run.table_budget
-        )
+            task, *run.what[1:], variant, run.total_steps, run.absorbing, run.extended,
+            run.table_budget,
+        )  # fmt: skip
         cells[key].append(run)
     return dict(sorted(cells.items(), key=lambda item: item[0].order))
 
@@ -474,6 +488,23 @@ def reward_order(reward: str) -> tuple[int, int | str]:
     if reward in PAPER_IDS:
         return 0, list(PAPER_IDS).index(reward)
     return (2, "") if reward == ENV_REWARD else (1, reward)
+
+
+def task_name(env: str, settings) -> str:
+    """A task as the report names it: its env.name, and the env settings (key, value) telling
+    it from another task of that name, kwargs named as gym.make takes them: `ant
+    (include_cfrc_ext_in_observation=false)`."""
+    if not settings:
+        return env
+    told = ", ".join(
+        f"{key.removeprefix(TASK_KEYS).removeprefix('kwargs.')}={value}" for key, value in settings
+    )
+    return f"{env}{TASK_SETTINGS}{told})"
+
+
+def env_name_of(task: str) -> str:
+    """The env.name of a task's name (`task_name`)."""
+    return task.split(TASK_SETTINGS)[0]
 
 
 def variant_label(variant: tuple[tuple[str, str], ...]) -> str:

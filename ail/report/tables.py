@@ -154,17 +154,18 @@ def write_table1(
     estimates: dict[CellKey, MeanCI],
     setting,
     statistic: str,
-    runs: list[Run],
+    runs_of_task: dict[str, list[Run]],
     out_dir: Path,
     reference: dict[tuple[str, int], MeanCI] | None = None,
 ) -> None:
-    """table1.csv and table1.md of `estimates` (see table1_cells); `runs` tell where each
-    task's expert metadata, with its zero-action score, lies; `reference` (see
-    reference_cells) is the row of the RL backend on the true reward."""
+    """table1.csv and table1.md of `estimates` (see table1_cells); the runs of each task
+    (`runs_of_task`) tell its gym id and where its expert metadata, with its zero-action
+    score, lies; `reference` (see reference_cells) is the row of the RL backend on the true
+    reward."""
     reference = reference or {}
     imitated = {key.env for key in estimates}  # tasks with a Table I cell
     envs = sorted(imitated | {env for env, _ in reference})
-    zero_action = {env: zero_action_scores(runs, env) for env in envs}
+    zero_action = {env: zero_action_scores(runs_of_task.get(env, []), env) for env in envs}
     with open(out_dir / "table1.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(TABLE1_COLUMNS)
@@ -290,18 +291,19 @@ def write_table1(
     (out_dir / "table1_brief.md").write_text("\n".join(brief_lines) + "\n")
 
     paper_reacher = [value for (_, env), value in read_paper_results().items() if env == "reacher"]
+    reacher_zero_action = zero_action_scores(runs_of_task.get("reacher", []), "reacher")
     ours_reacher = [estimate.mean for key, estimate in estimates.items() if key.env == "reacher"]
     ours_text = (
         f"our shapes' means there span {min(ours_reacher):.3f} to {max(ours_reacher):.3f}, "
         if ours_reacher else ""
     )  # fmt: skip
-    env_ids = {run.env: run.env_label for run in runs if run.env_label}
+    env_ids = {env: runs[0].env_label for env, runs in runs_of_task.items() if runs[0].env_label}
     tasks = ", ".join(f"{env} {env_ids[env]}" for env in envs if env in env_ids)
     lines += [
         "",
         "zero-action policy: the normalized return of a policy that always outputs zeros "
         f"(`{ZERO_ACTION}` in each task's expert metadata.json). On reacher it scores "
-        f"{_scores_text(zero_action_scores(runs, 'reacher'))}: a policy that does nothing is "
+        f"{_scores_text(reacher_zero_action)}: a policy that does nothing is "
         f"already close to the expert (1.0); {ours_text}the paper's {min(paper_reacher):.3f} "
         f"to {max(paper_reacher):.3f}.",
         "",

@@ -280,6 +280,11 @@ def test_env_settings_that_differ_make_another_task_column_not_other_rows(tmp_pa
     assert "| zero-action policy | 0.250 | 0.250 | 0.250 |" in brief
     table = (tmp_path / "out" / "table1.md").read_text()
     assert f"ant Ant-v5, {cut_ant} Ant-v5 (include_cfrc_ext_in_observation=False)" in table
+    # Fig. 3 of plain ant, which has only PPO runs: the note names the task that imitated it
+    report = build_report([tmp_path / "runs"], tmp_path / "fig3", fig3_env="ant")
+    missing = f"no finished ant run with 5 expert trajectories; its tasks here: {cut_ant}"
+    assert f"fig3.md skipped: {missing}" in report["notes"]
+    assert f"fig3 skipped: {missing}" in report["notes"]
 
 
 def test_the_absorbing_ablation_sets_each_shape_beside_its_table1_cell_and_stays_out_of_it(

@@ -48,6 +48,7 @@ from ail.report.tables import (
     budget_milestones,
     fig2_panels,
     headline_cells,
+    no_fig3_runs,
     table1_cell_of,
 )
 
@@ -200,13 +201,14 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     """One task, 5 expert trajectories: a group of bars per algorithm and variant (the paper's
     four always, empty where none has finished), a bar per shape, a black line on a bar at the
     paper's Table I value."""
-    finals = {
+    on_task = {
         key: values
         for key, values in finals.items()
         if key.env == env and key.experts == PAPER_EXPERTS
     }
-    if not finals:
-        return f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
+    if not on_task:
+        return no_fig3_runs(finals, env)
+    finals = on_task
     found = {(k.algo, k.variant) for k in finals}
     found |= {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in found)}
     groups = sorted(found, key=lambda g: (algo_order(g[0]), variant_order(g[1])))
@@ -327,7 +329,7 @@ def draw_fig3_curves(cells: dict[CellKey, list[Run]], env: str) -> Figure | str:
     algorithm (and variant), a line per shape, each panel titled with its budget."""
     aligned = _aligned(cells, lambda key: key.env == env and key.experts == PAPER_EXPERTS)
     if not aligned:
-        return f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
+        return no_fig3_runs(cells, env)
     panels = sorted(
         {(k.algo, k.variant) for k in aligned}, key=lambda p: (p[0], variant_order(p[1]))
     )

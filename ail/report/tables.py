@@ -36,6 +36,7 @@ from ail.report.runs import (
     algo_label,
     budget_label,
     describe,
+    env_name_of,
     finals_by_cell,
     reward_order,
     setting_label,
@@ -492,6 +493,15 @@ def algo_order(algo: str) -> tuple:
     return (FIG3_ALGOS.index(algo) if algo in FIG3_ALGOS else len(FIG3_ALGOS), algo)
 
 
+def no_fig3_runs(keys, env: str) -> str:
+    """Why Fig. 3 has nothing to show of `env`: no finished run of that task with 5 expert
+    trajectories; and where runs of its env.name are tasks named with their env settings, which
+    (`--fig3-env` takes such a name)."""
+    named = sorted({key.env for key in keys if key.env_name == env_name_of(env)} - {env})
+    text = f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
+    return f"{text}; its tasks here: {', '.join(named)}" if named else text
+
+
 def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_dir: Path) -> str:
     """fig3.md: on `env` with 5 expert trajectories, a row per shape and a column per
     algorithm (and variant; the paper's four always, a column without finished runs showing
@@ -502,7 +512,7 @@ def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_
     path = out_dir / "fig3.md"
     if not keys:
         path.unlink(missing_ok=True)
-        return f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
+        return no_fig3_runs(finals, env)
     found = {(k.algo, k.variant) for k in keys}
     found |= {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in found)}
     columns = sorted(found, key=lambda c: (algo_order(c[0]), variant_order(c[1])))

@@ -666,13 +666,18 @@ def test_headline_md_reads_the_first_sweep_beside_table1s_cell_and_the_backends(
     # finals 0.40-0.48 by 0.02: sd 0.0316, t(4) 2.776 -> half-width 0.039
     assert "0.440 [0.401, 0.479] (n=5); seeds " in sweep_row
     assert " / ".join(f"{final:.3f}" for final in finals) in sweep_row
+    assert sweep_row.endswith(" | — |")  # no difference from itself
     table1_row = next(line for line in lines if "(Table I's cell)" in line)
     assert "0.900 [0.652, 1.148] (n=3); seeds 0.800 / 0.900 / 1.000" in table1_row
+    assert " | -0.460 [" in table1_row  # the sweep minus it
     td3_row = next(line for line in lines if line.startswith("| TD3 on the true reward"))
     assert "0.500 [0.500, 0.500] (n=3); seeds 0.500 / 0.500 / 0.500" in td3_row
-    assert "| PPO on the true reward (Table I's reference row) | — |" in lines
+    # Welch with one side constant: the sweep's own t(4) half-width 0.039 around -0.060
+    assert td3_row.endswith(" | -0.060 [-0.099, -0.021] |")
+    assert "| PPO on the true reward (Table I's reference row) | — | — |" in lines
     paper = read_paper_results()[("sqrt", "hopper")]
-    assert f"| the paper's Table I, GAIL-PPO R8 sqrt | {paper:.3f} |" in lines
+    paper_row = f"| the paper's Table I, GAIL-PPO R8 sqrt | {paper:.3f} | {0.44 - paper:+.3f} ["
+    assert any(line.startswith(paper_row) for line in lines)
     assert (tmp_path / "out" / "headline.png").stat().st_size > 1000
     assert {"headline.md", "headline.png"} <= set(report["files"])
 
@@ -681,7 +686,7 @@ def test_headline_md_says_when_no_run_of_the_sweep_has_finished(grid_report):
     report, out = grid_report
     text = (out / "headline.md").read_text()
     assert "No run of this sweep has finished yet." in text
-    assert "| WGAIL-TD3 R8 sqrt (this sweep) | — |" in text  # its 12k-step runs are not it
+    assert "| WGAIL-TD3 R8 sqrt (this sweep) | — | — |" in text  # its 12k-step runs are not it
     assert report["notes"] == [
         "headline skipped: no finished run of the README's first sweep or of what it is read beside"
     ]

@@ -800,21 +800,32 @@ def write_headline(
         lines += markdown_table(["seed", FINALS[statistic], FINALS["best"]], rows) + [""]
     else:
         lines += ["No run of this sweep has finished yet.", ""]
+    ours = finals.get(sweep) if sweep is not None else None
     rows = []
     for label, key in beside.items():
         values = finals.get(key) if key is not None else None
-        rows.append([label, NO_VALUE if values is None else seed_values_text(values)])
+        if values is None or ours is None or key == sweep:
+            difference = NO_VALUE
+        else:
+            difference = _difference_text(difference_with_ci(values, ours))
+        rows.append([label, NO_VALUE if values is None else seed_values_text(values), difference])
     reward = HEADLINE["reward"]
     paper = paper_value(
         CellKey(HEADLINE["env"], PAPER_ALGO, reward, PAPER_EXPERTS, (), HEADLINE_BUDGET)
     )
     if paper is not None:
         label = f"the paper's Table I, {algo_label(PAPER_ALGO)} {shape_label(reward)}"
-        rows.append([label, f"{paper:.3f}"])
-    lines += markdown_table(["", f"mean [{INTERVAL}] (n); each seed"], rows)
+        difference = NO_VALUE if ours is None else _difference_text(mean_with_ci(ours - paper))
+        rows.append([label, f"{paper:.3f}", difference])
+    header = ["", f"mean [{INTERVAL}] (n); each seed", "this sweep minus it [95% interval]"]
+    lines += markdown_table(header, rows)
     lines += [
         "",
-        f"The interval: {CELL_INTERVAL}. {NO_VALUE}: no finished run. The curves: headline.png.",
+        f"The interval: {CELL_INTERVAL}. This sweep minus a row: the difference of the two "
+        "means with Welch's 95% t-interval (unequal variances; none where a side has one "
+        "seed), and minus the paper's value, our mean's t-interval shifted by it: an interval "
+        f"that holds 0 does not tell the two apart. {NO_VALUE}: no finished run. The curves: "
+        "headline.png.",
     ]
     (out_dir / "headline.md").write_text("\n".join(lines) + "\n")
 

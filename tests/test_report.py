@@ -255,31 +255,37 @@ def test_the_reference_row_is_read_from_the_backends_true_reward_runs_only(tmp_p
 def test_env_settings_that_differ_make_another_task_column_not_other_rows(tmp_path):
     """Ant imitated without its contact forces beside PPO on both observations: the env key
     names a second ant task, a column of its own with its own reference row, while every
-    task's shapes stay one row; the paper's and the zero-action values are ant's for both."""
-    for env in ("ant", "hopper"):
+    task's shapes stay one row; the paper's and the zero-action values are ant's for both.
+    Which configs are which task does not depend on what else is read."""
+    for env, score in (("ant", 0.25), ("hopper", 0.05)):
         (tmp_path / "experts" / env).mkdir(parents=True)
-        write_metadata(tmp_path / "experts" / env, {"zero_action_normalized_return": 0.25})
+        write_metadata(tmp_path / "experts" / env, {"zero_action_normalized_return": score})
     root = [f"demonstrations.root={tmp_path / 'experts'}"]
     cut = [*root, "env.kwargs.include_cfrc_ext_in_observation=false"]
     for seed in range(2):
         for env in ("ant", "hopper"):
             write_run(tmp_path / "runs" / f"{env}{seed}", env, "gail_ppo", "prob", 5, seed, 0.4,
                       overrides=cut if env == "ant" else root)  # fmt: skip
-        write_run(tmp_path / "runs" / f"cut{seed}", "ant", "gail_ppo", "env", 5, seed, 0.6,
+        write_run(tmp_path / "cut_reference" / f"{seed}", "ant", "gail_ppo", "env", 5, seed, 0.6,
                   overrides=cut)  # fmt: skip
         write_run(tmp_path / "runs" / f"whole{seed}", "ant", "gail_ppo", "env", 5, seed, 0.1,
                   overrides=root)  # fmt: skip
-    report = build_report([tmp_path / "runs"], tmp_path / "out")
-    assert not report["warnings"]  # two tasks, not one task's configs kept apart
     cut_ant = "ant (include_cfrc_ext_in_observation=false)"
+    paper = read_paper_results()
+    report = build_report([tmp_path / "runs", tmp_path / "cut_reference"], tmp_path / "out")
+    assert not report["warnings"]  # two tasks, not one task's configs kept apart
     brief = (tmp_path / "out" / "table1_brief.md").read_text()
     assert f"| reward | ant | {cut_ant} | hopper |" in brief
-    paper = read_paper_results()
     assert f"| R2 prob | — | 0.400 (2) / {paper['prob', 'ant']:.3f} ✗ | 0.400 (2) /" in brief
     assert "| PPO on the true reward | 0.100 (2) | 0.600 (2) | — |" in brief
-    assert "| zero-action policy | 0.250 | 0.250 | 0.250 |" in brief
+    assert "| zero-action policy | 0.250 | 0.250 | 0.050 |" in brief
     table = (tmp_path / "out" / "table1.md").read_text()
     assert f"ant Ant-v5, {cut_ant} Ant-v5 (include_cfrc_ext_in_observation=False)" in table
+    # without the cut observation's reference, no cell holds both configs: still two tasks
+    build_report([tmp_path / "runs"], tmp_path / "imitated")
+    brief = (tmp_path / "imitated" / "table1_brief.md").read_text()
+    assert f"| reward | ant | {cut_ant} | hopper |" in brief
+    assert "| PPO on the true reward | 0.100 (2) | — | — |" in brief
     # Fig. 3 of plain ant, which has only PPO runs: the note names the task that imitated it
     report = build_report([tmp_path / "runs"], tmp_path / "fig3", fig3_env="ant")
     missing = f"no finished ant run with 5 expert trajectories; its tasks here: {cut_ant}"
@@ -680,6 +686,28 @@ def test_headline_md_reads_the_first_sweep_beside_table1s_cell_and_the_backends(
     assert any(line.startswith(paper_row) for line in lines)
     assert (tmp_path / "out" / "headline.png").stat().st_size > 1000
     assert {"headline.md", "headline.png"} <= set(report["files"])
+
+
+def test_headline_md_reads_the_sweeps_own_task_where_hopper_runs_are_several_tasks(tmp_path):
+    """Hopper-v4 runs read beside the sweep's make hopper two tasks (by env.id): headline.md
+    finds the sweep on its own and sets beside it only its task's cells, never v4's."""
+    steps = [500_000, 1_000_000]
+    for seed in range(2):
+        write_run(tmp_path / f"sweep{seed}", "hopper", "wgail_td3", "sqrt", 5, seed, 0.7,
+                  steps=steps)  # fmt: skip
+        write_run(tmp_path / f"v5_{seed}", "hopper", "gail_ppo", "sqrt", 5, seed, 0.9, steps=steps)
+        write_run(tmp_path / f"v4_{seed}", "hopper", "gail_ppo", "sqrt", 5, seed, 0.2, steps=steps,
+                  overrides=["env.id=Hopper-v4"])  # fmt: skip
+        write_run(tmp_path / f"v4_ppo{seed}", "hopper", "gail_ppo", "env", 5, seed, 0.3,
+                  steps=steps, overrides=["env.id=Hopper-v4"])  # fmt: skip
+    build_report([tmp_path], tmp_path / "out")
+    brief = (tmp_path / "out" / "table1_brief.md").read_text()
+    assert "| hopper (id=Hopper-v4) | hopper (id=Hopper-v5) |" in brief
+    lines = (tmp_path / "out" / "headline.md").read_text().splitlines()
+    assert "| 0 | 0.700 | 0.700 |" in lines
+    table1_row = next(line for line in lines if "(Table I's cell)" in line)
+    assert "0.900 [0.900, 0.900] (n=2)" in table1_row  # v5's, not v4's 0.2
+    assert "| PPO on the true reward (Table I's reference row) | — | — |" in lines  # v4's only
 
 
 def test_headline_md_says_when_no_run_of_the_sweep_has_finished(grid_report):

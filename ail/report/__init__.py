@@ -11,7 +11,9 @@ what its config says it ran, never by folder names: runs are seeds of one cell o
 whole config is equal except for seed, output_dir, logger.*, checkpoint.portable_dir, device,
 threads and demonstrations.root. Runs of one task, algorithm, reward and expert count whose
 configs differ in another key (total_steps, discriminator.lr, ...) are separate cells, labelled
-by the keys that differ (`ail.report.runs`). Into --out go:
+by the keys that differ; runs of one env name whose `env.` keys differ are separate tasks,
+named with them (`ant (include_cfrc_ext_in_observation=false)`), each a column of its own
+(`ail.report.runs`). Into --out go:
 
 - table1_brief.md: the same in brief (mean, n, the paper's value, ✓/✗, and per task how many
   cells hold the paper's value), which `--readme README.md` writes into the README between its

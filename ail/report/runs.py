@@ -301,28 +301,39 @@ def input_listing(paths: list[Path]) -> list[dict]:
 # ------------------------------------------------------------------------------ cells
 
 
+def keys_that_differ(configs) -> set[str]:
+    """The keys whose values differ among `configs` (dicts), a key a config lacks counted as
+    ABSENT."""
+    configs = list(configs)
+    keys = set().union(*configs) if configs else set()
+    return {k for k in keys if len({config.get(k, ABSENT) for config in configs}) > 1}
+
+
 def group_cells(runs: list[Run]) -> dict[CellKey, list[Run]]:
-    """The runs by cell, in the order of CellKey.order. A variant names the keys that differ
-    between the configs of some task, algorithm, reward and expert count (the same keys for
-    every cell, so that rows line up), and leaves out any of them a config does not have;
-    those of them under `env.` name the task instead (`task_name`)."""
+    """The runs by cell, in the order of CellKey.order. A variant names the keys outside
+    `env.` that differ between the configs of some task, algorithm, reward and expert count
+    (the same keys for every cell, so that rows line up), and leaves out any of them a config
+    does not have. The `env.` keys that differ between the runs of one env name, whatever
+    they ran, name its tasks instead (`task_name`): the same config is the same task in
+    every cell."""
     configs = defaultdict(set)  # run.what -> the distinct configs run with it
+    env_settings = defaultdict(set)  # env name -> the distinct env settings of its runs
     for run in runs:
         configs[run.what, run.absorbing, run.extended].add(tuple(sorted(run.settings.items())))
+        told = {(k, v) for k, v in run.settings.items() if k.startswith(TASK_KEYS)}
+        env_settings[run.env].add(tuple(sorted(told)))
     label_keys = set()
     for group in configs.values():
-        if len(group) > 1:
-            as_dicts = [dict(config) for config in group]
-            keys = set().union(*as_dicts)
-            label_keys |= {k for k in keys if len({c.get(k, ABSENT) for c in as_dicts}) > 1}
+        label_keys |= keys_that_differ(dict(config) for config in group)
+    label_keys = {key for key in label_keys if not key.startswith(TASK_KEYS)}
+    task_keys = {env: keys_that_differ(map(dict, group)) for env, group in env_settings.items()}
     cells = defaultdict(list)
     for run in runs:
-        told = [(k, run.settings[k]) for k in sorted(label_keys) if k in run.settings]
-        task = task_name(run.env, [(k, v) for k, v in told if k.startswith(TASK_KEYS)])
-        variant = tuple((k, v) for k, v in told if not k.startswith(TASK_KEYS))
+        told = [(k, run.settings[k]) for k in sorted(task_keys[run.env]) if k in run.settings]
+        variant = tuple((k, run.settings[k]) for k in sorted(label_keys) if k in run.settings)
         key = CellKey(
-            task, *run.what[1:], variant, run.total_steps, run.absorbing, run.extended,
-            run.table_budget,
+            task_name(run.env, told), *run.what[1:], variant, run.total_steps, run.absorbing,
+            run.extended, run.table_budget,
         )  # fmt: skip
         cells[key].append(run)
     return dict(sorted(cells.items(), key=lambda item: item[0].order))

@@ -292,8 +292,10 @@ def write_table1(
     (out_dir / "table1_brief.md").write_text("\n".join(brief_lines) + "\n")
 
     paper_reacher = [value for (_, env), value in read_paper_results().items() if env == "reacher"]
-    reacher_zero_action = zero_action_scores(runs_of_task.get("reacher", []), "reacher")
-    ours_reacher = [estimate.mean for key, estimate in estimates.items() if key.env == "reacher"]
+    reacher_runs = [run for task, runs in runs_of_task.items() for run in runs
+                    if env_name_of(task) == "reacher"]  # fmt: skip
+    reacher_zero_action = zero_action_scores(reacher_runs, "reacher")
+    ours_reacher = [c.mean for key, c in estimates.items() if key.env_name == "reacher"]
     ours_text = (
         f"our shapes' means there span {min(ours_reacher):.3f} to {max(ours_reacher):.3f}, "
         if ours_reacher else ""
@@ -495,9 +497,11 @@ def algo_order(algo: str) -> tuple:
 
 def no_fig3_runs(keys, env: str) -> str:
     """Why Fig. 3 has nothing to show of `env`: no finished run of that task with 5 expert
-    trajectories; and where runs of its env.name are tasks named with their env settings, which
-    (`--fig3-env` takes such a name)."""
-    named = sorted({key.env for key in keys if key.env_name == env_name_of(env)} - {env})
+    trajectories; and where such runs of its env.name are tasks named with their env settings,
+    which (`--fig3-env` takes such a name)."""
+    named = {key.env for key in keys if key.env_name == env_name_of(env)
+             and key.experts == PAPER_EXPERTS}  # fmt: skip
+    named = sorted(named - {env})
     text = f"no finished {env} run with {PAPER_EXPERTS} expert trajectories"
     return f"{text}; its tasks here: {', '.join(named)}" if named else text
 
@@ -746,8 +750,16 @@ def plain_cell(
 
 def headline_cells(keys) -> dict[str, CellKey | None]:
     """{label: cell} of the first sweep and what it is read beside: Table I's GAIL-PPO cell of
-    the same shape and task, and the two backends on the true reward."""
-    env, reward, budget = HEADLINE["env"], HEADLINE["reward"], HEADLINE_BUDGET
+    the same shape and task, and the two backends on the true reward. The task is the one of
+    hopper's tasks (`task_name`) that holds the sweep's cell, where one does; else plain
+    hopper."""
+    reward, budget = HEADLINE["reward"], HEADLINE_BUDGET
+    tasks = [
+        task
+        for task in sorted({key.env for key in keys if key.env_name == HEADLINE["env"]})
+        if plain_cell(keys, task, HEADLINE["algo"], reward, PAPER_EXPERTS, budget)
+    ]
+    env = tasks[0] if len(tasks) == 1 else HEADLINE["env"]
     return {
         f"{algo_label(HEADLINE['algo'])} {shape_label(reward)} (this sweep)": plain_cell(
             keys, env, HEADLINE["algo"], reward, PAPER_EXPERTS, budget
@@ -823,9 +835,9 @@ def write_headline(
         "",
         f"The interval: {CELL_INTERVAL}. This sweep minus a row: the difference of the two "
         "means with Welch's 95% t-interval (unequal variances; none where a side has one "
-        "seed), and minus the paper's value, our mean's t-interval shifted by it: an interval "
-        f"that holds 0 does not tell the two apart. {NO_VALUE}: no finished run. The curves: "
-        "headline.png.",
+        "seed), and minus the paper's value (as printed, to 3 decimals), our mean's "
+        "t-interval shifted by it (none for one seed of ours): an interval that holds 0 does "
+        f"not tell the two apart. {NO_VALUE}: no finished run. The curves: headline.png.",
     ]
     (out_dir / "headline.md").write_text("\n".join(lines) + "\n")
 

@@ -4,17 +4,20 @@ but the plot that `--plot` asks for.
 python -m ail.status +experiment=headline                     # the preset's 5 jobs
 python -m ail.status reward=sqrt algo=wgail_td3 seed=0,1,2    # an ad-hoc sweep (-m optional)
 python -m ail.status +experiment=headline --plot now.png      # and each job's curve so far
+python -m ail.status --unfinished [multirun]                  # every unfinished job below it
 
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
 normalized return, its rate over the last evaluations (steps per second while it ran: the
 pauses of a stopped run do not count) and the time left at that rate, and how long ago its
 metrics.csv was last written (a running job writes it at every evaluation). Then the totals.
+`--unfinished` reads no config: it finds every job folder below the folder (a config.yaml
+outside Hydra's .hydra/) that is unfinished or failed, and shows them by sweep folder.
 """
 
 import csv
 import sys
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +31,8 @@ from ail.sweep import counted_jobs, jobs_of, sweep_config
 from ail.validation import one_line
 
 RATE_ROWS = 10  # the rate is measured over the last 10 evaluations (20k steps by default)
+UNFINISHED = "--unfinished"
+OPEN_STATES = ("unfinished", "failed")  # what --unfinished lists
 
 
 @dataclass
@@ -118,6 +123,45 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     return [*table, f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}"]
 
 
+def unfinished_sweeps(root: Path, now: float | None = None) -> dict[Path, list[JobStatus]]:
+    """The job folders below `root` (each a config.yaml outside Hydra's .hydra/) whose run is
+    unfinished or failed, by the sweep folder above each; a ValueError for no such folder."""
+    if not root.is_dir():
+        raise ValueError(f"no such folder: {root}")
+    sweeps = defaultdict(list)
+    for config in sorted(root.rglob(run_folder.CONFIG)):
+        if ".hydra" not in config.parent.parts:
+            status = job_status(config.parent, now)
+            if status.state in OPEN_STATES:
+                sweeps[config.parent.parent].append(status)
+    return dict(sweeps)
+
+
+def print_unfinished(argv: list[str]) -> int:
+    """`--unfinished [FOLDER]` (multirun/ by default): each sweep's unfinished jobs, then the
+    totals over all of them."""
+    rest = [a for a in argv if a != UNFINISHED]
+    if len(rest) > 1 or any(a.startswith("-") for a in rest):
+        print(f"error: {UNFINISHED} takes one folder and nothing else, e.g. "
+              f"python -m ail.status {UNFINISHED} multirun", file=sys.stderr)  # fmt: skip
+        return 1
+    root = Path(rest[0] if rest else "multirun")
+    try:
+        sweeps = unfinished_sweeps(root, time.time())
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    if not sweeps:
+        print(f"no unfinished or failed job below {root}")
+        return 0
+    for folder, statuses in sweeps.items():
+        print(f"sweep {folder}:")
+        print("\n".join(lines(statuses)))
+    every = [status for statuses in sweeps.values() for status in statuses]
+    print(f"{len(sweeps)} sweep folder{'s' * (len(sweeps) > 1)}, {lines(every)[-1]}")
+    return 0
+
+
 def plot_progress(folder: Path, jobs: list[JobStatus], out: Path) -> str:
     """Each started job's normalized return at its evaluations so far, drawn to `out`
     (`ail.report.figures.draw_progress`): the line that says what was written; a ValueError
@@ -160,6 +204,8 @@ def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help") for a in argv):
         print(__doc__.strip())
         return 0
+    if UNFINISHED in argv:
+        return print_unfinished(argv)
     try:
         argv, plot = plot_option(argv)
     except ValueError as err:

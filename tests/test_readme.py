@@ -145,4 +145,8 @@ STATUS_COMMANDS = commands("python -m ail.status")
 @pytest.mark.parametrize("line", STATUS_COMMANDS)
 def test_every_status_command_runs_as_written(line, capsys):
     assert status_main(shlex.split(line)[3:]) == 0, capsys.readouterr().err
-    assert re.match(r"\d+ jobs: ", capsys.readouterr().out.splitlines()[-1])
+    last = capsys.readouterr().out.splitlines()[-1]
+    if "--unfinished" in line:  # what this checkout has running, if anything
+        assert re.match(r"(\d+ sweep folders?, \d+ jobs?: |no unfinished or failed job)", last)
+    else:
+        assert re.match(r"\d+ jobs: ", last)

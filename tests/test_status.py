@@ -143,3 +143,44 @@ def test_a_plot_of_a_sweep_without_evaluations_says_so(tmp_path, capsys):
         f"error: nothing to plot: no job in {tmp_path} has an evaluation yet\n"
     )
     assert not out.exists()
+
+
+def test_unfinished_lists_every_open_job_below_a_folder_by_sweep(tmp_path, capsys):
+    """Finished jobs and Hydra's own .hydra/config.yaml are not listed; a failed job is."""
+    make_run(tmp_path / "headline" / "seed=0", 10_000, [(2000, 10.0, 0.2)])
+    make_run(tmp_path / "headline" / "seed=1", 10_000, [(10_000, 50.0, 0.9)], finished=True)
+    make_run(tmp_path / "headline" / "seed=1" / ".hydra", 10_000, [(2000, 10.0, 0.2)])
+    failed = make_run(tmp_path / "sweeps" / "defaults" / "defaults", 4000, [(2000, 10.0, 0.1)])
+    (failed / run_folder.ERROR).write_text("Traceback ...")
+    assert main(["--unfinished", str(tmp_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"sweep {tmp_path / 'headline'}:"
+    assert out[2].split()[:3] == ["seed=0", "unfinished", "2000"]
+    assert out[3].startswith("1 job: 1 unfinished; 8000 steps left")
+    assert out[4] == f"sweep {tmp_path / 'sweeps' / 'defaults'}:"
+    assert out[6].split()[:2] == ["defaults", "failed"]
+    assert out[-1].startswith("2 sweep folders, 2 jobs: 1 unfinished, 1 failed; 10000 steps left")
+    assert len(out) == 9
+
+
+@pytest.mark.parametrize(
+    "argv, error",
+    [
+        (["--unfinished", "nowhere"], "error: no such folder: nowhere"),
+        (["--unfinished", "a", "b"], "error: --unfinished takes one folder and nothing else"),
+        (["--unfinished", "--plot", "x.png"], "error: --unfinished takes one folder"),
+    ],
+)
+def test_unfinished_fails_in_one_line_on_a_bad_folder_or_other_arguments(
+    argv, error, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(error) and len(err.strip().splitlines()) == 1
+
+
+def test_unfinished_says_so_where_every_job_has_finished(tmp_path, capsys):
+    make_run(tmp_path / "table1" / "seed=0", 4000, [(4000, 20.0, 1.0)], finished=True)
+    assert main(["--unfinished", str(tmp_path)]) == 0
+    assert capsys.readouterr().out == f"no unfinished or failed job below {tmp_path}\n"

@@ -5,10 +5,10 @@ marks it finished. Runs share a cell, as seeds of one result, only when their wh
 equal except for the keys that do not change results (`IGNORED_KEYS`).
 Where the runs of one task, algorithm, reward and expert count differ in other keys, each config
 is a cell of its own, told apart by its variant: the values of the keys that differ (for
-example `total_steps=2000` and `total_steps=20000`). Keys of the env config that differ make
-other tasks rather than variants: such a task is named with them (`ant
-(include_cfrc_ext_in_observation=false)` beside plain `ant`), a column of its own in every
-table, so that a task's rows stay those of every other task.
+example `total_steps=2000` and `total_steps=20000`). Keys of the env config that differ
+between the runs of one env name make other tasks rather than variants: such a task is named
+with them (`ant (include_cfrc_ext_in_observation=false)` beside plain `ant`), a column of its
+own in every table, so that a task's rows stay those of every other task.
 """
 
 import csv

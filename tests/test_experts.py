@@ -176,8 +176,8 @@ def test_anchors_do_not_depend_on_what_ran_before(monkeypatch):
         return np.array(observations)
 
     used = make_env(cfg.env)
-    # After 1, 3, 4, 5 or 6 episodes this walk from reset(seed=1) equals a fresh env's; after
-    # 2 (seeds 7 and 8, 7 twice, 1 twice) it ends 3 steps sooner: the history counts, not simply.
+    # After 1 episode (seed 1, 2, 3, 7 or 8) or 3-6 (seed 7) this walk from reset(seed=1) equals a
+    # fresh env's; after 2 (7 and 8, 7 twice, 1 twice) it ends 3 steps sooner: history counts.
     for seed in (7, 8):
         episode(used, seed)
     fresh, after = episode(make_env(cfg.env), seed=1), episode(used, seed=1)

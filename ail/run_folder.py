@@ -31,6 +31,13 @@ VIDEOS = "videos"
 PORTABLE_COPIES = (BEST, METRICS)  # beside a portable checkpoint.pt
 
 
+def job_folders(root: Path) -> list[Path]:
+    """Every job folder in or under `root`, each one holding config.yaml, in path order; not
+    Hydra's .hydra/, whose config.yaml is the unresolved config of the job folder above it."""
+    configs = sorted(Path(root).rglob(CONFIG))
+    return [config.parent for config in configs if ".hydra" not in config.parent.parts]
+
+
 def is_finished(folder: Path) -> bool:
     """Whether the run in `folder` finished (for the config in its config.yaml)."""
     return (Path(folder) / SUMMARY).exists()

@@ -112,6 +112,12 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
     table = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
              for row in [header, *rows]]  # fmt: skip
+    return [*table, totals(jobs)]
+
+
+def totals(jobs: list[JobStatus]) -> str:
+    """The line of totals under a table of `jobs`: how many in each state, the steps left and
+    when the slowest ends."""
     count = Counter("finished" if j.state == "resumed" else j.state for j in jobs)
     states = ", ".join(
         f"{count[s]} {s}" for s in ("finished", "unfinished", "failed", "not started") if count[s]
@@ -120,7 +126,7 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     of = " of the started jobs" if count["not started"] else ""  # a budget is in config.yaml
     etas = [job.eta_s for job in jobs if job.eta_s is not None]
     last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
-    return [*table, f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}"]
+    return f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}"
 
 
 def unfinished_sweeps(root: Path, now: float | None = None) -> dict[Path, list[JobStatus]]:
@@ -129,11 +135,10 @@ def unfinished_sweeps(root: Path, now: float | None = None) -> dict[Path, list[J
     if not root.is_dir():
         raise ValueError(f"no such folder: {root}")
     sweeps = defaultdict(list)
-    for config in sorted(root.rglob(run_folder.CONFIG)):
-        if ".hydra" not in config.parent.parts:
-            status = job_status(config.parent, now)
-            if status.state in OPEN_STATES:
-                sweeps[config.parent.parent].append(status)
+    for folder in run_folder.job_folders(root):
+        status = job_status(folder, now)
+        if status.state in OPEN_STATES:
+            sweeps[folder.parent].append(status)
     return dict(sweeps)
 
 
@@ -158,7 +163,7 @@ def print_unfinished(argv: list[str]) -> int:
         print(f"sweep {folder}:")
         print("\n".join(lines(statuses)))
     every = [status for statuses in sweeps.values() for status in statuses]
-    print(f"{len(sweeps)} sweep folder{'s' * (len(sweeps) > 1)}, {lines(every)[-1]}")
+    print(f"{len(sweeps)} sweep folder{'s' * (len(sweeps) > 1)}, {totals(every)}")
     return 0
 
 

@@ -181,7 +181,7 @@ def build_report(
     for key, group in cells.items():
         runs_of_task[key.env] += group
     zero_action = {task: zero_action_scores(runs, task) for task, runs in runs_of_task.items()}
-    write_table1(estimates, setting, final, runs_of_task, out_dir, reference)
+    write_table1(estimates, setting, final, runs_of_task, zero_action, out_dir, reference)
     written, notes = ["table1.md", "table1_brief.md", "table1.csv"], []
 
     def page(name: str, skipped: str) -> None:

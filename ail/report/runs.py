@@ -29,7 +29,7 @@ from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, env_kwargs, flatten
 from ail.files import sha256_of
 from ail.metrics import FINAL_WINDOW, algo_name
 from ail.rewards import PAPER_IDS
-from ail.run_folder import CONFIG, METRICS, SUMMARY
+from ail.run_folder import CONFIG, METRICS, SUMMARY, job_folders
 
 IGNORED_KEYS = SEED_NEUTRAL_KEYS  # the seeds of one cell may differ in these
 ENV_REWARD = "env"  # the environment's own reward (plain RL): not a shape
@@ -193,10 +193,7 @@ def find_run_folders(paths: list[Path]) -> list[Path]:
     for path in map(Path, paths):
         if not path.is_dir():
             raise ReportError(f"no such folder: {path}")
-        for config in path.rglob(CONFIG):
-            # Hydra's .hydra/config.yaml is the unresolved config of the job folder above it.
-            if ".hydra" not in config.parent.parts and (config.parent / METRICS).is_file():
-                folders.add(config.parent.resolve())
+        folders |= {f.resolve() for f in job_folders(path) if (f / METRICS).is_file()}
     return sorted(folders)
 
 

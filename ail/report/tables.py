@@ -156,17 +156,17 @@ def write_table1(
     setting,
     statistic: str,
     runs_of_task: dict[str, list[Run]],
+    zero_action: dict[str, list[float]],
     out_dir: Path,
     reference: dict[tuple[str, int], MeanCI] | None = None,
 ) -> None:
     """table1.csv and table1.md of `estimates` (see table1_cells); the runs of each task
-    (`runs_of_task`) tell its gym id and where its expert metadata, with its zero-action
-    score, lies; `reference` (see reference_cells) is the row of the RL backend on the true
-    reward."""
+    (`runs_of_task`) tell its gym id, `zero_action` ({task: scores}, `zero_action_scores`)
+    what a zero-action policy scores there; `reference` (see reference_cells) is the row of
+    the RL backend on the true reward."""
     reference = reference or {}
     imitated = {key.env for key in estimates}  # tasks with a Table I cell
     envs = sorted(imitated | {env for env, _ in reference})
-    zero_action = {env: zero_action_scores(runs_of_task.get(env, []), env) for env in envs}
     with open(out_dir / "table1.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(TABLE1_COLUMNS)
@@ -292,9 +292,12 @@ def write_table1(
     (out_dir / "table1_brief.md").write_text("\n".join(brief_lines) + "\n")
 
     paper_reacher = [value for (_, env), value in read_paper_results().items() if env == "reacher"]
-    reacher_runs = [run for task, runs in runs_of_task.items() for run in runs
-                    if env_name_of(task) == "reacher"]  # fmt: skip
-    reacher_zero_action = zero_action_scores(reacher_runs, "reacher")
+    # reacher's tasks' scores; without reacher runs, its shipped expert's (experts/reacher)
+    reacher = [task for task in zero_action if env_name_of(task) == "reacher"]
+    reacher_zero_action = (
+        sorted({score for task in reacher for score in zero_action[task]})
+        if reacher else zero_action_scores([], "reacher")
+    )  # fmt: skip
     ours_reacher = [c.mean for key, c in estimates.items() if key.env_name == "reacher"]
     ours_text = (
         f"our shapes' means there span {min(ours_reacher):.3f} to {max(ours_reacher):.3f}, "

@@ -281,6 +281,12 @@ def test_env_settings_that_differ_make_another_task_column_not_other_rows(tmp_pa
     assert "| zero-action policy | 0.250 | 0.250 | 0.050 |" in brief
     table = (tmp_path / "out" / "table1.md").read_text()
     assert f"ant Ant-v5, {cut_ant} Ant-v5 (include_cfrc_ext_in_observation=False)" in table
+    # table1.csv: `env` is the task, `env_name` its environment, on every kind of row
+    rows = read_table(tmp_path / "out" / "table1.csv")
+    tasks = {(r["reward"], r["env"]): r["env_name"] for r in rows}
+    assert tasks[("prob", cut_ant)] == tasks[("env", cut_ant)] == "ant"
+    assert tasks[("env", "ant")] == tasks[("zero_action", cut_ant)] == "ant"
+    assert tasks[("prob", "hopper")] == tasks[("zero_action", "hopper")] == "hopper"
     # without the cut observation's reference, no cell holds both configs: still two tasks
     build_report([tmp_path / "runs"], tmp_path / "imitated")
     brief = (tmp_path / "imitated" / "table1_brief.md").read_text()
@@ -708,6 +714,21 @@ def test_headline_md_reads_the_sweeps_own_task_where_hopper_runs_are_several_tas
     table1_row = next(line for line in lines if "(Table I's cell)" in line)
     assert "0.900 [0.900, 0.900] (n=2)" in table1_row  # v5's, not v4's 0.2
     assert "| PPO on the true reward (Table I's reference row) | — | — |" in lines  # v4's only
+
+
+def test_headline_md_names_the_tasks_where_several_hold_the_sweep_and_none_is_plain(tmp_path):
+    """The sweep's config run on Hopper-v4 and on Hopper-v5: two tasks, neither plain hopper,
+    so headline.md cannot tell which the README's command ran and says so, reading neither."""
+    for seed in range(2):
+        for env_id, value in (("Hopper-v4", 0.2), ("Hopper-v5", 0.7)):
+            write_run(tmp_path / f"{env_id}_{seed}", "hopper", "wgail_td3", "sqrt", 5, seed, value,
+                      steps=[500_000, 1_000_000], overrides=[f"env.id={env_id}"])  # fmt: skip
+    build_report([tmp_path], tmp_path / "out")
+    text = (tmp_path / "out" / "headline.md").read_text()
+    tasks = "hopper (id=Hopper-v4), hopper (id=Hopper-v5)"
+    assert f"No row of this sweep: several hopper tasks hold its config ({tasks})" in text
+    assert "| WGAIL-TD3 R8 sqrt (this sweep) | — | — |" in text
+    assert "0.700" not in text and "0.200" not in text
 
 
 def test_headline_md_says_when_no_run_of_the_sweep_has_finished(grid_report):

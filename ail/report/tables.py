@@ -2,7 +2,9 @@
 ablation (absorbing.md), the budget question (budget.md), the README's first sweep
 (headline.md) and summary.md.
 
-table1.csv has a row per cell of Table I's setting, with the statistic and budget of its runs,
+table1.csv has a row per cell of Table I's setting (`env`: its task, e.g.
+`ant (include_cfrc_ext_in_observation=false)`; `env_name`: the task's environment, `ant`), with
+the statistic and budget of its runs,
 our mean with its 95% t-interval and n, the paper's value where the paper has one and whether it
 lies inside our interval (`paper_in_ci`: true, false, or empty without a paper value or where
 they do not compare: see `compared_with_paper`); then a
@@ -52,7 +54,7 @@ from ail.statistics import INTERVAL, MeanCI, difference_with_ci, mean_with_ci
 
 BASELINE = "positive_log"  # R3, GAIL's usual reward: what the probability of improvement beats
 TABLE1_COLUMNS = (
-    "reward paper_id env algo experts variant total_steps statistic "
+    "reward paper_id env env_name algo experts variant total_steps statistic "
     "mean ci_low ci_high n_seeds paper paper_in_ci"
 ).split()
 NO_VALUE = "—"
@@ -176,19 +178,21 @@ def write_table1(
                 ("", None) if comparison is None else (f"{comparison[0]:.3f}", comparison[1])
             )
             writer.writerow(
-                [key.reward, PAPER_IDS.get(key.reward, ""), key.env, key.algo, key.experts]
-                + [key.variant_label, key.total_steps, statistic]
+                [key.reward, PAPER_IDS.get(key.reward, ""), key.env, key.env_name]
+                + [key.algo, key.experts, key.variant_label, key.total_steps, statistic]
                 + [f"{value:.6f}" for value in (c.mean, c.low, c.high)]
                 + [c.n, paper, "" if inside is None else str(inside).lower()]
             )
         for env in envs:
             for score in zero_action[env] or [None]:
                 value = "" if score is None else f"{score:.6f}"
-                row = ["zero_action", "", env, "", "", "", "", ZERO_ACTION, value]
+                row = ["zero_action", "", env, env_name_of(env), "", "", "", ""]
+                row += [ZERO_ACTION, value]
                 writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))  # every column
         for (env, budget), c in reference.items():
-            row = [ENV_REWARD, "", env, setting[0].split("_")[-1], "", "", budget]
-            row += [statistic] + [f"{value:.6f}" for value in (c.mean, c.low, c.high)] + [c.n]
+            row = [ENV_REWARD, "", env, env_name_of(env), setting[0].split("_")[-1], "", ""]
+            row += [budget, statistic] + [f"{value:.6f}" for value in (c.mean, c.low, c.high)]
+            row.append(c.n)
             writer.writerow(row + [""] * (len(TABLE1_COLUMNS) - len(row)))
 
     heading = f"# Table I: {FINALS[statistic]} by reward shape"
@@ -739,7 +743,12 @@ HEADLINE_BUDGET = 1_000_000
 
 
 def plain_cell(
-    keys, env: str, algo: str, reward: str, experts: int | None = None, budget: int | None = None
+    keys,
+    env: str | None,
+    algo: str,
+    reward: str,
+    experts: int | None = None,
+    budget: int | None = None,
 ) -> CellKey | None:
     """The cell of these (experts: any for the environment's reward) whose config is the
     plain one: no variant but, at most, its budget (`budget`: the task's Table I budget)."""
@@ -751,18 +760,29 @@ def plain_cell(
     return None
 
 
+def headline_tasks(keys) -> list[str]:
+    """Hopper's tasks (`task_name`) that hold a cell of the first sweep's config."""
+    hoppers = sorted({key.env for key in keys if key.env_name == HEADLINE["env"]})
+    return [
+        task
+        for task in hoppers
+        if plain_cell(
+            keys, task, HEADLINE["algo"], HEADLINE["reward"], PAPER_EXPERTS, HEADLINE_BUDGET
+        )
+    ]
+
+
 def headline_cells(keys) -> dict[str, CellKey | None]:
     """{label: cell} of the first sweep and what it is read beside: Table I's GAIL-PPO cell of
     the same shape and task, and the two backends on the true reward. The task is the one of
-    hopper's tasks (`task_name`) that holds the sweep's cell, where one does; else plain
-    hopper."""
+    `headline_tasks` where there is one, else plain hopper where that is one of them or there
+    are none; where several tasks hold the sweep's config and none is plain hopper, which
+    one the README's command ran cannot be told, and every cell is None."""
     reward, budget = HEADLINE["reward"], HEADLINE_BUDGET
-    tasks = [
-        task
-        for task in sorted({key.env for key in keys if key.env_name == HEADLINE["env"]})
-        if plain_cell(keys, task, HEADLINE["algo"], reward, PAPER_EXPERTS, budget)
-    ]
+    tasks = headline_tasks(keys)
     env = tasks[0] if len(tasks) == 1 else HEADLINE["env"]
+    if len(tasks) > 1 and env not in tasks:
+        env = None
     return {
         f"{algo_label(HEADLINE['algo'])} {shape_label(reward)} (this sweep)": plain_cell(
             keys, env, HEADLINE["algo"], reward, PAPER_EXPERTS, budget
@@ -807,7 +827,15 @@ def write_headline(
     ]
     runs = [] if sweep is None else cells[sweep]
     finished = sorted((run for run in runs if run.finished), key=lambda run: run.seed)
-    if finished:
+    tasks = headline_tasks(list(cells))
+    if len(tasks) > 1 and HEADLINE["env"] not in tasks:
+        lines += [
+            f"No row of this sweep: several hopper tasks hold its config ({', '.join(tasks)}), "
+            "and which one the README's command ran cannot be told; report each task's runs "
+            "on their own.",
+            "",
+        ]
+    elif finished:
         rows = [
             [run.seed, f"{run.final(statistic):.3f}", f"{run.final('best'):.3f}"]
             for run in finished

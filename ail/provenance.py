@@ -40,6 +40,26 @@ def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> list[str]:
     return [flag for flag in CPU_FLAGS if flag in flags]
 
 
+def cpu_generation(cpuinfo: str = "/proc/cpuinfo") -> str | None:
+    """The x86 CPU's family and model numbers, 'family 23 model 1' (None where the kernel does
+    not say): what tells one "AMD EPYC" from another, e.g. Zen 1 (family 23, 128-bit FMA
+    units) from Zen 3 (family 25), about threefold apart in fp32 matmul speed."""
+    fields = {}
+    try:
+        with open(cpuinfo) as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() in ("cpu family", "model") and key.strip() not in fields:
+                    fields[key.strip()] = value.strip()
+                if not line.strip() and fields:  # the first CPU's block ends
+                    break
+    except OSError:
+        return None
+    if len(fields) < 2:
+        return None
+    return f"family {fields['cpu family']} model {fields['model']}"
+
+
 def _git(*args: str) -> str | None:
     try:
         out = subprocess.run(

@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 from ail.config import DiscriminatorConfig
 from ail.discriminator import Discriminator
 from ail.metrics import COLUMNS
-from ail.provenance import cpu_flags
+from ail.provenance import cpu_flags, cpu_generation
 from ail.schedule import discriminator_schedule, expert_samples
 from ail.train import ConfigError, run, train
 from tests.conftest import small_td3
@@ -276,6 +276,16 @@ def test_the_cpu_features_are_the_kernels_flags_of_interest(tmp_path):
                        "processor\t: 1\nflags\t\t: fpu avx512f\n")  # fmt: skip
     assert cpu_flags(str(cpuinfo)) == ["avx2", "amx_tile"]  # CPU_FLAGS' order, the first CPU's
     assert cpu_flags(str(tmp_path / "absent")) == []
+
+
+def test_the_cpu_generation_is_the_first_cpus_family_and_model_numbers(tmp_path):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\ncpu family\t: 23\nmodel\t\t: 1\nmodel name\t: AMD EPYC\n"
+                       "\nprocessor\t: 1\ncpu family\t: 25\nmodel\t\t: 17\n")  # fmt: skip
+    assert cpu_generation(str(cpuinfo)) == "family 23 model 1"
+    cpuinfo.write_text("processor\t: 0\nmodel name\t: a CPU without family numbers\n")
+    assert cpu_generation(str(cpuinfo)) is None
+    assert cpu_generation(str(tmp_path / "absent")) is None
 
 
 def test_a_td3_runs_redirected_output_holds_no_terminal_colours(tmp_path, expert_root):

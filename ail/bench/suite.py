@@ -692,7 +692,8 @@ def table(result: dict) -> str:
     stacking, cpu = result["td3_stacking"], result["cpu"]
     peaks = stacking["bmm_peak_gflops"]
     lines = [
-        f"CPU: {cpu['model']} ({cpu['torch_capability']}, native bf16: {cpu['native_bf16']})",
+        f"CPU: {cpu['model']} ({cpu['generation'] or 'family unknown'}; "
+        f"{cpu['torch_capability']}, native bf16: {cpu['native_bf16']})",
         f"raw env steps/s ({result['env']}, random actions): {result['raw_env_steps_per_s']:.0f}",
         f"bare PyTorch TD3 updates/s: {result['torch_td3_updates_per_s']:.0f}",
         f"TD3.update with precision=bf16: {result['td3_update_precision']['bf16_speedup']:.2f}x "

@@ -13,7 +13,7 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 
 from ail.networks import matmul_precision, native_bf16
-from ail.provenance import cpu_flags, cpu_model
+from ail.provenance import cpu_flags, cpu_generation, cpu_model
 
 # Profiled ops by what they do; self times, so nested ops are not counted twice.
 OP_KINDS = {
@@ -32,11 +32,13 @@ PEAK_SHAPE = (5, 256, 256, 256)  # members x batch x hidden x hidden: the critic
 
 
 def cpu() -> dict:
-    """What this CPU offers the updates: its model and the features that decide bf16's speed
+    """What this CPU offers the updates: its model, its family and model numbers (two "AMD
+    EPYC" differ threefold in fp32), the features that decide bf16's speed
     (`ail.provenance.CPU_FLAGS`), the vector ISA torch dispatches to, and whether it has bf16
     arithmetic (without it bf16 runs emulated, far slower than fp32)."""
     return {
         "model": cpu_model(),
+        "generation": cpu_generation(),
         "flags": cpu_flags(),
         "torch_capability": torch.backends.cpu.get_cpu_capability(),
         "native_bf16": native_bf16(),

@@ -8,8 +8,10 @@ python -m ail.status --unfinished [multirun]                  # every unfinished
 
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
 normalized return, its rate over the last evaluations (steps per second while it ran: the
-pauses of a stopped run do not count) and the time left at that rate, and how long ago its
-metrics.csv was last written (a running job writes it at every evaluation). Then the totals.
+pauses of a stopped run do not count) and the time left at that rate, the step an unfinished
+job resumes from (its checkpoint.pt's; `none`: it starts again from step 0, as on a machine
+that does not hold its checkpoint), and how long ago its metrics.csv was last written (a
+running job writes it at every evaluation). Then the totals.
 `--unfinished` reads no config: it finds every job folder below the folder (a config.yaml
 outside Hydra's .hydra/) that is unfinished or failed, and shows them by sweep folder.
 """
@@ -20,12 +22,15 @@ import time
 from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
+from pickle import UnpicklingError
 
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import run_folder
+from ail.checkpoints import checkpoint_step
 from ail.config import job_folder_name
+from ail.formats import FormatError
 from ail.preflight import MULTIRUN_FLAGS, named_sweep_dir
 from ail.sweep import counted_jobs, jobs_of, sweep_config
 from ail.validation import one_line
@@ -33,6 +38,7 @@ from ail.validation import one_line
 RATE_ROWS = 10  # the rate is measured over the last 10 evaluations (20k steps by default)
 UNFINISHED = "--unfinished"
 OPEN_STATES = ("unfinished", "failed")  # what --unfinished lists
+UNREADABLE = "unreadable"
 
 
 @dataclass
@@ -44,6 +50,12 @@ class JobStatus:
     normalized_return: float | None = None
     steps_per_s: float | None = None  # over the last RATE_ROWS evaluations' running time
     updated_s_ago: float | None = None  # since metrics.csv was last written
+    # An open job's checkpoint.pt's step; None: it has none; UNREADABLE: it cannot be read.
+    resumes_from: int | str | None = None
+
+    @property
+    def open(self) -> bool:
+        return self.state in OPEN_STATES
 
     @property
     def steps_left(self) -> int:
@@ -61,6 +73,12 @@ class JobStatus:
 def job_status(folder: Path, now: float | None = None) -> JobStatus:
     """What `folder`'s files say of its run (see `ail.run_folder`)."""
     status = JobStatus(folder, run_folder.job_status(folder))
+    checkpoint = folder / run_folder.CHECKPOINT
+    if status.open and checkpoint.exists():
+        try:
+            status.resumes_from = checkpoint_step(checkpoint)
+        except (OSError, RuntimeError, EOFError, KeyError, UnpicklingError, FormatError):
+            status.resumes_from = UNREADABLE  # its resume will say why, in one line
     config = run_folder.saved_config(folder)
     if config is not None:
         status.total_steps = config.get("total_steps")
@@ -95,7 +113,8 @@ def duration(seconds: float | None) -> str:
 
 def lines(jobs: list[JobStatus]) -> list[str]:
     """The table of `jobs` and the line of totals."""
-    header = ("job", "state", "step", "of", "normalized", "steps/s", "time left", "updated")
+    header = ("job", "state", "step", "of", "normalized", "steps/s", "time left",
+              "resumes from", "updated")  # fmt: skip
     rows = [
         (
             job.folder.name,
@@ -105,6 +124,7 @@ def lines(jobs: list[JobStatus]) -> list[str]:
             "-" if job.normalized_return is None else f"{job.normalized_return:.3f}",
             "-" if job.steps_per_s is None else f"{job.steps_per_s:.1f}",
             duration(job.eta_s),
+            resumes_from_text(job),
             "-" if job.updated_s_ago is None else duration(job.updated_s_ago) + " ago",
         )
         for job in jobs
@@ -113,6 +133,12 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     table = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
              for row in [header, *rows]]  # fmt: skip
     return [*table, totals(jobs)]
+
+
+def resumes_from_text(job: JobStatus) -> str:
+    if not job.open:
+        return "-"
+    return "none" if job.resumes_from is None else str(job.resumes_from)
 
 
 def totals(jobs: list[JobStatus]) -> str:
@@ -126,7 +152,9 @@ def totals(jobs: list[JobStatus]) -> str:
     of = " of the started jobs" if count["not started"] else ""  # a budget is in config.yaml
     etas = [job.eta_s for job in jobs if job.eta_s is not None]
     last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
-    return f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}"
+    restarting = sum(1 for job in jobs if job.open and job.resumes_from is None)
+    again = f"; {restarting} without a checkpoint start again from step 0" if restarting else ""
+    return f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}{again}"
 
 
 def unfinished_sweeps(root: Path, now: float | None = None) -> dict[Path, list[JobStatus]]:
@@ -137,7 +165,7 @@ def unfinished_sweeps(root: Path, now: float | None = None) -> dict[Path, list[J
     sweeps = defaultdict(list)
     for folder in run_folder.job_folders(root):
         status = job_status(folder, now)
-        if status.state in OPEN_STATES:
+        if status.open:
             sweeps[folder.parent].append(status)
     return dict(sweeps)
 

@@ -3,8 +3,9 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
-from ail import run_folder
+from ail import formats, run_folder
 from ail.metrics import COLUMNS
 from ail.report.figures import draw_progress
 from ail.status import job_status, lines, main
@@ -57,17 +58,29 @@ def test_the_totals_line_counts_the_states_and_the_steps_left(tmp_path):
         make_run(tmp_path / "seed=2", 4000, [(4000, 20.0, 1.0)], finished=True),
         tmp_path / "seed=3",
     ]
+    torch.save(formats.stamped({"counters": {"steps": 3072}}), runs[0] / run_folder.CHECKPOINT)
     table = lines([job_status(run) for run in runs])
     assert table[0].split() == ["job", "state", "step", "of", "normalized", "steps/s",
-                                "time", "left", "updated"]  # fmt: skip
+                                "time", "left", "resumes", "from", "updated"]  # fmt: skip
     assert table[1].split()[:6] == ["seed=0", "unfinished", "4000", "10000", "0.400", "200.0"]
-    assert table[2].split()[5:8] == ["50.0", "2", "min"]  # 6000 steps at 2000 steps / 40 s
-    assert table[3].split()[:2] == ["seed=2", "finished"]
+    assert table[1].split()[8] == "3072"  # its checkpoint's step, not its last evaluation's
+    assert table[2].split()[5:9] == ["50.0", "2", "min", "none"]  # 6000 steps at 2000 / 40 s
+    assert table[3].split()[:3] == ["seed=2", "finished", "4000"]
+    assert table[3].split()[6:8] == ["-", "-"]  # no time left, and nothing to resume from
     assert table[4].split()[:3] == ["seed=3", "not", "started"]
     assert table[-1] == (
         "4 jobs: 1 finished, 2 unfinished, 1 not started; 12000 steps left of the started "
-        "jobs; the slowest ends in 2 min at its rate"
+        "jobs; the slowest ends in 2 min at its rate; 1 without a checkpoint start again "
+        "from step 0"
     )
+
+
+def test_a_checkpoint_that_cannot_be_read_is_said_to_be_so(tmp_path):
+    folder = make_run(tmp_path / "seed=0", 10_000, [(2000, 10.0, 0.2)])
+    (folder / run_folder.CHECKPOINT).write_bytes(b"not a checkpoint")
+    status = job_status(folder)
+    assert status.resumes_from == "unreadable"
+    assert lines([status])[-1].endswith("at its rate")  # not counted as starting again
 
 
 def test_the_command_reads_a_presets_folders(tmp_path, capsys):

@@ -9,9 +9,10 @@ python -m ail.status --unfinished [multirun]                  # every unfinished
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
 normalized return, its rate over the last evaluations (steps per second while it ran: the
 pauses of a stopped run do not count) and the time left at that rate, the step an unfinished
-job resumes from (its checkpoint.pt's; `none`: it starts again from step 0, as on a machine
-that does not hold its checkpoint), and how long ago its metrics.csv was last written (a
-running job writes it at every evaluation). Then the totals.
+job resumes from (its checkpoint.pt's, or its `checkpoint.portable_dir` copy's; `none`: it
+starts again from step 0, as on a machine that does not hold its checkpoint), and how long
+ago its metrics.csv was last written (a running job writes it at every evaluation). Then the
+totals.
 `--unfinished` reads no config: it finds every job folder below the folder (a config.yaml
 outside Hydra's .hydra/) that is unfinished or failed, and shows them by sweep folder.
 """
@@ -73,15 +74,16 @@ class JobStatus:
 def job_status(folder: Path, now: float | None = None) -> JobStatus:
     """What `folder`'s files say of its run (see `ail.run_folder`)."""
     status = JobStatus(folder, run_folder.job_status(folder))
-    checkpoint = folder / run_folder.CHECKPOINT
-    if status.open and checkpoint.exists():
+    config = run_folder.saved_config(folder)
+    if config is not None:
+        status.total_steps = config.get("total_steps")
+    portable_dir = ((config or {}).get("checkpoint") or {}).get("portable_dir")
+    checkpoint = run_folder.find_checkpoint(folder, portable_dir)
+    if status.open and checkpoint is not None:
         try:
             status.resumes_from = checkpoint_step(checkpoint)
         except (OSError, RuntimeError, EOFError, KeyError, UnpicklingError, FormatError):
             status.resumes_from = UNREADABLE  # its resume will say why, in one line
-    config = run_folder.saved_config(folder)
-    if config is not None:
-        status.total_steps = config.get("total_steps")
     metrics = folder / run_folder.METRICS
     if not metrics.exists():
         return status
@@ -142,8 +144,8 @@ def resumes_from_text(job: JobStatus) -> str:
 
 
 def totals(jobs: list[JobStatus]) -> str:
-    """The line of totals under a table of `jobs`: how many in each state, the steps left and
-    when the slowest ends."""
+    """The line of totals under a table of `jobs`: how many in each state, the steps left,
+    when the slowest ends, and how many open jobs have no checkpoint to resume from."""
     count = Counter("finished" if j.state == "resumed" else j.state for j in jobs)
     states = ", ".join(
         f"{count[s]} {s}" for s in ("finished", "unfinished", "failed", "not started") if count[s]

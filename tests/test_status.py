@@ -75,6 +75,16 @@ def test_the_totals_line_counts_the_states_and_the_steps_left(tmp_path):
     )
 
 
+def test_a_job_without_its_own_checkpoint_resumes_from_its_portable_copy(tmp_path):
+    folder = make_run(tmp_path / "seed=0", 10_000, [(2000, 10.0, 0.2)])
+    portable = tmp_path / "portable"
+    portable.mkdir()
+    torch.save(formats.stamped({"counters": {"steps": 1536}}), portable / run_folder.CHECKPOINT)
+    config = folder / run_folder.CONFIG
+    config.write_text(config.read_text() + f"checkpoint:\n  portable_dir: {portable}\n")
+    assert job_status(folder).resumes_from == 1536
+
+
 def test_a_checkpoint_that_cannot_be_read_is_said_to_be_so(tmp_path):
     folder = make_run(tmp_path / "seed=0", 10_000, [(2000, 10.0, 0.2)])
     (folder / run_folder.CHECKPOINT).write_bytes(b"not a checkpoint")

@@ -15,13 +15,24 @@ from ail import PROJECT_ROOT
 LIBRARIES = ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "box2d", "numpy")
 
 
+def cpuinfo_fields(cpuinfo: str = "/proc/cpuinfo") -> dict[str, str]:
+    """Each key of /proc/cpuinfo with its first value, the first CPU's (empty where the kernel
+    does not say)."""
+    fields = {}
+    try:
+        with open(cpuinfo) as f:
+            for line in f:
+                key, colon, value = line.partition(":")
+                if colon:
+                    fields.setdefault(key.strip(), value.strip())
+    except OSError:
+        return {}
+    return fields
+
+
 def cpu_model() -> str:
     """The CPU's model name, as the kernel reports it ('unknown' where it does not)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
-    except (OSError, StopIteration):
-        return platform.processor() or "unknown"
+    return cpuinfo_fields().get("model name") or platform.processor() or "unknown"
 
 
 # The CPU features that decide what a run's matmuls cost: AVX-512 at all, bf16 arithmetic in
@@ -32,11 +43,7 @@ CPU_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
 
 def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> list[str]:
     """Which of CPU_FLAGS this CPU has (empty where the kernel does not say)."""
-    try:
-        with open(cpuinfo) as f:
-            flags = next(line.split(":", 1)[1].split() for line in f if line.startswith("flags"))
-    except (OSError, StopIteration):
-        return []
+    flags = cpuinfo_fields(cpuinfo).get("flags", "").split()
     return [flag for flag in CPU_FLAGS if flag in flags]
 
 
@@ -44,18 +51,8 @@ def cpu_generation(cpuinfo: str = "/proc/cpuinfo") -> str | None:
     """The x86 CPU's family and model numbers, 'family 23 model 1' (None where the kernel does
     not say): what tells one "AMD EPYC" from another, e.g. Zen 1 (family 23, 128-bit FMA
     units) from Zen 3 (family 25), about threefold apart in fp32 matmul speed."""
-    fields = {}
-    try:
-        with open(cpuinfo) as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                if key.strip() in ("cpu family", "model") and key.strip() not in fields:
-                    fields[key.strip()] = value.strip()
-                if not line.strip() and fields:  # the first CPU's block ends
-                    break
-    except OSError:
-        return None
-    if len(fields) < 2:
+    fields = cpuinfo_fields(cpuinfo)
+    if "cpu family" not in fields or "model" not in fields:
         return None
     return f"family {fields['cpu family']} model {fields['model']}"
 

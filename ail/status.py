@@ -78,8 +78,8 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     if config is not None:
         status.total_steps = config.get("total_steps")
     portable_dir = ((config or {}).get("checkpoint") or {}).get("portable_dir")
-    checkpoint = run_folder.find_checkpoint(folder, portable_dir)
-    if status.open and checkpoint is not None:
+    checkpoint = run_folder.find_checkpoint(folder, portable_dir) if status.open else None
+    if checkpoint is not None:
         try:
             status.resumes_from = checkpoint_step(checkpoint)
         except (OSError, RuntimeError, EOFError, KeyError, UnpicklingError, FormatError):

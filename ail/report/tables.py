@@ -772,17 +772,23 @@ def headline_tasks(keys) -> list[str]:
     ]
 
 
+def headline_task(keys) -> str | None:
+    """The task of the first sweep: the one of `headline_tasks` where there is one, else plain
+    hopper where that is one of them or there are none; None where several tasks hold the
+    sweep's config and none is plain hopper (which one the README's command ran cannot be
+    told)."""
+    tasks = headline_tasks(keys)
+    if len(tasks) == 1:
+        return tasks[0]
+    return HEADLINE["env"] if not tasks or HEADLINE["env"] in tasks else None
+
+
 def headline_cells(keys) -> dict[str, CellKey | None]:
     """{label: cell} of the first sweep and what it is read beside: Table I's GAIL-PPO cell of
-    the same shape and task, and the two backends on the true reward. The task is the one of
-    `headline_tasks` where there is one, else plain hopper where that is one of them or there
-    are none; where several tasks hold the sweep's config and none is plain hopper, which
-    one the README's command ran cannot be told, and every cell is None."""
+    the same shape and task, and the two backends on the true reward, on `headline_task`
+    (every cell None where it is None)."""
     reward, budget = HEADLINE["reward"], HEADLINE_BUDGET
-    tasks = headline_tasks(keys)
-    env = tasks[0] if len(tasks) == 1 else HEADLINE["env"]
-    if len(tasks) > 1 and env not in tasks:
-        env = None
+    env = headline_task(keys)
     return {
         f"{algo_label(HEADLINE['algo'])} {shape_label(reward)} (this sweep)": plain_cell(
             keys, env, HEADLINE["algo"], reward, PAPER_EXPERTS, budget
@@ -827,10 +833,10 @@ def write_headline(
     ]
     runs = [] if sweep is None else cells[sweep]
     finished = sorted((run for run in runs if run.finished), key=lambda run: run.seed)
-    tasks = headline_tasks(list(cells))
-    if len(tasks) > 1 and HEADLINE["env"] not in tasks:
+    if headline_task(list(cells)) is None:
+        tasks = ", ".join(headline_tasks(list(cells)))
         lines += [
-            f"No row of this sweep: several hopper tasks hold its config ({', '.join(tasks)}), "
+            f"No row of this sweep: several hopper tasks hold its config ({tasks}), "
             "and which one the README's command ran cannot be told; report each task's runs "
             "on their own.",
             "",

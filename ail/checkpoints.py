@@ -241,6 +241,7 @@ def checkpoint_state(
             "reward_scaler": None if scaler is None else own(scaler.state_dict()),
             "interval": member.interval.state_dict(),
             "rng": {"member": parts.generators[index].get_state()},
+            "segments": member.recorder.segments,
         }
     )
 

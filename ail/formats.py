@@ -12,7 +12,10 @@ Formats:
   (`<layer>.weight` [out, in]) in files saved before populations, statistics without a
   member dimension, a reward scaler's running return as a numpy array, counters without
   `discriminator_interval` or `batch_in_segment`, no `envs`;
-- 2: the stacked layout of populations throughout (`ail.members`), every field present.
+- 2: the stacked layout of populations throughout (`ail.members`), every field present; a
+  checkpoint's `segments` (what made each stretch of its steps, `ail.metrics.run_segments`)
+  only in those saved since it was added: its absence reads as "not recorded" (a resume then
+  records its earlier steps' provenance as None), not as an older format.
 """
 
 from pathlib import Path

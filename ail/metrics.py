@@ -120,12 +120,30 @@ def recorded(folder: Path) -> str:
         return str(folder)
 
 
+def run_segments(resume_step: int | None, saved: list[dict] | None) -> list[dict]:
+    """What made each part of a run: `{"from_step", "provenance"}` for each stretch of steps
+    one process ran, this one's last. `saved`: the segments a resumed checkpoint holds (None
+    for a checkpoint saved before they were kept, whose earlier steps' provenance is then
+    `None`: not recorded)."""
+    current = {"from_step": resume_step or 0, "provenance": provenance()}
+    if not resume_step:
+        return [current]
+    earlier = saved if saved is not None else [{"from_step": 0, "provenance": None}]
+    return [*(s for s in earlier if s["from_step"] < resume_step), current]
+
+
 class RunRecorder:
     def __init__(
-        self, out_dir: Path, cfg: DictConfig, anchors: dict | None, resume_step: int | None = None
+        self,
+        out_dir: Path,
+        cfg: DictConfig,
+        anchors: dict | None,
+        resume_step: int | None = None,
+        segments: list[dict] | None = None,
     ):
         """A fresh metrics.csv, or with `resume_step` the rows up to that step of the old one
-        (rows a killed run wrote after its last checkpoint are dropped)."""
+        (rows a killed run wrote after its last checkpoint are dropped); `segments`: those of
+        the checkpoint it resumes (`run_segments`)."""
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
@@ -142,7 +160,8 @@ class RunRecorder:
         atomic_write_bytes(path, lambda f: f.write(text.encode()))
         self.path = path
         self._append(self.rows)
-        self.provenance = provenance()  # the code and installs this run starts with
+        self.segments = run_segments(resume_step, segments)
+        self.provenance = self.segments[-1]["provenance"]  # the code and installs of this process
         self.wandb = self._start_wandb() if cfg.logger.name == "wandb" else None
 
     def _append(self, rows: list[dict]) -> None:
@@ -208,11 +227,13 @@ class RunRecorder:
             "resumed_from_step": resumed_from,
             "overrides": overrides,
             "provenance": self.provenance,
+            "segments": self.segments,
         }
         text = json.dumps(summary, indent=2, allow_nan=True).encode()
         atomic_write_bytes(self.out_dir / run_folder.SUMMARY, lambda f: f.write(text))
         if self.wandb is not None:
-            kept = {k: v for k, v in summary.items() if k not in ("overrides", "provenance")}
+            unlogged = ("overrides", "provenance", "segments")
+            kept = {k: v for k, v in summary.items() if k not in unlogged}
             self.wandb.summary.update(kept)
             self.wandb.finish()
         return summary

@@ -81,7 +81,8 @@ def library_versions() -> dict[str, str | None]:
 @functools.cache
 def provenance() -> dict:
     """The commit (None outside a git checkout) and whether tracked files differed from it,
-    the library versions, and the CPU (its model and the CPU_FLAGS it has) and GPU."""
+    the library versions, and the CPU (its model, the CPU_FLAGS it has, its family and model
+    numbers) and GPU."""
     commit = _git("rev-parse", "HEAD")
     status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
     return {
@@ -90,5 +91,6 @@ def provenance() -> dict:
         "versions": library_versions(),
         "cpu": cpu_model(),
         "cpu_flags": cpu_flags(),
+        "cpu_generation": cpu_generation(),
         "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
     }

@@ -295,7 +295,7 @@ def run_population(members: list[Member]) -> list[dict]:
             log.info("[%s] absorbing states: %d of the %d expert samples are the absorbing "
                      "state", _label(member.cfg), absorbing, len(data))  # fmt: skip
     counters = Counters(next_eval=cfg.eval.interval)
-    resumed_from = None
+    resumed_from, saved_segments = None, [None] * len(members)
     checkpoints = [resume_checkpoint(m.cfg, m.out_dir) for m in members]
     if any(c is not None for c in checkpoints):
         if any(c is None for c in checkpoints):
@@ -305,16 +305,17 @@ def run_population(members: list[Member]) -> list[dict]:
         states = [formats.load(c) for c in checkpoints]
         counters = restore(states, members, parts)
         resumed_from = counters.steps
+        saved_segments = [state.get("segments") for state in states]  # None: saved before them
         for member, checkpoint, state in zip(members, checkpoints, states, strict=True):
             label = _label(member.cfg)
             log.info("[%s] resuming from step %d (%s)", label, resumed_from, checkpoint)
             warn_if_lengthened_apart(member.cfg, state["config"]["total_steps"], learner)
-    for member in members:
+    for member, segments in zip(members, saved_segments, strict=True):
         # A lengthened run is unfinished until its new budget: its old summary would answer
         # for the new config if it stopped on the way.
         (member.out_dir / run_folder.SUMMARY).unlink(missing_ok=True)
         member.recorder = RunRecorder(
-            member.out_dir, member.cfg, parts.anchors, resume_step=counters.steps or None
+            member.out_dir, member.cfg, parts.anchors, counters.steps or None, segments
         )
         member.progress = Progress(
             cfg.total_steps, member.cfg.logger.log_every, _label(member.cfg), parts.anchors,

@@ -3,6 +3,7 @@ the format before numbers (one saved by the code of then, tests/data/format1_td3
 and resumes exactly, and a file that cannot be read as meant fails in one line."""
 
 import csv
+import json
 import shutil
 import subprocess
 
@@ -84,6 +85,9 @@ def test_a_format_1_td3_run_resumes_as_the_same_state_in_the_current_format(tmp_
     torch.save(formats.load(current / "checkpoint.pt"), current / "checkpoint.pt")
     rows = lengthened(old)
     assert [row for row in rows if int(row["step"]) <= 1024] == metrics(FORMAT_1_RUN)
+    segments = json.loads((old / "summary.json").read_text())["segments"]
+    unrecorded = [(s["from_step"], s["provenance"] is None) for s in segments]
+    assert unrecorded == [(0, True), (1024, False)]  # saved before segments were kept
     assert rows == lengthened(current) and int(rows[-1]["step"]) >= 2048
     assert formats.load(old / "checkpoint.pt")["format"] == formats.FORMAT
 

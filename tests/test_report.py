@@ -446,6 +446,27 @@ def test_a_cell_pooling_runs_of_different_library_versions_is_warned_of(tmp_path
     ]
 
 
+def test_a_run_resumed_on_other_libraries_is_warned_of(tmp_path):
+    """Each of a run's segments counts: one resumed on another torch mixes installs as two
+    runs would; a segment whose provenance was not recorded adds nothing."""
+    same = {"torch": "2.13.0", "mujoco": "4.1.0"}
+    folder = tmp_path / "runs" / "p0"
+    write_run(folder, "hopper", "gail_ppo", "prob", 5, 0, 0.5, versions=same)
+    write_run(tmp_path / "runs" / "p1", "hopper", "gail_ppo", "prob", 5, 1, 0.5, versions=same)
+    summary = json.loads((folder / "summary.json").read_text())
+    summary["segments"] = [
+        {"from_step": 0, "provenance": None},
+        {"from_step": 1000, "provenance": {"versions": {**same, "torch": "2.14.0"}}},
+        {"from_step": 2000, "provenance": summary["provenance"]},
+    ]
+    (folder / "summary.json").write_text(json.dumps(summary))
+    warnings = build_report([tmp_path / "runs"], tmp_path / "out")["warnings"]
+    assert warnings == [
+        "hopper gail_ppo R2 prob experts=5: its runs ran with different libraries "
+        "(torch 2.13.0 / 2.14.0); seeds of different installs agree statistically, not bitwise"
+    ]
+
+
 def test_short_runs_single_expert_counts_and_many_folders_are_said_not_hidden(tmp_path):
     """A run with fewer than 5 evaluations is warned of; Fig. 2 is skipped with a line when
     the runs hold one expert count; summary.md summarizes a long list of folders."""

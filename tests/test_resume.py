@@ -21,6 +21,7 @@ import ail.train
 from ail.config import job_folder_name
 from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
 from ail.preflight import check_finished_jobs
+from ail.provenance import provenance
 from ail.train import ConfigError, train
 from tests.conftest import checkpointed_overrides, make_cfg, small_td3
 
@@ -97,6 +98,41 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path, expert_root, algo_arg
     resumed = train(make_cfg(args, output_dir=tmp_path / "killed"))
     assert resumed["steps"] == whole["steps"]
     assert metrics_without_wall_clock(tmp_path / "killed") == metrics_without_wall_clock(whole_dir)
+
+
+def test_a_resumed_run_records_what_computed_each_stretch_of_its_steps(
+    tmp_path, expert_root, monkeypatch
+):
+    """summary.json's segments: one a process that ran the run, from the step it started at,
+    with that process's provenance; a checkpoint saved before segments were kept leaves its
+    steps' provenance unrecorded (None) instead of claiming this process's for them."""
+    args = checkpointed_overrides(expert_root, *PPO_ARGS)
+    save_checkpoint = ail.checkpoints.save_checkpoint
+
+    def stopped_after_saving(*args):
+        save_checkpoint(*args)
+        raise KeyboardInterrupt
+
+    for folder, saved_before_segments in ((tmp_path / "now", False), (tmp_path / "older", True)):
+        with monkeypatch.context() as patch:
+            patch.setattr(ail.checkpoints, "save_checkpoint", stopped_after_saving)
+            with pytest.raises(KeyboardInterrupt):
+                train(make_cfg(args, output_dir=folder))
+        checkpoint = folder / "checkpoint.pt"
+        state = torch.load(checkpoint, weights_only=False)
+        step = state["counters"]["steps"]
+        assert 0 < step < 3072
+        assert state["segments"] == [{"from_step": 0, "provenance": provenance()}]
+        if saved_before_segments:
+            del state["segments"]
+            torch.save(state, checkpoint)
+        summary = train(make_cfg(args, output_dir=folder))
+        first = None if saved_before_segments else provenance()
+        assert summary["segments"] == [
+            {"from_step": 0, "provenance": first},
+            {"from_step": step, "provenance": provenance()},
+        ]
+        assert json.loads((folder / "summary.json").read_text())["segments"] == summary["segments"]
 
 
 def test_finished_run_is_not_run_again(tmp_path, expert_root):

@@ -268,6 +268,10 @@ def test_the_summary_records_the_commit_the_libraries_and_the_machine(tmp_path, 
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
     assert written["cpu"] and written["gpu"] == gpu
     assert written["cpu_flags"] == cpu_flags()  # the features that decide bf16's speed
+    assert written["cpu_generation"] == cpu_generation()  # Zen 1 or Zen 3 under "AMD EPYC"
+    # one process ran it all: one segment
+    segments = json.loads((tmp_path / "run" / "summary.json").read_text())["segments"]
+    assert segments == [{"from_step": 0, "provenance": written}]
 
 
 def test_the_cpu_features_are_the_kernels_flags_of_interest(tmp_path):

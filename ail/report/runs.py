@@ -75,7 +75,9 @@ class Run:
     steps: np.ndarray  # the evaluation steps
     normalized: np.ndarray  # normalized return at each evaluation, NaN where unknown
     recorded_final: float | None  # summary.json's final_normalized_return; None while unfinished
-    versions: dict | None = None  # the libraries it ran with (summary.json's provenance)
+    # the libraries it ran with: each recorded segment's (summary.json's `segments`, or its
+    # `provenance` alone where it has none); empty where none was recorded
+    versions: tuple[dict, ...] = ()
 
     @property
     def absorbing(self) -> bool:
@@ -244,11 +246,13 @@ def load_run(folder: Path) -> Run:
     settings = _flatten(OmegaConf.to_container(cfg, resolve=True))
     steps, normalized = read_evaluations(folder / METRICS)
     summary = folder / SUMMARY
-    recorded, versions = None, None
+    recorded, versions = None, ()
     if summary.is_file():
         written = json.loads(summary.read_text())
         recorded = _as_float(written["final_normalized_return"])
-        versions = (written.get("provenance") or {}).get("versions")  # None: before it existed
+        segments = written.get("segments") or [{"provenance": written.get("provenance")}]
+        provenances = [segment["provenance"] or {} for segment in segments]  # None: unrecorded
+        versions = tuple(p["versions"] for p in provenances if p.get("versions"))
     return Run(
         folder=folder,
         env=cfg.env.name,
@@ -378,7 +382,8 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
                     f"{', '.join(folders)}"
                 )
     for key, runs in cells.items():
-        mixed = mixed_versions([run.versions for run in runs if run.finished and run.versions])
+        # a run resumed on other installs mixes them too: each of its segments counts
+        mixed = mixed_versions([v for run in runs if run.finished for v in run.versions])
         if mixed:
             warnings.append(
                 f"{key.label}: its runs ran with different libraries ({mixed}); seeds of "
@@ -402,7 +407,7 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
 
 
 def mixed_versions(recorded: list[dict]) -> str:
-    """The libraries whose versions differ among `recorded` (each a run's versions), as
+    """The libraries whose versions differ among `recorded` (each a run segment's versions), as
     'mujoco 4.0.1 / 4.1.0'; '' where they agree."""
     names = sorted({name for versions in recorded for name in versions})
     differing = []

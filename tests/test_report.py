@@ -892,6 +892,29 @@ def test_the_figures_mark_the_papers_values():
     assert "best normalized return" in ax.get_title() and "12000 steps" in ax.get_title()
 
 
+def test_fig3_names_each_algorithms_budget_where_they_differ_and_shows_every_slot_whole():
+    finals = {
+        CellKey("bipedalwalker", algo, reward, 5, (), budget): np.array([0.4, 0.6])
+        for algo, budget in (("gail_ppo", 2_000_000), ("wgail_ppo", 2_000_000),
+                             ("gail_td3", 1_000_000))  # fmt: skip
+        for reward in ("positive_log", "negative_log")
+    }
+    (ax,) = draw_fig3(finals, "bipedalwalker", "last5").axes
+    labels = [tick.get_text() for tick in ax.get_xticklabels()]
+    assert labels == ["GAIL-PPO\n2000000 steps", "WGAIL-PPO\n2000000 steps",
+                      "GAIL-TD3\n1000000 steps", "WGAIL-TD3"]  # fmt: skip
+    assert "each algorithm's budget below it" in ax.get_title()
+    assert ax.get_xlim() == (-0.5, 3.5)  # WGAIL-TD3's empty slot too
+    bars = [patch for patch in ax.patches if patch.get_height() != 0]
+    assert len(bars) == 6 and all(-0.5 < bar.get_x() < bar.get_x() + bar.get_width() < 2.5
+                                  for bar in bars)  # fmt: skip
+
+    one_budget = {key: values for key, values in finals.items() if key.algo != "gail_td3"}
+    (ax,) = draw_fig3(one_budget, "bipedalwalker", "last5").axes
+    assert "2000000 steps" in ax.get_title()
+    assert [tick.get_text() for tick in ax.get_xticklabels()][:2] == ["GAIL-PPO", "WGAIL-PPO"]
+
+
 # ------------------------------------------------------------------------------ summary.md
 
 

@@ -231,11 +231,24 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
             if paper is not None:
                 ax.hlines(paper, x - width / 2, x + width / 2, color="black", lw=2, gid="paper")
                 marked = True
-    labels = [algo_label(a) + (f"\n{variant_label(v)}" if v else "") for a, v in groups]
+    # The algorithms' budgets differ (the paper's TD3 runs are 1M steps, its PPO runs the
+    # task's): each group names its own where they do, the title the one they share otherwise.
+    budgets = {
+        group: budget_label([key for key in finals if (key.algo, key.variant) == group])
+        for group in {(key.algo, key.variant) for key in finals}
+    }
+    shared = len(set(budgets.values())) == 1
+    labels = []
+    for algo, variant in groups:
+        label = algo_label(algo) + (f"\n{variant_label(variant)}" if variant else "")
+        labels.append(label if shared or (algo, variant) not in budgets
+                      else f"{label}\n{budgets[algo, variant]}")  # fmt: skip
     ax.set_xticks(range(len(groups)), labels)
+    ax.set_xlim(-0.5, len(groups) - 0.5)  # every group's slot whole, an empty one too
+    budget = next(iter(budgets.values())) if shared else "each algorithm's budget below it"
     ax.set(
         ylabel="normalized return",
-        title=f"{env}, {PAPER_EXPERTS} expert trajectories, {budget_label(finals)}\n"
+        title=f"{env}, {PAPER_EXPERTS} expert trajectories, {budget}\n"
         f"{FINALS[statistic]}, mean over seeds, bars: the seeds' range",
     )
     ax.axhline(0, color="black", linewidth=0.8)

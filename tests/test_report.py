@@ -895,8 +895,11 @@ def test_the_figures_mark_the_papers_values():
 def test_fig3_names_each_algorithms_budget_where_they_differ_and_shows_every_slot_whole():
     finals = {
         CellKey("bipedalwalker", algo, reward, 5, (), budget): np.array([0.4, 0.6])
-        for algo, budget in (("gail_ppo", 2_000_000), ("wgail_ppo", 2_000_000),
-                             ("gail_td3", 1_000_000))  # fmt: skip
+        for algo, budget in (
+            ("gail_ppo", 2_000_000),
+            ("wgail_ppo", 2_000_000),
+            ("gail_td3", 1_000_000),
+        )  # fmt: skip
         for reward in ("positive_log", "negative_log")
     }
     (ax,) = draw_fig3(finals, "bipedalwalker", "last5").axes

@@ -899,7 +899,7 @@ def test_fig3_names_each_algorithms_budget_where_they_differ_and_shows_every_slo
             ("gail_ppo", 2_000_000),
             ("wgail_ppo", 2_000_000),
             ("gail_td3", 1_000_000),
-        )  # fmt: skip
+        )
         for reward in ("positive_log", "negative_log")
     }
     (ax,) = draw_fig3(finals, "bipedalwalker", "last5").axes

@@ -121,10 +121,11 @@ def recorded(folder: Path) -> str:
 
 
 def run_segments(resume_step: int | None, saved: list[dict] | None) -> list[dict]:
-    """What made each part of a run: `{"from_step", "provenance"}` for each stretch of steps
-    one process ran, this one's last. `saved`: the segments a resumed checkpoint holds (None
-    for a checkpoint saved before they were kept, whose earlier steps' provenance is then
-    `None`: not recorded)."""
+    """What made each part of a run: `{"from_step", "provenance"}` for each start of it (from
+    step 0 or a checkpoint) whose steps it kept, this one's last. `saved`: the segments a
+    resumed checkpoint holds (None for a checkpoint saved before they were kept, whose earlier
+    steps' provenance is then `None`: not recorded); one that starts at the resumed step itself
+    computed none of them."""
     current = {"from_step": resume_step or 0, "provenance": provenance()}
     if not resume_step:
         return [current]
@@ -226,8 +227,10 @@ class RunRecorder:
             "wall_time_s": round(time.time() - self.start, 2),
             "resumed_from_step": resumed_from,
             "overrides": overrides,
-            "provenance": self.provenance,
-            "segments": self.segments,
+            "provenance": self.provenance,  # the process that finished it
+            # a start at the last step (killed between its last checkpoint and its summary)
+            # computed nothing
+            "segments": [s for s in self.segments if s["from_step"] < steps] or self.segments,
         }
         text = json.dumps(summary, indent=2, allow_nan=True).encode()
         atomic_write_bytes(self.out_dir / run_folder.SUMMARY, lambda f: f.write(text))

@@ -441,8 +441,9 @@ def test_a_cell_pooling_runs_of_different_library_versions_is_warned_of(tmp_path
     write_run(tmp_path / "runs" / "s2", "hopper", "gail_ppo", "sqrt", 5, 2, 0.5)  # none recorded
     warnings = build_report([tmp_path / "runs"], tmp_path / "out")["warnings"]
     assert warnings == [
-        "hopper gail_ppo R2 prob experts=5: its runs ran with different libraries "
-        "(mujoco 4.0.1 / 4.1.0); seeds of different installs agree statistically, not bitwise"
+        "hopper gail_ppo R2 prob experts=5: its runs (or a resumed run's segments) ran with "
+        "different libraries (mujoco 4.0.1 / 4.1.0); seeds of different installs agree "
+        "statistically, not bitwise"
     ]
 
 
@@ -462,8 +463,9 @@ def test_a_run_resumed_on_other_libraries_is_warned_of(tmp_path):
     (folder / "summary.json").write_text(json.dumps(summary))
     warnings = build_report([tmp_path / "runs"], tmp_path / "out")["warnings"]
     assert warnings == [
-        "hopper gail_ppo R2 prob experts=5: its runs ran with different libraries "
-        "(torch 2.13.0 / 2.14.0); seeds of different installs agree statistically, not bitwise"
+        "hopper gail_ppo R2 prob experts=5: its runs (or a resumed run's segments) ran with "
+        "different libraries (torch 2.13.0 / 2.14.0); seeds of different installs agree "
+        "statistically, not bitwise"
     ]
 
 
@@ -893,6 +895,8 @@ def test_the_figures_mark_the_papers_values():
 
 
 def test_fig3_names_each_algorithms_budget_where_they_differ_and_shows_every_slot_whole():
+    """TD3's 1M-step columns beside PPO's 2M: each tick names its budget, and an algorithm
+    without runs keeps its slot inside the axes."""
     finals = {
         CellKey("bipedalwalker", algo, reward, 5, (), budget): np.array([0.4, 0.6])
         for algo, budget in (

@@ -19,7 +19,7 @@ from omegaconf import OmegaConf
 import ail.checkpoints
 import ail.train
 from ail.config import job_folder_name
-from ail.metrics import WALL_CLOCK_COLUMNS, wandb_group, wandb_id
+from ail.metrics import WALL_CLOCK_COLUMNS, run_segments, wandb_group, wandb_id
 from ail.preflight import check_finished_jobs
 from ail.provenance import provenance
 from ail.train import ConfigError, train
@@ -133,6 +133,21 @@ def test_a_resumed_run_records_what_computed_each_stretch_of_its_steps(
             {"from_step": step, "provenance": provenance()},
         ]
         assert json.loads((folder / "summary.json").read_text())["segments"] == summary["segments"]
+    # killed between its last checkpoint and its summary: the start that writes the summary
+    # computes no step, and adds no segment
+    (folder / "summary.json").unlink()
+    assert train(make_cfg(args, output_dir=folder))["segments"] == summary["segments"]
+
+
+def test_a_start_that_computed_no_step_leaves_no_segment():
+    """A process stopped at the step it resumed from (its checkpoint then holds its segment)
+    is replaced by the next start there."""
+    earlier, idle = {"from_step": 0, "provenance": {"commit": "a"}}, {"from_step": 512}
+    assert run_segments(512, [earlier, idle | {"provenance": {"commit": "b"}}]) == [
+        earlier,
+        {"from_step": 512, "provenance": provenance()},
+    ]
+    assert run_segments(None, [earlier]) == [{"from_step": 0, "provenance": provenance()}]
 
 
 def test_finished_run_is_not_run_again(tmp_path, expert_root):

@@ -209,8 +209,8 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     if not on_task:
         return no_fig3_runs(finals, env)
     finals = on_task
-    found = {(k.algo, k.variant) for k in finals}
-    found |= {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in found)}
+    drawn = {(k.algo, k.variant) for k in finals}
+    found = drawn | {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in drawn)}
     groups = sorted(found, key=lambda g: (algo_order(g[0]), variant_order(g[1])))
     by_bar = {(key.algo, key.variant, key.reward): key for key in finals}
     rewards = shapes_in_order(key.reward for key in finals)
@@ -235,7 +235,7 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     # task's): each group names its own where they do, the title the one they share otherwise.
     budgets = {
         group: budget_label([key for key in finals if (key.algo, key.variant) == group])
-        for group in {(key.algo, key.variant) for key in finals}
+        for group in drawn
     }
     shared = len(set(budgets.values())) == 1
     labels = []

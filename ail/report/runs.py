@@ -386,8 +386,9 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
         mixed = mixed_versions([v for run in runs if run.finished for v in run.versions])
         if mixed:
             warnings.append(
-                f"{key.label}: its runs ran with different libraries ({mixed}); seeds of "
-                "different installs agree statistically, not bitwise"
+                f"{key.label}: its runs (or a resumed run's segments) ran with different "
+                f"libraries ({mixed}); seeds of different installs agree statistically, not "
+                "bitwise"
             )
     for runs in cells.values():
         for run in runs:

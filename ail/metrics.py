@@ -230,7 +230,7 @@ class RunRecorder:
             "provenance": self.provenance,  # the process that finished it
             # a start at the last step (killed between its last checkpoint and its summary)
             # computed nothing
-            "segments": [s for s in self.segments if s["from_step"] < steps] or self.segments,
+            "segments": [s for s in self.segments if s["from_step"] < steps],
         }
         text = json.dumps(summary, indent=2, allow_nan=True).encode()
         atomic_write_bytes(self.out_dir / run_folder.SUMMARY, lambda f: f.write(text))

@@ -40,6 +40,24 @@ def test_ppo_smoke_run_writes_metrics(small_run, tmp_path, algo):
     assert (tmp_path / "run" / "config.yaml").exists()
 
 
+def test_summary_reads_the_last_five_the_best_and_the_last_five_raw_evaluations(
+    small_run, tmp_path
+):
+    """summary.json's numbers, read back from the run's own metrics.csv over 8 evaluations,
+    where a window other than the last 5 would give another mean."""
+    train(small_run("rl.rollout_steps=256", "eval.interval=256"))
+    rows = read_metrics(tmp_path / "run")
+    normalized = [float(r["normalized_return"]) for r in rows]
+    raw = [float(r["eval_return"]) for r in rows]
+    assert len(rows) == 8
+    assert np.mean(normalized[-5:]) != pytest.approx(np.mean(normalized), abs=1e-6)  # premise
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["evaluations"] == 8
+    assert summary["final_normalized_return"] == pytest.approx(np.mean(normalized[-5:]))
+    assert summary["best_normalized_return"] == pytest.approx(max(normalized))
+    assert summary["final_return"] == pytest.approx(np.mean(raw[-5:]))
+
+
 @pytest.mark.parametrize(
     "algo, reward, sign",
     [("gail_td3", "sqrt", -1), ("wgail_td3", "sqrt", -1), ("gail_td3", "negative_log", 1)],

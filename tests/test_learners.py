@@ -85,11 +85,13 @@ def test_ppo_update_relabels_rewards(ppo):
     _, extras = explore(ppo, batch["observation"])  # the behaviour policy's sample
     batch.update(extras)
     ppo.add(batch)
-    seen = []  # the rewards GAE reads: the relabelled ones, not the environment's
-    advantages = ppo.advantages
-    ppo.advantages = lambda td, *rest: seen.append(td["next", "reward"].clone()) or advantages(
-        td, *rest
-    )
+    seen, advantages = [], ppo.advantages  # the rewards GAE reads: the relabelled ones
+
+    def recording(batch, *rest):
+        seen.append(batch["next", "reward"].clone())
+        return advantages(batch, *rest)
+
+    ppo.advantages = recording
     ppo.update(lambda td: torch.full_like(td["next", "reward"], 7.0), steps_done=64)
     assert len(seen) == 1 and torch.all(seen[0] == 7.0)
 

@@ -378,6 +378,7 @@ def test_an_absorbing_run_checkpoints_and_resumes_to_identical_metrics(tmp_path,
         header, *rows = f.read().splitlines()
     column = header.split(",").index("reward/absorbing_shaped")
     logged = [row.split(",")[column] for row in rows]
+    assert len(logged) == 3072 // 512  # every evaluation's row
     assert all(value and math.isfinite(float(value)) for value in logged)
     kill_after_first_checkpoint(args, tmp_path / "killed")
     resumed = train(make_cfg(args, output_dir=tmp_path / "killed"))

@@ -40,17 +40,23 @@ PRESETS = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fi
            "contact_forces")  # fmt: skip
 
 
-@cache
-def record() -> dict:
-    """{cell: runs} of the committed jobs of PRESETS."""
-    patterns = [f"multirun/{preset}/*/summary.json" for preset in PRESETS]
+def committed(*presets: str) -> list[Run]:
+    """The committed, finished jobs of `presets` (a summary.json in git)."""
+    patterns = [f"multirun/{preset}/*/summary.json" for preset in presets]
     listed = subprocess.run(
         ["git", "ls-files", *patterns],
         cwd=PROJECT_ROOT, capture_output=True, text=True, check=True,
     ).stdout.split()  # fmt: skip
     runs, unreadable = load_runs([PROJECT_ROOT / Path(path).parent for path in listed])
     assert not unreadable, unreadable
-    return group_cells(runs)
+    assert all(run.finished for run in runs), [run.folder for run in runs if not run.finished]
+    return runs
+
+
+@cache
+def record() -> dict:
+    """{cell: runs} of the committed jobs of PRESETS."""
+    return group_cells(committed(*PRESETS))
 
 
 def runs_of(
@@ -94,6 +100,7 @@ def last_lengths(run: Run, evaluations: int = 5) -> np.ndarray:
     """The mean episode length of each of its last evaluations (metrics.csv's eval_length)."""
     with open(run.folder / "metrics.csv", newline="") as f:
         rows = [row for row in csv.DictReader(f) if row["eval_length"]]
+    assert len(rows) >= evaluations, f"{run.folder}: fewer than {evaluations} eval_length rows"
     return np.array([float(row["eval_length"]) for row in rows[-evaluations:]])
 
 
@@ -207,8 +214,8 @@ def reacher_backend_reaches_the_expert():
 @claim
 def bf16_check_three_seeds():
     """docs/performance.md's table of the committed bf16_check jobs, and what it reads."""
-    runs, unreadable = load_runs(sorted((PROJECT_ROOT / "multirun" / "bf16_check").glob("*/")))
-    assert not unreadable and len(runs) == 6
+    runs = committed("bf16_check")
+    assert len(runs) == 6
     table = {"fp32": ([0.10, 0.47, 0.34], 0.31, -0.16, 0.77),
              "bf16": ([0.84, 0.12, 0.82], 0.59, -0.42, 1.61)}  # fmt: skip
     estimates = {}
@@ -319,7 +326,9 @@ def ant_contact_forces_stop_the_backend():
 
 @claim
 def ant_r8_still_climbing_at_1m():
-    for run in runs_of("ant_without_contact_forces", "sqrt"):
+    runs = runs_of("ant_without_contact_forces", "sqrt")
+    assert len(runs) == 3
+    for run in runs:
         assert run.final(LAST) > run.final_at(500_000, LAST), run.seed
 
 

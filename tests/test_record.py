@@ -2,8 +2,9 @@
 PPO on the true reward), Fig. 3's slice (`multirun/fig3/`, its GAIL-PPO jobs being Table I's
 bipedalwalker ones), the absorbing-state ablation (`multirun/absorbing/`), the budget
 question's longer runs (`multirun/budget/`), the README's first sweep (`multirun/headline/`),
-Fig. 2's expert counts (`multirun/fig2/`) and Ant's reference row with the contact forces
-observed (`multirun/contact_forces/`). Every job folder
+Fig. 2's expert counts (`multirun/fig2/`), Ant's reference row with the contact forces
+observed (`multirun/contact_forces/`), and the bf16 learning check (`multirun/bf16_check/`,
+no input of docs/results). Every job folder
 is what its preset runs, ran to its budget, holds only the three files, and docs/results was
 generated from exactly these jobs."""
 
@@ -34,15 +35,22 @@ def committed_jobs(preset: str) -> list:
     return sorted((PROJECT_ROOT / line).parent for line in listed.stdout.split())
 
 
-JOBS = {preset: committed_jobs(preset) for preset in RECORD}
-ALL_JOBS = [(preset, job) for preset in RECORD for job in JOBS[preset]]
+# bf16_check's jobs (fp32 against bf16 TD3, docs/performance.md) are checked as the record's
+# are, but are no input of docs/results.
+CHECKED = (*RECORD, "bf16_check")
+JOBS = {preset: committed_jobs(preset) for preset in CHECKED}
+ALL_JOBS = [(preset, job) for preset in CHECKED for job in JOBS[preset]]
+RESULTS_JOBS = [(preset, job) for preset in RECORD for job in JOBS[preset]]
 
 
 def preset_budget(preset: str, cfg) -> int:
-    """The task's Table I budget, but for Fig. 3's TD3 algorithms (1M steps) and the budget
-    question's runs (10M steps, the learning rate decaying over them), as their presets say."""
+    """The task's Table I budget, but for Fig. 3's TD3 algorithms (1M steps), the budget
+    question's runs (10M steps, the learning rate decaying over them) and the bf16 check
+    (300k steps), as their presets say."""
     if preset == "fig3" and cfg.rl.name == "td3":
         return 1_000_000
+    if preset == "bf16_check":
+        return 300_000
     if preset == "budget":
         assert cfg.rl.lr_horizon == 10_000_000
         return 10_000_000
@@ -140,7 +148,7 @@ def test_fig3_runs_no_job_of_table1s_config():
 def test_the_results_were_generated_from_exactly_the_committed_jobs(monkeypatch):
     monkeypatch.chdir(PROJECT_ROOT)  # `make results` runs there: folders are shown relative to it
     written = json.loads((RESULTS / "inputs.json").read_text())
-    jobs = [job for _, job in ALL_JOBS]
+    jobs = [job for _, job in RESULTS_JOBS]
     assert written["runs"] == input_listing([job.relative_to(PROJECT_ROOT) for job in jobs])
     assert len(written["runs"]) == len(jobs) > 0
 
@@ -158,7 +166,7 @@ def test_docs_results_are_what_make_results_writes_from_the_committed_jobs(monke
 
     monkeypatch.chdir(PROJECT_ROOT)
     # as `make results` lists them: git's order, the folders' paths sorted
-    jobs = sorted(job.relative_to(PROJECT_ROOT) for _, job in ALL_JOBS)
+    jobs = sorted(job.relative_to(PROJECT_ROOT) for _, job in RESULTS_JOBS)
     report = build_report(jobs, tmp_path)
     assert set(report["files"]) == {path.name for path in RESULTS.iterdir()}
     for name in report["files"]:
@@ -179,7 +187,7 @@ def test_the_readme_shows_the_brief_table_of_exactly_these_results():
     assert block == "\n" + (RESULTS / "table1_brief.md").read_text()
 
 
-@pytest.mark.parametrize("preset", RECORD)
+@pytest.mark.parametrize("preset", CHECKED)
 def test_the_record_holds_only_finished_jobs_files(preset):
     listed = subprocess.run(
         ["git", "ls-files", f"multirun/{preset}"], cwd=PROJECT_ROOT, capture_output=True,

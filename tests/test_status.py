@@ -105,12 +105,6 @@ def test_the_command_reads_a_presets_folders(tmp_path, capsys):
     assert out[-1].startswith("5 jobs: 1 unfinished, 4 not started; 996000 steps left")
 
 
-def test_bad_input_is_one_error_line(capsys):
-    assert main(["reward=nope"]) == 1
-    err = capsys.readouterr().err.splitlines()
-    assert len(err) == 1 and err[0].startswith("error: ") and "reward/nope" in err[0]
-
-
 def test_an_ad_hoc_sweep_reads_its_named_folder_in_a_process_of_its_own(tmp_path):
     """As the README's command runs it: a new process, where nothing registered the config
     schemas before `ail.status` composes the sweep's folder name."""

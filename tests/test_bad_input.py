@@ -1,6 +1,7 @@
 """Bad input: exit code 1 and a one-line `error: ...` naming the problem, before training."""
 
 import shutil
+from pathlib import Path
 
 import gymnasium as gym
 import pytest
@@ -121,8 +122,22 @@ OTHER_CASES = [
 EXPERT_COUNTS = [["experts=0"], ["experts=21"], ["-m", "experts=5,21"]]
 
 
+def tree(root: Path) -> dict[str, bytes | None]:
+    """Every path below `root` with its file's bytes (None for a folder)."""
+    return {
+        str(path.relative_to(root)): path.read_bytes() if path.is_file() else None
+        for path in sorted(root.rglob("*"))
+    }
+
+
 @pytest.fixture(scope="module")
-def outcomes(roots, tmp_path_factory):
+def roots_before(roots):
+    """The roots as they are before any command of this file ran."""
+    return tree(roots)
+
+
+@pytest.fixture(scope="module")
+def outcomes(roots, roots_before, tmp_path_factory):
     """Every command line of this file run in one child process (tests/commands.py): what each
     would have exited with and printed, and its working folder, by (test, module, arguments)."""
     commands = [("case", "ail.train", args, roots) for args, _ in CASES]  # from a temporary
@@ -197,9 +212,17 @@ def test_other_entry_points_fail_with_one_line(outcomes, module, args, fragment)
     assert "Traceback" not in result.stderr and result.stdout == ""
 
 
-def test_failed_commands_write_nothing(outcomes, roots):
-    """`--out {empty}/report` and every other failed command leave the empty folder empty."""
+def test_failed_commands_lose_nothing_and_leave_no_result(outcomes, roots, roots_before):
+    """Every failed command (and `ail.sweep --help`), run from the roots folder: the files there
+    are as they were (the interrupted run's included), `--out {empty}/report` leaves its folder
+    empty, and what a command that failed after making its run folder leaves (demonstrations
+    found bad on loading) is its log and error.txt, never a config, metrics or checkpoint."""
     assert outcomes and list((roots / "empty").iterdir()) == []
+    after = tree(roots)
+    assert [path for path, data in roots_before.items() if after.get(path) != data] == []
+    made = [Path(path) for path, data in after.items() if path not in roots_before and data]
+    assert {path.name for path in made} <= {"train.log", "error.txt"}, made
+    assert all(path.parts[0] == "runs" or path == Path("interrupted/train.log") for path in made)
 
 
 def test_sweep_help_prints_the_usage(outcomes):

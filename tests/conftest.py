@@ -1,11 +1,13 @@
 import os
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import open_dict
 
-from ail import CONF_DIR, demonstrations
+from ail import CONF_DIR, PROJECT_ROOT, demonstrations
 from ail.config import register_configs
 
 os.environ.setdefault("WANDB_MODE", "disabled")
@@ -94,3 +96,13 @@ def checkpointed_overrides(expert_root, *extra) -> list[str]:
         "discriminator.epochs=1",
         *extra,
     ]
+
+
+def committed_jobs(*presets: str) -> list[Path]:
+    """The committed, finished job folders of `presets` (a summary.json in git), sorted."""
+    patterns = [f"multirun/{preset}/*/summary.json" for preset in presets]
+    listed = subprocess.run(
+        ["git", "ls-files", *patterns],
+        cwd=PROJECT_ROOT, capture_output=True, text=True, check=True,
+    ).stdout.split()  # fmt: skip
+    return sorted((PROJECT_ROOT / path).parent for path in listed)

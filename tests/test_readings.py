@@ -10,9 +10,7 @@ makes.
 import csv
 import itertools
 import re
-import subprocess
 from functools import cache
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +22,7 @@ from ail.report.references import ZERO_ACTION, read_paper_results
 from ail.report.runs import LAST, Run, group_cells, load_runs
 from ail.schedule import expert_samples
 from ail.statistics import difference_with_ci, mean_with_ci
+from tests.conftest import committed_jobs
 
 TEXTS = [PROJECT_ROOT / "README.md", *sorted((PROJECT_ROOT / "docs").glob("*.md"))]
 TAG = re.compile(r"<!-- claim: ([a-z0-9-]+) -->")
@@ -42,12 +41,7 @@ PRESETS = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fi
 
 def committed(*presets: str) -> list[Run]:
     """The committed, finished jobs of `presets` (a summary.json in git)."""
-    patterns = [f"multirun/{preset}/*/summary.json" for preset in presets]
-    listed = subprocess.run(
-        ["git", "ls-files", *patterns],
-        cwd=PROJECT_ROOT, capture_output=True, text=True, check=True,
-    ).stdout.split()  # fmt: skip
-    runs, unreadable = load_runs([PROJECT_ROOT / Path(path).parent for path in listed])
+    runs, unreadable = load_runs(committed_jobs(*presets))
     assert not unreadable, unreadable
     assert all(run.finished for run in runs), [run.folder for run in runs if not run.finished]
     return runs

@@ -19,20 +19,12 @@ from omegaconf import OmegaConf, open_dict
 from ail import PROJECT_ROOT
 from ail.config import differing_keys
 from ail.report.runs import input_listing
-from tests.conftest import make_cfg
+from tests.conftest import committed_jobs, make_cfg
 
 # Each writes multirun/<preset>/; docs/results is made from RECORD's (Makefile: `make results`).
 RECORD = ("table1", "reference", "fig3", "absorbing", "budget", "headline", "fig2",
           "contact_forces")  # fmt: skip
 RESULTS = PROJECT_ROOT / "docs" / "results"
-
-
-def committed_jobs(preset: str) -> list:
-    listed = subprocess.run(
-        ["git", "ls-files", f"multirun/{preset}/*/summary.json"],
-        cwd=PROJECT_ROOT, capture_output=True, text=True, check=True,
-    )  # fmt: skip
-    return sorted((PROJECT_ROOT / line).parent for line in listed.stdout.split())
 
 
 # bf16_check's jobs (fp32 against bf16 TD3, docs/performance.md) are checked as the record's

@@ -12,17 +12,25 @@ from hydra.errors import OverrideParseException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail import CONF_DIR, run_folder
+from ail import CONF_DIR, demonstrations, formats, run_folder
 from ail.config import job_folder_name, register_configs
+from ail.schedule import expert_samples
 from ail.sweep import list_jobs
-from ail.validation import ConfigError, check_launcher, finished, one_line, validate
+from ail.validation import (
+    ConfigError,
+    check_folder_config,
+    check_launcher,
+    finished,
+    one_line,
+    validate,
+)
 
 MULTIRUN_FLAGS = ("-m", "--multirun")
 
 
 def preflight(argv: list[str]) -> None:
     """Compose each distinct choice on the command line, check the output folder can be made,
-    and check every finished run the command would reuse was made by the config it asks for."""
+    and check every run the command would reuse or resume was made by the config it asks for."""
     hydras_own = [a for a in argv if a.startswith("--") and a not in MULTIRUN_FLAGS]
     if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydras_own:  # --help, --cfg, --info ...
         return
@@ -40,14 +48,16 @@ def preflight(argv: list[str]) -> None:
         )
     jobs = list_jobs(given) if multirun else [given]
     try:
-        check_finished_jobs(folder, jobs, multirun)
+        check_job_folders(folder, jobs, multirun)
     except ConfigError as err:
         sys.exit(f"error: {err}")
 
 
 def check_choices(given: list[str], multirun: bool) -> DictConfig:
     """Compose and validate the first job and each variant that changes one swept value of it
-    (with the launcher's settings where it is a sweep); the last composed config."""
+    (with the launcher's settings where it is a sweep), and load the expert data each names
+    (a corrupt file or another task's data fails here, before any run folder is made); the
+    last composed config."""
     try:
         parsed = OverridesParser.create().parse_overrides(given)
     except OverrideParseException as err:
@@ -69,7 +79,8 @@ def check_choices(given: list[str], multirun: bool) -> DictConfig:
             try:
                 cfg = compose("config", overrides=overrides, return_hydra_config=True)
                 validate(cfg)
-            except ConfigError as err:
+                expert_samples(cfg)
+            except (ConfigError, demonstrations.DemonstrationError) as err:
                 sys.exit(f"error: {err}")
             except Exception as err:  # any composition failure is the user's input
                 sys.exit(f"error: {one_line(err)}")
@@ -81,18 +92,28 @@ def check_choices(given: list[str], multirun: bool) -> DictConfig:
     return cfg
 
 
-def check_finished_jobs(folder: Path, jobs: list[list[str]], multirun: bool) -> None:
-    """Each job folder that holds a finished run must hold it for the job's config, or one
-    the job runs on to a larger budget from its checkpoint (`finished`)."""
+def check_job_folders(folder: Path, jobs: list[list[str]], multirun: bool) -> None:
+    """Each job folder that holds a run must hold it for the job's config: a finished run
+    (`finished`: the same config, or one the job runs on to a larger budget), or a
+    checkpoint.pt to resume, whose config is checked as `ail.checkpoints.restore` checks it.
+    So a command refused there writes nothing into the folder, not even Hydra's log."""
     dirs = [folder / job_folder_name(o) if multirun else folder for o in jobs]
-    done = [(o, d) for o, d in zip(jobs, dirs, strict=True) if run_folder.is_finished(d)]
-    if not done:
+    held = [
+        (o, d)
+        for o, d in zip(jobs, dirs, strict=True)
+        if run_folder.is_finished(d) or (d / run_folder.CHECKPOINT).exists()
+    ]
+    if not held:
         return
     with initialize_config_dir(str(CONF_DIR), version_base=None):
-        for overrides, job_dir in done:
+        for overrides, job_dir in held:
             cfg = compose("config", overrides=overrides)
             cfg.output_dir = str(job_dir)  # a path full of `=` and `,`: not an override
-            finished(cfg, job_dir)
+            checkpoint = job_dir / run_folder.CHECKPOINT
+            if not finished(cfg, job_dir) and checkpoint.exists():
+                saved = formats.load(checkpoint, mmap=True)["config"]  # the buffer stays on disk
+                requested = OmegaConf.to_container(cfg, resolve=True)
+                check_folder_config(saved, requested, checkpoint)
 
 
 DATED_SWEEP_DIR = "multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}"  # conf/config.yaml's

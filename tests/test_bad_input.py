@@ -212,17 +212,14 @@ def test_other_entry_points_fail_with_one_line(outcomes, module, args, fragment)
     assert "Traceback" not in result.stderr and result.stdout == ""
 
 
-def test_failed_commands_lose_nothing_and_leave_no_result(outcomes, roots, roots_before):
-    """Every failed command (and `ail.sweep --help`), run from the roots folder: the files there
-    are as they were (the interrupted run's included), `--out {empty}/report` leaves its folder
-    empty, and what a command that failed after making its run folder leaves (demonstrations
-    found bad on loading) is its log and error.txt, never a config, metrics or checkpoint."""
+def test_failed_commands_change_nothing(outcomes, roots, roots_before):
+    """Every failed command (and `ail.sweep --help`), run from the roots folder, leaves it as
+    it was: no file changed (the interrupted run's included), none made (no run folder for bad
+    demonstrations, no log in the interrupted run), `--out {empty}/report` nothing."""
     assert outcomes and list((roots / "empty").iterdir()) == []
     after = tree(roots)
     assert [path for path, data in roots_before.items() if after.get(path) != data] == []
-    made = [Path(path) for path, data in after.items() if path not in roots_before and data]
-    assert {path.name for path in made} <= {"train.log", "error.txt"}, made
-    assert all(path.parts[0] == "runs" or path == Path("interrupted/train.log") for path in made)
+    assert [path for path in after if path not in roots_before] == []
 
 
 def test_sweep_help_prints_the_usage(outcomes):

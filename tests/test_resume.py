@@ -18,9 +18,10 @@ from omegaconf import OmegaConf
 
 import ail.checkpoints
 import ail.train
+from ail import run_folder
 from ail.config import job_folder_name
 from ail.metrics import WALL_CLOCK_COLUMNS, run_segments, wandb_group, wandb_id
-from ail.preflight import check_finished_jobs
+from ail.preflight import check_job_folders
 from ail.provenance import provenance
 from ail.train import ConfigError, train
 from tests.conftest import checkpointed_overrides, make_cfg, small_td3
@@ -477,13 +478,29 @@ def test_the_command_line_check_lets_a_td3_run_lengthen_and_refuses_a_ppo_one(
 ):
     td3 = checkpointed_overrides(expert_root, *small_td3())
     train(make_cfg([*td3, "total_steps=512"], output_dir=tmp_path / "td3"))
-    check_finished_jobs(tmp_path / "td3", [[*td3, "total_steps=1024"]], multirun=False)
+    check_job_folders(tmp_path / "td3", [[*td3, "total_steps=1024"]], multirun=False)
     with pytest.raises(ConfigError, match=r"differs in total_steps"):  # shorter: refused
-        check_finished_jobs(tmp_path / "td3", [[*td3, "total_steps=256"]], multirun=False)
+        check_job_folders(tmp_path / "td3", [[*td3, "total_steps=256"]], multirun=False)
     ppo = checkpointed_overrides(expert_root, "rl.rollout_steps=256")
     train(make_cfg([*ppo, "total_steps=512"], output_dir=tmp_path / "ppo"))
     with pytest.raises(ConfigError, match=r"differs in total_steps"):  # PPO anneals over it
-        check_finished_jobs(tmp_path / "ppo", [[*ppo, "total_steps=1024"]], multirun=False)
+        check_job_folders(tmp_path / "ppo", [[*ppo, "total_steps=1024"]], multirun=False)
+
+
+def test_the_command_line_check_refuses_resuming_a_checkpoint_of_another_config(
+    tmp_path, expert_root
+):
+    """An interrupted run (checkpoint.pt, no summary) resumes with its own config or one that
+    lengthens it; another reward is refused before Hydra writes anything into its folder."""
+    td3 = checkpointed_overrides(expert_root, *small_td3())
+    run_dir = tmp_path / "td3"
+    train(make_cfg([*td3, "total_steps=512"], output_dir=run_dir))
+    (run_dir / run_folder.SUMMARY).unlink()
+    for budget in (512, 1024):
+        check_job_folders(run_dir, [[*td3, f"total_steps={budget}"]], multirun=False)
+    with pytest.raises(ConfigError, match=r"checkpoint.pt was made with another config "
+                       r"\(differs in reward.formula, reward.name"):  # fmt: skip
+        check_job_folders(run_dir, [[*td3, "total_steps=512", "reward=sqrt"]], multirun=False)
 
 
 @pytest.mark.parametrize("old_budget, warned", [(1024, False), (1000, True), (3008, True)])

@@ -18,6 +18,7 @@ import pytest
 from ail import PROJECT_ROOT
 from ail.config import load_saved
 from ail.demonstrations import folder_for, read_metadata
+from ail.report.aggregate import interval_estimates, table1_scores
 from ail.report.references import ZERO_ACTION, read_paper_results
 from ail.report.runs import LAST, Run, group_cells, load_runs
 from ail.schedule import expert_samples
@@ -98,17 +99,13 @@ def last_lengths(run: Run, evaluations: int = 5) -> np.ndarray:
     return np.array([float(row["eval_length"]) for row in rows[-evaluations:]])
 
 
-def aggregate_rows(section: str) -> dict[str, list[tuple[float, float, float]]]:
-    """{shape label: [(value, low, high) per column]} of a table of aggregate.md."""
-    text = (PROJECT_ROOT / "docs/results/aggregate.md").read_text()
-    body = text.split(f"## {section}")[1].split("\n## ")[0]
-    rows = {}
-    for line in body.splitlines():
-        if line.startswith("| R"):
-            label, *columns = [part.strip() for part in line.strip("|").split("|")]
-            numbers = [re.findall(r"-?\d+\.\d+", column) for column in columns]
-            rows[label] = [tuple(map(float, n)) for n in numbers if len(n) == 3]
-    return rows
+@cache
+def across_tasks() -> tuple[dict, dict, dict]:
+    """rliable's IQM, its interval and P(R3 > shape) of Table I's runs in the record, as
+    docs/results/aggregate.md computes them (`ail.report.aggregate`), over all six tasks."""
+    scores, tasks, seeds = table1_scores(record(), (PAPER_ALGO, 5), LAST)
+    assert len(tasks) == 6 and len(seeds) >= 3 and set(scores) == set(SHAPES), (tasks, seeds)
+    return interval_estimates(scores)
 
 
 # ------------------------------------------------------------------------------ the claims
@@ -124,21 +121,19 @@ def claim(check):
 
 @claim
 def across_tasks_positive_above_negative():
-    iqm = {label: columns[0] for label, columns in aggregate_rows("Table I").items()}
-    positive = [iqm[label] for label in ("R2 prob", "R3 positive_log", "R5 exp", "R7 square",
-                                         "R8 sqrt")]  # fmt: skip
-    negative = [iqm[label] for label in ("R1 logit", "R4 negative_log", "R6 inverse")]
-    assert min(low for _, low, _ in positive) > max(high for _, _, high in negative)
+    _, interval, _ = across_tasks()
+    negative_highs = [interval[shape][1] for shape in NEGATIVE]
+    for shape in (*POSITIVE, "exp"):
+        assert interval[shape][0] > max(negative_highs), shape
 
 
 @claim
 def across_tasks_r3_beats_negative_not_positive():
-    rows = aggregate_rows("Table I")
-    improvement = {label: columns[1] for label, columns in rows.items() if len(columns) > 1}
-    for label in ("R1 logit", "R4 negative_log", "R6 inverse"):
-        assert improvement[label][1] > 0.5, label  # the whole interval above a coin toss
-    for label in ("R2 prob", "R5 exp", "R7 square", "R8 sqrt"):
-        assert improvement[label][1] < 0.5 < improvement[label][2], label
+    _, _, improvement = across_tasks()  # shape: (P(R3 > it), low, high)
+    for shape in NEGATIVE:
+        assert improvement[shape][1] > 0.5, shape  # the whole interval above a coin toss
+    for shape in ("prob", "exp", "square", "sqrt"):
+        assert improvement[shape][1] < 0.5 < improvement[shape][2], shape
 
 
 @claim

@@ -220,6 +220,27 @@ def test_td3_bootstraps_into_the_absorbing_state_and_trains_its_actor_as_dac_doe
     assert not torch.isclose(dac_actor_loss, -q1[0].mean())  # the s_a rows would change it
 
 
+def test_each_td3_member_counts_the_terminals_its_buffer_holds_as_it_wraps():
+    """Each member samples its own stored rows and one s_a -> s_a row per terminal it stores;
+    once the buffer wraps, the terminals overwritten no longer count."""
+    cfg = TD3Config(start_steps=1000, buffer_size=12)
+    td3 = TD3(cfg, WIDTH, SPACE, CPU, members_.generators([0, 1]), absorbing=True)
+    first = rollout(members=2)  # 9 steps; member 0 terminates at step 5, member 1 never
+    first["next", "terminated"][1] = False
+    td3.add(first)
+    assert td3.terminal_counts == [1, 0]
+    second = rollout(members=2)  # 9 more over the first's steps 1-6, member 0's terminal with them
+    second["next", "terminated"][:] = False
+    second["next", "terminated"][1, [2, 6]] = True
+    td3.add(second)
+    stored = td3.buffer.storage[: len(td3.buffer)]["next", "terminated"].squeeze(-1)
+    assert len(td3.buffer) == 12 and stored.sum(0).tolist() == [0, 2]
+    assert td3.terminal_counts == [0, 2]
+    looping = td3.sample(7000)["observation"][..., -1] == 1  # the s_a -> s_a rows drawn
+    assert not looping[0].any()
+    assert looping[1].float().mean().item() == pytest.approx(2 / 14, abs=0.015)
+
+
 def zero_value(ppo: PPO) -> PPO:
     """V = 0 everywhere (the value network's output layer zeroed), so value targets are returns."""
     with torch.no_grad():

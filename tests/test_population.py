@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -59,15 +60,18 @@ def test_a_population_is_deterministic_and_its_members_differ(tmp_path, expert_r
     assert len(runs[0][0]) == 2  # evaluations at 512 and 1024
 
 
-@ALGOS
+@pytest.mark.parametrize(
+    "algo, extra", [("gail_ppo", []), ("gail_td3", []), ("gail_td3", ["absorbing=true"])]
+)
 def test_a_member_learns_what_a_separate_run_of_its_seed_and_shape_learns(
-    tmp_path, expert_root, algo
+    tmp_path, expert_root, algo, extra
 ):
-    # Each member draws from its own generator, owns its rows of every tensor and reads its own
-    # reward shape: the same computation as alone, up to the rounding of batched kernels. TD3's
-    # updates on relabelled rewards (one per step) amplify that rounding within a few hundred
-    # more steps, so its members are compared at their first evaluation (256 updates).
-    args = ["total_steps=1024" if algo == "gail_ppo" else "total_steps=512"]
+    # Each member draws from its own generator, owns its rows of every tensor (with absorbing
+    # states, its own count of s_a -> s_a rows) and reads its own reward shape: the same
+    # computation as alone, up to the rounding of batched kernels. TD3's updates on relabelled
+    # rewards (one per step) amplify that rounding within a few hundred more steps, so its
+    # members are compared at their first evaluation (256 updates).
+    args = ["total_steps=1024" if algo == "gail_ppo" else "total_steps=512", *extra]
     (first,) = member_cfgs(expert_root, tmp_path / "pop", [0], *args, "reward=prob", algo=algo)
     (second,) = member_cfgs(expert_root, tmp_path / "pop", [1], *args, "reward=sqrt", algo=algo)
     train_population([first, second], [[], []])
@@ -326,6 +330,32 @@ def test_a_member_checkpoint_resumes_as_a_population_of_one(
     assert [r["step"] for r in resumed] == [r["step"] for r in uninterrupted]
     for a, b in zip(resumed, uninterrupted, strict=True):
         assert float(a["eval_return"]) == pytest.approx(float(b["eval_return"]), rel=1e-3)
+
+
+def test_members_whose_checkpoints_are_at_different_steps_are_refused(
+    tmp_path, expert_root, monkeypatch
+):
+    """Members step in lockstep: checkpoints at 1024 and 2048 resume as separate runs, not as
+    one population, and the refusal leaves both as they were."""
+    ahead, behind = member_cfgs(expert_root, tmp_path, [0, 1], "total_steps=2048")
+    train(ahead)
+    folders = [Path(cfg.output_dir) for cfg in (ahead, behind)]
+    (folders[0] / "summary.json").unlink()  # unfinished, at its last checkpoint (2048)
+    save = checkpoints.save_checkpoint
+
+    def save_then_stop(*args):
+        save(*args)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(checkpoints, "save_checkpoint", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        train(behind)  # stopped at its first checkpoint (1024)
+    monkeypatch.undo()
+    before = [rows(folder) for folder in folders]
+    with pytest.raises(ConfigError, match=r"checkpoints are at different steps \[1024, 2048\]"):
+        train_population([ahead, behind], [[], []])
+    assert [rows(folder) for folder in folders] == before
+    assert [checkpoints.checkpoint_step(f / "checkpoint.pt") for f in folders] == [2048, 1024]
 
 
 def test_a_member_that_hits_a_nan_fails_alone_and_the_others_finish(

@@ -9,6 +9,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from ail import checkpoints, run_folder
 from ail.config import DiscriminatorConfig
 from ail.discriminator import Discriminator
 from ail.metrics import COLUMNS
@@ -56,6 +57,26 @@ def test_summary_reads_the_last_five_the_best_and_the_last_five_raw_evaluations(
     assert summary["final_normalized_return"] == pytest.approx(np.mean(normalized[-5:]))
     assert summary["best_normalized_return"] == pytest.approx(max(normalized))
     assert summary["final_return"] == pytest.approx(np.mean(raw[-5:]))
+
+
+@pytest.mark.parametrize("keep_policies", [False, True])
+def test_best_pt_is_replaced_only_by_a_better_evaluation(tmp_path, monkeypatch, keep_policies):
+    """best.pt holds the best-evaluated policy so far (a tie keeps the earlier one); with
+    eval.keep_policies every evaluated policy is kept besides, under its step."""
+    monkeypatch.setattr(
+        checkpoints, "policy_snapshot",
+        lambda member, index, parts, counters, stats: stats | {"step": counters.steps},
+    )  # fmt: skip
+    cfg = OmegaConf.create({"eval": {"keep_policies": keep_policies}})
+    member = checkpoints.Member(cfg, [], tmp_path)
+    best = []
+    for step, value in zip(range(1, 7), [1.0, 3.0, 2.0, 3.0, -1.0, 5.0], strict=True):
+        counters = checkpoints.Counters(steps=step)
+        checkpoints.save_evaluated_policy(member, 0, None, counters, {"eval_return": value})
+        best.append(torch.load(tmp_path / run_folder.BEST)["step"])
+    assert best == [1, 2, 2, 2, 2, 6] and member.best_return == 5.0
+    kept = sorted(path.name for path in (tmp_path / run_folder.POLICIES).glob("*.pt"))
+    assert kept == ([f"{step:09d}.pt" for step in range(1, 7)] if keep_policies else [])
 
 
 @pytest.mark.parametrize(

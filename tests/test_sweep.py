@@ -1,5 +1,6 @@
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 
@@ -48,14 +49,14 @@ def test_command_line_values_replace_the_presets():
     assert all("seed=0" in job and "algo=gail_td3" in job for job in jobs)
 
 
-def sweep(tmp_path, expert_root, *overrides):
+def sweep(tmp_path, expert_root, *overrides, env=None):
     return subprocess.run(
         [
             sys.executable, "-m", "ail.train", "-m", *overrides,
             f"demonstrations.root={expert_root}", f"hydra.sweep.dir={tmp_path / 'sweep'}",
             "eval.episodes=1", "discriminator.warmup_updates=0", "discriminator.epochs=1",
         ],
-        cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=600,
+        cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=600, env=env,
     )  # fmt: skip
 
 
@@ -115,11 +116,18 @@ def test_the_dated_sweep_folder_is_the_one_the_command_line_renames():
 
 
 def test_a_failing_job_does_not_stop_the_others(tmp_path, expert_root):
-    """walker2d has no expert data under `expert_root`: its job fails when it loads them."""
-    result = sweep(
-        tmp_path, expert_root, "env=walker2d,hopper", "total_steps=1024", "rl.rollout_steps=512",
-        "rl.minibatches=4",
-    )  # fmt: skip
+    """walker2d has no expert data under `expert_root`. The command line's check refuses the
+    sweep for it before any job runs; where the data go missing after that check (here: the
+    check skipped, with HYDRA_FULL_ERROR=1), that job fails when it loads them and the other
+    finishes."""
+    grid = ["env=walker2d,hopper", "total_steps=1024", "rl.rollout_steps=512", "rl.minibatches=4"]
+    refused = sweep(tmp_path, expert_root, *grid)
+    assert refused.returncode == 1 and not (tmp_path / "sweep").exists()
+    assert refused.stderr.splitlines() == [
+        f"error: no expert data at {expert_root / 'walker2d' / 'metadata.json'}: record it with "
+        "`python -m ail.experts record env=walker2d`"
+    ]
+    result = sweep(tmp_path, expert_root, *grid, env=os.environ | {"HYDRA_FULL_ERROR": "1"})
     assert result.returncode != 0  # the sweep reports that a job failed
     (failed,) = (tmp_path / "sweep").glob("*env=walker2d*")
     (finished,) = (tmp_path / "sweep").glob("*env=hopper*")

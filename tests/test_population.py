@@ -61,7 +61,9 @@ def test_a_population_is_deterministic_and_its_members_differ(tmp_path, expert_r
 
 
 @pytest.mark.parametrize(
-    "algo, extra", [("gail_ppo", []), ("gail_td3", []), ("gail_td3", ["absorbing=true"])]
+    "algo, extra",
+    [("gail_ppo", []), ("gail_td3", []), ("gail_td3", ["absorbing=true"])],
+    ids=["gail_ppo", "gail_td3", "gail_td3-absorbing"],
 )
 def test_a_member_learns_what_a_separate_run_of_its_seed_and_shape_learns(
     tmp_path, expert_root, algo, extra

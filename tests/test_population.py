@@ -304,20 +304,25 @@ def test_a_member_on_hopper_scores_within_the_spread_of_separate_runs(tmp_path):
         )
 
 
+def stop_at_first_checkpoint(monkeypatch, members: int = 1) -> None:
+    """The next run stops (KeyboardInterrupt) once its `members` saved their first checkpoint."""
+    save = checkpoints.save_checkpoint
+
+    def save_then_stop(member, index, *rest):
+        save(member, index, *rest)
+        if index == members - 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(checkpoints, "save_checkpoint", save_then_stop)
+
+
 @BOTH_LEARNERS
 def test_a_member_checkpoint_resumes_as_a_population_of_one(
     tmp_path, expert_root, monkeypatch, algo
 ):
     whole = member_cfgs(expert_root, tmp_path / "whole", [0, 1], "total_steps=2048", algo=algo)
     train_population(whole, [[], []])
-    save = checkpoints.save_checkpoint
-
-    def save_then_stop(member, index, *rest):
-        save(member, index, *rest)
-        if index == 1:  # both members saved their first checkpoint (step 1024)
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(checkpoints, "save_checkpoint", save_then_stop)
+    stop_at_first_checkpoint(monkeypatch, members=2)  # step 1024
     with pytest.raises(KeyboardInterrupt):
         split = member_cfgs(expert_root, tmp_path / "split", [0, 1], "total_steps=2048", algo=algo)
         train_population(split, [[], []])
@@ -343,13 +348,7 @@ def test_members_whose_checkpoints_are_at_different_steps_are_refused(
     train(ahead)
     folders = [Path(cfg.output_dir) for cfg in (ahead, behind)]
     (folders[0] / "summary.json").unlink()  # unfinished, at its last checkpoint (2048)
-    save = checkpoints.save_checkpoint
-
-    def save_then_stop(*args):
-        save(*args)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(checkpoints, "save_checkpoint", save_then_stop)
+    stop_at_first_checkpoint(monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         train(behind)  # stopped at its first checkpoint (1024)
     monkeypatch.undo()

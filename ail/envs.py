@@ -5,6 +5,8 @@ with its `Collector` spends about 0.7 ms of TensorDict work on each step (measur
 a Hopper step itself; everything after collection (buffers, GAE, losses) stays in TensorDicts.
 """
 
+import functools
+import logging
 import time
 from collections.abc import Callable
 
@@ -19,6 +21,19 @@ from ail.absorbing import IndicatorObservation
 from ail.config import EnvConfig, env_kwargs
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION  # everything that integration reads
+
+log = logging.getLogger("ail.envs")
+
+
+@functools.cache  # once a process: MuJoCo warns at every model it compiles
+def log_mujoco_warning(message: str) -> None:
+    """MuJoCo's warnings (gymnasium's HalfCheetah model uses a deprecated attribute) go to the
+    log; MuJoCo's own handler would also append each to MUJOCO_LOG.TXT in the working folder,
+    a file that a command refused by its checks must not leave behind."""
+    log.warning("MuJoCo: %s", message)
+
+
+mujoco.set_mju_user_warning(log_mujoco_warning)
 
 # What to install when a simulator is missing, by the module gymnasium fails to import.
 SIMULATOR_EXTRAS = {"Box2D": "'gymnasium[box2d]'", "mujoco": "'gymnasium[mujoco]' mujoco"}

@@ -2,6 +2,8 @@
 run of another config, ends in one `error:` line and exit code 1, not a traceback, and nothing
 is written. HYDRA_FULL_ERROR=1 skips them and lets Hydra print everything."""
 
+import itertools
+import json
 import os
 import sys
 from pathlib import Path
@@ -15,7 +17,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import CONF_DIR, demonstrations, formats, run_folder
 from ail.config import job_folder_name, register_configs
 from ail.schedule import expert_samples
-from ail.sweep import list_jobs
+from ail.sweep import list_jobs, sweep_overrides
 from ail.validation import (
     ConfigError,
     check_folder_config,
@@ -54,42 +56,101 @@ def preflight(argv: list[str]) -> None:
 
 
 def check_choices(given: list[str], multirun: bool) -> DictConfig:
-    """Compose and validate the first job and each variant that changes one swept value of it
-    (with the launcher's settings where it is a sweep), and load the expert data each names
-    (a corrupt file or another task's data fails here, before any run folder is made); the
-    last composed config."""
+    """Compose and validate the first job and each variant that changes one of its swept
+    values (the command line's and, in a sweep, its preset's, with the launcher's settings),
+    and load the expert data of each, and of every combination of the swept values that change
+    which data a job loads (`data_combinations`): a task without data, a corrupt file or
+    another task's data fails here, before any run folder is made. The last composed config."""
+    parser = OverridesParser.create()
     try:
-        parsed = OverridesParser.create().parse_overrides(given)
+        parsed = parser.parse_overrides(given)
     except OverrideParseException as err:
         sys.exit(f"error: {one_line(err)}")
-    choices = [
-        [o.get_key_element() + "=" + v for v in o.sweep_string_iterator()]
-        if o.is_sweep_override()
-        else [o.input_line]
-        for o in parsed
-    ]
-    base = [values[0] for values in choices]
-    variants = [base] + [
-        base[:i] + [value] + base[i + 1 :]
-        for i, values in enumerate(choices)
-        for value in values[1:]
-    ]
-    with initialize_config_dir(str(CONF_DIR), version_base=None):
-        for overrides in variants:
-            try:
-                cfg = compose("config", overrides=overrides, return_hydra_config=True)
+    loaded: set[str] = set()
+
+    def checked(overrides: list[str], full: bool = True) -> DictConfig:
+        try:
+            cfg = compose("config", overrides=overrides, return_hydra_config=True)
+            if full:
                 validate(cfg)
-                expert_samples(cfg)
-            except (ConfigError, demonstrations.DemonstrationError) as err:
-                sys.exit(f"error: {err}")
-            except Exception as err:  # any composition failure is the user's input
-                sys.exit(f"error: {one_line(err)}")
+                if cfg.reward.shape is not None and data_identity(cfg) not in loaded:
+                    expert_samples(cfg)
+                    loaded.add(data_identity(cfg))
+        except (ConfigError, demonstrations.DemonstrationError) as err:
+            sys.exit(f"error: {err}")
+        except Exception as err:  # any composition failure is the user's input
+            sys.exit(f"error: {one_line(err)}")
+        return cfg
+
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        if multirun:  # the preset's own sweep is swept too
+            fixed = [o.input_line for o in parsed if not o.is_sweep_override()]
+            preset_sweep = checked(fixed, full=False).hydra.sweeper.params
+            parsed = parser.parse_overrides(sweep_overrides(preset_sweep, given))
+        choices = [
+            [o.get_key_element() + "=" + v for v in o.sweep_string_iterator()]
+            if o.is_sweep_override()
+            else [o.input_line]
+            for o in parsed
+        ]
+        base = tuple(values[0] for values in choices)
+        variants = [base] + [
+            base[:i] + (value,) + base[i + 1 :]
+            for i, values in enumerate(choices)
+            for value in values[1:]
+        ]
+        configs = {overrides: checked(list(overrides)) for overrides in variants}
+        for overrides in data_combinations(choices, configs):
+            configs[overrides] = checked(list(overrides))
+    cfg = list(configs.values())[-1]
     if multirun:
         try:
             check_launcher(cfg)
         except ConfigError as err:
             sys.exit(f"error: {err}")
     return cfg
+
+
+DATA_FIELDS = ("env", "demonstrations", "experts", "absorbing")
+
+
+def data_identity(cfg: DictConfig) -> str:
+    """What decides the expert data a job loads (`ail.schedule.expert_samples`) but its seed,
+    which picks the trajectories and cannot make them fail to load."""
+    fields = {
+        k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
+        for k in DATA_FIELDS
+    }
+    return json.dumps(fields, sort_keys=True, default=str)
+
+
+def data_combinations(
+    choices: list[list[str]], configs: dict[tuple[str, ...], DictConfig]
+) -> list[tuple[str, ...]]:
+    """The jobs not composed yet among every combination of the swept values that change
+    which expert data a job loads (`env=hopper,walker2d experts=5,20`: all four), each with the
+    other values of a composed job that loads data (a shaped reward); none if no such job.
+    `configs`: the first job's config, then each of its one-value variants'."""
+    base, first = next(iter(configs.items()))
+    data_keys = [
+        i
+        for i, values in enumerate(choices)
+        if any(
+            data_identity(configs[base[:i] + (value,) + base[i + 1 :]]) != data_identity(first)
+            for value in values[1:]
+        )
+    ]
+    template = next((o for o, cfg in configs.items() if cfg.reward.shape is not None), None)
+    if template is None:
+        return []
+    combinations = []
+    for values in itertools.product(*(choices[i] for i in data_keys)):
+        job = list(template)
+        for i, value in zip(data_keys, values, strict=True):
+            job[i] = value
+        if tuple(job) not in configs:
+            combinations.append(tuple(job))
+    return combinations
 
 
 def check_job_folders(folder: Path, jobs: list[list[str]], multirun: bool) -> None:

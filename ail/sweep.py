@@ -36,14 +36,19 @@ def list_jobs(overrides: list[str]) -> list[list[str]]:
     return jobs_of(sweep_config(overrides).hydra.sweeper.params, overrides)
 
 
-def jobs_of(preset_params, overrides: list[str]) -> list[list[str]]:
-    """Each job's overrides: the preset's sweep (`hydra.sweeper.params`) and the command line."""
-    parser = OverridesParser.create()
+def sweep_overrides(preset_params, overrides: list[str]) -> list[str]:
+    """A sweep's overrides as its sweeper takes them: the preset's sweep
+    (`hydra.sweeper.params`) and the command line, whose values win over the preset's."""
     params = {k: str(v) for k, v in (preset_params or {}).items()}
-    for item in overrides:  # command-line values win over the preset's, as in the sweeper
+    for item in overrides:
         key, _, value = item.partition("=")
         params[key] = value
-    parsed = parser.parse_overrides([f"{k}={v}" for k, v in params.items()])
+    return [f"{k}={v}" for k, v in params.items()]
+
+
+def jobs_of(preset_params, overrides: list[str]) -> list[list[str]]:
+    """Each job's overrides: the preset's sweep (`hydra.sweeper.params`) and the command line."""
+    parsed = OverridesParser.create().parse_overrides(sweep_overrides(preset_params, overrides))
     return compat.sweep_jobs(parsed)
 
 

@@ -18,11 +18,13 @@ from tests.conftest import fake_demonstrations, make_cfg
 
 @pytest.fixture(scope="module")
 def roots(tmp_path_factory):
-    """Expert folders: good, empty, corrupted, another task's data under walker2d, and the
-    shipped ant expert as a fresh clone has it (its recorded policy not among the candidates)."""
+    """Expert folders: good, short (10 trajectories), empty, corrupted, another task's data
+    under walker2d, and the shipped ant expert as a fresh clone has it (its recorded policy not
+    among the candidates)."""
     base = tmp_path_factory.mktemp("roots")
     good = base / "good"
     fake_demonstrations(good)
+    fake_demonstrations(base / "short", episodes=10)
     corrupt = base / "corrupt"
     fake_demonstrations(corrupt)
     data = corrupt / "hopper" / "demonstrations.npz"
@@ -85,6 +87,10 @@ CASES = [
     (["demonstrations.root={empty}"], "record it with `python -m ail.experts record env=hopper`"),
     (["demonstrations.root={corrupt}"], "demonstrations.npz is corrupt: sha256"),
     (["env=walker2d", "demonstrations.root={wrong}"], "is for 'Hopper-v5', but the run's task is 'Walker2d-v5'"),
+    # a preset's own sweep, and combinations of swept values that each pass alone
+    (["-m", "+experiment=budget", "demonstrations.root={good}"], "no expert data at {good}/halfcheetah/metadata.json"),
+    (["-m", "experts=5,20", "demonstrations.root={good},{short}"], "experts must be between 1 and 10 (the trajectories recorded in {short}/hopper/demonstrations.npz), got 20"),
+    (["-m", "reward=env,sqrt", "env=hopper,walker2d", "demonstrations.root={good}"], "no expert data at {good}/walker2d/metadata.json"),
     (["device=cuda"], "device=cuda, but no CUDA GPU is visible"),
     (["precision=fp16"], "precision must be one of fp32, bf16, got 'fp16'"),
     (["hydra.run.dir={a_file}/run"], "cannot create the output folder"),

@@ -20,6 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ail import compat, demonstrations, formats, run_folder
 from ail import members as members_
+from ail.config import ConfigError
 from ail.discriminator import Discriminator
 from ail.envs import ActionLog, Collector, ReplayMismatch, env_state, load_env_state
 from ail.files import atomic_copy, atomic_torch_save
@@ -27,7 +28,7 @@ from ail.learners import Learner
 from ail.metrics import IntervalMeans, Progress, RunRecorder
 from ail.normalization import ObservationNormalizer
 from ail.rewards import DiscriminatorReward, EnvironmentReward
-from ail.validation import ConfigError, check_folder_config
+from ail.validation import check_folder_config
 
 # Stopping on a signal: SIGTERM sets the flag (`request_stop`), and the loop ends its
 # iteration with a checkpoint of that step. Handlers a stop signal found installed (submitit's

@@ -2,7 +2,7 @@
 
 A misspelled key or a wrongly typed value fails when Hydra composes the config, not an hour
 into a run. The top-level groups are typed fields of `Config`; `rl` options have one schema per
-backend (PPO and TD3 share no hyperparameters), stored under `schema/rl` and extended by
+backend (a key both have, as `lr`, is each one's own), stored under `schema/rl` and extended by
 `conf/rl/<name>.yaml`.
 """
 
@@ -12,6 +12,14 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
+
+
+class ConfigError(ValueError):
+    """A config that cannot run; raised before any training starts."""
+
+
+class FolderConflict(ConfigError):
+    """The output folder holds a run of another config; nothing in it was changed."""
 
 
 @dataclass
@@ -147,7 +155,7 @@ class LoggerConfig:
     mode: str | None = (
         None  # wandb mode: offline | online | disabled; null = $WANDB_MODE or offline
     )
-    log_every: int = 10_000  # env steps between progress lines when not on a terminal
+    log_every: int = 10_000  # env steps between progress lines (console and the run's log)
 
 
 @dataclass
@@ -256,9 +264,9 @@ def lengthens(saved: dict, current: dict) -> bool:
     )
 
 
-# Overrides that do not say what a job is: where it reads or writes, how it logs, the launcher.
-NAMELESS_KEYS = ("experiment", "hydra", "logger", "demonstrations.root", "threads", "device",
-                 "eval.keep_policies")  # fmt: skip
+# Overrides that do not say what a job is: the preset and the launcher, the logger, and every
+# other key the seeds of one result may differ in (where it reads or writes, how it logs).
+NAMELESS_KEYS = ("experiment", "hydra", "logger", *sorted(SEED_NEUTRAL_KEYS - {"seed"}))
 MAX_FOLDER_NAME = 200  # bytes; filesystems allow 255
 
 

@@ -233,6 +233,12 @@ def load(
         steps = np.arange(offset, lengths[i] + terminated[i], subsample)
         picked.append(np.where(steps < lengths[i], starts[i] + steps, absorbing_row))
     idx = np.concatenate(picked)
+    if len(idx) == 0:
+        raise DemonstrationError(
+            f"demonstrations.subsample={subsample} keeps no transition of the trajectories "
+            f"chosen (experts={num_trajectories}, at most {lengths[chosen].max()} steps each, "
+            f"each from an offset drawn in [0, {subsample})): use a smaller subsample"
+        )
     if absorbing:
         obs = np.concatenate([np.pad(obs, ((0, 0), (0, 1))), np.eye(1, obs_dim + 1, obs_dim)])
         act = np.concatenate([act, np.zeros((1, action_dim), act.dtype)])

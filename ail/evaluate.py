@@ -24,12 +24,11 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
 from ail import CONF_DIR, compat, demonstrations, formats, run_folder
-from ail.config import load_saved, register_configs
+from ail.config import ConfigError, load_saved, register_configs
 from ail.envs import Policy, make_env, run_episodes
 from ail.learners import make_learner
 from ail.metrics import normalized
 from ail.normalization import ObservationNormalizer
-from ail.validation import ConfigError
 
 # Episodes of seeds that neither recorded an expert nor chose it (ail.experts: 20000-20059 and
 # 30000-30019): on those an expert's mean would be the best of its candidates', biased up.

@@ -28,6 +28,7 @@ from ail.config import differing_keys, env_kwargs, register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
 from ail.metrics import normalized
+from ail.provenance import library_versions
 from ail.td3 import TD3
 from ail.train import train
 from ail.validation import one_line, validate
@@ -283,18 +284,6 @@ def record(cfg: DictConfig, replace: bool = False) -> dict:
     atomic_torch_save(state, Path(cfg.checkpoint.portable_dir) / EXPERT_SNAPSHOT)
     env.close()
     return metadata
-
-
-def library_versions() -> dict[str, str | None]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    found = {}
-    for package in ("gymnasium", "mujoco", "box2d", "torch", "torchrl"):
-        try:
-            found[package] = version(package)
-        except PackageNotFoundError:
-            found[package] = None
-    return found
 
 
 def update_anchors(cfg: DictConfig) -> dict:

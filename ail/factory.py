@@ -10,13 +10,13 @@ from ail import demonstrations
 from ail import members as members_
 from ail.absorbing import absorbing_sample
 from ail.checkpoints import Parts
+from ail.config import ConfigError
 from ail.discriminator import Discriminator
 from ail.envs import Collector, make_resumable_env, recorded_features
 from ail.learners import make_learner
 from ail.normalization import ObservationNormalizer
 from ail.rewards import DiscriminatorReward, EnvironmentReward, ReturnScaler
 from ail.schedule import discriminator_schedules
-from ail.validation import ConfigError
 
 
 def build(cfgs: list[DictConfig], device: torch.device) -> Parts:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from ail.validation import ConfigError
+from ail.config import ConfigError
 
 FORMAT = 2
 

@@ -4,6 +4,7 @@
 
 import csv
 import hashlib
+import io
 import json
 import logging
 import math
@@ -156,11 +157,15 @@ class RunRecorder:
                 self.rows = [_parse(r) for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
         self.start = time.time() - (self.rows[-1]["time"] if self.rows else 0.0)
         saved = OmegaConf.to_container(cfg, resolve=True) | {"output_dir": recorded(self.out_dir)}
-        (self.out_dir / run_folder.CONFIG).write_text(OmegaConf.to_yaml(saved))
-        text = ",".join(COLUMNS) + "\n"
-        atomic_write_bytes(path, lambda f: f.write(text.encode()))
+        config = OmegaConf.to_yaml(saved).encode()
+        atomic_write_bytes(self.out_dir / run_folder.CONFIG, lambda f: f.write(config))
+        # The header and the kept rows in one write: a kill leaves the old file or the new one,
+        # never a header without the rows the next resume would read.
+        text = io.StringIO()
+        text.write(",".join(COLUMNS) + "\n")
+        csv.DictWriter(text, fieldnames=COLUMNS, restval="").writerows(self.rows)
+        atomic_write_bytes(path, lambda f: f.write(text.getvalue().encode()))
         self.path = path
-        self._append(self.rows)
         self.segments = run_segments(resume_step, segments)
         self.provenance = self.segments[-1]["provenance"]  # the code and installs of this process
         self.wandb = self._start_wandb() if cfg.logger.name == "wandb" else None

@@ -29,11 +29,10 @@ from torchrl.objectives.value.functional import vec_generalized_advantage_estima
 
 from ail import members as members_
 from ail.absorbing import absorbing_sample
-from ail.config import PPOConfig
+from ail.config import ConfigError, PPOConfig
 from ail.envs import ActionBounds, Policy
 from ail.networks import StackedMLP, host_array
 from ail.normalization import ObservationNormalizer
-from ail.validation import ConfigError
 
 MIN_SCALE = 1e-4
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)

@@ -15,11 +15,10 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations, formats, run_folder
-from ail.config import job_folder_name, register_configs
+from ail.config import ConfigError, job_folder_name, register_configs
 from ail.schedule import expert_samples
 from ail.sweep import list_jobs, sweep_overrides
 from ail.validation import (
-    ConfigError,
     check_folder_config,
     check_launcher,
     finished,

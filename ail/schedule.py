@@ -1,13 +1,17 @@
 """When the discriminator updates and how much: the schedule of the paper's codes (Kostrikov's
 for PPO, DOIL's for TD3), from `discriminator.*` and the number of expert samples."""
 
+from typing import TYPE_CHECKING
+
 from omegaconf import DictConfig
 
 from ail import demonstrations
-from ail.checkpoints import Counters
+
+if TYPE_CHECKING:  # the loop's counters; importing ail.checkpoints would pull in the learners
+    from ail.checkpoints import Counters
 
 
-def discriminator_due(d_cfg, counters: Counters) -> bool:
+def discriminator_due(d_cfg, counters: "Counters") -> bool:
     """Once at each multiple of `update_every` from `start_steps` on (DOIL: 20480 for 20000)."""
     index = counters.steps // d_cfg.update_every
     first = (d_cfg.start_steps - 1) // d_cfg.update_every + 1

@@ -45,15 +45,20 @@ from ail.checkpoints import (
     stop_requested,
     stopped_after_checkpoint,
 )
-from ail.config import NEUTRAL_KEYS, flatten, register_configs, unused_prefixes
+from ail.config import (
+    NEUTRAL_KEYS,
+    ConfigError,
+    FolderConflict,
+    flatten,
+    register_configs,
+    unused_prefixes,
+)
 from ail.envs import Policy, make_resumable_env, run_episodes
 from ail.factory import build
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
 from ail.networks import matmul_precision, native_bf16
 from ail.schedule import discriminator_due, discriminator_schedule
 from ail.validation import (
-    ConfigError,
-    FolderConflict,
     finished,
     resolve_device,
     validate,

@@ -16,7 +16,14 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import demonstrations, run_folder
-from ail.config import PPOConfig, TD3Config, differing_keys, lengthens
+from ail.config import (
+    ConfigError,
+    FolderConflict,
+    PPOConfig,
+    TD3Config,
+    differing_keys,
+    lengthens,
+)
 from ail.discriminator import CRITIC_SQUASHES, LOSSES
 from ail.envs import check_env, recorded_features
 from ail.networks import PRECISIONS
@@ -25,19 +32,12 @@ RL_SCHEMAS = {"ppo": PPOConfig, "td3": TD3Config}
 EPOCHS_OVER = ("min", "expert", "policy")  # see DiscriminatorConfig.epoch_over
 
 
-class ConfigError(ValueError):
-    """A config that cannot run; raised before any training starts."""
-
-
-class FolderConflict(ConfigError):
-    """The output folder holds a run of another config; nothing in it was changed."""
-
-
 # Counts and sizes that a run divides by or loops over; the learner's own by its schema.
 POSITIVE_INTEGERS = ("total_steps", "eval.interval", "eval.episodes", "threads",
-                     "checkpoint.interval", "demonstrations.subsample", "discriminator.batch_size",
-                     "discriminator.update_every", "discriminator.epochs",
-                     "discriminator.warmup_epochs")  # fmt: skip
+                     "checkpoint.interval", "logger.log_every", "demonstrations.subsample",
+                     "discriminator.batch_size", "discriminator.update_every",
+                     "discriminator.epochs", "discriminator.warmup_epochs")  # fmt: skip
+POSITIVE_NUMBERS = ("rl.lr", "discriminator.lr")  # an optimizer refuses anything else
 RL_POSITIVE_INTEGERS = {
     "ppo": ("rollout_steps", "epochs", "minibatches"),
     "td3": ("batch_size", "actor_delay", "steps_per_batch", "buffer_size"),
@@ -99,6 +99,14 @@ def validate(cfg: DictConfig) -> None:
         )
     except OmegaConfBaseException as err:
         raise ConfigError(f"rl={cfg.rl.name}: {str(err).splitlines()[0]}") from None
+    for key in (*POSITIVE_NUMBERS, *(("rl.updates_per_step",) if cfg.rl.name == "td3" else ())):
+        if not OmegaConf.select(cfg, key) > 0:
+            raise ConfigError(f"{key} must be positive, got {OmegaConf.select(cfg, key)!r}")
+    if cfg.rl.name == "td3" and cfg.rl.buffer_size < cfg.rl.start_steps:
+        raise ConfigError(
+            f"rl.buffer_size={cfg.rl.buffer_size} is less than rl.start_steps="
+            f"{cfg.rl.start_steps}: TD3 learns once its buffer holds that many, so it never would"
+        )
     if cfg.reward.shape is not None:
         target = str(cfg.reward.shape.get("_target_"))
         module, _, name = target.rpartition(".")

@@ -13,14 +13,13 @@ from tensordict import TensorDict
 from ail import demonstrations
 from ail import members as members_
 from ail.absorbing import IndicatorObservation, absorbing_sample, absorbing_state
-from ail.config import PPOConfig, TD3Config
+from ail.config import ConfigError, PPOConfig, TD3Config
 from ail.discriminator import Discriminator
 from ail.normalization import ObservationNormalizer
 from ail.ppo import PPO
 from ail.rewards import DiscriminatorReward, negative_log
 from ail.td3 import TD3, q_values
 from ail.train import train
-from ail.validation import ConfigError
 from tests.conftest import HOPPER_ACT, HOPPER_OBS, checkpointed_overrides, make_cfg, small_td3
 from tests.test_resume import kill_after_first_checkpoint, metrics_without_wall_clock
 

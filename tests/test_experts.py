@@ -11,7 +11,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts
+from ail import EXPERTS_DIR, PROJECT_ROOT, demonstrations, experts, provenance
 from ail.checkpoints import Member, restore, resume_checkpoint
 from ail.envs import make_env, random_policy
 from ail.factory import build
@@ -43,7 +43,7 @@ def test_train_record_load_evaluate(tmp_path):
     assert meta["env_id"] == "Hopper-v5" and meta["episodes"] == 20
     assert meta["random_episodes"] >= 20 and meta["training_steps"] > 0
     assert meta["zero_action_episodes"] == 20 and "zero_action_normalized_return" in meta
-    assert set(meta["versions"]) >= {"gymnasium", "mujoco", "box2d"}
+    assert meta["versions"] == provenance.library_versions()  # what a run's summary records
     arrays = demonstrations.load_arrays(tmp_path / "hopper")
     assert arrays["episode_lengths"].sum() == len(arrays["observations"])
     assert arrays["observations"].dtype == np.float32

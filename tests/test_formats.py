@@ -14,10 +14,10 @@ from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT, formats
 from ail.checkpoints import restore
+from ail.config import ConfigError
 from ail.experts import expert_config
 from ail.factory import build
 from ail.train import Member, train
-from ail.validation import ConfigError
 from tests.conftest import make_cfg
 
 FORMAT_1_RUN = PROJECT_ROOT / "tests" / "data" / "format1_td3"

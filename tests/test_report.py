@@ -925,9 +925,17 @@ def test_fig3_names_each_algorithms_budget_where_they_differ_and_shows_every_slo
 # ------------------------------------------------------------------------------ summary.md
 
 
-def test_summary_counts_runs_and_compares_shapes_with_positive_log(grid_report):
+def test_summary_counts_runs_names_the_keys_seeds_may_differ_in_and_says_no_r3_run_is_there(
+    grid_report,
+):
     text = (grid_report[1] / "summary.md").read_text()
     assert "Runs found: 32 (32 finished, 0 unfinished)" in text
+    (statistic,) = [line for line in text.splitlines() if line.startswith("Statistic: ")]
+    assert statistic.endswith(
+        "equal but for checkpoint.every_minutes, checkpoint.portable_dir, demonstrations.root, "
+        "device, eval.keep_policies, logger.group, logger.log_every, logger.mode, logger.name, "
+        "logger.project, output_dir, seed and threads."
+    )
     assert "aggregate.md: per shape the IQM and P(R3 > it)" in text
     aggregate = (grid_report[1] / "aggregate.md").read_text()
     assert "2 tasks (bipedalwalker, hopper) x seeds 0, 1" in aggregate  # GAIL-PPO, 5 experts

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ail import demonstrations, ppo
+from ail import demonstrations, metrics, ppo
 from ail.demonstrations import DemonstrationError
 from ail.files import atomic_write_bytes
 from ail.train import NumericalError, train
@@ -83,3 +83,31 @@ def test_nan_stops_the_run_naming_step_and_checkpoint(small_run, tmp_path, monke
         rows = list(csv.DictReader(f))
     assert [int(r["step"]) for r in rows] == [256, 512, 768, 1024]
     assert all(np.isfinite(float(r["rl/critic_loss"])) for r in rows)
+
+
+def test_a_resume_rewrites_metrics_in_one_write_that_keeps_the_rows_up_to_its_step(
+    small_run, tmp_path, monkeypatch
+):
+    """A resumed run's metrics.csv, header and the rows up to the resumed step, is replaced
+    whole: at no moment does the file hold the header without them (a kill then would leave
+    the next resume nothing to keep)."""
+    cfg = small_run()
+    folder = tmp_path / "run"
+    first = metrics.RunRecorder(folder, cfg, anchors=None)
+    for step in (1000, 2000, 3000):  # a killed run's rows, the last after its checkpoint
+        first.log(step, {"eval_return": step / 10, "eval_return_std": 0.0}, {})
+    before = (folder / "metrics.csv").read_bytes()
+    states = []
+    write = metrics.atomic_write_bytes
+
+    def write_and_look(path, writer):
+        write(path, writer)
+        if path.name == "metrics.csv":
+            states.append(path.read_bytes())
+
+    monkeypatch.setattr(metrics, "atomic_write_bytes", write_and_look)
+    monkeypatch.setattr(metrics.RunRecorder, "_append", lambda self, rows: states.append(rows))
+    resumed = metrics.RunRecorder(folder, cfg, anchors=None, resume_step=2000)
+    assert [r["step"] for r in resumed.rows] == [1000, 2000]
+    kept = before[: before.index(b"\n3000,")]
+    assert states == [kept + b"\n"] and before.startswith(kept)  # one write, the same bytes

@@ -8,6 +8,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from ail import CONF_DIR, PROJECT_ROOT
+from ail.config import SEED_NEUTRAL_KEYS, job_folder_name
 from ail.sweep import list_jobs, main, report
 from tests.conftest import make_cfg
 
@@ -178,6 +179,14 @@ def test_a_sweep_into_folders_of_another_config_stops_before_running(tmp_path, e
 def test_sweep_values_on_the_command_line_multiply_the_grid():
     assert len(list_jobs(["seed=0,1,2", "reward=prob,sqrt"])) == 6
     assert len(list_jobs(["+experiment=fig3", "seed=0,1"])) == 48
+
+
+@pytest.mark.parametrize("neutral", sorted(SEED_NEUTRAL_KEYS - {"seed"}))
+def test_a_job_folder_is_named_only_by_what_changes_its_result(neutral):
+    """A key the seeds of one result may differ in (checkpoint.every_minutes, where data are
+    read) leaves the folder's name alone, so a re-run that sets it resumes the same job."""
+    assert job_folder_name(["reward=sqrt", f"{neutral}=7", "seed=1"]) == "reward=sqrt,seed=1"
+    assert job_folder_name(["checkpoint.interval=7", "seed=1"]) == "checkpoint.interval=7,seed=1"
 
 
 def test_one_job_is_counted_as_one_job(tmp_path, capsys):

@@ -8,12 +8,12 @@ module builds the whole report.
 
 Every run folder under the given folders (a `config.yaml` beside a `metrics.csv`) is grouped by
 what its config says it ran, never by folder names: runs are seeds of one cell only when their
-whole config is equal except for seed, output_dir, logger.*, checkpoint.portable_dir, device,
-threads and demonstrations.root. Runs of one task, algorithm, reward and expert count whose
-configs differ in another key (total_steps, discriminator.lr, ...) are separate cells, labelled
-by the keys that differ; runs of one env name whose `env.` keys differ are separate tasks,
-named with them (`ant (include_cfrc_ext_in_observation=false)`), each a column of its own
-(`ail.report.runs`). Into --out go:
+whole config is equal except for the keys of `ail.config.SEED_NEUTRAL_KEYS` (the seed, where
+a run writes, reads and computes, how it logs). Runs of one task, algorithm, reward and expert
+count whose configs differ in another key (total_steps, discriminator.lr, ...) are separate
+cells, labelled by the keys that differ; runs of one env name whose `env.` keys differ are
+separate tasks, named with them (`ant (include_cfrc_ext_in_observation=false)`), each a column
+of its own (`ail.report.runs`). Into --out go:
 
 - table1_brief.md: the same in brief (mean, n, the paper's value, ✓/✗, and per task how many
   cells hold the paper's value), which `--readme README.md` writes into the README between its
@@ -245,8 +245,7 @@ def build_report(
     (out_dir / "inputs.json").write_text(json.dumps(inputs, indent=2) + "\n")
     written += ["inputs.json", "summary.md"]
     write_summary(
-        paths, runs, unreadable, every_cell, finals, setting, final, warnings, notes, written,
-        out_dir,
+        paths, runs, unreadable, every_cell, final, warnings, notes, written, out_dir
     )  # fmt: skip
     return {
         "runs": runs,

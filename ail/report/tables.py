@@ -31,6 +31,7 @@ from ail.report.runs import (
     DOIL,
     ENV_REWARD,
     FINALS,
+    IGNORED_KEYS,
     LAST,
     NOTHING_FINISHED,
     CellKey,
@@ -416,8 +417,6 @@ def write_summary(
     runs: list[Run],
     unreadable: list[tuple[Path, str]],
     cells: dict[CellKey, list[Run]],
-    finals: dict[CellKey, np.ndarray],
-    setting,
     statistic: str,
     warnings: list[str],
     notes: list[str],
@@ -436,8 +435,8 @@ def write_summary(
         f"unfinished){f', and {len(unreadable)} unreadable (listed below)' if unreadable else ''}.",
         "",
         f"Statistic: each run's {FINALS[statistic]}. Runs are seeds of one cell only when their "
-        "whole config.yaml is equal but for seed, output_dir, logger.*, checkpoint.portable_dir, "
-        "device, threads and demonstrations.root.",
+        f"whole config.yaml is equal but for {', '.join(sorted(IGNORED_KEYS)[:-1])} and "
+        f"{sorted(IGNORED_KEYS)[-1]}.",
         "",
     ]
     if unfinished:

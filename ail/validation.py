@@ -37,7 +37,7 @@ POSITIVE_INTEGERS = ("total_steps", "eval.interval", "eval.episodes", "threads",
                      "checkpoint.interval", "logger.log_every", "demonstrations.subsample",
                      "discriminator.batch_size", "discriminator.update_every",
                      "discriminator.epochs", "discriminator.warmup_epochs")  # fmt: skip
-POSITIVE_NUMBERS = ("rl.lr", "discriminator.lr")  # an optimizer refuses anything else
+POSITIVE_NUMBERS = ("rl.lr", "discriminator.lr")  # 0 learns nothing; Adam refuses a negative one
 RL_POSITIVE_INTEGERS = {
     "ppo": ("rollout_steps", "epochs", "minibatches"),
     "td3": ("batch_size", "actor_delay", "steps_per_batch", "buffer_size"),

@@ -17,7 +17,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import CONF_DIR, demonstrations, formats, run_folder
 from ail.config import ConfigError, job_folder_name, register_configs
 from ail.schedule import expert_samples
-from ail.sweep import list_jobs, sweep_overrides
+from ail.sweep import jobs_of, sweep_overrides
 from ail.validation import (
     check_folder_config,
     check_launcher,
@@ -47,7 +47,7 @@ def preflight(argv: list[str]) -> None:
         sys.exit(
             f"error: cannot create the output folder {folder}: {existing} is not a writable folder"
         )
-    jobs = list_jobs(given) if multirun else [given]
+    jobs = jobs_of(cfg.hydra.sweeper.params, given) if multirun else [given]  # composed above
     try:
         check_job_folders(folder, jobs, multirun)
     except ConfigError as err:
@@ -72,9 +72,10 @@ def check_choices(given: list[str], multirun: bool) -> DictConfig:
             cfg = compose("config", overrides=overrides, return_hydra_config=True)
             if full:
                 validate(cfg)
-                if cfg.reward.shape is not None and data_identity(cfg) not in loaded:
+                identity = data_identity(cfg)
+                if cfg.reward.shape is not None and identity not in loaded:
                     expert_samples(cfg)
-                    loaded.add(data_identity(cfg))
+                    loaded.add(identity)
         except (ConfigError, demonstrations.DemonstrationError) as err:
             sys.exit(f"error: {err}")
         except Exception as err:  # any composition failure is the user's input
@@ -131,11 +132,12 @@ def data_combinations(
     other values of a composed job that loads data (a shaped reward); none if no such job.
     `configs`: the first job's config, then each of its one-value variants'."""
     base, first = next(iter(configs.items()))
+    first_identity = data_identity(first)
     data_keys = [
         i
         for i, values in enumerate(choices)
         if any(
-            data_identity(configs[base[:i] + (value,) + base[i + 1 :]]) != data_identity(first)
+            data_identity(configs[base[:i] + (value,) + base[i + 1 :]]) != first_identity
             for value in values[1:]
         )
     ]

@@ -100,8 +100,9 @@ def validate(cfg: DictConfig) -> None:
     except OmegaConfBaseException as err:
         raise ConfigError(f"rl={cfg.rl.name}: {str(err).splitlines()[0]}") from None
     for key in (*POSITIVE_NUMBERS, *(("rl.updates_per_step",) if cfg.rl.name == "td3" else ())):
-        if not OmegaConf.select(cfg, key) > 0:
-            raise ConfigError(f"{key} must be positive, got {OmegaConf.select(cfg, key)!r}")
+        value = OmegaConf.select(cfg, key)
+        if not value > 0:
+            raise ConfigError(f"{key} must be positive, got {value!r}")
     if cfg.rl.name == "td3" and cfg.rl.buffer_size < cfg.rl.start_steps:
         raise ConfigError(
             f"rl.buffer_size={cfg.rl.buffer_size} is less than rl.start_steps="

@@ -248,3 +248,23 @@ def load(
         torch.from_numpy(obs), torch.from_numpy(act), metadata, [int(i) for i in chosen],
         [float(r) for r in returns],
     )  # fmt: skip
+
+
+def load_for_run(
+    cfg, obs_dim: int, action_dim: int, features: list[int] | None = None
+) -> Demonstrations:
+    """The expert data the run `cfg` (a composed config) learns from: `load` with its env,
+    `experts`, `demonstrations.*`, seed and `absorbing`."""
+    return load(
+        cfg.env.name, cfg.env.id, obs_dim, action_dim, cfg.experts, cfg.demonstrations.subsample,
+        cfg.demonstrations.root, cfg.demonstrations.selection, cfg.seed, cfg.absorbing, features,
+    )  # fmt: skip
+
+
+def expert_samples(cfg) -> int | None:
+    """How many expert samples the run `cfg`'s discriminator learns from (which sets its
+    schedule, `ail.schedule`), read from the files alone; None without experts."""
+    if cfg.reward.shape is None:
+        return None
+    metadata = read_metadata(folder_for(cfg.env.name, cfg.demonstrations.root))
+    return len(load_for_run(cfg, metadata.get("obs_dim"), metadata.get("action_dim")))

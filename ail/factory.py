@@ -45,12 +45,8 @@ def build(cfgs: list[DictConfig], device: torch.device) -> Parts:
 
     recorded, columns = recorded_features(cfg.env)  # what the demonstrations hold of it
     experts = [
-        demonstrations.load(
-            c.env.name, c.env.id, recorded, action_dim, c.experts, c.demonstrations.subsample,
-            c.demonstrations.root, c.demonstrations.selection, c.seed, c.absorbing, columns,
-        ).to(device)
-        for c in cfgs
-    ]  # fmt: skip
+        demonstrations.load_for_run(c, recorded, action_dim, columns).to(device) for c in cfgs
+    ]
     schedules = {discriminator_schedules(cfg.discriminator, len(e)) for e in experts}
     if len(schedules) > 1:  # members step in lockstep
         raise ConfigError(

@@ -30,7 +30,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from ail import formats, run_folder
 from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
 from ail.config import FolderConflict
-from ail.schedule import discriminator_schedules, expert_samples
+from ail.demonstrations import expert_samples
+from ail.schedule import discriminator_schedules
 from ail.train import NumericalError, _label, shared_config, train_population
 from ail.validation import (
     check_folder_config,

@@ -3,10 +3,6 @@ for PPO, DOIL's for TD3), from `discriminator.*` and the number of expert sample
 
 from typing import TYPE_CHECKING
 
-from omegaconf import DictConfig
-
-from ail import demonstrations
-
 if TYPE_CHECKING:  # the loop's counters; importing ail.checkpoints would pull in the learners
     from ail.checkpoints import Counters
 
@@ -37,18 +33,3 @@ def discriminator_schedules(d_cfg, expert_samples: int) -> tuple:
     return tuple(
         discriminator_schedule(d_cfg, done, expert_samples) for done in (0, d_cfg.warmup_updates)
     )
-
-
-def expert_samples(cfg: DictConfig) -> int | None:
-    """How many expert samples a run's discriminator learns from; None without experts."""
-    if cfg.reward.shape is None:
-        return None
-    folder = demonstrations.folder_for(cfg.env.name, cfg.demonstrations.root)
-    metadata = demonstrations.read_metadata(folder)
-    return len(
-        demonstrations.load(
-            cfg.env.name, cfg.env.id, metadata.get("obs_dim"), metadata.get("action_dim"),
-            cfg.experts, cfg.demonstrations.subsample, cfg.demonstrations.root,
-            cfg.demonstrations.selection, cfg.seed, cfg.absorbing,
-        )
-    )  # fmt: skip

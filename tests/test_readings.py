@@ -17,11 +17,10 @@ import pytest
 
 from ail import PROJECT_ROOT
 from ail.config import load_saved
-from ail.demonstrations import folder_for, read_metadata
+from ail.demonstrations import expert_samples, folder_for, read_metadata
 from ail.report.aggregate import interval_estimates, table1_scores
 from ail.report.references import ZERO_ACTION, read_paper_results
 from ail.report.runs import LAST, Run, group_cells, load_runs
-from ail.schedule import expert_samples
 from ail.statistics import difference_with_ci, mean_with_ci
 from tests.conftest import committed_jobs
 

@@ -11,10 +11,11 @@ from omegaconf import OmegaConf
 
 from ail import checkpoints, run_folder
 from ail.config import DiscriminatorConfig
+from ail.demonstrations import expert_samples
 from ail.discriminator import Discriminator
 from ail.metrics import COLUMNS
 from ail.provenance import cpu_flags, cpu_generation
-from ail.schedule import discriminator_schedule, expert_samples
+from ail.schedule import discriminator_schedule
 from ail.train import ConfigError, run, train
 from tests.conftest import small_td3
 

@@ -8,7 +8,8 @@ python -m ail.status --unfinished [multirun]                  # every unfinished
 
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
 normalized return, its rate over the last evaluations (steps per second while it ran: the
-pauses of a stopped run do not count) and the time left at that rate, the step an unfinished
+time a run was stopped does not count, and the median of the intervals' rates leaves out one
+that a pause stretched) and the time left at that rate, the step an unfinished
 job resumes from (its checkpoint.pt's, or its `checkpoint.portable_dir` copy's; `none`: it
 starts again from step 0, as on a machine that does not hold its checkpoint), and how long
 ago its metrics.csv was last written (a running job writes it at every evaluation). Then the
@@ -18,6 +19,8 @@ outside Hydra's .hydra/) that is unfinished or failed, and shows them by sweep f
 """
 
 import csv
+import itertools
+import statistics
 import sys
 import time
 from collections import Counter, defaultdict
@@ -36,7 +39,9 @@ from ail.preflight import MULTIRUN_FLAGS, named_sweep_dir
 from ail.sweep import counted_jobs, jobs_of, sweep_config
 from ail.validation import one_line
 
-RATE_ROWS = 10  # the rate is measured over the last 10 evaluations (20k steps by default)
+# The rate: the median of the rates between the last 11 evaluations (20k steps by default),
+# so one interval a pause or a burst of other work stretched does not set it.
+RATE_ROWS = 10
 UNFINISHED = "--unfinished"
 OPEN_STATES = ("unfinished", "failed")  # what --unfinished lists
 UNREADABLE = "unreadable"
@@ -49,7 +54,7 @@ class JobStatus:
     step: int | None = None  # the last evaluation's
     total_steps: int | None = None
     normalized_return: float | None = None
-    steps_per_s: float | None = None  # over the last RATE_ROWS evaluations' running time
+    steps_per_s: float | None = None  # the median rate between the last RATE_ROWS + 1 evaluations
     updated_s_ago: float | None = None  # since metrics.csv was last written
     # An open job's checkpoint.pt's step; None: it has none; UNREADABLE: it cannot be read.
     resumes_from: int | str | None = None
@@ -92,14 +97,18 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     status.updated_s_ago = (time.time() if now is None else now) - metrics.stat().st_mtime
     if not rows:
         return status
-    last, first = rows[-1], rows[-min(len(rows), RATE_ROWS + 1)]
+    last = rows[-1]
     status.step = int(last["step"])
     status.normalized_return = float(last["normalized_return"])
-    running_s = float(last["time"]) - float(first["time"])
-    if running_s > 0:
-        status.steps_per_s = (status.step - int(first["step"])) / running_s
-    elif len(rows) == 1 and float(last["time"]) > 0:
-        status.steps_per_s = status.step / float(last["time"])
+    points = [(0, 0.0)] if len(rows) == 1 else []
+    points += [(int(r["step"]), float(r["time"])) for r in rows[-(RATE_ROWS + 1) :]]
+    rates = [
+        (step - before) / (seconds - earlier)
+        for (before, earlier), (step, seconds) in itertools.pairwise(points)
+        if seconds > earlier
+    ]
+    if rates:
+        status.steps_per_s = statistics.median(rates)
     return status
 
 

@@ -41,6 +41,16 @@ def test_an_unfinished_run_reads_as_its_step_its_recent_rate_and_the_time_left(t
     assert 0 <= status.updated_s_ago < 60
 
 
+def test_a_pause_inside_one_interval_does_not_set_the_rate(tmp_path):
+    # 2000 steps every 20 s, but a SIGSTOP held the process for 30 min within one interval:
+    # the running time counts it, the median of the intervals' rates does not
+    rows = [(2000 * i, 20.0 * i, 0.5) for i in range(1, 12)]
+    rows = [(step, seconds + (1800.0 if step >= 12_000 else 0.0), n) for step, seconds, n in rows]
+    status = job_status(make_run(tmp_path / "seed=0", 100_000, rows))
+    assert status.steps_per_s == pytest.approx(100.0)
+    assert status.eta_s == pytest.approx(780.0)  # 78k steps left
+
+
 def test_a_finished_run_has_nothing_left_and_a_folder_without_metrics_no_step(tmp_path):
     done = job_status(make_run(tmp_path / "a", 4000, [(2000, 10.0, 0.3), (4000, 20.0, 0.9)], True))
     assert (done.state, done.step, done.steps_left, done.eta_s) == ("finished", 4000, 0, None)

@@ -16,8 +16,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations, formats, run_folder
 from ail.config import ConfigError, job_folder_name, register_configs
-from ail.schedule import expert_samples
-from ail.sweep import jobs_of, sweep_overrides
+from ail.sweep import job_configs, jobs_of, sweep_overrides
 from ail.validation import (
     check_folder_config,
     check_launcher,
@@ -74,7 +73,7 @@ def check_choices(given: list[str], multirun: bool) -> DictConfig:
                 validate(cfg)
                 identity = data_identity(cfg)
                 if cfg.reward.shape is not None and identity not in loaded:
-                    expert_samples(cfg)
+                    demonstrations.expert_samples(cfg)
                     loaded.add(identity)
         except (ConfigError, demonstrations.DemonstrationError) as err:
             sys.exit(f"error: {err}")
@@ -115,7 +114,7 @@ DATA_FIELDS = ("env", "demonstrations", "experts", "absorbing")
 
 
 def data_identity(cfg: DictConfig) -> str:
-    """What decides the expert data a job loads (`ail.schedule.expert_samples`) but its seed,
+    """What decides the expert data a job loads (`ail.demonstrations.expert_samples`) but its seed,
     which picks the trajectories and cannot make them fail to load."""
     fields = {
         k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
@@ -168,8 +167,7 @@ def check_job_folders(folder: Path, jobs: list[list[str]], multirun: bool) -> No
     if not held:
         return
     with initialize_config_dir(str(CONF_DIR), version_base=None):
-        for overrides, job_dir in held:
-            cfg = compose("config", overrides=overrides)
+        for cfg, (_, job_dir) in zip(job_configs([o for o, _ in held]), held, strict=True):
             cfg.output_dir = str(job_dir)  # a path full of `=` and `,`: not an override
             checkpoint = job_dir / run_folder.CHECKPOINT
             if not finished(cfg, job_dir) and checkpoint.exists():

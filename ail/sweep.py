@@ -5,15 +5,18 @@ python -m ail.sweep +experiment=fig3 seed=0       # command-line values replace 
 """
 
 import atexit
+import copy
 import sys
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Override, OverrideType
 from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, compat, run_folder
@@ -50,6 +53,39 @@ def jobs_of(preset_params, overrides: list[str]) -> list[list[str]]:
     """Each job's overrides: the preset's sweep (`hydra.sweeper.params`) and the command line."""
     parsed = OverridesParser.create().parse_overrides(sweep_overrides(preset_params, overrides))
     return compat.sweep_jobs(parsed)
+
+
+def is_plain_value(override: Override) -> bool:
+    """A `key=value` that sets a value of the composed config (`seed=3`, `rl.lr=1e-3`), not a
+    group's choice (`env=walker2d`), an addition, a deletion or Hydra's own."""
+    key = override.key_or_group
+    return (
+        override.type == OverrideType.CHANGE
+        and override.package is None
+        and not key.startswith("hydra")
+        and "/" not in key
+        and not (CONF_DIR / key).is_dir()
+    )
+
+
+def job_configs(jobs: list[list[str]]) -> Iterator[DictConfig]:
+    """Each job's config as `compose("config", overrides=job)` gives it, inside an initialized
+    config dir. Hydra composes the defaults from the group choices and then applies the plain
+    values in order; so jobs that differ only in plain values (a preset's seeds) share one
+    composition of the rest (about 0.3 s each), and each gets a copy with its own values
+    applied as Hydra applies them."""
+    parser = OverridesParser.create()
+    composed: dict[tuple[str, ...], DictConfig] = {}
+    for job in jobs:
+        parsed = parser.parse_overrides(job)
+        values = [o for o in parsed if is_plain_value(o)]
+        rest = tuple(o.input_line for o in parsed if not is_plain_value(o))
+        if rest not in composed:
+            composed[rest] = compose("config", overrides=list(rest))
+        cfg = copy.deepcopy(composed[rest])
+        for override in values:
+            OmegaConf.update(cfg, override.key_or_group, override.value(), merge=True)
+        yield cfg
 
 
 class SweepReport(Callback):

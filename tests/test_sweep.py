@@ -6,10 +6,12 @@ import sys
 
 import pytest
 from hydra import compose, initialize_config_dir
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from omegaconf import OmegaConf
 
 from ail import CONF_DIR, PROJECT_ROOT
 from ail.config import SEED_NEUTRAL_KEYS, job_folder_name
-from ail.sweep import list_jobs, main, report
+from ail.sweep import is_plain_value, job_configs, list_jobs, main, report
 from tests.conftest import make_cfg
 
 GRIDS = [
@@ -105,10 +107,6 @@ def test_a_rerun_ad_hoc_sweep_resumes_its_own_folder_and_says_what_it_skipped(
 
 
 def test_the_dated_sweep_folder_is_the_one_the_command_line_renames():
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
-    from ail import CONF_DIR
     from ail.preflight import DATED_SWEEP_DIR
 
     with initialize_config_dir(str(CONF_DIR), version_base=None):
@@ -179,6 +177,39 @@ def test_a_sweep_into_folders_of_another_config_stops_before_running(tmp_path, e
 def test_sweep_values_on_the_command_line_multiply_the_grid():
     assert len(list_jobs(["seed=0,1,2", "reward=prob,sqrt"])) == 6
     assert len(list_jobs(["+experiment=fig3", "seed=0,1"])) == 48
+
+
+JOB_LISTS = [
+    ["+experiment=smoke"],  # 4 algorithms' presets: group choices only
+    ["+experiment=fig2", "env=hopper,reacher", "reward=sqrt", "seed=0,1"],  # experts= values
+    ["+experiment=table1", "env=walker2d", "reward=logit,inverse", "seed=3,4"],
+    ["algo=wgail_td3", "reward=sqrt", "rl.lr=1e-3,3e-4", "discriminator.lr=1e-3", "seed=0,1"],
+    ["+experiment=reference", "algo=gail_td3", "env=hopper", "checkpoint.every_minutes=5"],
+    ["eval.interval=4000", "+rl.extra=1", "seed=2", "demonstrations.root=/tmp/x,'/tmp/a b'"],
+]
+
+
+@pytest.mark.parametrize("overrides", JOB_LISTS, ids=lambda o: " ".join(o))
+def test_jobs_composed_together_are_composed_as_one_by_one(overrides):
+    """`job_configs` composes the group choices once for jobs that differ in plain values only;
+    each job's config is still exactly `compose`'s for its overrides."""
+    jobs = list_jobs(overrides)
+    assert len(jobs) > 1
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        together = list(job_configs(jobs))
+        alone = [compose("config", overrides=job) for job in jobs]
+    for job, cfg, expected in zip(jobs, together, alone, strict=True):
+        assert OmegaConf.to_yaml(cfg) == OmegaConf.to_yaml(expected), job
+        assert OmegaConf.is_struct(cfg) == OmegaConf.is_struct(expected)
+    assert len({OmegaConf.to_yaml(cfg) for cfg in together}) == len(jobs)  # no copy shared
+
+
+def test_a_plain_value_is_told_from_a_group_choice():
+    parsed = OverridesParser.create().parse_overrides(
+        ["seed=1", "env.id=Hopper-v5", "env=hopper", "+experiment=smoke", "~eval",
+         "hydra.launcher.processes=1", "hydra/launcher=basic", "rl@x=td3"]
+    )  # fmt: skip
+    assert [is_plain_value(o) for o in parsed] == [True, True] + [False] * 6
 
 
 @pytest.mark.parametrize("neutral", sorted(SEED_NEUTRAL_KEYS - {"seed"}))

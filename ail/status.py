@@ -79,7 +79,9 @@ class JobStatus:
 def job_status(folder: Path, now: float | None = None) -> JobStatus:
     """What `folder`'s files say of its run (see `ail.run_folder`)."""
     status = JobStatus(folder, run_folder.job_status(folder))
-    config = run_folder.saved_config(folder)
+    if status.state in ("finished", "resumed"):  # its summary says what its config.yaml would
+        status.total_steps = run_folder.read_summary(folder).get("steps")
+    config = run_folder.saved_config(folder) if status.open else None
     if config is not None:
         status.total_steps = config.get("total_steps")
     portable_dir = ((config or {}).get("checkpoint") or {}).get("portable_dir")
@@ -175,9 +177,8 @@ def unfinished_sweeps(root: Path, now: float | None = None) -> dict[Path, list[J
         raise ValueError(f"no such folder: {root}")
     sweeps = defaultdict(list)
     for folder in run_folder.job_folders(root):
-        status = job_status(folder, now)
-        if status.open:
-            sweeps[folder.parent].append(status)
+        if run_folder.job_status(folder) in OPEN_STATES:  # a finished job's files stay unread
+            sweeps[folder.parent].append(job_status(folder, now))
     return dict(sweeps)
 
 

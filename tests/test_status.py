@@ -8,7 +8,7 @@ import torch
 from ail import formats, run_folder
 from ail.metrics import COLUMNS
 from ail.report.figures import draw_progress
-from ail.status import job_status, lines, main
+from ail.status import job_status, lines, main, unfinished_sweeps
 from tests.commands import run_commands
 
 
@@ -59,6 +59,17 @@ def test_a_finished_run_has_nothing_left_and_a_folder_without_metrics_no_step(tm
     started = job_status(tmp_path / "b")  # killed before its first evaluation
     assert (started.state, started.step, started.eta_s) == ("unfinished", None, None)
     assert job_status(tmp_path / "c").state == "not started"
+
+
+def test_a_finished_runs_budget_comes_from_its_summary_and_unfinished_skips_it(tmp_path):
+    """A finished job's config.yaml is not read (at ~50 ms a file, the record's hundreds of
+    folders made `--unfinished` take half a minute): its summary holds the budget."""
+    done = make_run(tmp_path / "sweep" / "seed=0", 4000, [(4000, 20.0, 0.9)], finished=True)
+    (done / run_folder.CONFIG).write_text("total_steps: [unclosed\n")  # would fail to parse
+    assert (job_status(done).state, job_status(done).total_steps) == ("finished", 4000)
+    make_run(tmp_path / "sweep" / "seed=1", 4000, [(2000, 10.0, 0.5)])
+    (unfinished,) = unfinished_sweeps(tmp_path)[tmp_path / "sweep"]
+    assert (unfinished.folder.name, unfinished.total_steps) == ("seed=1", 4000)
 
 
 def test_the_totals_line_counts_the_states_and_the_steps_left(tmp_path):

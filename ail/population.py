@@ -4,7 +4,8 @@ The launcher of every sweep unless `hydra/launcher=` names another (conf/config.
     python -m ail.train reward=sqrt -m seed=0,1,2,3,4       # populations of 3 and 2 on 2 cores
     python -m ail.train -m +experiment=table1 hydra.launcher.processes=1 hydra.launcher.size=40
 
-The launcher composes every job's config as Hydra's own launcher would, leaves finished jobs
+The launcher composes every job's config as Hydra's own launcher would (jobs that differ only
+in plain values such as seeds share one composition, `job_configs_of`), leaves finished jobs
 as they are, and groups the others into populations of at most `size` members: jobs whose
 configs are equal but for seed, reward shape and folder, and whose checkpoints (if any) stopped
 at the same step, split so that each of `processes` cores gets members. Each population is one
@@ -29,9 +30,10 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 from ail import formats, run_folder
 from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
-from ail.config import FolderConflict
+from ail.config import FolderConflict, job_folder_name
 from ail.demonstrations import expert_samples
 from ail.schedule import discriminator_schedules
+from ail.sweep import job_configs
 from ail.train import NumericalError, _label, shared_config, train_population
 from ail.validation import (
     check_folder_config,
@@ -192,6 +194,34 @@ def job_config(hydra_context, config: DictConfig, overrides: list[str], index: i
     return task
 
 
+JOB_SUBDIR = "${ail.job:${hydra.overrides.task}}"  # conf/config.yaml's hydra.sweep.subdir
+
+
+def job_configs_of(
+    hydra_context, config: DictConfig, overrides: list[list[str]], first_index: int
+) -> list[DictConfig]:
+    """Every job's config as `job_config` gives it. Where the job folders are named as
+    conf/config.yaml names them, jobs that differ only in plain values (seeds) share one
+    composition (`ail.sweep.job_configs`; 0.3 s each: fig2's 720 jobs compose 144 times); a
+    job whose config would read Hydra's per-job node (`${hydra:...}`) is composed by Hydra."""
+    if OmegaConf.to_container(config.hydra.sweep, resolve=False)["subdir"] != JOB_SUBDIR:
+        return [
+            job_config(hydra_context, config, job, first_index + i)
+            for i, job in enumerate(overrides)
+        ]
+    sweep_dir = Path(str(config.hydra.sweep.dir))
+    cfgs = []
+    composed = job_configs(overrides, config.hydra.job.config_name)
+    for index, (job, cfg) in enumerate(zip(overrides, composed, strict=True)):
+        task = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+        task.output_dir = str((sweep_dir / job_folder_name(job)).absolute())
+        if "${hydra:" in OmegaConf.to_yaml(task):
+            task = job_config(hydra_context, config, job, first_index + index)
+        OmegaConf.resolve(task)
+        cfgs.append(task)
+    return cfgs
+
+
 def checked_keys(cfgs: list[DictConfig]) -> tuple[dict, dict]:
     """Each job's `job_key`, or the error that stops it alone (FolderConflict: someone else's
     folder, left as it was; any other: written to the job's error.txt)."""
@@ -214,10 +244,7 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
     configure_log(config.hydra.hydra_logging, config.hydra.verbose)
     Path(str(config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
     overrides = [list(o) for o in job_overrides]
-    cfgs = [
-        job_config(launcher.hydra_context, config, o, initial_job_idx + i)
-        for i, o in enumerate(overrides)
-    ]
+    cfgs = job_configs_of(launcher.hydra_context, config, overrides, initial_job_idx)
     keys, results = checked_keys(cfgs)
     processes = available_cores() if launcher.processes is None else launcher.processes
     populations = group(keys, cfgs, launcher.size, processes)

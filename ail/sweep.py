@@ -68,12 +68,12 @@ def is_plain_value(override: Override) -> bool:
     )
 
 
-def job_configs(jobs: list[list[str]]) -> Iterator[DictConfig]:
-    """Each job's config as `compose("config", overrides=job)` gives it, inside an initialized
-    config dir. Hydra composes the defaults from the group choices and then applies the plain
-    values in order; so jobs that differ only in plain values (a preset's seeds) share one
-    composition of the rest (about 0.3 s each), and each gets a copy with its own values
-    applied as Hydra applies them."""
+def job_configs(jobs: list[list[str]], config_name: str = "config") -> Iterator[DictConfig]:
+    """Each job's config as `compose(config_name, overrides=job)` gives it, where Hydra is
+    initialized (a config dir, or the running app). Hydra composes the defaults from the group
+    choices and then applies the plain values in order; so jobs that differ only in plain
+    values (a preset's seeds) share one composition of the rest (about 0.3 s each), and each
+    gets a copy with its own values applied as Hydra applies them."""
     parser = OverridesParser.create()
     composed: dict[tuple[str, ...], DictConfig] = {}
     for job in jobs:
@@ -81,7 +81,7 @@ def job_configs(jobs: list[list[str]]) -> Iterator[DictConfig]:
         values = [o for o in parsed if is_plain_value(o)]
         rest = tuple(o.input_line for o in parsed if not is_plain_value(o))
         if rest not in composed:
-            composed[rest] = compose("config", overrides=list(rest))
+            composed[rest] = compose(config_name, overrides=list(rest))
         cfg = copy.deepcopy(composed[rest])
         for override in values:
             OmegaConf.update(cfg, override.key_or_group, override.value(), merge=True)

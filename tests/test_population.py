@@ -419,3 +419,55 @@ def test_a_td3_runs_wandb_group_names_its_sweep_and_what_ran(tmp_path):
     assert wandb_group(saved_before_the_key, job) == wandb_group(ppo, job)
     longer = make_cfg(["rl.lr_horizon=10000000"], output_dir=job)
     assert wandb_group(longer, job) != wandb_group(ppo, job)
+
+
+LAUNCHED = [  # (command, whether Hydra composes each job)
+    (["+experiment=smoke"], False),  # the four algorithms: group choices only
+    (["+experiment=fig2", "env=reacher", "reward=sqrt,logit", "seed=0,1"], False),  # experts=
+    (["reward=sqrt", "algo=wgail_td3", "seed=0,1,2", "hydra.launcher.processes=1"], False),
+    # read Hydra's per-job node: composed by Hydra, job by job
+    (["seed=0,1", "logger.group=${hydra:job.num}"], True),
+    (["seed=0,1", "hydra.sweep.subdir=${hydra.job.num}"], True),
+]
+
+
+@pytest.mark.parametrize(
+    "command, by_hydra", LAUNCHED, ids=lambda v: " ".join(v) if isinstance(v, list) else str(v)
+)
+def test_the_launcher_composes_each_job_as_hydras_own_sweep_does(
+    command, by_hydra, tmp_path, monkeypatch
+):
+    """`job_configs_of` shares the composition of jobs that differ in plain values; every job's
+    config is still the one Hydra's `load_sweep_config` gives it, folder included."""
+    from types import SimpleNamespace
+
+    from hydra import initialize_config_dir
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
+    from hydra._internal.utils import create_config_search_path
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    from ail import CONF_DIR, population
+    from ail.population import job_config, job_configs_of
+    from ail.sweep import list_jobs
+
+    one_by_one = []
+    monkeypatch.setattr(
+        population, "job_config", lambda *args: one_by_one.append(args) or job_config(*args)
+    )
+
+    command = [*command, f"hydra.sweep.dir={tmp_path}"]
+    fixed = [o for o in command if "," not in o]
+    jobs = [[o for o in job if not o.startswith("hydra.")] for job in list_jobs(command)]
+    loader = ConfigLoaderImpl(config_search_path=create_config_search_path(str(CONF_DIR)))
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        master = loader.load_configuration("config", fixed, RunMode.MULTIRUN)
+        HydraConfig.instance().set_config(master)
+        context = SimpleNamespace(config_loader=loader)
+        shared = job_configs_of(context, master, jobs, 0)
+        alone = [job_config(context, master, job, i) for i, job in enumerate(jobs)]
+    assert len(jobs) > 1
+    for job, cfg, expected in zip(jobs, shared, alone, strict=True):
+        assert OmegaConf.to_yaml(cfg) == OmegaConf.to_yaml(expected), job
+    assert len({cfg.output_dir for cfg in shared}) == len(jobs)
+    assert len(one_by_one) == (len(jobs) if by_hydra else 0)

@@ -44,6 +44,7 @@ from ail.validation import one_line
 RATE_ROWS = 10
 UNFINISHED = "--unfinished"
 OPEN_STATES = ("unfinished", "failed")  # what --unfinished lists
+FINISHED_STATES = ("finished", "resumed")  # a summary.json answers for them
 UNREADABLE = "unreadable"
 
 
@@ -65,7 +66,7 @@ class JobStatus:
 
     @property
     def steps_left(self) -> int:
-        if self.state in ("finished", "resumed") or self.total_steps is None:
+        if self.state in FINISHED_STATES or self.total_steps is None:
             return 0
         return self.total_steps - (self.step or 0)
 
@@ -79,7 +80,7 @@ class JobStatus:
 def job_status(folder: Path, now: float | None = None) -> JobStatus:
     """What `folder`'s files say of its run (see `ail.run_folder`)."""
     status = JobStatus(folder, run_folder.job_status(folder))
-    if status.state in ("finished", "resumed"):  # its summary says what its config.yaml would
+    if status.state in FINISHED_STATES:  # its summary says what its config.yaml would
         status.total_steps = run_folder.read_summary(folder).get("steps")
     config = run_folder.saved_config(folder) if status.open else None
     if config is not None:

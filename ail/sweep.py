@@ -77,9 +77,10 @@ def job_configs(jobs: list[list[str]], config_name: str = "config") -> Iterator[
     parser = OverridesParser.create()
     composed: dict[tuple[str, ...], DictConfig] = {}
     for job in jobs:
-        parsed = parser.parse_overrides(job)
-        values = [o for o in parsed if is_plain_value(o)]
-        rest = tuple(o.input_line for o in parsed if not is_plain_value(o))
+        values, others = [], []
+        for override in parser.parse_overrides(job):
+            (values if is_plain_value(override) else others).append(override)
+        rest = tuple(o.input_line for o in others)
         if rest not in composed:
             composed[rest] = compose(config_name, overrides=list(rest))
         cfg = copy.deepcopy(composed[rest])

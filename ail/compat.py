@@ -5,11 +5,14 @@ result, or, where none keeps results identical, fails in one line that says what
 """
 
 import itertools
+from pathlib import Path
 
 import gymnasium as gym
 import torch
+import yaml
 from hydra.core.override_parser.types import Override
 from hydra.errors import HydraException
+from omegaconf import OmegaConf
 
 from ail.provenance import cpu_flags
 
@@ -99,3 +102,48 @@ def sweep_jobs(overrides: list[Override]) -> list[list[str]]:
                 f"BasicSweeper does not support sweep type : {override.value_type.name}"
             )
     return [list(job) for job in itertools.product(*choices.values())]
+
+
+def _c_yaml_loader() -> type | None:
+    """OmegaConf's YAML rules (`omegaconf._utils.get_yaml_loader`: its float pattern, no
+    timestamps, its constructors, no duplicate key) on PyYAML's C parser; None without either."""
+    try:
+        from omegaconf._utils import get_yaml_loader
+    except ImportError:
+        return None
+    if not hasattr(yaml, "CSafeLoader"):  # PyYAML built without libyaml
+        return None
+    rules = get_yaml_loader()
+
+    class Loader(yaml.CSafeLoader):
+        yaml_implicit_resolvers = rules.yaml_implicit_resolvers
+        yaml_constructors = rules.yaml_constructors
+
+        def construct_mapping(self, node, deep=False):
+            keys = set()
+            for key, _ in node.value:
+                if key.tag == yaml.resolver.BaseResolver.DEFAULT_SCALAR_TAG:
+                    if key.value in keys:
+                        raise yaml.constructor.ConstructorError(
+                            "while constructing a mapping", node.start_mark,
+                            f"found duplicate key {key.value}", key.start_mark,
+                        )  # fmt: skip
+                    keys.add(key.value)
+            return super().construct_mapping(node, deep=deep)
+
+    return Loader
+
+
+_YAML_LOADER = _c_yaml_loader()
+
+
+def load_yaml_config(path: Path) -> dict:
+    """A saved config.yaml as plain containers, as `OmegaConf.to_container(OmegaConf.load(path),
+    resolve=False)` reads it, ~17x faster (measured on the record's 308 config.yaml): PyYAML's
+    C parser with OmegaConf's rules (its private `get_yaml_loader`), else (or for a file that
+    is not a mapping) OmegaConf itself."""
+    if _YAML_LOADER is not None:
+        read = yaml.load(Path(path).read_text(encoding="utf-8"), Loader=_YAML_LOADER)
+        if isinstance(read, dict):
+            return read
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=False)  # or its error

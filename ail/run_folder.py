@@ -15,7 +15,7 @@ import json
 import traceback
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from ail import compat
 
 CONFIG = "config.yaml"
 METRICS = "metrics.csv"
@@ -52,7 +52,7 @@ def saved_config(folder: Path) -> dict | None:
     path = Path(folder) / CONFIG
     if not path.exists():
         return None
-    return OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    return compat.load_yaml_config(path)
 
 
 def find_checkpoint(folder: Path, portable_dir: str | Path | None) -> Path | None:

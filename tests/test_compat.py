@@ -1,16 +1,18 @@
 """`ail.compat`: each private API of the installed (locked) libraries gives what its helper's
 fallback gives with the private API taken away, or the helper says in one line what is gone."""
 
+import math
 import sys
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+import yaml
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 
-from ail import compat
+from ail import PROJECT_ROOT, compat
 from ail.envs import Collector, env_state, load_env_state, make_resumable_env
 from ail.sweep import list_jobs
 from tests.conftest import make_cfg
@@ -165,3 +167,53 @@ def test_a_presets_jobs_are_the_same_through_the_public_expansion(monkeypatch):
     private = list_jobs(["+experiment=table1"])
     without_private_sweeper(monkeypatch)
     assert list_jobs(["+experiment=table1"]) == private and len(private) == 240
+
+
+YAML_CASES = {
+    "floats": "a: 1e-3\nb: 1.5E+2\nc: .5\nd: -.inf\ne: 3.\nf: 1_000.5\ng: '1e-3'\n",
+    "no timestamps": "day: 2026-12-24\nwhen: 2026-12-24 10:00:00\n",
+    "scalars": "i: 7\nj: -0x1F\nyes_: yes\nno_: off\nnone: null\ntilde: ~\ns: ${env.name}\n",
+    "nesting": "env:\n  name: hopper\n  kwargs: {a: 1, b: [1, 2.5e-4, x]}\nlist: [[1], {k: v}]\n",
+    "int keys": "1: one\n2.5: two\ntrue: t\n",
+    "not a mapping": "[1, 2, {a: 1e-3}]\n",
+    "empty": "",
+    "a path": "p: !!python/object/apply:pathlib.PosixPath [/tmp, x]\n",
+}
+
+
+def read_both_ways(path, monkeypatch):
+    fast = compat.load_yaml_config(path)
+    with monkeypatch.context() as patch:
+        patch.setattr(compat, "_YAML_LOADER", None)
+        return fast, compat.load_yaml_config(path)
+
+
+@pytest.mark.parametrize("case", YAML_CASES)
+def test_a_config_yaml_reads_as_omegaconf_reads_it(case, tmp_path, monkeypatch):
+    path = tmp_path / "config.yaml"
+    path.write_text(YAML_CASES[case])
+    assert compat._YAML_LOADER is not None  # requirements.lock's PyYAML has its C parser
+    fast, fallback = read_both_ways(path, monkeypatch)
+    assert fast == fallback and type(fast) is type(fallback)
+    if case == "floats":
+        assert fast["a"] == 0.001 and fast["g"] == "1e-3" and math.isinf(fast["d"])
+    if case == "no timestamps":
+        assert fast == {"day": "2026-12-24", "when": "2026-12-24 10:00:00"}
+
+
+def test_every_committed_config_yaml_reads_as_omegaconf_reads_it(monkeypatch):
+    configs = sorted((PROJECT_ROOT / "multirun").glob("**/config.yaml"))
+    assert len(configs) > 100
+    for path in configs:
+        fast, fallback = read_both_ways(path, monkeypatch)
+        assert fast == fallback, path
+
+
+def test_a_config_yaml_with_a_key_twice_fails_as_omegaconfs_does(tmp_path, monkeypatch):
+    path = tmp_path / "config.yaml"
+    path.write_text("seed: 0\nenv:\n  name: hopper\n  name: ant\n")
+    with pytest.raises(yaml.constructor.ConstructorError, match="found duplicate key name"):
+        compat.load_yaml_config(path)
+    monkeypatch.setattr(compat, "_YAML_LOADER", None)
+    with pytest.raises(yaml.constructor.ConstructorError, match="found duplicate key name"):
+        compat.load_yaml_config(path)

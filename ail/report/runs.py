@@ -24,7 +24,7 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ail import CONF_DIR
+from ail import CONF_DIR, compat
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, env_kwargs, flatten
 from ail.files import sha256_of
 from ail.metrics import FINAL_WINDOW, algo_name
@@ -242,7 +242,7 @@ def task_label(env: DictConfig) -> str:
 
 
 def load_run(folder: Path) -> Run:
-    cfg = OmegaConf.load(folder / CONFIG)
+    cfg = OmegaConf.create(compat.load_yaml_config(folder / CONFIG))
     settings = _flatten(OmegaConf.to_container(cfg, resolve=True))
     steps, normalized = read_evaluations(folder / METRICS)
     summary = folder / SUMMARY

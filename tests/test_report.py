@@ -822,6 +822,28 @@ def test_aggregate_intervals_do_not_depend_on_numpys_global_generator():
     assert estimates[0] == estimates[1]
 
 
+@pytest.mark.parametrize("scores", ["ties", "continuous", "equal columns and NaN"])
+def test_the_probability_of_improvement_is_rliables_to_the_bit(scores):
+    from rliable import metrics
+
+    from ail.report.aggregate import probability_of_improvement
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        runs_x, runs_y, tasks = rng.integers(1, 8, size=3)
+        if scores == "ties":  # few distinct values: many ties within and across the two
+            x, y = (rng.integers(0, 4, (n, tasks)) / 3 for n in (runs_x, runs_y))
+        else:
+            x, y = rng.normal(size=(runs_x, tasks)), rng.normal(size=(runs_y, tasks))
+        if scores == "equal columns and NaN":
+            y[: min(runs_x, runs_y), 0] = x[: min(runs_x, runs_y), 0]
+            y = x.copy() if runs_x == runs_y and rng.random() < 0.5 else y
+            x[rng.integers(runs_x), rng.integers(tasks)] = np.nan if rng.random() < 0.3 else 0.0
+        theirs, ours = metrics.probability_of_improvement(x, y), probability_of_improvement(x, y)
+        assert type(ours) is type(theirs)
+        assert ours == theirs or (math.isnan(ours) and math.isnan(theirs)), (x, y)
+
+
 def test_a_report_of_the_same_runs_writes_the_same_bytes(grid_report, tmp_path):
     # a committed docs/results must not change when nothing it reads did
     report, out = grid_report

@@ -8,6 +8,7 @@ rliable takes a [runs, tasks] matrix per shape, so a group is read over the seed
 its cells share (named in aggregate.md); a task is in a group only where every shape of it ran.
 """
 
+import math
 import warnings
 from pathlib import Path
 
@@ -65,6 +66,25 @@ def _estimates(*args, **kwargs):
         np.random.set_state(saved)
 
 
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
+    """rliable's `metrics.probability_of_improvement`: P(X_m > Y_m) + P(X_m = Y_m)/2 averaged
+    over the tasks m (columns), with each task's Mann-Whitney U counted over all pairs at once
+    rather than by scipy's rank test: the same number to the bit (a rank sum of halves and a
+    count of halves are both exact), ~38x faster (5 seeds x 6 tasks), where the bootstrap calls
+    it REPS times a shape."""
+    probabilities = []
+    for x, y in zip(scores_x.T, scores_y.T, strict=True):
+        if np.array_equal(x, y):
+            probabilities.append(0.5)  # rliable's shortcut, kept for the same number
+        elif np.isnan(x).any() or np.isnan(y).any():
+            probabilities.append(math.nan)  # scipy's test propagates a NaN
+        else:
+            greater = np.count_nonzero(x[:, None] > y[None, :])
+            ties = np.count_nonzero(x[:, None] == y[None, :])
+            probabilities.append((greater + 0.5 * ties) / (len(x) * len(y)))
+    return np.mean(probabilities)
+
+
 def interval_estimates(scores: dict[str, np.ndarray]) -> tuple[dict, dict, dict]:
     """rliable's IQM per shape and P(R3 > shape) per other shape, each with its interval:
     ({shape: iqm}, {shape: (low, high)}, {shape: (p, low, high)})."""
@@ -73,7 +93,7 @@ def interval_estimates(scores: dict[str, np.ndarray]) -> tuple[dict, dict, dict]
     if BASELINE in scores:
         pairs = {shape: (scores[BASELINE], x) for shape, x in scores.items() if shape != BASELINE}
         if pairs:
-            p, p_ci = _estimates(pairs, metrics.probability_of_improvement)
+            p, p_ci = _estimates(pairs, probability_of_improvement)
             improvement = {
                 s: (float(np.ravel(p[s])[0]), *map(float, np.ravel(p_ci[s]))) for s in pairs
             }

@@ -835,10 +835,10 @@ def test_the_probability_of_improvement_is_rliables_to_the_bit(scores):
             x, y = (rng.integers(0, 4, (n, tasks)) / 3 for n in (runs_x, runs_y))
         else:
             x, y = rng.normal(size=(runs_x, tasks)), rng.normal(size=(runs_y, tasks))
-        if scores == "equal columns and NaN":
+        if scores == "equal columns and NaN":  # the NaN first, so a copy keeps its columns equal
+            x[rng.integers(runs_x), rng.integers(tasks)] = np.nan if rng.random() < 0.3 else 0.0
             y[: min(runs_x, runs_y), 0] = x[: min(runs_x, runs_y), 0]
             y = x.copy() if runs_x == runs_y and rng.random() < 0.5 else y
-            x[rng.integers(runs_x), rng.integers(tasks)] = np.nan if rng.random() < 0.3 else 0.0
         theirs, ours = metrics.probability_of_improvement(x, y), probability_of_improvement(x, y)
         assert type(ours) is type(theirs)
         assert ours == theirs or (math.isnan(ours) and math.isnan(theirs)), (x, y)

@@ -293,11 +293,6 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     return Counters(**states[0]["counters"])
 
 
-def checkpoint_step(path: Path) -> int:
-    """The step a checkpoint was saved at, read lazily (a TD3 replay buffer stays on disk)."""
-    return formats.load(path, mmap=True)["counters"]["steps"]
-
-
 def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> Path | None:
     """`run_folder.find_checkpoint`; a portable copy's best.pt and metrics.csv then seed the
     run folder."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
+from hydra.errors import MissingConfigException
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 
@@ -295,3 +296,18 @@ def register_configs() -> None:
     cs.store(name="base_config", node=Config)
     cs.store(group="schema/rl", name="ppo", node=PPOConfig, package="rl")
     cs.store(group="schema/rl", name="td3", node=TD3Config, package="rl")
+
+
+def one_line(err: Exception) -> str:
+    """A composition error in one line: its first line (with the next where the first only
+    announces it, as Hydra's "... raised while composing config:"), its cause, the valid
+    options."""
+    lines = str(err).splitlines()
+    message = lines[0]
+    if message.endswith(":") and len(lines) > 1:
+        message += f" {lines[1].strip()}"
+    if err.__cause__ is not None:
+        message += f": {str(err.__cause__).splitlines()[0]}"
+    if isinstance(err, MissingConfigException) and err.options:
+        message += f" (valid: {', '.join(err.options)})"
+    return message

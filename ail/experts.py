@@ -24,14 +24,14 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations, formats, run_folder
-from ail.config import differing_keys, env_kwargs, register_configs
+from ail.config import differing_keys, env_kwargs, one_line, register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
 from ail.metrics import normalized
 from ail.provenance import library_versions
 from ail.td3 import TD3
 from ail.train import train
-from ail.validation import one_line, validate
+from ail.validation import validate
 
 EPISODES = 20  # recorded expert trajectories per task
 RANDOM_EPISODES = 20  # random-policy episodes for the normalization anchor

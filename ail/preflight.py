@@ -15,17 +15,14 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations, formats, run_folder
-from ail.config import ConfigError, job_folder_name, register_configs
-from ail.sweep import job_configs, jobs_of, sweep_overrides
+from ail.config import ConfigError, job_folder_name, one_line
+from ail.sweep import MULTIRUN_FLAGS, job_configs, jobs_of, sweep_overrides
 from ail.validation import (
     check_folder_config,
     check_launcher,
     finished,
-    one_line,
     validate,
 )
-
-MULTIRUN_FLAGS = ("-m", "--multirun")
 
 
 def preflight(argv: list[str]) -> None:
@@ -174,38 +171,3 @@ def check_job_folders(folder: Path, jobs: list[list[str]], multirun: bool) -> No
                 saved = formats.load(checkpoint, mmap=True)["config"]  # the buffer stays on disk
                 requested = OmegaConf.to_container(cfg, resolve=True)
                 check_folder_config(saved, requested, checkpoint)
-
-
-DATED_SWEEP_DIR = "multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}"  # conf/config.yaml's
-SWEEPS_DIR = "multirun/sweeps"  # ad-hoc sweeps; multirun/<preset>/ is the presets' (committed)
-
-
-def named_sweep_dir(argv: list[str]) -> list[str]:
-    """`argv` of a sweep with `hydra.sweep.dir=multirun/sweeps/<name>` added, where <name> is
-    what the sweep is: its fixed (not swept) overrides, as `ail.config.job_folder_name` names a
-    job (`multirun/sweeps/algo=wgail_td3,reward=sqrt/` for `reward=sqrt algo=wgail_td3 -m
-    seed=0,1`). So
-    re-running an ad-hoc sweep resumes it, as a preset's does. Left as it is where the
-    command line or a preset names the folder, or without -m."""
-    given = [a for a in argv if a not in MULTIRUN_FLAGS]
-    if len(given) == len(argv) or any(a.startswith("--") for a in given):
-        return argv  # no sweep, or Hydra's own flags (--cfg, --help)
-    try:
-        parsed = OverridesParser.create().parse_overrides(given)
-        fixed = [o.input_line for o in parsed if not o.is_sweep_override()]
-        register_configs()  # the schemas: `ail.status` imports no module that registers them
-        with initialize_config_dir(str(CONF_DIR), version_base=None):
-            cfg = compose("config", overrides=fixed, return_hydra_config=True)
-    except Exception:  # bad input: `preflight` names it
-        return argv
-    if OmegaConf.to_container(cfg.hydra.sweep, resolve=False)["dir"] != DATED_SWEEP_DIR:
-        return argv  # the command line or a preset chose it
-    name = job_folder_name(fixed).replace("'", "\\'")
-    return [*argv, f"hydra.sweep.dir='{SWEEPS_DIR}/{name}'"]  # quoted: the name holds = and ,
-
-
-def multirun_flag_first(argv: list[str]) -> list[str]:
-    """Hydra's parser wants `-m` before the overrides; accept it anywhere, as in
-    `python -m ail.train reward=sqrt -m seed=0,1`."""
-    flags = [a for a in argv if a in MULTIRUN_FLAGS]
-    return flags + [a for a in argv if a not in MULTIRUN_FLAGS]

@@ -15,7 +15,7 @@ import json
 import traceback
 from pathlib import Path
 
-from ail import compat
+from ail import compat, formats
 
 CONFIG = "config.yaml"
 METRICS = "metrics.csv"
@@ -53,6 +53,11 @@ def saved_config(folder: Path) -> dict | None:
     if not path.exists():
         return None
     return compat.load_yaml_config(path)
+
+
+def checkpoint_step(path: Path) -> int:
+    """The step a checkpoint was saved at, read lazily (a TD3 replay buffer stays on disk)."""
+    return formats.load(path, mmap=True)["counters"]["steps"]
 
 
 def find_checkpoint(folder: Path, portable_dir: str | Path | None) -> Path | None:

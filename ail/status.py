@@ -32,12 +32,9 @@ from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import run_folder
-from ail.checkpoints import checkpoint_step
-from ail.config import job_folder_name
+from ail.config import job_folder_name, one_line
 from ail.formats import FormatError
-from ail.preflight import MULTIRUN_FLAGS, named_sweep_dir
-from ail.sweep import counted_jobs, jobs_of, sweep_config
-from ail.validation import one_line
+from ail.sweep import MULTIRUN_FLAGS, counted_jobs, jobs_of, named_sweep_dir, sweep_config
 
 # The rate: the median of the rates between the last 11 evaluations (20k steps by default),
 # so one interval a pause or a burst of other work stretched does not set it.
@@ -89,7 +86,7 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     checkpoint = run_folder.find_checkpoint(folder, portable_dir) if status.open else None
     if checkpoint is not None:
         try:
-            status.resumes_from = checkpoint_step(checkpoint)
+            status.resumes_from = run_folder.checkpoint_step(checkpoint)
         except (OSError, RuntimeError, EOFError, KeyError, UnpicklingError, FormatError):
             status.resumes_from = UNREADABLE  # its resume will say why, in one line
     metrics = folder / run_folder.METRICS

@@ -35,7 +35,6 @@ from ail.checkpoints import (
     Member,
     Parts,
     Terminated,
-    checkpoint_step,
     install_stop_handlers,
     mid_segment_states,
     restore,
@@ -196,7 +195,7 @@ def check_finite(metrics: list[dict], parts: Parts, step: int, members: list[Mem
         if bad:
             checkpoint = member.out_dir / run_folder.CHECKPOINT
             last = (
-                f"{checkpoint} (step {checkpoint_step(checkpoint)})"
+                f"{checkpoint} (step {run_folder.checkpoint_step(checkpoint)})"
                 if checkpoint.exists()
                 else "none yet"
             )
@@ -434,7 +433,7 @@ def interrupted_line(out_dir: Path, overrides: list[str]) -> str:
     checkpoint = out_dir / run_folder.CHECKPOINT
     if not checkpoint.exists():
         return f"interrupted before the first checkpoint in {out_dir}; start again: {command}"
-    step = checkpoint_step(checkpoint)
+    step = run_folder.checkpoint_step(checkpoint)
     return f"interrupted; {out_dir} keeps its checkpoint of step {step}. Resume: {command}"
 
 
@@ -518,7 +517,8 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
-    from ail.preflight import multirun_flag_first, named_sweep_dir, preflight
+    from ail.preflight import preflight
+    from ail.sweep import multirun_flag_first, named_sweep_dir
 
     sys.argv[1:] = named_sweep_dir(multirun_flag_first(sys.argv[1:]))
     preflight(sys.argv[1:])

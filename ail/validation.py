@@ -11,7 +11,6 @@ import importlib
 from pathlib import Path
 
 import torch
-from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -147,21 +146,6 @@ def resolve_device(name: str) -> torch.device:
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ConfigError("device=cuda, but no CUDA GPU is visible: use device=cpu")
     return device
-
-
-def one_line(err: Exception) -> str:
-    """A composition error in one line: its first line (with the next where the first only
-    announces it, as Hydra's "... raised while composing config:"), its cause, the valid
-    options."""
-    lines = str(err).splitlines()
-    message = lines[0]
-    if message.endswith(":") and len(lines) > 1:
-        message += f" {lines[1].strip()}"
-    if err.__cause__ is not None:
-        message += f": {str(err.__cause__).splitlines()[0]}"
-    if isinstance(err, MissingConfigException) and err.options:
-        message += f" (valid: {', '.join(err.options)})"
-    return message
 
 
 def check_folder_config(saved: dict, requested: dict, what: Path) -> None:

@@ -17,7 +17,7 @@ import torch
 import yaml
 from omegaconf import OmegaConf
 
-from ail import checkpoints, ppo
+from ail import checkpoints, ppo, run_folder
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
 from ail.population import checked_keys, describe, group, identity, train_members
@@ -356,7 +356,7 @@ def test_members_whose_checkpoints_are_at_different_steps_are_refused(
     with pytest.raises(ConfigError, match=r"checkpoints are at different steps \[1024, 2048\]"):
         train_population([ahead, behind], [[], []])
     assert [rows(folder) for folder in folders] == before
-    assert [checkpoints.checkpoint_step(f / "checkpoint.pt") for f in folders] == [2048, 1024]
+    assert [run_folder.checkpoint_step(f / "checkpoint.pt") for f in folders] == [2048, 1024]
 
 
 def test_a_member_that_hits_a_nan_fails_alone_and_the_others_finish(

@@ -11,9 +11,9 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from ail import CONF_DIR, PROJECT_ROOT
-from ail.preflight import MULTIRUN_FLAGS, check_choices, multirun_flag_first, named_sweep_dir
+from ail.preflight import check_choices
 from ail.status import main as status_main
-from ail.sweep import list_jobs
+from ail.sweep import MULTIRUN_FLAGS, list_jobs, multirun_flag_first, named_sweep_dir
 from ail.validation import validate
 
 README = PROJECT_ROOT / "README.md"

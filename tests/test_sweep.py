@@ -107,7 +107,7 @@ def test_a_rerun_ad_hoc_sweep_resumes_its_own_folder_and_says_what_it_skipped(
 
 
 def test_the_dated_sweep_folder_is_the_one_the_command_line_renames():
-    from ail.preflight import DATED_SWEEP_DIR
+    from ail.sweep import DATED_SWEEP_DIR
 
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         cfg = compose("config", return_hydra_config=True)

@@ -17,7 +17,8 @@ import torch
 import yaml
 from omegaconf import OmegaConf
 
-from ail import checkpoints, ppo, run_folder
+from ail import PROJECT_ROOT, checkpoints, ppo, run_folder
+from ail.config import differing_keys
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
 from ail.population import checked_keys, describe, group, identity, train_members
@@ -283,25 +284,50 @@ def test_member_folders_pass_the_checks_and_report_of_separate_jobs(tmp_path, ex
     assert cell["n_seeds"] == "2", "both members land in one cell, as two separate seeds would"
 
 
-@pytest.mark.slow
-def test_a_member_on_hopper_scores_within_the_spread_of_separate_runs(tmp_path):
-    """A short Hopper run with the shipped expert: the members' normalized returns lie within
-    the range separate runs of other seeds span (with a margin of their spread)."""
-    args = ["total_steps=30000", "eval.interval=10000", "eval.episodes=3"]
-    cfgs = [make_cfg([*args, f"seed={s}"], output_dir=tmp_path / f"pop{s}") for s in (0, 1, 2)]
-    members = [s["final_normalized_return"] for s in train_population(cfgs, [[]] * 3)]
-    separate = [
-        train(make_cfg([*args, f"seed={s}"], output_dir=tmp_path / f"alone{s}"))[
-            "final_normalized_return"
+def mean_normalized_return(run_dir: Path, steps: range) -> float:
+    """The mean normalized return of a run's evaluations at `steps`."""
+    with open(run_dir / "metrics.csv") as f:
+        values = [
+            float(r["normalized_return"]) for r in csv.DictReader(f) if int(r["step"]) in steps
         ]
-        for s in (3, 4, 5)
+    assert values, run_dir
+    return float(np.mean(values))
+
+
+@pytest.mark.slow  # three members for 200k PPO steps: about ten minutes of a core
+def test_members_learn_hopper_as_the_recorded_separate_runs_of_their_config_did(tmp_path):
+    """Table I's hopper R3 jobs of seeds 0-2, their first 200k steps (the learning rate on the
+    record's 1M-step schedule) trained as one population: each member's mean normalized return
+    over its evaluations from 180k on lies within the range the record's five separate runs of
+    that config span there, widened by two of their standard deviations. By 180k every recorded
+    run has learned to hop, so the band lies far above a member that learned nothing (0)."""
+    budget = 200_000
+    late = range(180_000, budget + 2048)  # to the end of the last 2048-step rollout
+    job = ["+experiment=table1", "env=hopper", "reward=positive_log"]
+    short = [f"total_steps={budget}", "rl.lr_horizon=1000000", "eval.interval=10000"]
+    recorded = sorted(
+        (PROJECT_ROOT / "multirun" / "table1").glob("env=hopper,reward=positive_log,seed=*")
+    )
+    assert len(recorded) == 5
+    cfgs = [
+        make_cfg([*job, *short, f"seed={s}"], output_dir=tmp_path / f"seed={s}") for s in (0, 1, 2)
     ]
-    spread = max(np.std(separate), 0.02)
+    for cfg, folder in zip(cfgs, recorded, strict=False):
+        current = OmegaConf.to_container(cfg, resolve=True)
+        assert differing_keys(run_folder.saved_config(folder), current) == [
+            "eval.interval",
+            "rl.lr_horizon",
+            "total_steps",
+        ]
+
+    train_population(cfgs, [[]] * 3)
+    members = [mean_normalized_return(tmp_path / f"seed={s}", late) for s in (0, 1, 2)]
+    separate = [mean_normalized_return(folder, late) for folder in recorded]
+    margin = 2 * max(float(np.std(separate)), 0.02)
+    low, high = min(separate) - margin, max(separate) + margin
+    assert low > 0.3, separate  # the comparison tells a member that learned from one that did not
     for value in members:
-        assert min(separate) - 2 * spread <= value <= max(separate) + 2 * spread, (
-            members,
-            separate,
-        )
+        assert low <= value <= high, (members, separate)
 
 
 def stop_at_first_checkpoint(monkeypatch, members: int = 1) -> None:

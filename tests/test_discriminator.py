@@ -17,11 +17,11 @@ def batches(mean: float, count: int, seed: int):
         )
 
 
-def make(loss: str) -> Discriminator:
+def make(loss: str, **kwargs) -> Discriminator:
     torch.manual_seed(0)
     normalizer = ObservationNormalizer(OBS)
     normalizer.update(torch.cat([torch.randn(1, 512, OBS) + 1, torch.randn(1, 512, OBS) - 1], 1))
-    return Discriminator(OBS, ACT, normalizer, loss)
+    return Discriminator(OBS, ACT, normalizer, loss, **kwargs)
 
 
 def test_output_is_one_logit_per_pair():
@@ -38,7 +38,6 @@ def test_gan_learns_to_tell_expert_from_policy():
         assert torch.sigmoid(disc(expert_obs, expert_act)).mean() > 0.7
         assert torch.sigmoid(disc(policy_obs, policy_act)).mean() < 0.3
     assert metrics["discriminator/d_expert"] > metrics["discriminator/d_policy"]
-    assert metrics["discriminator/gradient_penalty"] > 0  # (|grad| - 1)^2 of real gradients
 
 
 def test_wgan_critic_scores_expert_higher():
@@ -50,12 +49,19 @@ def test_wgan_critic_scores_expert_higher():
         assert disc(expert_obs, expert_act).mean() > disc(policy_obs, policy_act).mean() + 1.0
 
 
-def test_gradient_penalty_keeps_the_critic_near_1_lipschitz():
-    disc = make("wgan")
-    disc.update(batches(-1.0, 300, 1), batches(1.0, 300, 2))
-    x = torch.randn(256, OBS + ACT, requires_grad=True)
-    (grad,) = torch.autograd.grad(disc.net(x).sum(), x)
-    assert grad.norm(dim=-1).mean() < 2.0
+@pytest.mark.parametrize("loss", ["gan", "wgan"])
+def test_gradient_penalty_keeps_the_discriminator_near_1_lipschitz(loss):
+    """Both losses take the penalty (GAIL's too, as Kostrikov's): trained on the same data
+    without it, the mean input-gradient norm ends well above 2 (GAN 3.6, WGAN 11 here)."""
+
+    def mean_gradient_norm(penalty: float) -> float:
+        disc = make(loss, gradient_penalty=penalty)
+        disc.update(batches(-1.0, 300, 1), batches(1.0, 300, 2))
+        x = torch.randn(256, OBS + ACT, requires_grad=True)
+        (grad,) = torch.autograd.grad(disc.net(x).sum(), x)
+        return grad.norm(dim=-1).mean().item()
+
+    assert mean_gradient_norm(10.0) < 2.0 < mean_gradient_norm(0.0)
 
 
 def test_unknown_loss_is_rejected():

@@ -503,16 +503,20 @@ def test_the_command_line_check_refuses_resuming_a_checkpoint_of_another_config(
         check_job_folders(run_dir, [[*td3, "total_steps=512", "reward=sqrt"]], multirun=False)
 
 
-@pytest.mark.parametrize("old_budget, warned", [(1024, False), (1000, True), (3008, True)])
+@pytest.mark.parametrize(
+    "old_budget, warned",
+    [(3072, False), (2048, True), (1536, True), (1000, True)],
+    ids=["both", "segment-only", "evaluation-only", "neither"],
+)
 def test_a_run_lengthened_from_a_budget_off_its_segments_says_how_it_differs(
     old_budget, warned, caplog
 ):
-    """Lengthened from a budget that ends a checkpoint segment (64-step batches, 512-step
-    segments) and falls on an evaluation, a TD3 run equals a whole run; from any other, the
-    log says it does not."""
+    """Lengthened from a budget that ends a checkpoint segment (64-step batches: 1000 steps
+    round up to 1024-step segments) and falls on an evaluation (every 768), a TD3 run equals
+    a whole run; from any other, the log says it does not."""
     from types import SimpleNamespace
 
-    cfg = make_cfg(["algo=gail_td3", "checkpoint.interval=512", "eval.interval=512",
+    cfg = make_cfg(["algo=gail_td3", "checkpoint.interval=1000", "eval.interval=768",
                     "total_steps=4096"], output_dir="run")  # fmt: skip
     with caplog.at_level("WARNING", logger="ail.train"):
         ail.train.warn_if_lengthened_apart(cfg, old_budget, SimpleNamespace(frames_per_batch=64))
@@ -520,6 +524,6 @@ def test_a_run_lengthened_from_a_budget_off_its_segments_says_how_it_differs(
     assert bool(said) == warned
     expected = (
         f"runs on from its old budget of {old_budget} steps, which is not a multiple of its "
-        "checkpoint segment (512 steps) and of eval.interval (512)"
+        "checkpoint segment (1024 steps) and of eval.interval (768)"
     )
     assert not warned or expected in said[0]

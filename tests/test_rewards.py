@@ -73,8 +73,12 @@ def test_every_shape_is_non_decreasing(a, b):
 
 
 def test_inverse_clamp_is_the_documented_one():
-    assert SHAPES["inverse"](torch.tensor(-100.0)) == SHAPES["inverse"](torch.tensor(-30.0))
-    assert SHAPES["inverse"](torch.tensor(-29.0)) > SHAPES["inverse"](torch.tensor(-30.0))
+    """-1/D clamped at the logit -30, that is at -(1 + e^30), and not a hair above it."""
+    inverse = SHAPES["inverse"]
+    at_clamp = inverse(torch.tensor(-30.0, dtype=torch.float64))
+    assert at_clamp.item() == pytest.approx(-1 - math.exp(30), rel=1e-12)
+    assert inverse(torch.tensor(-100.0, dtype=torch.float64)) == at_clamp
+    assert inverse(torch.tensor(-29.99, dtype=torch.float64)) > at_clamp
 
 
 def test_paper_ids_follow_the_paper_order():
@@ -114,6 +118,23 @@ def test_a_user_shape_is_a_yaml_file_naming_a_function(tmp_path, expert_root):
     logits = parts.discriminator(batch["observation"], batch["action"])
     assert torch.equal(parts.reward_fn.shaped(batch), torch.tanh(logits))
     assert parts.reward_fn.scaler is not None  # the example's normalize: true
+
+
+@pytest.mark.parametrize(
+    "overrides, scaled",
+    [([], True), (["reward.normalize=false"], False), (["reward=env"], False)],
+    ids=["shape", "shape-unscaled", "env"],
+)
+def test_reward_normalize_decides_whether_the_return_is_scaled(
+    tmp_path, expert_root, overrides, scaled
+):
+    """The learner's reward is divided by its return's running std only where `normalize`
+    says so: every shape's YAML says true, the environment's reward (conf/reward/env.yaml) false."""
+    from ail.factory import build
+
+    cfg = make_cfg([f"demonstrations.root={expert_root}", *overrides], output_dir=tmp_path / "run")
+    parts = build([cfg], torch.device("cpu"))
+    assert (parts.reward_fn.scaler is not None) is scaled
 
 
 def test_return_scaler_divides_by_return_std_and_keeps_sign():

@@ -163,9 +163,10 @@ def test_a_run_draws_nothing_from_torchs_or_numpys_global_generators(small_run, 
     assert np.array_equal(np.random.get_state()[1], numpy_state)
 
 
-def test_bad_budget_fails_before_training(small_run):
+def test_bad_budget_fails_before_training(small_run, tmp_path):
     with pytest.raises(ConfigError, match="total_steps must be a positive integer"):
         train(small_run("total_steps=0"))
+    assert not (tmp_path / "run").exists()
 
 
 def test_a_rollout_smaller_than_a_discriminator_batch_is_a_clear_error(small_run):
@@ -243,16 +244,19 @@ def test_discriminator_takes_the_documented_gradient_steps(small_run, monkeypatc
 
 
 @pytest.mark.parametrize(
-    "epoch_over, experts, subsample, expected",
+    "epoch_over, experts, subsample, update_every, expected",
     [
-        ("min", 5, 20, (50, 1 * 5)),  # Kostrikov, 5 trajectories of 200 every 20th: 50 samples
-        ("min", 20, 1, (128, 6 * 5)),  # 800 samples: 6 expert batches, 16 policy batches
-        ("expert", 20, 1, (128, 6 * 5)),
-        ("policy", 20, 1, (128, 16 * 5)),  # 2048 policy samples
+        ("min", 5, 20, 2048, (50, 1 * 5)),  # Kostrikov, 5 trajectories of 200 every 20th: 50
+        ("min", 20, 1, 2048, (128, 6 * 5)),  # 800 samples: 6 expert batches, 16 policy batches
+        ("min", 20, 1, 512, (128, 4 * 5)),  # the policy's 4 batches end the epoch first
+        ("expert", 20, 1, 512, (128, 6 * 5)),
+        ("policy", 20, 1, 2048, (128, 16 * 5)),  # 2048 policy samples
     ],
 )
-def test_discriminator_schedule(epoch_over, experts, subsample, expected):
-    d_cfg = OmegaConf.structured(DiscriminatorConfig(name="gan", epoch_over=epoch_over))
+def test_discriminator_schedule(epoch_over, experts, subsample, update_every, expected):
+    d_cfg = OmegaConf.structured(
+        DiscriminatorConfig(name="gan", epoch_over=epoch_over, update_every=update_every)
+    )
     samples = experts * (200 if subsample == 20 else 40) // subsample
     assert discriminator_schedule(d_cfg, updates_done=10, expert_samples=samples) == expected
     assert discriminator_schedule(d_cfg, 9, samples)[1] == expected[1] // 5 * 100  # warm-up

@@ -47,21 +47,24 @@ def test_features_keep_the_recorded_columns_an_env_observes(tmp_path, absorbing)
     assert np.array_equal(observed[:80, : len(columns)], recorded)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_subsampling_keeps_every_kth_transition_from_an_offset_below_k(tmp_path, seed):
+def test_subsampling_keeps_every_kth_transition_from_an_offset_below_k(tmp_path):
     arrays, _ = fake_demonstrations(tmp_path, length=40)
     # each fake action row is unique: find where every kept row came from
     where = {tuple(row): i for i, row in enumerate(arrays["actions"])}
-    demos = load(tmp_path, 3, subsample=4, selection="random", seed=seed)
-    kept = np.array([where[tuple(row)] for row in demos.actions.numpy()])
-    position = 0
-    for trajectory in demos.trajectories:
-        rows = kept[position : position + 10]
-        position += 10
-        offset = rows[0] - 40 * trajectory
-        assert 0 <= offset < 4
-        assert np.array_equal(rows, 40 * trajectory + np.arange(offset, 40, 4))
-    assert position == len(kept)
+    offsets = set()
+    for seed in range(6):
+        demos = load(tmp_path, 3, subsample=4, selection="random", seed=seed)
+        kept = np.array([where[tuple(row)] for row in demos.actions.numpy()])
+        position = 0
+        for trajectory in demos.trajectories:
+            rows = kept[position : position + 10]
+            position += 10
+            offset = rows[0] - 40 * trajectory
+            assert 0 <= offset < 4
+            assert np.array_equal(rows, 40 * trajectory + np.arange(offset, 40, 4))
+            offsets.add(int(offset))
+        assert position == len(kept)
+    assert len(offsets) > 1, offsets  # drawn, not always the first transition
 
 
 def test_random_selection_is_fixed_by_the_seed_and_differs_between_seeds(tmp_path):

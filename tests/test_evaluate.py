@@ -14,6 +14,7 @@ from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT
 from ail.config import ADDED_KEYS
+from ail.envs import run_episodes
 from ail.evaluate import EVAL_SEED, FrameLog, evaluate, lighten_rendering
 from ail.experts import (
     EPISODES,
@@ -157,3 +158,17 @@ def test_evaluation_episodes_are_none_that_recorded_or_chose_the_expert():
     selected = range(SELECT_SEED, SELECT_SEED + SELECT_EPISODES)
     evaluated = range(EVAL_SEED, EVAL_SEED + 1000)  # a look of up to 1000 episodes
     assert not set(evaluated) & (set(recorded) | set(selected))
+
+
+def test_a_look_plays_its_episodes_from_the_evaluation_seed(run_dir, monkeypatch):
+    import ail.evaluate
+
+    seeds = []
+
+    def recording(envs, policy, episodes, seed, *rest):
+        seeds.append(seed)
+        return run_episodes(envs, policy, episodes, seed, *rest)
+
+    monkeypatch.setattr(ail.evaluate, "run_episodes", recording)
+    evaluate(run_dir, episodes=1)
+    assert seeds == [EVAL_SEED]

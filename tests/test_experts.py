@@ -51,6 +51,10 @@ def test_train_record_load_evaluate(tmp_path):
     ends = np.cumsum(arrays["episode_lengths"]) - 1
     done = arrays["terminated"] | arrays["truncated"]
     assert np.array_equal(np.flatnonzero(done), ends)
+    # each episode's return is its recorded rewards' sum
+    starts = ends + 1 - arrays["episode_lengths"]
+    sums = np.add.reduceat(arrays["rewards"].astype(np.float64), starts)
+    assert meta["episode_returns"] == pytest.approx(sums.tolist(), rel=1e-5)
     assert meta["expert_return_mean"] == pytest.approx(np.mean(meta["episode_returns"]))
     # the expert is the kept policy (one per evaluation) that did best in the selection episodes
     assert sorted(p.name for p in (tmp_path / "hopper" / "training" / "policies").iterdir()) == [

@@ -123,9 +123,11 @@ def test_format_1_pieces_upgrade_to_the_stacked_layout():
     }
     upgraded = formats.upgraded(state, "old.pt")
     assert upgraded["format"] == formats.FORMAT
-    assert upgraded["obs_normalizer"]["count"].shape == (1,)
-    assert upgraded["obs_normalizer"]["mean"].shape == (1, 3)
-    assert upgraded["reward_scaler"]["stats"]["norm.var"].shape == (1, 3)
+    stacked = {"mean": torch.ones(1, 3).double(), "var": torch.full((1, 3), 4.0).double(),
+               "count": torch.tensor([10.0], dtype=torch.float64)}  # fmt: skip
+    for key, value in stacked.items():  # the one member's statistics, values and all
+        assert torch.equal(upgraded["obs_normalizer"][key], value), key
+        assert torch.equal(upgraded["reward_scaler"]["stats"]["norm." + key], value), key
     assert upgraded["reward_scaler"]["running_return"].tolist() == [1.5]
     assert upgraded["counters"] == {
         "steps": 5, "segment": 0, "discriminator_interval": 0, "batch_in_segment": 0,

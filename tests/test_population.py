@@ -131,6 +131,15 @@ def test_a_group_is_split_so_that_every_process_gets_members():
     assert group(same_key, cfgs, size=5, processes=1) == [[0, 1, 2, 3, 4]]
 
 
+def test_jobs_of_different_keys_never_share_a_population_and_the_cap_counts_them_all():
+    """Keys differ where configs (but for seed and shape) or checkpoint steps do: each key is
+    its own populations, while the cap spreads all 5 jobs over the 2 processes (at most 3)."""
+    cfgs = [make_cfg([f"seed={seed}"]) for seed in range(5)]
+    keys = {0: ("a",), 1: ("b",), 2: ("a",), 3: ("b",), 4: ("a",)}
+    assert group(keys, cfgs, size=5, processes=2) == [[0, 2, 4], [1, 3]]
+    assert group(keys, cfgs, size=2) == [[0, 2], [4], [1, 3]]
+
+
 def test_a_sweep_runs_as_populations_by_default_and_basic_runs_jobs_one_by_one(
     tmp_path, expert_root
 ):

@@ -39,10 +39,14 @@ def test_an_interval_says_whether_it_holds_a_value():
 
 
 def test_a_value_printed_to_three_decimals_is_inside_an_interval_it_rounds_into():
-    estimate = mean_with_ci(np.array([-0.00406, -0.00406]))
-    assert not estimate.contains(-0.004)
-    assert estimate.contains(-0.004, rounding=0.0005)
-    assert not estimate.contains(-0.005, rounding=0.0005)
+    below = mean_with_ci(np.array([-0.00406, -0.00406]))  # the value lies above it
+    assert not below.contains(-0.004)
+    assert below.contains(-0.004, rounding=0.0005)
+    assert not below.contains(-0.005, rounding=0.0005)
+    above = mean_with_ci(np.array([-0.00394, -0.00394]))  # the value lies below it
+    assert not above.contains(-0.004)
+    assert above.contains(-0.004, rounding=0.0005)
+    assert not above.contains(-0.003, rounding=0.0005)
 
 
 def test_the_difference_of_two_groups_has_welchs_interval():

@@ -29,15 +29,16 @@ def make_run(folder, total_steps, rows, finished=False):
 
 def test_an_unfinished_run_reads_as_its_step_its_recent_rate_and_the_time_left(tmp_path):
     # 2000 steps every 100 s of running time at first, then every 20 s: the rate is the last
-    # 10 evaluations' (a slow start, as TD3's warm-up is fast, does not count)
-    rows = [(2000 * i, 100.0 * i, 0.01 * i) for i in range(1, 6)]
-    rows += [(10_000 + 2000 * i, 500.0 + 20.0 * i, 0.5) for i in range(1, 11)]
+    # 10 evaluations' (a slow start, as TD3's warm-up is fast, does not count: its 12 intervals
+    # outnumber the 10 fast ones, so the median of all would be the slow rate)
+    rows = [(2000 * i, 100.0 * i, 0.01 * i) for i in range(1, 13)]
+    rows += [(24_000 + 2000 * i, 1200.0 + 20.0 * i, 0.5) for i in range(1, 11)]
     folder = make_run(tmp_path / "seed=0", 100_000, rows)
     status = job_status(folder)
-    assert (status.state, status.step, status.total_steps) == ("unfinished", 30_000, 100_000)
+    assert (status.state, status.step, status.total_steps) == ("unfinished", 44_000, 100_000)
     assert status.normalized_return == 0.5
     assert status.steps_per_s == pytest.approx(100.0)  # 20k steps in 200 s
-    assert status.eta_s == pytest.approx(700.0)  # 70k steps left
+    assert status.eta_s == pytest.approx(560.0)  # 56k steps left
     assert 0 <= status.updated_s_ago < 60
 
 
@@ -207,6 +208,7 @@ def test_unfinished_lists_every_open_job_below_a_folder_by_sweep(tmp_path, capsy
         (["--unfinished", "nowhere"], "error: no such folder: nowhere"),
         (["--unfinished", "a", "b"], "error: --unfinished takes one folder and nothing else"),
         (["--unfinished", "--plot", "x.png"], "error: --unfinished takes one folder"),
+        (["--unfinished", "--plot"], "error: --unfinished takes one folder"),  # a flag alone
     ],
 )
 def test_unfinished_fails_in_one_line_on_a_bad_folder_or_other_arguments(

@@ -207,9 +207,11 @@ def test_jobs_composed_together_are_composed_as_one_by_one(overrides):
 def test_a_plain_value_is_told_from_a_group_choice():
     parsed = OverridesParser.create().parse_overrides(
         ["seed=1", "env.id=Hopper-v5", "env=hopper", "+experiment=smoke", "~eval",
-         "hydra.launcher.processes=1", "hydra/launcher=basic", "rl@x=td3"]
+         "hydra.launcher.processes=1", "hydra/launcher=basic", "rl@x=td3",
+         "seed@x=1", "schema/rl=ppo"]
     )  # fmt: skip
-    assert [is_plain_value(o) for o in parsed] == [True, True] + [False] * 6
+    # the last two: a package on a key that is no group, a group path that is no folder here
+    assert [is_plain_value(o) for o in parsed] == [True, True] + [False] * 8
 
 
 @pytest.mark.parametrize("neutral", sorted(SEED_NEUTRAL_KEYS - {"seed"}))

@@ -22,6 +22,7 @@ from ail.config import differing_keys
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
 from ail.population import checked_keys, describe, group, identity, train_members
+from ail.report.runs import read_evaluations
 from ail.train import ConfigError, FolderConflict, check_members, train, train_population
 from tests.conftest import checkpointed_overrides, make_cfg, small_td3
 
@@ -295,10 +296,8 @@ def test_member_folders_pass_the_checks_and_report_of_separate_jobs(tmp_path, ex
 
 def mean_normalized_return(run_dir: Path, steps: range) -> float:
     """The mean normalized return of a run's evaluations at `steps`."""
-    with open(run_dir / "metrics.csv") as f:
-        values = [
-            float(r["normalized_return"]) for r in csv.DictReader(f) if int(r["step"]) in steps
-        ]
+    at, normalized = read_evaluations(run_dir / "metrics.csv")
+    values = [value for step, value in zip(at, normalized, strict=True) if int(step) in steps]
     assert values, run_dir
     return float(np.mean(values))
 

@@ -10,7 +10,7 @@ from importlib import metadata
 
 import torch
 
-from ail import PROJECT_ROOT
+from ail import PROJECT_ROOT, mkl
 
 LIBRARIES = ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "box2d", "numpy")
 
@@ -82,7 +82,7 @@ def library_versions() -> dict[str, str | None]:
 def provenance() -> dict:
     """The commit (None outside a git checkout) and whether tracked files differed from it,
     the library versions, and the CPU (its model, the CPU_FLAGS it has, its family and model
-    numbers) and GPU."""
+    numbers, whether MKL's vendor check was bypassed: `ail.mkl`) and GPU."""
     commit = _git("rev-parse", "HEAD")
     status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
     return {
@@ -92,5 +92,6 @@ def provenance() -> dict:
         "cpu": cpu_model(),
         "cpu_flags": cpu_flags(),
         "cpu_generation": cpu_generation(),
+        "mkl_vendor_check_bypassed": mkl.vendor_check_bypassed(),
         "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
     }

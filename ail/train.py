@@ -29,7 +29,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from torchrl import timeit
 
-from ail import CONF_DIR, demonstrations, formats, run_folder
+from ail import CONF_DIR, demonstrations, formats, mkl, run_folder
 from ail.checkpoints import (
     Counters,
     Member,
@@ -56,6 +56,7 @@ from ail.envs import Policy, make_resumable_env, run_episodes
 from ail.factory import build
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
 from ail.networks import matmul_precision, native_bf16
+from ail.provenance import cpuinfo_fields
 from ail.schedule import discriminator_due, discriminator_schedule
 from ail.validation import (
     finished,
@@ -287,6 +288,8 @@ def run_population(members: list[Member]) -> list[dict]:
             "precision=bf16 on a CPU without bf16 arithmetic (no AVX512-BF16 or AMX): its "
             "matmuls run emulated, tens of times slower than precision=fp32"
         )
+    if device.type == "cpu" and (advice := mkl.advice(cpuinfo_fields())):
+        log.warning(advice)
     torch.set_num_threads(cfg.threads)
     parts = build(cfgs, device)
     learner, discriminator, experts = parts.learner, parts.discriminator, parts.experts

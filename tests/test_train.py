@@ -9,7 +9,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from ail import checkpoints, run_folder
+from ail import checkpoints, mkl, run_folder
 from ail.config import DiscriminatorConfig
 from ail.demonstrations import expert_samples
 from ail.discriminator import Discriminator
@@ -316,6 +316,8 @@ def test_the_summary_records_the_commit_the_libraries_and_the_machine(tmp_path, 
     assert written["cpu"] and written["gpu"] == gpu
     assert written["cpu_flags"] == cpu_flags()  # the features that decide bf16's speed
     assert written["cpu_generation"] == cpu_generation()  # Zen 1 or Zen 3 under "AMD EPYC"
+    # whether MKL ran its Intel kernels on an AMD CPU (test_mkl: a process with the library)
+    assert written["mkl_vendor_check_bypassed"] == mkl.vendor_check_bypassed()
     # one process ran it all: one segment
     segments = json.loads((tmp_path / "run" / "summary.json").read_text())["segments"]
     assert segments == [{"from_step": 0, "provenance": written}]

@@ -11,8 +11,10 @@ algorithms with a breakdown of wall time by phase, two gail_ppo jobs in parallel
 replay buffer on Ant takes, and (under "torchrl") the project's per-step paths
 against TorchRL's own pieces doing the same work: `ail.envs.Collector` against `GymEnv` +
 `Collector`, `PPO.update`'s minibatch step against `ClipPPOLoss`'s, `TD3.update` against
-`TD3Loss`'s, the README's reasons for writing those paths on plain arrays and tensors; and
-(`ail.bench.population`) whole runs late in a run as populations of 1 and 5.
+`TD3Loss`'s, the README's reasons for writing those paths on plain arrays and tensors;
+(`ail.bench.population`) whole runs late in a run as populations of 1 and 5; and, on an AMD CPU
+with AVX-512, the fp32 matmul peak and a population's TD3 update with MKL's AVX-512 kernels
+(`ail.mkl`) against without.
 
 Other tenants slow a shared machine in bursts, so the short measurements (raw steps, the PPO
 runs, the TD3 updates, the parallel pair, the TorchRL pairs) are repeated, alternating, and
@@ -24,6 +26,7 @@ import copy
 import csv
 import json
 import multiprocessing as mp
+import os
 import subprocess
 import sys
 import tempfile
@@ -36,7 +39,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl import timeit
 
-from ail import EXPERTS_DIR, PROJECT_ROOT, run_folder
+from ail import EXPERTS_DIR, PROJECT_ROOT, mkl, run_folder
 from ail.bench import population as bench_population
 from ail.bench import td3 as bench_td3
 
@@ -347,6 +350,49 @@ def ail_td3_updates_per_s(updates: int, precision: str = "fp32", members: int = 
     return updates * members / (time.perf_counter() - start)
 
 
+# One process's fp32 bmm peak (GFLOP/s) and a population of 5's TD3 member updates/s.
+MKL_PROBE = (
+    "import sys, torch; torch.set_num_threads(1); from ail.bench import suite, td3; "
+    "print(td3.bmm_peak_gflops(torch.float32), suite.ail_td3_updates_per_s(int(sys.argv[1]), "
+    "members=5))"
+)
+
+
+def mkl_vendor_gain(updates: int, repeats: int) -> dict | None:
+    """Where MKL leaves AVX-512 kernels unused (`ail.mkl.would_help`): the fp32 bmm peak and a
+    population of 5's TD3 update rate with the vendor library loaded, against without, each in
+    a process of its own, alternating, best of `repeats`; None on other CPUs, {"error": ...}
+    where the library cannot be built."""
+    from ail.provenance import cpuinfo_fields
+
+    if not mkl.would_help(cpuinfo_fields()):
+        return None
+    try:
+        library = str(mkl.build())
+    except (mkl.BuildError, OSError) as err:
+        return {"error": str(err)}
+    plain_preload = " ".join(
+        p for p in os.environ.get("LD_PRELOAD", "").split() if not p.endswith(mkl.LIBRARY)
+    )
+    best = {side: [0.0, 0.0] for side in ("plain", "bypassed")}
+    for _ in range(repeats):
+        for side, preload in (("plain", plain_preload), ("bypassed", f"{library} {plain_preload}")):
+            env = os.environ | {"LD_PRELOAD": preload.strip()}
+            done = subprocess.run(
+                [sys.executable, "-c", MKL_PROBE, str(updates)],
+                env=env, capture_output=True, text=True, check=True,
+            )  # fmt: skip
+            out = done.stdout.splitlines()[-1].split()  # the last line: TorchRL logs before it
+            best[side] = [max(b, float(v)) for b, v in zip(best[side], out, strict=True)]
+    (peak, rate), (peak_b, rate_b) = best["plain"], best["bypassed"]
+    return {
+        "fp32_bmm_peak_gflops": {"plain": peak, "bypassed": peak_b},
+        "td3_population_member_updates_per_s": {"plain": rate, "bypassed": rate_b},
+        "bmm_peak_speedup": peak_b / peak,
+        "td3_population_speedup": rate_b / rate,
+    }
+
+
 def torchrl_td3_updates_per_s(updates: int) -> float:
     """The same as TorchRL's TD3 recipe writes it: an MLP actor with a `TanhModule`, a
     `ValueOperator` on (observation, action), `TD3Loss`'s value loss each step and its actor
@@ -611,6 +657,7 @@ def run(quick: bool) -> dict:
         raw = max(raw_rates)
         td3_bare = torch_td3_updates_per_s(sizes["td3_updates"])
         td3_rates = td3_update_rates(sizes["td3_updates"], sizes["repeats"])
+        vendor = mkl_vendor_gain(sizes["td3_updates"] // 5, sizes["repeats"])
         profile = td3_profile(sizes["profile_updates"])
         obs_dim, space = env_spaces()
         discriminator = {
@@ -642,6 +689,7 @@ def run(quick: bool) -> dict:
         "env": ENV_ID,
         "quick": quick,
         "cpu": bench_td3.cpu(),
+        "mkl_vendor": vendor,
         "raw_env_steps_per_s": raw,
         "torch_td3_updates_per_s": td3_bare,
         **td3_rates,  # "td3_update_precision", "td3_stacking"
@@ -658,6 +706,20 @@ def run(quick: bool) -> dict:
         "torchrl": torchrl,
         **whole_run,  # "population", "projected_hours", "raw_full_length_steps_per_s"
     }
+
+
+def mkl_vendor_lines(vendor: dict | None) -> list[str]:
+    if vendor is None:
+        return []
+    if "error" in vendor:
+        return [f"MKL's AVX-512 kernels on this AMD CPU (ail.mkl): not measured: {vendor['error']}"]
+    peak = vendor["fp32_bmm_peak_gflops"]
+    return [
+        f"MKL's AVX-512 kernels on this AMD CPU (ail.mkl), against its AVX2 ones: fp32 bmm peak "
+        f"{peak['bypassed']:.1f} against {peak['plain']:.1f} GFLOP/s "
+        f"({vendor['bmm_peak_speedup']:.2f}x), a population of 5's TD3 update "
+        f"{vendor['td3_population_speedup']:.2f}x"
+    ]
 
 
 def profile_table(profile: dict) -> list[str]:
@@ -712,6 +774,7 @@ def table(result: dict) -> str:
             if cpu["native_bf16"]
             else "- (bf16 is emulated on this CPU)"
         ),
+        *mkl_vendor_lines(result.get("mkl_vendor")),
         "",
         *profile_table(result["td3_profile"]),
         "",

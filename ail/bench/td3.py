@@ -12,6 +12,7 @@ import time
 import torch
 from torch.profiler import ProfilerActivity, profile
 
+from ail import mkl
 from ail.networks import matmul_precision, native_bf16
 from ail.provenance import cpu_flags, cpu_generation, cpu_model
 
@@ -34,14 +35,16 @@ PEAK_SHAPE = (5, 256, 256, 256)  # members x batch x hidden x hidden: the critic
 def cpu() -> dict:
     """What this CPU offers the updates: its model, its family and model numbers (two "AMD
     EPYC" differ threefold in fp32), the features that decide bf16's speed
-    (`ail.provenance.CPU_FLAGS`), the vector ISA torch dispatches to, and whether it has bf16
-    arithmetic (without it bf16 runs emulated, far slower than fp32)."""
+    (`ail.provenance.CPU_FLAGS`), the vector ISA torch dispatches to, whether it has bf16
+    arithmetic (without it bf16 runs emulated, far slower than fp32), and whether this process
+    bypassed MKL's vendor check (`ail.mkl`: its fp32 kernels then are those of an Intel CPU)."""
     return {
         "model": cpu_model(),
         "generation": cpu_generation(),
         "flags": cpu_flags(),
         "torch_capability": torch.backends.cpu.get_cpu_capability(),
         "native_bf16": native_bf16(),
+        "mkl_vendor_check_bypassed": mkl.vendor_check_bypassed(),
     }
 
 

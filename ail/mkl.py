@@ -2,57 +2,94 @@
 
 torch's x86 wheels do their fp32 matmuls in Intel's MKL, which chooses its kernels by the CPU's
 vendor as well as its features: on an AMD CPU it runs its AVX2 kernels even where the CPU has
-AVX-512. On an AMD EPYC of family 26 (`make bench`, one core) a 256x256x256 sgemm ran at about
-75 GFLOP/s so, against 167 with MKL's AVX-512 kernels, and a population's TD3 update (mostly
-such matmuls) about 1.5x as fast. MKL asks its own `mkl_serv_intel_cpu_true` whether the CPU is
-Intel's; a one-function library that answers yes, loaded first, leaves MKL to choose by the
-CPU's features alone:
+AVX-512. On an AMD EPYC of family 26 (one core) a 5x256x256x256 `bmm` ran at 86.5 GFLOP/s so,
+against 191.6 with MKL's AVX-512 kernels, and a population of 5's TD3 update (mostly such
+matmuls) 1.6x as fast (docs/performance.md). MKL asks its own `mkl_serv_intel_cpu_true` whether
+the CPU is Intel's; a one-function library that answers yes, loaded first, leaves MKL to choose
+by the CPU's features alone:
 
     export LD_PRELOAD=$(python -m ail.mkl)
 
-builds that library (with the system's C compiler, once, into ~/.cache/ail/) and prints its
-path; processes started afterwards from that shell load it (a population's workers too). It
-changes which kernels compute a matmul, not what they compute: a kernel's rounding differs as
-between two CPUs, so a run's `provenance` records whether the library was loaded
-(`vendor_check_bypassed`). Where MKL would choose the same kernels anyway (an Intel CPU, an AMD
-CPU without AVX-512) it changes nothing.
+builds that library (with the system's C compiler, once, into ~/.cache/ail/) and prints
+LD_PRELOAD with it added (or, where it cannot be built, unchanged, with the reason on stderr);
+processes started afterwards from that shell load it, a population's workers too. It changes
+which kernels compute a matmul, not what they compute: their rounding differs as between two
+CPUs, so every run records whether its process loaded the library
+(`provenance.mkl_vendor_check_bypassed`). On an Intel CPU MKL runs those kernels already.
 """
 
+import hashlib
 import os
+import platform
+import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-LIBRARY = "libail_mkl_vendor.so"
 SOURCE = "int mkl_serv_intel_cpu_true(void) { return 1; }\n"
-CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ail"
+SYMBOL = "mkl_serv_intel_cpu_true"
+# The file's name says what it was built from and for: a cache shared between machines, or a
+# later SOURCE, never reuses another's.
+_BUILD = hashlib.sha256(f"{SOURCE}{platform.machine()}".encode()).hexdigest()[:12]
+LIBRARY = f"libail_mkl_vendor-{_BUILD}.so"
+LIBRARY_PREFIX = "libail_mkl_vendor-"
 
 
 class BuildError(RuntimeError):
     pass
 
 
-def build(cache: Path = CACHE) -> Path:
-    """The library's path, compiled into `cache` unless it is there already."""
-    library = Path(cache) / LIBRARY
-    if library.exists():
+def cache_dir() -> Path:
+    """$XDG_CACHE_HOME/ail (an absolute one: the XDG spec ignores a relative one), else
+    ~/.cache/ail."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    return (Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache") / "ail"
+
+
+def compiler() -> list[str] | None:
+    """The C compiler's command ($CC, which may carry arguments, e.g. "ccache gcc"; else cc or
+    gcc), None where there is none."""
+    command = shlex.split(os.environ.get("CC", "")) or [shutil.which("cc") or "gcc"]
+    return command if shutil.which(command[0]) else None
+
+
+def _works(library: Path) -> bool:
+    """Whether `library` loads and answers yes: asked in a process of its own, so this one
+    never maps it (`vendor_check_bypassed` reads the maps)."""
+    ask = f"import ctypes, sys; sys.exit(ctypes.CDLL(sys.argv[1]).{SYMBOL}() != 1)"
+    env = os.environ | {"LD_PRELOAD": ""}
+    return subprocess.run([sys.executable, "-c", ask, str(library)], env=env,
+                          capture_output=True).returncode == 0  # fmt: skip
+
+
+def build(cache: Path | None = None) -> Path:
+    """The library's absolute path in `cache` (default `cache_dir()`), compiled there unless a
+    working one is there already."""
+    library = (Path(cache) if cache is not None else cache_dir()).absolute() / LIBRARY
+    if any(c.isspace() or c == ":" for c in str(library)):  # LD_PRELOAD's separators
+        raise BuildError(f"the library's path {library} holds a space or ':', which LD_PRELOAD "
+                         "splits: set XDG_CACHE_HOME to a path without")  # fmt: skip
+    if library.exists() and _works(library):
         return library
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None or shutil.which(compiler) is None:
-        raise BuildError(f"no C compiler ({compiler or 'cc, gcc or $CC'}) to build {LIBRARY}")
+    command = compiler()
+    if command is None:
+        raise BuildError(
+            f"no C compiler ({os.environ.get('CC') or 'cc or gcc'}) to build {LIBRARY}"
+        )
     library.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=library.parent) as tmp:
         source, built = Path(tmp) / "vendor.c", Path(tmp) / LIBRARY
         source.write_text(SOURCE)
         done = subprocess.run(
-            [compiler, "-shared", "-fPIC", "-O2", "-o", str(built), str(source)],
+            [*command, "-shared", "-fPIC", "-O2", "-o", str(built), str(source)],
             capture_output=True,
             text=True,
         )
-        if done.returncode != 0:
-            raise BuildError(f"{compiler} could not build {LIBRARY}: {done.stderr.strip()}")
+        if done.returncode != 0 or not _works(built):
+            reason = " ".join(done.stderr.split()) or "it does not answer"
+            raise BuildError(f"{shlex.join(command)} could not build {LIBRARY}: {reason}")
         built.replace(library)  # atomic: a concurrent build leaves one whole library
     return library
 
@@ -61,21 +98,23 @@ def vendor_check_bypassed(maps: str = "/proc/self/maps") -> bool:
     """Whether this process loaded the library (False where /proc does not say)."""
     try:
         with open(maps) as f:
-            return any(line.rstrip().endswith("/" + LIBRARY) for line in f)
+            names = (line.split("/")[-1].removesuffix(" (deleted)\n").strip() for line in f)
+            return any(name.startswith(LIBRARY_PREFIX) for name in names)
     except OSError:
         return False
 
 
-def would_help(fields: dict[str, str]) -> bool:
+def would_help(fields: dict[str, str], torch_uses_mkl: bool) -> bool:
     """Whether MKL leaves AVX-512 kernels unused on this CPU (`fields`: /proc/cpuinfo's, as
-    `ail.provenance.cpuinfo_fields` reads them): an AMD CPU with AVX-512."""
+    `ail.provenance.cpuinfo_fields` reads them): an AMD CPU with AVX-512, where torch does its
+    matmuls in MKL (`torch.backends.mkl.is_available()`)."""
     flags = fields.get("flags", "").split()
-    return fields.get("vendor_id") == "AuthenticAMD" and "avx512f" in flags
+    return torch_uses_mkl and fields.get("vendor_id") == "AuthenticAMD" and "avx512f" in flags
 
 
-def advice(fields: dict[str, str]) -> str | None:
+def advice(fields: dict[str, str], torch_uses_mkl: bool) -> str | None:
     """What to do where MKL leaves AVX-512 kernels unused in this process, else None."""
-    if not would_help(fields) or vendor_check_bypassed():
+    if not would_help(fields, torch_uses_mkl) or vendor_check_bypassed():
         return None
     return (
         "MKL runs its AVX2 kernels on this AMD CPU with AVX-512, about half the fp32 matmul "
@@ -84,10 +123,24 @@ def advice(fields: dict[str, str]) -> str | None:
     )
 
 
+def without_library(preload: str) -> str:
+    """LD_PRELOAD `preload` without any build of the library (ld.so splits it at spaces and
+    colons)."""
+    kept = preload.replace(":", " ").split()
+    return " ".join(p for p in kept if not Path(p).name.startswith(LIBRARY_PREFIX))
+
+
+def with_library(preload: str, library: Path) -> str:
+    """LD_PRELOAD `preload` with `library` first (and no other build of it)."""
+    return " ".join([str(library), *without_library(preload).split()])
+
+
 def main() -> None:
+    preload = os.environ.get("LD_PRELOAD", "")
     try:
-        print(build())
-    except (BuildError, OSError) as err:
+        print(with_library(preload, build()))
+    except (BuildError, OSError, RuntimeError) as err:  # RuntimeError: no home directory
+        print(preload)  # `export LD_PRELOAD=$(...)` then leaves it as it was
         sys.exit(f"error: {err}")
 
 

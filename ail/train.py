@@ -288,7 +288,8 @@ def run_population(members: list[Member]) -> list[dict]:
             "precision=bf16 on a CPU without bf16 arithmetic (no AVX512-BF16 or AMX): its "
             "matmuls run emulated, tens of times slower than precision=fp32"
         )
-    if device.type == "cpu" and (advice := mkl.advice(cpuinfo_fields())):
+    uses_mkl = torch.backends.mkl.is_available()
+    if device.type == "cpu" and (advice := mkl.advice(cpuinfo_fields(), uses_mkl)):
         log.warning(advice)
     torch.set_num_threads(cfg.threads)
     parts = build(cfgs, device)

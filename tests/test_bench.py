@@ -1,8 +1,11 @@
 import json
 
 import pytest
+import torch
 
+from ail import mkl
 from ail.bench.suite import ALGOS, SIZES, main, torchrl_comparison
+from ail.provenance import cpuinfo_fields
 
 
 @pytest.mark.slow  # a minute and a half of every part of the bench: CI runs it (`make test-bench`)
@@ -74,6 +77,13 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
             assert shares["matmul"] > 0 and shares["activations"] > 0, (part, shares)
         assert members["update"]["shares"]["optimizer"] > 0
         assert members["relabel"]["shares"]["optimizer"] == 0  # no gradient step in relabelling
+    vendor = result["mkl_vendor"]  # measured only where MKL leaves AVX-512 kernels unused
+    uses_mkl = torch.backends.mkl.is_available()
+    assert (vendor is None) == (not mkl.would_help(cpuinfo_fields(), uses_mkl))
+    if vendor is not None and "error" not in vendor:
+        peaks = vendor["fp32_bmm_peak_gflops"]
+        assert vendor["bmm_peak_speedup"] == pytest.approx(peaks["bypassed"] / peaks["plain"])
+    assert result["cpu"]["mkl_vendor_check_bypassed"] == mkl.vendor_check_bypassed()
     headline = result["headline"]
     assert sum(headline["populations"]) == 5 and len(headline["populations"]) <= headline["cores"]
     assert headline["projected_hours"] == pytest.approx(

@@ -123,10 +123,11 @@ def test_bf16_run_trains_records_its_precision_and_differs_from_fp32(small_run, 
     assert all(math.isfinite(float(r["eval_return"])) for r in low)
     loss = "discriminator/loss"
     assert float(low[-1][loss]) != float(exact[-1][loss])  # the updates ran in bf16
-    # close at the first discriminator update: its output on the expert data (not its loss:
-    # WGAN's is a small difference of two means, which hardware bf16's rounding moved by half
-    # of itself), 1e-4 apart against 14% for a second seed (measured, wgail_ppo); later the
-    # runs' policies, and so their data, drift apart as two seeds' would
+    # close at the first discriminator update: its mean sigmoid output on the expert data over
+    # that update's steps (not its loss: WGAN's is a small difference of two means, which
+    # hardware bf16's rounding moved by half of itself), 1e-4 apart against 14% for a second
+    # seed (measured, wgail_ppo); later the runs' policies, and so their data, drift apart as
+    # two seeds' would
     expert_output = "discriminator/d_expert"
     assert float(low[0][expert_output]) == pytest.approx(float(exact[0][expert_output]), rel=0.01)
 

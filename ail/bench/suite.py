@@ -42,6 +42,7 @@ from torchrl import timeit
 from ail import EXPERTS_DIR, PROJECT_ROOT, mkl, run_folder
 from ail.bench import population as bench_population
 from ail.bench import td3 as bench_td3
+from ail.provenance import cpuinfo_fields
 
 ENV_ID = "Hopper-v5"
 ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
@@ -350,11 +351,13 @@ def ail_td3_updates_per_s(updates: int, precision: str = "fp32", members: int = 
     return updates * members / (time.perf_counter() - start)
 
 
-# One process's fp32 bmm peak (GFLOP/s) and a population of 5's TD3 member updates/s.
+# One process's fp32 bmm peak (GFLOP/s) and a population of 5's TD3 member updates/s,
+# and whether its process loaded the vendor library.
 MKL_PROBE = (
-    "import sys, torch; torch.set_num_threads(1); from ail.bench import suite, td3; "
+    "import sys, torch; torch.set_num_threads(1); from ail import mkl; "
+    "from ail.bench import suite, td3; "
     "print(td3.bmm_peak_gflops(torch.float32), suite.ail_td3_updates_per_s(int(sys.argv[1]), "
-    "members=5))"
+    "members=5), mkl.vendor_check_bypassed())"
 )
 
 
@@ -362,28 +365,29 @@ def mkl_vendor_gain(updates: int, repeats: int) -> dict | None:
     """Where MKL leaves AVX-512 kernels unused (`ail.mkl.would_help`): the fp32 bmm peak and a
     population of 5's TD3 update rate with the vendor library loaded, against without, each in
     a process of its own, alternating, best of `repeats`; None on other CPUs, {"error": ...}
-    where the library cannot be built."""
-    from ail.provenance import cpuinfo_fields
-
-    if not mkl.would_help(cpuinfo_fields()):
+    where the library cannot be built or a side's process fails."""
+    if not mkl.would_help(cpuinfo_fields(), torch.backends.mkl.is_available()):
         return None
     try:
-        library = str(mkl.build())
+        library = mkl.build()
     except (mkl.BuildError, OSError) as err:
         return {"error": str(err)}
-    plain_preload = " ".join(
-        p for p in os.environ.get("LD_PRELOAD", "").split() if not p.endswith(mkl.LIBRARY)
-    )
-    best = {side: [0.0, 0.0] for side in ("plain", "bypassed")}
+    plain = mkl.without_library(os.environ.get("LD_PRELOAD", ""))
+    sides = {"plain": plain, "bypassed": mkl.with_library(plain, library)}
+    best = {side: [0.0, 0.0] for side in sides}
     for _ in range(repeats):
-        for side, preload in (("plain", plain_preload), ("bypassed", f"{library} {plain_preload}")):
-            env = os.environ | {"LD_PRELOAD": preload.strip()}
+        for side, preload in sides.items():
             done = subprocess.run(
-                [sys.executable, "-c", MKL_PROBE, str(updates)],
-                env=env, capture_output=True, text=True, check=True,
+                [sys.executable, "-c", MKL_PROBE, str(updates)], cwd=PROJECT_ROOT,
+                env=os.environ | {"LD_PRELOAD": preload}, capture_output=True, text=True,
             )  # fmt: skip
-            out = done.stdout.splitlines()[-1].split()  # the last line: TorchRL logs before it
-            best[side] = [max(b, float(v)) for b, v in zip(best[side], out, strict=True)]
+            if done.returncode != 0:
+                return {"error": f"the {side} side failed: {' '.join(done.stderr.split()[-30:])}"}
+            *rates, bypassed = done.stdout.splitlines()[-1].split()  # TorchRL logs before it
+            if bypassed != str(side == "bypassed"):
+                loaded = "loaded" if side == "plain" else "did not load"
+                return {"error": f"the {side} side's process {loaded} the library"}
+            best[side] = [max(b, float(v)) for b, v in zip(best[side], rates, strict=True)]
     (peak, rate), (peak_b, rate_b) = best["plain"], best["bypassed"]
     return {
         "fp32_bmm_peak_gflops": {"plain": peak, "bypassed": peak_b},

@@ -37,7 +37,7 @@ def cpu() -> dict:
     EPYC" differ threefold in fp32), the features that decide bf16's speed
     (`ail.provenance.CPU_FLAGS`), the vector ISA torch dispatches to, whether it has bf16
     arithmetic (without it bf16 runs emulated, far slower than fp32), and whether this process
-    bypassed MKL's vendor check (`ail.mkl`: its fp32 kernels then are those of an Intel CPU)."""
+    loaded `ail.mkl`'s library, which bypasses MKL's vendor check."""
     return {
         "model": cpu_model(),
         "generation": cpu_generation(),

@@ -57,6 +57,11 @@ def cpu_generation(cpuinfo: str = "/proc/cpuinfo") -> str | None:
     return f"family {fields['cpu family']} model {fields['model']}"
 
 
+def torch_uses_mkl() -> bool:
+    """Whether this torch does its CPU matmuls in MKL (`ail.mkl`)."""
+    return torch.backends.mkl.is_available()
+
+
 def _git(*args: str) -> str | None:
     try:
         out = subprocess.run(

@@ -56,7 +56,7 @@ from ail.envs import Policy, make_resumable_env, run_episodes
 from ail.factory import build
 from ail.metrics import Progress, RunRecorder, algo_name, console_logging
 from ail.networks import matmul_precision, native_bf16
-from ail.provenance import cpuinfo_fields
+from ail.provenance import cpuinfo_fields, torch_uses_mkl
 from ail.schedule import discriminator_due, discriminator_schedule
 from ail.validation import (
     finished,
@@ -288,8 +288,10 @@ def run_population(members: list[Member]) -> list[dict]:
             "precision=bf16 on a CPU without bf16 arithmetic (no AVX512-BF16 or AMX): its "
             "matmuls run emulated, tens of times slower than precision=fp32"
         )
-    uses_mkl = torch.backends.mkl.is_available()
-    if device.type == "cpu" and (advice := mkl.advice(cpuinfo_fields(), uses_mkl)):
+    # torch_uses_mkl, not torch.backends here: `python -m ail.train` makes this module
+    # __main__, whose functions joblib's and submitit's launchers pickle by value, submodules
+    # they name included, and torch.backends does not pickle
+    if device.type == "cpu" and (advice := mkl.advice(cpuinfo_fields(), torch_uses_mkl())):
         log.warning(advice)
     torch.set_num_threads(cfg.threads)
     parts = build(cfgs, device)

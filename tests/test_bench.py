@@ -1,11 +1,10 @@
 import json
 
 import pytest
-import torch
 
 from ail import mkl
 from ail.bench.suite import ALGOS, SIZES, main, torchrl_comparison
-from ail.provenance import cpuinfo_fields
+from ail.provenance import cpuinfo_fields, torch_uses_mkl
 
 
 @pytest.mark.slow  # a minute and a half of every part of the bench: CI runs it (`make test-bench`)
@@ -78,8 +77,7 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
         assert members["update"]["shares"]["optimizer"] > 0
         assert members["relabel"]["shares"]["optimizer"] == 0  # no gradient step in relabelling
     vendor = result["mkl_vendor"]  # measured only where MKL leaves AVX-512 kernels unused
-    uses_mkl = torch.backends.mkl.is_available()
-    assert (vendor is None) == (not mkl.would_help(cpuinfo_fields(), uses_mkl))
+    assert (vendor is None) == (not mkl.would_help(cpuinfo_fields(), torch_uses_mkl()))
     if vendor is not None and "error" not in vendor:
         peaks = vendor["fp32_bmm_peak_gflops"]
         assert vendor["bmm_peak_speedup"] == pytest.approx(peaks["bypassed"] / peaks["plain"])

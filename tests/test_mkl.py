@@ -4,14 +4,13 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 from ail import mkl
 from ail.bench.suite import mkl_vendor_lines
-from ail.provenance import cpuinfo_fields
+from ail.provenance import cpuinfo_fields, torch_uses_mkl
 
 AMD_AVX512 = {"vendor_id": "AuthenticAMD", "flags": "fpu avx2 avx512f avx512_bf16"}
-HERE_IT_HELPS = mkl.would_help(cpuinfo_fields(), torch.backends.mkl.is_available())
+HERE_IT_HELPS = mkl.would_help(cpuinfo_fields(), torch_uses_mkl())
 needs_compiler = pytest.mark.skipif(mkl.compiler() is None, reason="no C compiler")
 needs_proc = pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="no /proc")
 
@@ -171,7 +170,7 @@ def test_a_run_on_such_a_cpu_says_how_to_use_the_kernels_until_they_are(
     from ail import train
 
     monkeypatch.setattr(train, "cpuinfo_fields", lambda: AMD_AVX512)
-    monkeypatch.setattr(torch.backends.mkl, "is_available", lambda: True)
+    monkeypatch.setattr(train, "torch_uses_mkl", lambda: True)
     monkeypatch.setattr(mkl, "vendor_check_bypassed", lambda: bypassed)
     with caplog.at_level("WARNING", logger="ail.train"):
         train.train(small_run("total_steps=256", "rl.rollout_steps=256", "eval.interval=256"))

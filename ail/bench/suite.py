@@ -42,7 +42,7 @@ from torchrl import timeit
 from ail import EXPERTS_DIR, PROJECT_ROOT, mkl, run_folder
 from ail.bench import population as bench_population
 from ail.bench import td3 as bench_td3
-from ail.provenance import cpuinfo_fields
+from ail.provenance import cpuinfo_fields, torch_uses_mkl
 
 ENV_ID = "Hopper-v5"
 ALGOS = ("gail_ppo", "wgail_ppo", "gail_td3", "wgail_td3")
@@ -366,7 +366,7 @@ def mkl_vendor_gain(updates: int, repeats: int) -> dict | None:
     population of 5's TD3 update rate with the vendor library loaded, against without, each in
     a process of its own, alternating, best of `repeats`; None on other CPUs, {"error": ...}
     where the library cannot be built or a side's process fails."""
-    if not mkl.would_help(cpuinfo_fields(), torch.backends.mkl.is_available()):
+    if not mkl.would_help(cpuinfo_fields(), torch_uses_mkl()):
         return None
     try:
         library = mkl.build()

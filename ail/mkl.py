@@ -2,7 +2,7 @@
 
 torch's x86 wheels do their fp32 matmuls in Intel's MKL, which chooses its kernels by the CPU's
 vendor as well as its features: on an AMD CPU it runs its AVX2 kernels even where the CPU has
-AVX-512. On an AMD EPYC of family 26 (one core) a 5x256x256x256 `bmm` ran at 86.5 GFLOP/s so,
+AVX-512. On an AMD EPYC of family 26 (one core) a 5x256x256x256 `bmm` ran at 86.5 GFLOP/s,
 against 191.6 with MKL's AVX-512 kernels, and a population of 5's TD3 update (mostly such
 matmuls) 1.6x as fast (docs/performance.md). MKL asks its own `mkl_serv_intel_cpu_true` whether
 the CPU is Intel's; a one-function library that answers yes, loaded first, leaves MKL to choose
@@ -33,8 +33,8 @@ SYMBOL = "mkl_serv_intel_cpu_true"
 # The file's name says what it was built from and for: a cache shared between machines, or a
 # later SOURCE, never reuses another's.
 _BUILD = hashlib.sha256(f"{SOURCE}{platform.machine()}".encode()).hexdigest()[:12]
-LIBRARY = f"libail_mkl_vendor-{_BUILD}.so"
 LIBRARY_PREFIX = "libail_mkl_vendor-"
+LIBRARY = f"{LIBRARY_PREFIX}{_BUILD}.so"
 
 
 class BuildError(RuntimeError):

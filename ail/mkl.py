@@ -28,8 +28,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-SOURCE = "int mkl_serv_intel_cpu_true(void) { return 1; }\n"
 SYMBOL = "mkl_serv_intel_cpu_true"
+SOURCE = f"int {SYMBOL}(void) {{ return 1; }}\n"
 # The file's name says what it was built from and for: a cache shared between machines, or a
 # later SOURCE, never reuses another's.
 _BUILD = hashlib.sha256(f"{SOURCE}{platform.machine()}".encode()).hexdigest()[:12]

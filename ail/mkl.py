@@ -106,10 +106,11 @@ def vendor_check_bypassed(maps: str = "/proc/self/maps") -> bool:
 
 def would_help(fields: dict[str, str], torch_uses_mkl: bool) -> bool:
     """Whether MKL leaves AVX-512 kernels unused on this CPU (`fields`: /proc/cpuinfo's, as
-    `ail.provenance.cpuinfo_fields` reads them): an AMD CPU with AVX-512, where torch does its
-    matmuls in MKL (`torch.backends.mkl.is_available()`)."""
-    flags = fields.get("flags", "").split()
-    return torch_uses_mkl and fields.get("vendor_id") == "AuthenticAMD" and "avx512f" in flags
+    `ail.provenance.cpuinfo_fields` reads them): a CPU with AVX-512 from a vendor other than
+    Intel (AMD, Hygon: MKL's dispatch asks for Intel's), where torch does its matmuls in MKL
+    (`torch.backends.mkl.is_available()`)."""
+    vendor, flags = fields.get("vendor_id"), fields.get("flags", "").split()
+    return torch_uses_mkl and vendor not in (None, "GenuineIntel") and "avx512f" in flags
 
 
 def advice(fields: dict[str, str], torch_uses_mkl: bool) -> str | None:
@@ -117,7 +118,7 @@ def advice(fields: dict[str, str], torch_uses_mkl: bool) -> str | None:
     if not would_help(fields, torch_uses_mkl) or vendor_check_bypassed():
         return None
     return (
-        "MKL runs its AVX2 kernels on this AMD CPU with AVX-512, about half the fp32 matmul "
+        "MKL runs its AVX2 kernels on this non-Intel CPU with AVX-512, about half the fp32 matmul "
         "rate of its AVX-512 ones: `export LD_PRELOAD=$(python -m ail.mkl)` before starting "
         "lets it use them (docs/performance.md)"
     )

@@ -26,11 +26,12 @@ def last_line(done: subprocess.CompletedProcess) -> str:
     return done.stdout.splitlines()[-1]
 
 
-def test_only_an_amd_cpu_with_avx512_and_a_torch_on_mkl_has_kernels_left_unused():
+def test_only_a_non_intel_cpu_with_avx512_and_a_torch_on_mkl_has_kernels_left_unused():
     assert mkl.would_help(AMD_AVX512, torch_uses_mkl=True)
     assert not mkl.would_help(AMD_AVX512, torch_uses_mkl=False)  # a torch built without MKL
     assert not mkl.would_help({**AMD_AVX512, "flags": "fpu avx2"}, True)  # AVX2 is its best
     assert not mkl.would_help({**AMD_AVX512, "vendor_id": "GenuineIntel"}, True)  # used there
+    assert mkl.would_help({**AMD_AVX512, "vendor_id": "HygonGenuine"}, True)  # not Intel either
     assert not mkl.would_help({}, True)  # the kernel does not say
 
 

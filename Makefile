@@ -36,6 +36,9 @@ render-libs:
 test:
 	$(PYTHON) -m pytest -q -n auto --dist loadfile
 
+# The checks kept out of `make test` for their length: the learning, population-against-record,
+# bf16 TD3, absorbing TD3 and real-report checks, and those of test-bench, test-results and
+# test-slurm (which skips without SLURM: `make slurm` first, as root). CI runs it whole.
 test-slow:
 	$(PYTHON) -m pytest -q -m slow -n auto --dist loadfile
 

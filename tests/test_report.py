@@ -1098,9 +1098,12 @@ def test_report_of_a_real_multirun(tmp_path):
     assert report["warnings"] == []  # seeds of one config: one cell per shape
     for name in report["files"]:
         assert (tmp_path / "report" / name).stat().st_size > 0, name
-    # 4 tables, headline.md and aggregate.md, 5 figure files (one expert count: no fig2; no
-    # 1M-step run: no headline.png), inputs.json, summary.md
-    assert len(report["files"]) == 13
+    # one expert count: no fig2; no 1M-step run: no headline.png
+    assert sorted(report["files"]) == [
+        "aggregate.md", "aggregate.png", "curves.png", "fig3.md", "fig3.pdf", "fig3.png",
+        "fig3_curves.png", "headline.md", "inputs.json", "summary.md", "table1.csv", "table1.md",
+        "table1_brief.md", "table1_statistics.md",
+    ]  # fmt: skip
     rows = read_table(tmp_path / "report" / "table1.csv")
     assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [
         ("prob", "hopper", "2", "1280"),

@@ -171,12 +171,14 @@ def test_docs_results_are_what_make_results_writes_from_the_committed_jobs(monke
             assert written.read_bytes() == committed.read_bytes(), name
 
 
-def test_the_readme_shows_the_brief_table_of_exactly_these_results():
-    from ail.report import README_BEGIN, README_END
+def test_the_readme_shows_the_brief_tables_of_exactly_these_results():
+    from ail.report import README_BLOCKS, readme_markers
 
     readme = (PROJECT_ROOT / "README.md").read_text()
-    block = readme.split(README_BEGIN)[1].split(README_END)[0]
-    assert block == "\n" + (RESULTS / "table1_brief.md").read_text()
+    for name, file in README_BLOCKS.items():
+        begin, end = readme_markers(name)
+        block = readme.split(begin)[1].split(end)[0]
+        assert block == "\n" + (RESULTS / file).read_text(), name
 
 
 @pytest.mark.parametrize("preset", CHECKED)

@@ -14,7 +14,7 @@ from ail import PROJECT_ROOT
 from ail.demonstrations import write_metadata
 from ail.files import sha256_of
 from ail.metrics import COLUMNS, FINAL_WINDOW
-from ail.report import README_BEGIN, README_END, build_report, main
+from ail.report import build_report, main, readme_markers
 from ail.report.figures import draw_fig2, draw_fig3
 from ail.report.references import read_paper_results
 from ail.report.runs import (
@@ -494,18 +494,28 @@ def test_short_runs_single_expert_counts_and_many_folders_are_said_not_hidden(tm
 def test_the_brief_table_goes_between_the_readme_markers_and_nowhere_else(tmp_path):
     for seed in (0, 1):
         write_run(tmp_path / "runs" / f"p{seed}", "hopper", "gail_ppo", "prob", 5, seed, 0.9)
+    (table1, end1), (headline, end2) = readme_markers("table1"), readme_markers("headline")
     readme = tmp_path / "README.md"
-    readme.write_text(f"# Title\n\nbefore\n{README_BEGIN}\nan old table\n{README_END}\nafter\n")
+    readme.write_text(
+        f"# Title\n\n{headline}\nold\n{end2}\nbefore\n{table1}\nan old table\n{end1}\nafter\n"
+    )
     out = tmp_path / "out"
     assert main([str(tmp_path / "runs"), "--out", str(out), "--readme", str(readme)]) == 0
-    brief = (out / "table1_brief.md").read_text()
-    assert readme.read_text() == f"# Title\n\nbefore\n{README_BEGIN}\n{brief}{README_END}\nafter\n"
+    brief, first = (out / "table1_brief.md").read_text(), (out / "headline_brief.md").read_text()
+    assert readme.read_text() == (
+        f"# Title\n\n{headline}\n{first}{end2}\nbefore\n{table1}\n{brief}{end1}\nafter\n"
+    )
+    assert "| WGAIL-TD3 R8 sqrt (this sweep) | — | — |" in first  # no run of it
     assert main([str(tmp_path / "runs"), "--out", str(out), "--readme", str(readme)]) == 0
     assert readme.read_text().count("| R2 prob | 0.900 (2) / 1.007 ✗ |") == 1  # replaced, not added
 
-    readme.write_text("# A README without the markers\n")
-    assert main([str(tmp_path / "runs"), "--out", str(out), "--readme", str(readme)]) == 1
-    assert readme.read_text() == "# A README without the markers\n"
+    readme.write_text(f"{table1}\n{end1}\n")  # a README with one of the blocks gets that one
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--readme", str(readme)]) == 0
+    assert readme.read_text() == f"{table1}\n{brief}{end1}\n"
+    for broken in ("# A README without the markers\n", f"{table1}\n{end1}\n{headline}\n"):
+        readme.write_text(broken)
+        assert main([str(tmp_path / "runs"), "--out", str(out), "--readme", str(readme)]) == 1
+        assert readme.read_text() == broken
 
 
 def test_without_the_papers_setting_the_table_says_which_it_shows(tmp_path):
@@ -1101,8 +1111,8 @@ def test_report_of_a_real_multirun(tmp_path):
     # one expert count: no fig2; no 1M-step run: no headline.png
     assert sorted(report["files"]) == [
         "aggregate.md", "aggregate.png", "curves.png", "fig3.md", "fig3.pdf", "fig3.png",
-        "fig3_curves.png", "headline.md", "inputs.json", "summary.md", "table1.csv", "table1.md",
-        "table1_brief.md", "table1_statistics.md",
+        "fig3_curves.png", "headline.md", "headline_brief.md", "inputs.json", "summary.md",
+        "table1.csv", "table1.md", "table1_brief.md", "table1_statistics.md",
     ]  # fmt: skip
     rows = read_table(tmp_path / "report" / "table1.csv")
     assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [

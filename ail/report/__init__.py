@@ -43,6 +43,8 @@ of its own (`ail.report.runs`). Into --out go:
 - headline.md, headline.png: the README's first sweep (`+experiment=headline`, WGAIL-TD3 R8 on
   hopper), each seed and the mean, beside Table I's GAIL-PPO R8 hopper cell and the TD3 and
   PPO backends on hopper's true reward (`+experiment=reference`), as a table and as curves;
+  headline_brief.md: that comparison alone, which `--readme` writes between the README's
+  `<!-- headline -->` markers;
 - aggregate.md, aggregate.png: across tasks, with rliable: per shape the IQM of every task's
   and seed's score and P(R3 > shape), each with its 95% stratified-bootstrap interval, for
   Table I's runs and the absorbing ablation's; performance profiles of Table I's runs;
@@ -198,7 +200,7 @@ def build_report(
         page("fig2.md", write_fig2(finals, setting[0], final, out_dir, zero_action))
     page("fig3.md", write_fig3(finals, fig3_env, final, out_dir))
     write_headline(cells, finals_by_cell(cells, final), final, out_dir)
-    written.append("headline.md")
+    written += ["headline.md", "headline_brief.md"]
     page("aggregate.md", write_aggregate(every_cell, setting, final, out_dir))
     by_statistic = {statistic: finals_by_cell(shape_cells, statistic) for statistic in FINALS}
     page("table1_statistics.md", write_statistics(by_statistic, setting, out_dir))
@@ -258,18 +260,37 @@ def build_report(
     }
 
 
-README_BEGIN = "<!-- table1: written by `make results` from docs/results/table1_brief.md -->"
-README_END = "<!-- /table1 -->"
+# The README's blocks that `--readme` writes: each marker's name and the report file it holds.
+README_BLOCKS = {"table1": "table1_brief.md", "headline": "headline_brief.md"}
 
 
-def write_into_readme(readme: Path, block: str) -> None:
-    """Replace what lies between the README's table1 markers with `block`."""
-    text = readme.read_text()
-    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1:
-        raise ReportError(f"{readme} needs one line {README_BEGIN} and, below it, one {README_END}")
-    head, rest = text.split(README_BEGIN)
-    _, tail = rest.split(README_END)
-    readme.write_text(f"{head}{README_BEGIN}\n{block}{README_END}{tail}")
+def readme_markers(name: str) -> tuple[str, str]:
+    """The lines that open and close the README's block `name`."""
+    return (
+        f"<!-- {name}: written by `make results` from docs/results/{README_BLOCKS[name]} -->",
+        f"<!-- /{name} -->",
+    )
+
+
+def write_into_readme(readme: Path, out_dir: Path) -> list[str]:
+    """Replace what lies between each pair of the README's block markers with the report
+    file of that block; the names of the blocks written. A README with none of them, or with
+    one marker of a block but not one line of each, is refused."""
+    text, written = readme.read_text(), []
+    for name, file in README_BLOCKS.items():
+        begin, end = readme_markers(name)
+        if begin not in text and end not in text:
+            continue
+        if text.count(begin) != 1 or text.count(end) != 1 or text.index(end) < text.index(begin):
+            raise ReportError(f"{readme} needs one line {begin} and, below it, one {end}")
+        head, rest = text.split(begin)
+        _, tail = rest.split(end)
+        text = f"{head}{begin}\n{(out_dir / file).read_text()}{end}{tail}"
+        written.append(file)
+    if not written:
+        raise ReportError(f"{readme} has no block to write: a line {readme_markers('table1')[0]}")
+    readme.write_text(text)
+    return written
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -287,13 +308,15 @@ def main(argv: list[str] | None = None) -> int:
         help=f"a run's number: {'; '.join(f'{k}: {v}' for k, v in FINALS.items())}",
     )
     parser.add_argument(
-        "--readme", type=Path, help="also write table1_brief.md between this file's table1 markers"
+        "--readme",
+        type=Path,
+        help="also write table1_brief.md and headline_brief.md between this file's markers",
     )
     args = parser.parse_args(argv)
     try:
         report = build_report(args.paths, args.out, args.fig3_env, args.final)
         if args.readme is not None:
-            write_into_readme(args.readme, (args.out / "table1_brief.md").read_text())
+            into_readme = write_into_readme(args.readme, args.out)
     except ReportError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
@@ -315,5 +338,5 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: {note}")
     print(f"wrote {', '.join(report['files'])} to {shown(args.out)}")
     if args.readme is not None:
-        print(f"wrote table1_brief.md into {shown(args.readme)}")
+        print(f"wrote {' and '.join(into_readme)} into {shown(args.readme)}")
     return 0

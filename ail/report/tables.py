@@ -817,7 +817,8 @@ def write_headline(
 ) -> None:
     """headline.md: the README's first sweep, each seed's number and the mean, beside Table
     I's GAIL-PPO cell of the same shape and task, the TD3 backend and the PPO backend on the
-    true reward (each its mean and seeds), and the paper's Table I value."""
+    true reward (each its mean and seeds), and the paper's Table I value; headline_brief.md:
+    that comparison alone, for the README."""
     beside = headline_cells(list(cells))
     sweep = next(iter(beside.values()))
     lines = [
@@ -866,16 +867,18 @@ def write_headline(
         difference = NO_VALUE if ours is None else _difference_text(mean_with_ci(ours - paper))
         rows.append([label, f"{paper:.3f}", difference])
     header = ["", f"mean [{INTERVAL}] (n); each seed", "this sweep minus it [95% interval]"]
-    lines += markdown_table(header, rows)
-    lines += [
-        "",
+    table = markdown_table(header, rows)
+    legend = (
         f"The interval: {CELL_INTERVAL}. This sweep minus a row: the difference of the two "
         "means with Welch's 95% t-interval (unequal variances; none where a side has one "
         "seed), and minus the paper's value (as printed, to 3 decimals), our mean's "
         "t-interval shifted by it (none for one seed of ours): an interval that holds 0 does "
-        f"not tell the two apart. {NO_VALUE}: no finished run. The curves: headline.png.",
-    ]
+        f"not tell the two apart. {NO_VALUE}: no finished run."
+    )
+    lines += [*table, "", f"{legend} The curves: headline.png."]
     (out_dir / "headline.md").write_text("\n".join(lines) + "\n")
+    brief = [*table, "", f"Each run's {FINALS[statistic]}. {legend}"]
+    (out_dir / "headline_brief.md").write_text("\n".join(brief) + "\n")
 
 
 # ------------------------------------------------------------------------------ Fig. 2

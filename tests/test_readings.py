@@ -413,6 +413,50 @@ def fig3_wgail_ppo_split():
     assert seeds("bipedalwalker", "negative_log", "wgail_ppo").max() < 0.1
 
 
+# The README's first sweep (`+experiment=headline`): hopper, WGAIL-TD3, R8, 5 trajectories.
+HEADLINE = ("hopper", "sqrt", "wgail_td3")
+
+
+@claim
+def headline_every_seed_above_the_expert():
+    sweep = seeds(*HEADLINE)
+    assert len(sweep) == 5 and sweep.min() > 1.0, sweep
+
+
+@claim
+def headline_below_gail_ppo_above_the_paper():
+    sweep = seeds(*HEADLINE)
+    against_ppo = difference_with_ci(seeds("hopper", "sqrt"), sweep)  # the sweep minus the cell
+    assert against_ppo.high < 0, against_ppo
+    assert mean_with_ci(sweep).low > paper("hopper", "sqrt")
+
+
+def first_step_at(run: Run, level: float) -> int:
+    """The step of its first evaluation at or above `level`."""
+    reached = np.flatnonzero(run.normalized >= level)
+    assert reached.size, f"{run.folder}: never reaches {level}"
+    return int(run.steps[reached[0]])
+
+
+@claim
+def headline_reaches_0_9_within_a_quarter_of_the_budget():
+    assert max(first_step_at(run, 0.9) for run in runs_of(*HEADLINE)) <= 250_000
+
+
+def late_dips(run: Run) -> int:
+    """How many of its evaluations after 500k steps lie below 0.9."""
+    return int(np.sum(run.normalized[run.steps > 500_000] < 0.9))
+
+
+@claim
+def headline_late_evaluations_dip_unlike_gail_ppo():
+    sweep = [late_dips(run) for run in runs_of(*HEADLINE)]
+    gail_ppo = [late_dips(run) for run in runs_of("hopper", "sqrt")]
+    late = [np.sum(run.steps > 500_000) for run in runs_of(*HEADLINE)]
+    assert min(sweep) >= 1 and max(d / n for d, n in zip(sweep, late)) < 0.1, (sweep, late)
+    assert sorted(gail_ppo)[:2] == [0, 0], gail_ppo
+
+
 @claim
 def fig2_reacher_one_trajectory_below_doing_nothing():
     for reward in SHAPES:

@@ -443,17 +443,16 @@ def headline_reaches_0_9_within_a_quarter_of_the_budget():
     assert max(first_step_at(run, 0.9) for run in runs_of(*HEADLINE)) <= 250_000
 
 
-def late_dips(run: Run) -> int:
-    """How many of its evaluations after 500k steps lie below 0.9."""
-    return int(np.sum(run.normalized[run.steps > 500_000] < 0.9))
+def below_0_9_late(run: Run) -> np.ndarray:
+    """Whether each of its evaluations after 500k steps lies below 0.9."""
+    return run.normalized[run.steps > 500_000] < 0.9
 
 
 @claim
 def headline_late_evaluations_dip_unlike_gail_ppo():
-    sweep = [late_dips(run) for run in runs_of(*HEADLINE)]
-    gail_ppo = [late_dips(run) for run in runs_of("hopper", "sqrt")]
-    late = [np.sum(run.steps > 500_000) for run in runs_of(*HEADLINE)]
-    assert min(sweep) >= 1 and max(d / n for d, n in zip(sweep, late)) < 0.1, (sweep, late)
+    sweep = [below_0_9_late(run) for run in runs_of(*HEADLINE)]
+    assert all(dips.any() and dips.mean() < 0.1 for dips in sweep), [d.mean() for d in sweep]
+    gail_ppo = [int(below_0_9_late(run).sum()) for run in runs_of("hopper", "sqrt")]
     assert sorted(gail_ppo)[:2] == [0, 0], gail_ppo
 
 

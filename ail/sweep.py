@@ -3,6 +3,7 @@ them, and how a sweep ended.
 
 python -m ail.sweep +experiment=table1            # prints the 240 jobs' overrides
 python -m ail.sweep +experiment=fig3 seed=0       # command-line values replace the preset's
+python -m ail.sweep reward=sqrt -m seed=0,1,2     # a training command's `-m` may stay in
 """
 
 import atexit
@@ -167,7 +168,7 @@ def main(argv: list[str]) -> int:
         print(__doc__.strip())
         return 0
     try:
-        jobs = list_jobs(argv)
+        jobs = list_jobs([a for a in argv if a not in MULTIRUN_FLAGS])
     except (HydraException, OmegaConfBaseException, ValueError) as err:
         print(f"error: {one_line(err)}", file=sys.stderr)
         return 1

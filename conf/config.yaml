@@ -9,7 +9,7 @@ defaults:
   - algo: gail_ppo
   - logger: csv
   # A sweep (-m) trains its jobs as populations on every core (ail.population);
-  # hydra/launcher=basic runs one job after another, each its own process's only run.
+  # hydra/launcher=basic runs one job after another in this process, each a population of one.
   - override hydra/launcher: population
   - _self_
 

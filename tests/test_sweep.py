@@ -222,6 +222,14 @@ def test_a_job_folder_is_named_only_by_what_changes_its_result(neutral):
     assert job_folder_name(["checkpoint.interval=7", "seed=1"]) == "checkpoint.interval=7,seed=1"
 
 
+def test_a_training_commands_multirun_flag_lists_the_same_jobs(capsys):
+    """`python -m ail.sweep` takes a copied `python -m ail.train ... -m ...` line as it is."""
+    assert main(["reward=sqrt", "-m", "seed=0,1,2"]) == 0
+    with_flag = capsys.readouterr().out
+    assert main(["reward=sqrt", "seed=0,1,2"]) == 0
+    assert with_flag == capsys.readouterr().out and with_flag.endswith("3 jobs\n")
+
+
 def test_one_job_is_counted_as_one_job(tmp_path, capsys):
     assert main(["+experiment=headline", "seed=3"]) == 0
     assert capsys.readouterr().out.splitlines()[-1] == "1 job"

@@ -6,6 +6,7 @@ import itertools
 import json
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
@@ -39,7 +40,9 @@ def preflight(argv: list[str]) -> None:
     except OmegaConfBaseException:
         return  # depends on values only known once Hydra runs
     existing = next(p for p in [folder, *folder.parents] if p.exists())
-    if not existing.is_dir() or not os.access(existing, os.W_OK):
+    try:  # by making a folder there, as root's os.access passes where mkdir fails (/proc)
+        tempfile.TemporaryDirectory(dir=existing).cleanup()
+    except OSError:
         sys.exit(
             f"error: cannot create the output folder {folder}: {existing} is not a writable folder"
         )

@@ -100,6 +100,7 @@ CASES = [
     (["device=cuda"], "device=cuda, but no CUDA GPU is visible"),
     (["precision=fp16"], "precision must be one of fp32, bf16, got 'fp16'"),
     (["hydra.run.dir={a_file}/run"], "cannot create the output folder"),
+    (["hydra.run.dir=/proc/ail/run"], "cannot create the output folder /proc/ail/run: /proc is not"),  # root too
     (["reward.shape._target_=ail.rewards.nosuch"], "reward.shape._target_='ail.rewards.nosuch' does not resolve"),
     (["env.id=Nope-v0"], "unknown gymnasium environment 'Nope-v0'"),
     (["reward=sqrt", "demonstrations.root={good}", "total_steps=256", "rl.rollout_steps=256",

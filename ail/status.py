@@ -154,7 +154,9 @@ def resumes_from_text(job: JobStatus) -> str:
 
 def totals(jobs: list[JobStatus]) -> str:
     """The line of totals under a table of `jobs`: how many in each state, the steps left,
-    when the slowest ends, and how many open jobs have no checkpoint to resume from."""
+    when the slowest ends, when all of them would at the jobs' summed rates (the machine's
+    throughput while they ran, if a finished job's share goes to the others), and how many open
+    jobs have no checkpoint to resume from."""
     count = Counter("finished" if j.state == "resumed" else j.state for j in jobs)
     states = ", ".join(
         f"{count[s]} {s}" for s in ("finished", "unfinished", "failed", "not started") if count[s]
@@ -163,6 +165,13 @@ def totals(jobs: list[JobStatus]) -> str:
     of = " of the started jobs" if count["not started"] else ""  # a budget is in config.yaml
     etas = [job.eta_s for job in jobs if job.eta_s is not None]
     last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
+    rates = [job.steps_per_s for job in jobs if job.steps_left]
+    if len(rates) > 1 and all(rates):
+        together = duration(left / sum(rates))
+        last += (
+            f", all of them in {together} at their summed rates ({sum(rates):.0f} steps/s) "
+            "if a finished job's share goes to the rest"
+        )
     restarting = sum(1 for job in jobs if job.open and job.resumes_from is None)
     again = f"; {restarting} without a checkpoint start again from step 0" if restarting else ""
     return f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}{again}"

@@ -92,8 +92,9 @@ def test_the_totals_line_counts_the_states_and_the_steps_left(tmp_path):
     assert table[4].split()[:3] == ["seed=3", "not", "started"]
     assert table[-1] == (
         "4 jobs: 1 finished, 2 unfinished, 1 not started; 12000 steps left of the started "
-        "jobs; the slowest ends in 2 min at its rate; 1 without a checkpoint start again "
-        "from step 0"
+        "jobs; the slowest ends in 2 min at its rate, all of them in 48 s at their summed "
+        "rates (250 steps/s) if a finished job's share goes to the rest; 1 without a "
+        "checkpoint start again from step 0"
     )
 
 

@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from ail import formats, run_folder
 from ail.metrics import COLUMNS
@@ -156,6 +157,20 @@ def test_plot_draws_each_started_jobs_curve_over_the_budget(tmp_path, capsys):
     assert np.allclose(running.get_xdata(), steps[4:])
     assert np.allclose(running.get_ydata(), [0.3, 0.4, 0.5])
     assert ax.get_xlim() == (0, 1_000_000)
+
+
+def test_a_plot_of_many_long_named_jobs_keeps_its_legend_inside_and_each_colour_apart():
+    names = [f"algo={a},reward={r},seed={s}, unfinished" for a in ("gail_td3", "wgail_td3")
+             for r in ("positive_log", "negative_log") for s in range(3)]  # fmt: skip
+    steps = np.arange(1, 8) * 2000
+    fig = draw_progress({n: (steps, steps / 1e4) for n in names}, 1_000_000, "sweep fig3")
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()  # the layout places the legend
+    (legend,), renderer = fig.legends, canvas.get_renderer()
+    box, page = legend.get_window_extent(renderer), fig.bbox
+    assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0
+    means = fig.axes[0].get_lines()[1::2]
+    assert len({line.get_color() for line in means}) == 12
 
 
 @pytest.mark.parametrize(

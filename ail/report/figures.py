@@ -493,26 +493,33 @@ def draw_profiles(cells: dict[CellKey, list[Run]], setting, statistic: str) -> F
     return fig
 
 
+LEGEND_COLUMN = 45  # characters of a label that fit half the progress figure's width at 8 pt
+LEGEND_ROW = 0.17  # inches a legend row of 8 pt takes
+
+
 def draw_progress(curves: dict[str, tuple[np.ndarray, np.ndarray]], budget: int | None,
                   title: str) -> Figure:  # fmt: skip
     """A sweep's jobs as they stand (`ail.status --plot`): each job's evaluations, faint, and
     their running mean over the final statistic's window (what the job would report had it
-    stopped there), one colour a job; the x axis spans the budget."""
-    fig = Figure(figsize=(7.5, 4.8), layout="constrained")
+    stopped there), one colour a job (up to 20); the x axis spans the budget. Long job names
+    take a legend column each, and the figure grows with the legend's rows."""
+    labels = [f"{name} ({steps[-1]} steps)" for name, (steps, _) in curves.items()]
+    columns = 2 if max(map(len, labels)) <= LEGEND_COLUMN else 1
+    rows = -(-len(labels) // columns)
+    fig = Figure(figsize=(7.5, 4.4 + LEGEND_ROW * rows), layout="constrained")
     ax = fig.subplots()
-    colours = matplotlib.colormaps["tab10"].colors
-    for index, (label, (steps, normalized)) in enumerate(curves.items()):
+    colours = matplotlib.colormaps["tab10" if len(curves) <= 10 else "tab20"].colors
+    for index, (label, (steps, normalized)) in enumerate(zip(labels, curves.values(), strict=True)):
         colour = colours[index % len(colours)]
         first = min(FINAL_WINDOW, len(normalized)) - 1  # the first full window's end
         stopped_there = [summarized(normalized[: i + 1], LAST) for i in range(first, len(steps))]
         ax.plot(steps, normalized, color=colour, linewidth=0.5, alpha=0.35)
-        ax.plot(steps[first:], stopped_there, color=colour, linewidth=1.6,
-                label=f"{label} ({steps[-1]} steps)")  # fmt: skip
+        ax.plot(steps[first:], stopped_there, color=colour, linewidth=1.6, label=label)
     ax.axhline(1, color="gray", linewidth=0.8)  # the expert
     if budget:
         ax.set_xlim(0, budget)
     ax.set(xlabel="environment steps", ylabel="normalized return")
     ax.set_title(f"{title}\nthick: mean of the last {FINAL_WINDOW} evaluations", fontsize=9)
     ax.grid(alpha=0.3)
-    fig.legend(loc="outside lower center", ncols=2, fontsize=8)
+    fig.legend(loc="outside lower center", ncols=columns, fontsize=8)
     return fig

@@ -457,6 +457,16 @@ def headline_late_evaluations_dip_unlike_gail_ppo():
 
 
 @claim
+def headline_late_dips_are_falls():
+    for run in runs_of(*HEADLINE):
+        with open(run.folder / "metrics.csv", newline="") as f:
+            rows = [row for row in csv.DictReader(f) if int(row["step"]) > 500_000]
+        lengths = np.array([float(row["eval_length"]) for row in rows])
+        dips = np.array([float(row["normalized_return"]) < 0.9 for row in rows])
+        assert lengths[~dips].mean() >= 999 and lengths[dips].mean() < 970, run.seed
+
+
+@claim
 def fig2_reacher_one_trajectory_below_doing_nothing():
     for reward in SHAPES:
         one = cell("reacher", reward, experts=1)

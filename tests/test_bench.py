@@ -47,6 +47,10 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
         assert five["wall_over_physics"] == pytest.approx(five["wall_s"] / five["physics_s"], 0.01)
     td3 = result["population"]["wgail_td3"]
     assert td3["five"]["precision"] == "fp32"
+    assert td3["two"]["members"] == 2 and "two" not in result["population"]["gail_ppo"]
+    assert td3["per_member_speedup_two"] == pytest.approx(
+        td3["two"]["member_steps_per_s"] / td3["single"]["member_steps_per_s"]
+    )
     # the whole-run bf16 population only where bf16 is arithmetic, not emulation
     assert ("five_bf16" in td3) == result["cpu"]["native_bf16"] == precision["native_bf16"]
     hours = result["projected_hours"]

@@ -112,14 +112,17 @@ def population_rate(
 
 
 def measure(sizes: dict, root: Path, tmp: Path) -> dict:
-    """Populations of 1 and 5 per algorithm (TD3's also in bf16), their physics time, and
-    the Table I projection. Every speedup is against the single fp32 job."""
+    """Populations of 1 and 5 per algorithm (TD3's also of 2, as a 5-seed sweep's split over two
+    cores runs, and of 5 in bf16), their physics time, and the Table I projection. Every speedup
+    is against the single fp32 job."""
     register_full_length()
     root = full_length_demonstrations(root, tmp / "full_length_experts")
     raw = max(raw_rate(FULL_LENGTH_ID, sizes["raw"]) for _ in range(sizes["repeats"]))
     result: dict = {"raw_full_length_steps_per_s": raw, "population": {}}
     for algo in ALGOS:
         variants = {"single": (1, "fp32"), "five": (5, "fp32")}
+        if algo.endswith("td3"):
+            variants["two"] = (2, "fp32")
         if algo.endswith("td3") and native_bf16():  # compute-bound: bf16's matmuls may pay
             variants["five_bf16"] = (5, "bf16")
         runs = {
@@ -132,6 +135,8 @@ def measure(sizes: dict, root: Path, tmp: Path) -> dict:
             run["wall_over_physics"] = run["wall_s"] / physics
         single = runs["single"]["member_steps_per_s"]
         entry = {**runs, "per_member_speedup": runs["five"]["member_steps_per_s"] / single}
+        if "two" in runs:
+            entry["per_member_speedup_two"] = runs["two"]["member_steps_per_s"] / single
         if "five_bf16" in runs:
             entry["per_member_speedup_bf16"] = runs["five_bf16"]["member_steps_per_s"] / single
         result["population"][algo] = entry

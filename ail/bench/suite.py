@@ -818,6 +818,7 @@ def table(result: dict) -> str:
     ]
     speedups = {
         "single": None,
+        "two": "per_member_speedup_two",
         "five": "per_member_speedup",
         "five_bf16": "per_member_speedup_bf16",
     }

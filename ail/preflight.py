@@ -17,7 +17,13 @@ from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations, formats, run_folder
 from ail.config import ConfigError, job_folder_name, one_line
-from ail.sweep import MULTIRUN_FLAGS, job_configs, jobs_of, sweep_overrides
+from ail.sweep import (
+    MULTIRUN_FLAGS,
+    job_configs,
+    jobs_of,
+    sweep_overrides,
+    without_multirun_flags,
+)
 from ail.validation import (
     check_folder_config,
     check_launcher,
@@ -33,7 +39,7 @@ def preflight(argv: list[str]) -> None:
     if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydras_own:  # --help, --cfg, --info ...
         return
     multirun = any(a in MULTIRUN_FLAGS for a in argv)
-    given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    given = without_multirun_flags(argv)
     cfg = check_choices(given, multirun)
     try:
         folder = Path(OmegaConf.select(cfg, "hydra.sweep.dir" if multirun else "hydra.run.dir"))

@@ -34,7 +34,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import run_folder
 from ail.config import job_folder_name, one_line
 from ail.formats import FormatError
-from ail.sweep import MULTIRUN_FLAGS, counted_jobs, jobs_of, named_sweep_dir, sweep_config
+from ail.sweep import counted_jobs, jobs_of, named_sweep_dir, sweep_config, without_multirun_flags
 
 # The rate: the median of the rates between the last 11 evaluations (20k steps by default),
 # so one interval a pause or a burst of other work stretched does not set it.
@@ -167,10 +167,10 @@ def totals(jobs: list[JobStatus]) -> str:
     last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
     rates = [job.steps_per_s for job in jobs if job.steps_left]
     if len(rates) > 1 and all(rates):
-        together = duration(left / sum(rates))
+        summed = sum(rates)
         last += (
-            f", all of them in {together} at their summed rates ({sum(rates):.0f} steps/s) "
-            "if a finished job's share goes to the rest"
+            f", all of them in {duration(left / summed)} at their summed rates ({summed:.0f} "
+            "steps/s) if a finished job's share goes to the rest"
         )
     restarting = sum(1 for job in jobs if job.open and job.resumes_from is None)
     again = f"; {restarting} without a checkpoint start again from step 0" if restarting else ""
@@ -263,7 +263,7 @@ def main(argv: list[str]) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
-    given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    given = without_multirun_flags(argv)
     try:
         named = [a for a in named_sweep_dir(["-m", *given]) if a != "-m"]
         cfg = sweep_config(named)

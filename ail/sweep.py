@@ -25,6 +25,13 @@ from ail import CONF_DIR, compat, run_folder
 from ail.config import job_folder_name, one_line, register_configs
 
 MULTIRUN_FLAGS = ("-m", "--multirun")
+
+
+def without_multirun_flags(argv: list[str]) -> list[str]:
+    """`argv` without `-m`/`--multirun`, wherever they stand."""
+    return [a for a in argv if a not in MULTIRUN_FLAGS]
+
+
 DATED_SWEEP_DIR = "multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}"  # conf/config.yaml's
 SWEEPS_DIR = "multirun/sweeps"  # ad-hoc sweeps; multirun/<preset>/ is the presets' (committed)
 
@@ -35,7 +42,7 @@ def named_sweep_dir(argv: list[str]) -> list[str]:
     job (`multirun/sweeps/algo=wgail_td3,reward=sqrt/` for `reward=sqrt algo=wgail_td3 -m
     seed=0,1`). So re-running an ad-hoc sweep resumes it, as a preset's does. Left as it is
     where the command line or a preset names the folder, or without -m."""
-    given = [a for a in argv if a not in MULTIRUN_FLAGS]
+    given = without_multirun_flags(argv)
     if len(given) == len(argv) or any(a.startswith("--") for a in given):
         return argv  # no sweep, or Hydra's own flags (--cfg, --help)
     try:
@@ -56,7 +63,7 @@ def multirun_flag_first(argv: list[str]) -> list[str]:
     """Hydra's parser wants `-m` before the overrides; accept it anywhere, as in
     `python -m ail.train reward=sqrt -m seed=0,1`."""
     flags = [a for a in argv if a in MULTIRUN_FLAGS]
-    return flags + [a for a in argv if a not in MULTIRUN_FLAGS]
+    return flags + without_multirun_flags(argv)
 
 
 def sweep_config(overrides: list[str]) -> DictConfig:
@@ -168,7 +175,7 @@ def main(argv: list[str]) -> int:
         print(__doc__.strip())
         return 0
     try:
-        jobs = list_jobs([a for a in argv if a not in MULTIRUN_FLAGS])
+        jobs = list_jobs(without_multirun_flags(argv))
     except (HydraException, OmegaConfBaseException, ValueError) as err:
         print(f"error: {one_line(err)}", file=sys.stderr)
         return 1

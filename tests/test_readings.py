@@ -90,12 +90,21 @@ def paper(env, reward) -> float:
     return read_paper_results()[reward, env]
 
 
-def last_lengths(run: Run, evaluations: int = 5) -> np.ndarray:
-    """The mean episode length of each of its last evaluations (metrics.csv's eval_length)."""
+def eval_lengths(run: Run) -> np.ndarray:
+    """The mean episode length of each of its evaluations (metrics.csv's eval_length), one per
+    `run.steps`."""
     with open(run.folder / "metrics.csv", newline="") as f:
-        rows = [row for row in csv.DictReader(f) if row["eval_length"]]
-    assert len(rows) >= evaluations, f"{run.folder}: fewer than {evaluations} eval_length rows"
-    return np.array([float(row["eval_length"]) for row in rows[-evaluations:]])
+        lengths = np.array([float(row["eval_length"]) for row in csv.DictReader(f)
+                            if row["eval_length"]])  # fmt: skip
+    assert len(lengths) == len(run.steps), f"{run.folder}: an evaluation without eval_length"
+    return lengths
+
+
+def last_lengths(run: Run, evaluations: int = 5) -> np.ndarray:
+    """The mean episode length of each of its last evaluations."""
+    lengths = eval_lengths(run)
+    assert len(lengths) >= evaluations, f"{run.folder}: fewer than {evaluations} evaluations"
+    return lengths[-evaluations:]
 
 
 @cache
@@ -459,10 +468,7 @@ def headline_late_evaluations_dip_unlike_gail_ppo():
 @claim
 def headline_late_dips_are_falls():
     for run in runs_of(*HEADLINE):
-        with open(run.folder / "metrics.csv", newline="") as f:
-            rows = [row for row in csv.DictReader(f) if int(row["step"]) > 500_000]
-        lengths = np.array([float(row["eval_length"]) for row in rows])
-        dips = np.array([float(row["normalized_return"]) < 0.9 for row in rows])
+        lengths, dips = eval_lengths(run)[run.steps > 500_000], below_0_9_late(run)
         assert lengths[~dips].mean() >= 999 and lengths[dips].mean() < 970, run.seed
 
 

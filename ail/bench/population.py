@@ -123,8 +123,8 @@ def measure(sizes: dict, root: Path, tmp: Path) -> dict:
         variants = {"single": (1, "fp32"), "five": (5, "fp32")}
         if algo.endswith("td3"):
             variants["two"] = (2, "fp32")
-        if algo.endswith("td3") and native_bf16():  # compute-bound: bf16's matmuls may pay
-            variants["five_bf16"] = (5, "bf16")
+            if native_bf16():  # compute-bound: bf16's matmuls may pay
+                variants["five_bf16"] = (5, "bf16")
         runs = {
             name: population_rate(algo, n, sizes, root, tmp / f"{algo}-{name}", precision)
             for name, (n, precision) in variants.items()

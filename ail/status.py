@@ -62,6 +62,12 @@ class JobStatus:
         return self.state in OPEN_STATES
 
     @property
+    def shown_state(self) -> str:
+        """The state as the table and the plot's legend say it: a job that finished after a
+        resume is finished, not still going."""
+        return "finished (resumed)" if self.state == "resumed" else self.state
+
+    @property
     def steps_left(self) -> int:
         if self.state in FINISHED_STATES or self.total_steps is None:
             return 0
@@ -129,7 +135,7 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     rows = [
         (
             job.folder.name,
-            job.state,
+            job.shown_state,
             "-" if job.step is None else str(job.step),
             "-" if job.total_steps is None else str(job.total_steps),
             "-" if job.normalized_return is None else f"{job.normalized_return:.3f}",
@@ -227,7 +233,7 @@ def plot_progress(folder: Path, jobs: list[JobStatus], out: Path) -> str:
         if metrics.exists():
             steps, normalized = read_evaluations(metrics)
             if len(steps):
-                curves[f"{job.folder.name}, {job.state}"] = (steps, normalized)
+                curves[f"{job.folder.name}, {job.shown_state}"] = (steps, normalized)
     if not curves:
         raise ValueError(f"nothing to plot: no job in {folder} has an evaluation yet")
     budget = max((job.total_steps for job in jobs if job.total_steps), default=None)

@@ -1,6 +1,7 @@
 import csv
 import json
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 import torch
@@ -9,7 +10,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from ail import formats, run_folder
 from ail.metrics import COLUMNS
 from ail.report.figures import draw_progress
-from ail.status import job_status, lines, main, unfinished_sweeps
+from ail.status import job_status, lines, main, plot_progress, unfinished_sweeps
 from tests.commands import run_commands
 
 
@@ -61,6 +62,21 @@ def test_a_finished_run_has_nothing_left_and_a_folder_without_metrics_no_step(tm
     started = job_status(tmp_path / "b")  # killed before its first evaluation
     assert (started.state, started.step, started.eta_s) == ("unfinished", None, None)
     assert job_status(tmp_path / "c").state == "not started"
+
+
+def test_a_job_finished_after_a_resume_reads_as_finished_in_the_table_and_the_legend(
+    tmp_path, monkeypatch
+):
+    done = make_run(tmp_path / "seed=0", 4000, [(2000, 10.0, 0.3), (4000, 20.0, 0.9)], True)
+    (done / run_folder.SUMMARY).write_text(json.dumps({"steps": 4000, "resumed_from_step": 2048}))
+    status = job_status(done)
+    assert status.state == "resumed" and status.steps_left == 0
+    assert lines([status])[1].split()[:4] == ["seed=0", "finished", "(resumed)", "4000"]
+    drawn = {}
+    monkeypatch.setattr("ail.report.figures.draw_progress",
+                        lambda curves, *_: drawn.update(curves) or plt.figure())  # fmt: skip
+    plot_progress(tmp_path, [status], tmp_path / "now.png")
+    assert list(drawn) == ["seed=0, finished (resumed)"]
 
 
 def test_a_finished_runs_budget_comes_from_its_summary_and_unfinished_skips_it(tmp_path):

@@ -5,6 +5,7 @@ python -m ail.status +experiment=headline                     # the preset's 5 j
 python -m ail.status reward=sqrt algo=wgail_td3 seed=0,1,2    # an ad-hoc sweep (-m optional)
 python -m ail.status +experiment=headline --plot now.png      # and each job's curve so far
 python -m ail.status --unfinished [multirun]                  # every unfinished job below it
+python -m ail.status                                          # the same, below multirun/
 
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
 normalized return, its rate over the last evaluations (steps per second while it ran: the
@@ -264,6 +265,8 @@ def main(argv: list[str]) -> int:
         return 0
     if UNFINISHED in argv:
         return print_unfinished(argv)
+    if not without_multirun_flags(argv):  # no sweep named: where every open job stands
+        return print_unfinished([UNFINISHED])
     try:
         argv, plot = plot_option(argv)
     except ValueError as err:

@@ -252,6 +252,15 @@ def test_unfinished_fails_in_one_line_on_a_bad_folder_or_other_arguments(
     assert err.startswith(error) and len(err.strip().splitlines()) == 1
 
 
+def test_status_alone_lists_every_open_job_below_multirun(tmp_path, capsys, monkeypatch):
+    make_run(tmp_path / "multirun" / "fig3" / "seed=0", 10_000, [(2000, 10.0, 0.2)])
+    monkeypatch.chdir(tmp_path)
+    for argv in ([], ["-m"]):
+        assert main(argv) == 0
+        out = capsys.readouterr().out.splitlines()
+        assert out[0] == "sweep multirun/fig3:" and out[2].split()[:2] == ["seed=0", "unfinished"]
+
+
 def test_unfinished_says_so_where_every_job_has_finished(tmp_path, capsys):
     make_run(tmp_path / "table1" / "seed=0", 4000, [(4000, 20.0, 1.0)], finished=True)
     assert main(["--unfinished", str(tmp_path)]) == 0

@@ -14,9 +14,10 @@ from functools import cache
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from ail import PROJECT_ROOT
-from ail.config import load_saved
+from ail.config import differing_keys, load_saved
 from ail.demonstrations import expert_samples, folder_for, read_metadata
 from ail.report.aggregate import interval_estimates, table1_scores
 from ail.report.references import ZERO_ACTION, read_paper_results
@@ -470,6 +471,75 @@ def headline_late_dips_are_falls():
     for run in runs_of(*HEADLINE):
         lengths, dips = eval_lengths(run)[run.steps > 500_000], below_0_9_late(run)
         assert lengths[~dips].mean() >= 999 and lengths[dips].mean() < 970, run.seed
+
+
+# The TD3 reference row (`+experiment=reference algo=gail_td3 env=hopper`): TD3 with gail_td3's
+# generator settings on hopper's true reward, scaled as the imitators' reward is.
+TD3_REFERENCE = ("hopper", "env", "td3")
+
+
+@claim
+def td3_reference_ends_above_the_expert_but_for_a_fall():
+    finals = {run.seed: run.final(LAST) for run in runs_of(*TD3_REFERENCE)}
+    assert len(finals) == 3 and sum(final > 1.0 for final in finals.values()) == 2, finals
+    (lowest,) = [run for run in runs_of(*TD3_REFERENCE) if finals[run.seed] < 1.0]
+    last, lengths = lowest.normalized[-5:], last_lengths(lowest)
+    assert (last < 0.9).sum() == 1 and last[last >= 0.9].min() > 1.0, last
+    assert lengths[last < 0.9].max() < 500 and lengths[last >= 0.9].min() == 1000, lengths
+
+
+@claim
+def headline_level_with_the_td3_reference():
+    gap = difference_with_ci(seeds(*TD3_REFERENCE), seeds(*HEADLINE))  # the sweep minus it
+    assert gap.low < 0 < gap.high, gap
+
+
+def up_to(run: Run, step: int) -> float:
+    """The mean of its last 5 evaluations at or before `step`: its final value had it ended
+    there."""
+    at = run.normalized[run.steps <= step]
+    assert len(at) >= 5, f"{run.folder}: fewer than 5 evaluations by {step}"
+    return float(at[-5:].mean())
+
+
+@claim
+def td3_reference_at_300k_apart_from_the_bf16_check_undecided():
+    """bf16_check's fp32 runs are the same TD3 and seeds on the raw reward, for 300k steps."""
+    check = sorted((run for run in committed("bf16_check") if run.settings["precision"] == "fp32"),
+                   key=lambda run: run.seed)  # fmt: skip
+    reference = sorted(runs_of(*TD3_REFERENCE), key=lambda run: run.seed)
+    assert [run.seed for run in check] == [run.seed for run in reference] == [0, 1, 2]
+    for short, long in zip(check, reference, strict=True):
+        saved = (OmegaConf.to_container(load_saved(run.folder / "config.yaml"))
+                 for run in (short, long))  # fmt: skip
+        assert differing_keys(*saved) == ["reward.normalize", "total_steps"], short.seed
+        assert np.array_equal(short.steps, long.steps[: len(short.steps)]), short.seed
+    there = np.array([up_to(run, int(check[0].steps[-1])) for run in reference])
+    gap = difference_with_ci(np.array([run.final(LAST) for run in check]), there)
+    assert gap.mean > 0 and gap.low < 0 < gap.high, gap
+    assert there.max() - there.min() > 0.4, there  # the seeds spread wide there
+
+
+@claim
+def td3_reference_best_by_the_experts_step_above_the_expert():
+    """The shipped hopper expert is the best of its TD3 training's kept policies (the raw
+    reward), at its evaluation at `training_steps`."""
+    metadata = read_metadata(folder_for("hopper", None))
+    kept = (metadata["checkpoint_eval_return"] - metadata["random_return_mean"]) / (
+        metadata["expert_return_mean"] - metadata["random_return_mean"]
+    )
+    assert round(kept, 2) == 1.06 and round(metadata["training_steps"], -4) == 510_000
+    for run in runs_of(*TD3_REFERENCE):
+        assert run.normalized[run.steps <= metadata["training_steps"]].max() > kept, run.seed
+
+
+@claim
+def td3_reference_dips_late_as_the_headline_does():
+    for run in runs_of(*TD3_REFERENCE):
+        lengths, dips = eval_lengths(run)[run.steps > 500_000], below_0_9_late(run)
+        assert dips.mean() >= 0.05 and lengths[dips].mean() < lengths[~dips].mean(), run.seed
+    sweep = [below_0_9_late(run).mean() for run in runs_of(*HEADLINE)]
+    assert all(below_0_9_late(run).mean() >= np.median(sweep) for run in runs_of(*TD3_REFERENCE))
 
 
 @claim

@@ -494,6 +494,15 @@ def headline_level_with_the_td3_reference():
     assert gap.low < 0 < gap.high, gap
 
 
+@claim
+def headline_climbs_earlier_than_the_td3_reference_undecided():
+    """Each run's mean evaluation over the first half of the budget."""
+    first_half = [np.array([run.normalized[run.steps <= 500_000].mean() for run in runs_of(*cell)])
+                  for cell in (TD3_REFERENCE, HEADLINE)]  # fmt: skip
+    gap = difference_with_ci(*first_half)
+    assert gap.mean > 0.1 and gap.low < 0 < gap.high, gap
+
+
 def up_to(run: Run, step: int) -> float:
     """The mean of its last 5 evaluations at or before `step`: its final value had it ended
     there."""

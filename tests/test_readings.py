@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 from ail import PROJECT_ROOT
 from ail.config import differing_keys, load_saved
 from ail.demonstrations import expert_samples, folder_for, read_metadata
+from ail.metrics import normalized
 from ail.report.aggregate import interval_estimates, table1_scores
 from ail.report.references import ZERO_ACTION, read_paper_results
 from ail.report.runs import LAST, Run, group_cells, load_runs
@@ -534,9 +535,7 @@ def td3_reference_best_by_the_experts_step_above_the_expert():
     """The shipped hopper expert is the best of its TD3 training's kept policies (the raw
     reward), at its evaluation at `training_steps`."""
     metadata = read_metadata(folder_for("hopper", None))
-    kept = (metadata["checkpoint_eval_return"] - metadata["random_return_mean"]) / (
-        metadata["expert_return_mean"] - metadata["random_return_mean"]
-    )
+    kept = normalized(metadata["checkpoint_eval_return"], metadata)
     assert round(kept, 2) == 1.06 and round(metadata["training_steps"], -4) == 510_000
     for run in runs_of(*TD3_REFERENCE):
         assert run.normalized[run.steps <= metadata["training_steps"]].max() > kept, run.seed

@@ -527,7 +527,8 @@ def td3_reference_at_300k_apart_from_the_bf16_check_undecided():
     there = np.array([up_to(run, int(check[0].steps[-1])) for run in reference])
     gap = difference_with_ci(np.array([run.final(LAST) for run in check]), there)
     assert gap.mean > 0 and gap.low < 0 < gap.high, gap
-    assert there.max() - there.min() > 0.4, there  # the seeds spread wide there
+    finals = np.array([run.final(LAST) for run in reference])
+    assert np.ptp(there) > 0.4 and np.ptp(finals) < np.ptp(there), (there, finals)
 
 
 @claim

@@ -492,7 +492,7 @@ def td3_reference_ends_above_the_expert_but_for_a_fall():
 @claim
 def headline_level_with_the_td3_reference():
     gap = difference_with_ci(seeds(*TD3_REFERENCE), seeds(*HEADLINE))  # the sweep minus it
-    assert gap.low < 0 < gap.high, gap
+    assert -0.15 > gap.low and gap.high > 0.15, gap
 
 
 @claim
@@ -501,7 +501,7 @@ def headline_climbs_earlier_than_the_td3_reference_undecided():
     first_half = [np.array([run.normalized[run.steps <= 500_000].mean() for run in runs_of(*cell)])
                   for cell in (TD3_REFERENCE, HEADLINE)]  # fmt: skip
     gap = difference_with_ci(*first_half)
-    assert gap.mean > 0.1 and gap.low < 0 < gap.high, gap
+    assert round(gap.mean, 2) == 0.18 and gap.low < 0 < gap.high, gap
 
 
 def up_to(run: Run, step: int) -> float:
@@ -544,11 +544,14 @@ def td3_reference_best_by_the_experts_step_above_the_expert():
 
 @claim
 def td3_reference_dips_late_as_the_headline_does():
+    shares = []
     for run in runs_of(*TD3_REFERENCE):
         lengths, dips = eval_lengths(run)[run.steps > 500_000], below_0_9_late(run)
-        assert dips.mean() >= 0.05 and lengths[dips].mean() < lengths[~dips].mean(), run.seed
+        assert lengths[dips].mean() < lengths[~dips].mean(), run.seed
+        shares.append(dips.mean())
+    assert [round(min(shares), 2), round(max(shares), 2)] == [0.05, 0.18], shares
     sweep = [below_0_9_late(run).mean() for run in runs_of(*HEADLINE)]
-    assert all(below_0_9_late(run).mean() >= np.median(sweep) for run in runs_of(*TD3_REFERENCE))
+    assert min(shares) >= np.median(sweep), (shares, sweep)
 
 
 @claim

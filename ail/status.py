@@ -8,7 +8,7 @@ python -m ail.status --unfinished [multirun]                  # every unfinished
 python -m ail.status                                          # the same, below multirun/
 
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
-normalized return, its rate over the last evaluations (steps per second while it ran: the
+normalized return and the mean of the last 5 (the run's final value had it ended there), its rate over the last evaluations (steps per second while it ran: the
 time a run was stopped does not count, and the median of the intervals' rates leaves out one
 that a pause stretched) and the time left at that rate, the step an unfinished
 job resumes from (its checkpoint.pt's, or its `checkpoint.portable_dir` copy's; `none`: it
@@ -35,6 +35,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import run_folder
 from ail.config import job_folder_name, one_line
 from ail.formats import FormatError
+from ail.metrics import FINAL_WINDOW
 from ail.sweep import counted_jobs, jobs_of, named_sweep_dir, sweep_config, without_multirun_flags
 
 # The rate: the median of the rates between the last 11 evaluations (20k steps by default),
@@ -53,6 +54,7 @@ class JobStatus:
     step: int | None = None  # the last evaluation's
     total_steps: int | None = None
     normalized_return: float | None = None
+    last5_normalized: float | None = None  # the mean of the last FINAL_WINDOW evaluations'
     steps_per_s: float | None = None  # the median rate between the last RATE_ROWS + 1 evaluations
     updated_s_ago: float | None = None  # since metrics.csv was last written
     # An open job's checkpoint.pt's step; None: it has none; UNREADABLE: it cannot be read.
@@ -107,6 +109,10 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     last = rows[-1]
     status.step = int(last["step"])
     status.normalized_return = float(last["normalized_return"])
+    if len(rows) >= FINAL_WINDOW:
+        status.last5_normalized = statistics.fmean(
+            float(row["normalized_return"]) for row in rows[-FINAL_WINDOW:]
+        )
     points = [(0, 0.0)] if len(rows) == 1 else []
     points += [(int(r["step"]), float(r["time"])) for r in rows[-(RATE_ROWS + 1) :]]
     rates = [
@@ -131,7 +137,7 @@ def duration(seconds: float | None) -> str:
 
 def lines(jobs: list[JobStatus]) -> list[str]:
     """The table of `jobs` and the line of totals."""
-    header = ("job", "state", "step", "of", "normalized", "steps/s", "time left",
+    header = ("job", "state", "step", "of", "normalized", "last 5", "steps/s", "time left",
               "resumes from", "updated")  # fmt: skip
     rows = [
         (
@@ -140,6 +146,7 @@ def lines(jobs: list[JobStatus]) -> list[str]:
             "-" if job.step is None else str(job.step),
             "-" if job.total_steps is None else str(job.total_steps),
             "-" if job.normalized_return is None else f"{job.normalized_return:.3f}",
+            "-" if job.last5_normalized is None else f"{job.last5_normalized:.3f}",
             "-" if job.steps_per_s is None else f"{job.steps_per_s:.1f}",
             duration(job.eta_s),
             resumes_from_text(job),

@@ -44,6 +44,15 @@ def test_an_unfinished_run_reads_as_its_step_its_recent_rate_and_the_time_left(t
     assert 0 <= status.updated_s_ago < 60
 
 
+def test_the_last_5_column_is_the_mean_of_the_last_five_evaluations(tmp_path):
+    rows = [
+        (2000 * i, 10.0 * i, value) for i, value in enumerate([0.9, 0.1, 0.2, 0.3, 0.4, 1.0], 1)
+    ]
+    status = job_status(make_run(tmp_path / "seed=0", 100_000, rows))
+    assert status.normalized_return == 1.0 and status.last5_normalized == pytest.approx(0.4)
+    assert lines([status])[1].split()[4:6] == ["1.000", "0.400"]
+
+
 def test_a_pause_inside_one_interval_does_not_set_the_rate(tmp_path):
     # 2000 steps every 20 s, but a SIGSTOP held the process for 30 min within one interval:
     # the running time counts it, the median of the intervals' rates does not
@@ -99,13 +108,16 @@ def test_the_totals_line_counts_the_states_and_the_steps_left(tmp_path):
     ]
     torch.save(formats.stamped({"counters": {"steps": 3072}}), runs[0] / run_folder.CHECKPOINT)
     table = lines([job_status(run) for run in runs])
-    assert table[0].split() == ["job", "state", "step", "of", "normalized", "steps/s",
-                                "time", "left", "resumes", "from", "updated"]  # fmt: skip
-    assert table[1].split()[:6] == ["seed=0", "unfinished", "4000", "10000", "0.400", "200.0"]
-    assert table[1].split()[8] == "3072"  # its checkpoint's step, not its last evaluation's
-    assert table[2].split()[5:9] == ["50.0", "2", "min", "none"]  # 6000 steps at 2000 / 40 s
+    header = ["job", "state", "step", "of", "normalized", "last", "5", "steps/s", "time", "left",
+              "resumes", "from", "updated"]  # fmt: skip
+    assert table[0].split() == header
+    # fewer than 5 evaluations: no mean of the last 5
+    first = ["seed=0", "unfinished", "4000", "10000", "0.400", "-", "200.0"]
+    assert table[1].split()[:7] == first
+    assert table[1].split()[9] == "3072"  # its checkpoint's step, not its last evaluation's
+    assert table[2].split()[6:10] == ["50.0", "2", "min", "none"]  # 6000 steps at 2000 / 40 s
     assert table[3].split()[:3] == ["seed=2", "finished", "4000"]
-    assert table[3].split()[6:8] == ["-", "-"]  # no time left, and nothing to resume from
+    assert table[3].split()[7:9] == ["-", "-"]  # no time left, and nothing to resume from
     assert table[4].split()[:3] == ["seed=3", "not", "started"]
     assert table[-1] == (
         "4 jobs: 1 finished, 2 unfinished, 1 not started; 12000 steps left of the started "

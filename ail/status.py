@@ -8,13 +8,13 @@ python -m ail.status --unfinished [multirun]                  # every unfinished
 python -m ail.status                                          # the same, below multirun/
 
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
-normalized return and the mean of the last 5 (the run's final value had it ended there), its rate over the last evaluations (steps per second while it ran: the
-time a run was stopped does not count, and the median of the intervals' rates leaves out one
-that a pause stretched) and the time left at that rate, the step an unfinished
-job resumes from (its checkpoint.pt's, or its `checkpoint.portable_dir` copy's; `none`: it
-starts again from step 0, as on a machine that does not hold its checkpoint), and how long
-ago its metrics.csv was last written (a running job writes it at every evaluation). Then the
-totals.
+normalized return and the mean of the last 5 (the run's final value had it ended there), its
+rate over the last evaluations (steps per second while it ran: the time a run was stopped does
+not count, and the median of the intervals' rates leaves out one that a pause stretched) and
+the time left at that rate, the step an unfinished job resumes from (its checkpoint.pt's, or
+its `checkpoint.portable_dir` copy's; `none`: it starts again from step 0, as on a machine that
+does not hold its checkpoint), and how long ago its metrics.csv was last written (a running job
+writes it at every evaluation). Then the totals.
 `--unfinished` reads no config: it finds every job folder below the folder (a config.yaml
 outside Hydra's .hydra/) that is unfinished or failed, and shows them by sweep folder.
 """

@@ -24,6 +24,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
 from ail import CONF_DIR, compat, demonstrations, formats, run_folder
+from ail.cli import exit_with
 from ail.config import ConfigError, load_saved, register_configs
 from ail.envs import Policy, make_env, run_episodes
 from ail.learners import make_learner
@@ -258,4 +259,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    exit_with(lambda: main(sys.argv[1:]))

@@ -24,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, demonstrations, formats, run_folder
+from ail.cli import exit_with
 from ail.config import differing_keys, env_kwargs, one_line, register_configs
 from ail.envs import Collector, Policy, make_env, random_policy, zero_policy
 from ail.files import atomic_torch_save
@@ -382,4 +383,4 @@ def run_command(command: str, overrides: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    exit_with(lambda: main(sys.argv[1:]))

@@ -33,6 +33,7 @@ from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import run_folder
+from ail.cli import exit_with
 from ail.config import job_folder_name, one_line
 from ail.formats import FormatError
 from ail.metrics import FINAL_WINDOW
@@ -302,4 +303,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    exit_with(lambda: main(sys.argv[1:]))

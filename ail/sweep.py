@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ail import CONF_DIR, compat, run_folder
+from ail.cli import exit_with
 from ail.config import job_folder_name, one_line, register_configs
 
 MULTIRUN_FLAGS = ("-m", "--multirun")
@@ -186,4 +187,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    exit_with(lambda: main(sys.argv[1:]))

@@ -1,7 +1,6 @@
 """python -m ail.report: see `ail.report`."""
 
-import sys
-
+from ail.cli import exit_with
 from ail.report import main
 
-sys.exit(main())
+exit_with(main)

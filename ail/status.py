@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from pickle import UnpicklingError
 
+import numpy as np
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
@@ -37,6 +38,7 @@ from ail.cli import exit_with
 from ail.config import job_folder_name, one_line
 from ail.formats import FormatError
 from ail.metrics import FINAL_WINDOW
+from ail.report.runs import LAST, read_evaluations, summarized
 from ail.sweep import counted_jobs, jobs_of, named_sweep_dir, sweep_config, without_multirun_flags
 
 # The rate: the median of the rates between the last 11 evaluations (20k steps by default),
@@ -110,10 +112,9 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     last = rows[-1]
     status.step = int(last["step"])
     status.normalized_return = float(last["normalized_return"])
-    if len(rows) >= FINAL_WINDOW:
-        status.last5_normalized = statistics.fmean(
-            float(row["normalized_return"]) for row in rows[-FINAL_WINDOW:]
-        )
+    if len(rows) >= FINAL_WINDOW:  # the report's final statistic, as the report computes it
+        normalized = np.array([float(row["normalized_return"]) for row in rows])
+        status.last5_normalized = summarized(normalized, LAST)
     points = [(0, 0.0)] if len(rows) == 1 else []
     points += [(int(r["step"]), float(r["time"])) for r in rows[-(RATE_ROWS + 1) :]]
     rates = [
@@ -234,7 +235,6 @@ def plot_progress(folder: Path, jobs: list[JobStatus], out: Path) -> str:
     (`ail.report.figures.draw_progress`): the line that says what was written; a ValueError
     says why nothing was."""
     from ail.report.figures import draw_progress  # matplotlib: only for a plot
-    from ail.report.runs import read_evaluations
 
     curves = {}
     for job in jobs:

@@ -504,14 +504,6 @@ def headline_climbs_earlier_than_the_td3_reference_undecided():
     assert round(gap.mean, 2) == 0.18 and gap.low < 0 < gap.high, gap
 
 
-def up_to(run: Run, step: int) -> float:
-    """The mean of its last 5 evaluations at or before `step`: its final value had it ended
-    there."""
-    at = run.normalized[run.steps <= step]
-    assert len(at) >= 5, f"{run.folder}: fewer than 5 evaluations by {step}"
-    return float(at[-5:].mean())
-
-
 @claim
 def td3_reference_at_300k_apart_from_the_bf16_check_undecided():
     """bf16_check's fp32 runs are the same TD3 and seeds on the raw reward, for 300k steps."""
@@ -524,7 +516,7 @@ def td3_reference_at_300k_apart_from_the_bf16_check_undecided():
                  for run in (short, long))  # fmt: skip
         assert differing_keys(*saved) == ["reward.normalize", "total_steps"], short.seed
         assert np.array_equal(short.steps, long.steps[: len(short.steps)]), short.seed
-    there = np.array([up_to(run, int(check[0].steps[-1])) for run in reference])
+    there = np.array([run.final_at(int(check[0].steps[-1]), LAST) for run in reference])
     gap = difference_with_ci(np.array([run.final(LAST) for run in check]), there)
     assert gap.mean > 0 and gap.low < 0 < gap.high, gap
     finals = np.array([run.final(LAST) for run in reference])
@@ -539,7 +531,7 @@ def td3_reference_best_by_the_experts_step_above_the_expert():
     kept = normalized(metadata["checkpoint_eval_return"], metadata)
     assert round(kept, 2) == 1.06 and round(metadata["training_steps"], -4) == 510_000
     for run in runs_of(*TD3_REFERENCE):
-        assert run.normalized[run.steps <= metadata["training_steps"]].max() > kept, run.seed
+        assert run.final_at(metadata["training_steps"], "best") > kept, run.seed
 
 
 @claim

@@ -88,6 +88,13 @@ def zero_action(env) -> float:
     return float(read_metadata(folder_for(env, None))[ZERO_ACTION])
 
 
+def steps_to(level, env, reward, algo=PAPER_ALGO, **where) -> np.ndarray:
+    """Each seed's first evaluation step with its mean of the last 5 evaluations at `level` or
+    more (as levels.md reads them), infinite for a seed that never gets there."""
+    steps = [run.steps_to(level, LAST) for run in runs_of(env, reward, algo, **where)]
+    return np.array([np.inf if step is None else step for step in steps], dtype=float)
+
+
 def paper(env, reward) -> float:
     return read_paper_results()[reward, env]
 
@@ -178,6 +185,14 @@ def hopper_r5_fails_less_often_than_the_paper_says():
 
 
 @claim
+def hopper_positive_shapes_reach_0_9_before_the_backend():
+    backend = steps_to(0.9, "hopper", "env", "ppo")
+    for reward in ("prob", "positive_log", "sqrt"):
+        assert steps_to(0.9, "hopper", reward).max() < backend.min(), reward
+    assert steps_to(0.9, "hopper", "square").max() > backend.min()  # R7's one slow seed
+
+
+@claim
 def hopper_positive_at_least_the_backend():
     for reward in POSITIVE:
         assert cell("hopper", reward) >= reference("hopper").mean(), reward
@@ -258,6 +273,14 @@ def halfcheetah_negative_shapes_learn():
 def halfcheetah_backend_among_the_imitators():
     means = [cell("halfcheetah", r) for r in (*POSITIVE, *NEGATIVE, "exp")]
     assert min(means) < reference("halfcheetah").mean() < max(means) < 0.75
+
+
+@claim
+def walker2d_backend_reaches_0_9_before_the_positive_shapes():
+    backend = steps_to(0.9, "walker2d", "env", "ppo")
+    assert np.isfinite(backend).all()
+    for reward in POSITIVE:
+        assert backend.max() < steps_to(0.9, "walker2d", reward).min(), reward
 
 
 @claim
@@ -442,16 +465,11 @@ def headline_below_gail_ppo_above_the_paper():
     assert mean_with_ci(sweep).low > paper("hopper", "sqrt")
 
 
-def first_step_at(run: Run, level: float) -> int:
-    """The step of its first evaluation at or above `level`."""
-    reached = np.flatnonzero(run.normalized >= level)
-    assert reached.size, f"{run.folder}: never reaches {level}"
-    return int(run.steps[reached[0]])
-
-
 @claim
 def headline_reaches_0_9_within_a_quarter_of_the_budget():
-    assert max(first_step_at(run, 0.9) for run in runs_of(*HEADLINE)) <= 250_000
+    """An evaluation at 0.9 or above (the best so far reaching it)."""
+    first = [run.steps_to(0.9, "best") for run in runs_of(*HEADLINE)]
+    assert None not in first and max(first) <= 250_000, first
 
 
 def below_0_9_late(run: Run) -> np.ndarray:
@@ -502,6 +520,16 @@ def headline_climbs_earlier_than_the_td3_reference_undecided():
                   for cell in (TD3_REFERENCE, HEADLINE)]  # fmt: skip
     gap = difference_with_ci(*first_half)
     assert round(gap.mean, 2) == 0.18 and gap.low < 0 < gap.high, gap
+
+
+@claim
+def headline_reaches_the_levels_earlier_by_median_seeds_overlap():
+    """levels.md: the median seed's steps to 0.5 and to 0.9, in thousands."""
+    for level, medians in ((0.5, (118, 208)), (0.9, (206, 272))):
+        sweep, backend = steps_to(level, *HEADLINE), steps_to(level, *TD3_REFERENCE)
+        assert np.isfinite([*sweep, *backend]).all(), level
+        assert tuple(round(np.median(s) / 1e3) for s in (sweep, backend)) == medians, level
+        assert sweep.max() > backend.min(), level
 
 
 @claim

@@ -1231,3 +1231,63 @@ def test_table1s_reacher_sentence_gives_the_range_of_our_reacher_means(tmp_path)
     build_report([tmp_path / "runs"], tmp_path / "out")
     text = (tmp_path / "out" / "table1.md").read_text()
     assert "our shapes' means there span 0.610 to 0.850, the paper's 0.887 to 0.924." in text
+
+
+# ------------------------------------------------------------------------------ steps to a level
+
+
+def test_steps_to_a_level_reads_the_number_a_run_would_have_ended_with(tmp_path):
+    steps = [2000 * i for i in range(1, 9)]
+    write_run(tmp_path / "a", "hopper", "gail_ppo", "prob", 5, 0, steps=steps,
+              values=[0.2, 0.6, 0.2, 0.95, 0.95, 0.95, 0.95, 0.95])  # fmt: skip
+    (run,), _ = load_runs([tmp_path / "a"])
+    # one evaluation of 0.6 is a best of 0.6 at 4000, but the mean of the last 5 passes 0.5 only
+    # at 10000 ((0.2 + 0.6 + 0.2 + 0.95 + 0.95) / 5 = 0.58; at 8000 the mean of 4 is 0.4875)
+    assert (run.steps_to(0.5, "best"), run.steps_to(0.5, "last5")) == (4000, 10000)
+    assert run.steps_to(0.9, "last5") == 16000  # at 14000 (0.2 + 4 x 0.95) / 5 = 0.8
+    assert run.steps_to(1.0, "best") is None
+    assert run.final_at(16000, "last5") >= 0.9 > run.final_at(14000, "last5")
+
+
+def test_levels_md_gives_each_cells_median_steps_how_many_got_there_and_each_seed(tmp_path):
+    steps = [2000 * i for i in range(1, 11)]
+    starts = {0: 1, 1: 3, 2: 10}  # seed: its first evaluation at 1.0, the ones before at 0
+    for seed, start in starts.items():
+        values = [0.0] * start + [1.0] * (10 - start)
+        write_run(tmp_path / "runs" / f"prob{seed}", "hopper", "gail_ppo", "prob", 5, seed,
+                  steps=steps, values=values)  # fmt: skip
+        write_run(tmp_path / "runs" / f"sqrt{seed}", "hopper", "gail_ppo", "sqrt", 5, seed,
+                  steps=steps, values=values if seed == 0 else [0.0] * 10)  # fmt: skip
+    write_run(tmp_path / "runs" / "unfinished", "hopper", "gail_ppo", "prob", 5, 3, steps=steps)
+    report = build_report([tmp_path / "runs"], tmp_path / "out")
+    assert "levels.md" in report["files"]
+    rows = {row[2]: row for row in markdown_rows((tmp_path / "out" / "levels.md").read_text())}
+    assert rows["R2 prob"][:4] == ["GAIL-PPO", "5", "R2 prob", "20k"]
+    # the mean of the last 5 (of fewer at first): seed 0's is 0.5 at its 2nd evaluation, 1 at
+    # its 6th; seed 1's 0.6 at its 6th, 1 at its 8th; seed 2 never gets there; seed 3,
+    # unfinished, is not counted
+    assert rows["R2 prob"][4:] == [
+        "12k (2 of 3): 4k / 12k / never",
+        "16k (2 of 3): 12k / 16k / never",
+    ]
+    assert rows["R8 sqrt"][4:] == [
+        "never (1 of 3): 4k / never / never",
+        "never (1 of 3): 12k / never / never",
+    ]
+
+
+def markdown_rows(text: str) -> list[list[str]]:
+    """The body rows of every markdown table in `text`, as lists of cells."""
+    rows = [line.strip("|").split(" | ") for line in text.splitlines() if line.startswith("| ")]
+    rows = [[cell.strip() for cell in row] for row in rows]
+    return [row for row in rows if row[0] not in ("algorithm", "---")]
+
+
+def test_levels_md_is_skipped_and_removed_without_a_finished_run(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "levels.md").write_text("an earlier report's\n")
+    write_run(tmp_path / "runs" / "a", "hopper", "gail_ppo", "prob", 5, 0)  # unfinished
+    report = build_report([tmp_path / "runs"], out)
+    assert "levels.md skipped: no finished run" in report["notes"]
+    assert not (out / "levels.md").exists()

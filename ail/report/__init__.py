@@ -48,6 +48,9 @@ of its own (`ail.report.runs`). Into --out go:
 - aggregate.md, aggregate.png: across tasks, with rliable: per shape the IQM of every task's
   and seed's score and P(R3 > shape), each with its 95% stratified-bootstrap interval, for
   Table I's runs and the absorbing ablation's; performance profiles of Table I's runs;
+- levels.md: per task and cell (every algorithm, expert count, shape and the backends on the
+  true reward), the steps at which its runs' number first reached 0.5 and 0.9 had they ended
+  there: the median over seeds, how many got there, each seed's (`ail.report.tables`);
 - inputs.json: every run folder read, with the sha256 of its config.yaml, metrics.csv and
   summary.json (`ail.report.runs.input_listing` recomputes it, to check a committed report);
 - summary.md: the runs found, unfinished ones by folder, warnings, and every cell's number.
@@ -109,6 +112,7 @@ from ail.report.tables import (
     write_fig2,
     write_fig3,
     write_headline,
+    write_levels,
     write_statistics,
     write_summary,
     write_table1,
@@ -202,6 +206,7 @@ def build_report(
     write_headline(cells, finals_by_cell(cells, final), final, out_dir)
     written += ["headline.md", "headline_brief.md"]
     page("aggregate.md", write_aggregate(every_cell, setting, final, out_dir))
+    page("levels.md", write_levels(cells, final, out_dir, zero_action))
     by_statistic = {statistic: finals_by_cell(shape_cells, statistic) for statistic in FINALS}
     page("table1_statistics.md", write_statistics(by_statistic, setting, out_dir))
     ablation = ablation_pairs(every_final)

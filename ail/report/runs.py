@@ -115,6 +115,15 @@ class Run:
             return math.nan
         return summarized(self.normalized[: last + 1], statistic)
 
+    def steps_to(self, level: float, statistic: str) -> int | None:
+        """The first evaluation step at which its number under `statistic`, had it ended
+        there (`final_at`), is `level` or more; None where that never happens. Under "best"
+        that is its first evaluation at `level` or above."""
+        for last, step in enumerate(self.steps):
+            if summarized(self.normalized[: last + 1], statistic) >= level:
+                return int(step)
+        return None
+
 
 def summarized(normalized: np.ndarray, statistic: str) -> float:
     """A run's evaluations' normalized returns as one number (see `Run.final`)."""

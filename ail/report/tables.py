@@ -1,6 +1,6 @@
 """The report's tables: Table I (table1.md, table1.csv), Fig. 3's (fig3.md), the absorbing-state
 ablation (absorbing.md), the budget question (budget.md), the README's first sweep
-(headline.md) and summary.md.
+(headline.md), the steps to a level (levels.md) and summary.md.
 
 table1.csv has a row per cell of Table I's setting (`env`: its task, e.g.
 `ant (include_cfrc_ext_in_observation=false)`; `env_name`: the task's environment, `ant`), with
@@ -938,3 +938,81 @@ def _seeds_text(key: CellKey, values: np.ndarray) -> str:
     text = f"{values.mean():.3f} ({', '.join(f'{v:.3f}' for v in values)}; n={len(values)})"
     paper = paper_value(key)
     return text if paper is None else f"{text}; paper {paper:.3f}"
+
+
+# ------------------------------------------------------------------------------ steps to a level
+
+# Fixed for every cell before any was read: halfway to the expert, and near it.
+LEVELS = (0.5, 0.9)
+NOT_REACHED = "never"
+
+
+def level_steps(runs: list[Run], level: float, statistic: str) -> list[float]:
+    """Each finished run's steps to `level` (`Run.steps_to`), infinite where it never got
+    there, in seed order."""
+    steps = [run.steps_to(level, statistic) for run in sorted(runs, key=lambda run: run.seed)]
+    return [math.inf if step is None else float(step) for step in steps]
+
+
+def _steps_text(step: float) -> str:
+    return NOT_REACHED if math.isinf(step) else f"{step / 1e3:.0f}k"
+
+
+def _level_text(steps: list[float]) -> str:
+    """The median over seeds (the runs that never got there counted as later than any that
+    did, so the median says `never` when half or more never did), how many got there, and each
+    seed's steps."""
+    reached = sum(math.isfinite(step) for step in steps)
+    each = " / ".join(map(_steps_text, steps))
+    return f"{_steps_text(float(np.median(steps)))} ({reached} of {len(steps)}): {each}"
+
+
+def _level_row_order(key: CellKey) -> tuple:
+    return algo_order(key.algo), key.experts, reward_order(key.reward), variant_order(key.variant)
+
+
+def write_levels(
+    cells: dict[CellKey, list[Run]], statistic: str, out_dir: Path, zero_action=None
+) -> str:
+    """levels.md: per task, a row per cell (algorithm, expert count, reward, variant) with
+    finished runs and, for each level of LEVELS, the steps at which its runs' number under
+    `statistic`, had they ended there, first reached it: the median over seeds, how many got
+    there, each seed's; under each table what a zero-action policy scores on the task
+    (`zero_action`: {task: scores}), as a level below it is reached by doing nothing. Returns
+    the note of a skipped page ('' when written)."""
+    path = out_dir / "levels.md"
+    finished = {key: [run for run in runs if run.finished] for key, runs in cells.items()}
+    finished = {key: runs for key, runs in finished.items() if runs}
+    if not finished:
+        path.unlink(missing_ok=True)
+        return "no finished run"
+    levels = " and ".join(f"{level:g}" for level in LEVELS)
+    lines = [
+        f"# Steps to a level: when each cell's runs first reach {levels}",
+        "",
+        f"For each cell and each level ({levels} of the expert's normalized return, fixed for "
+        "every cell alike), the first evaluation step at which a run's "
+        f"{FINALS[statistic]}, had the run ended there, reached it: the median over seeds, "
+        f"where a run that never got there counts as later than any that did (`{NOT_REACHED}` "
+        "where half or more never did), how many of the seeds got there, then each seed's "
+        "steps in seed order. The budget says how long they had.",
+    ]
+    for env in sorted({key.env for key in finished}):
+        keys = sorted((key for key in finished if key.env == env), key=_level_row_order)
+        header = ["algorithm", "experts", "reward", "budget"]
+        header += [f"steps to {level:g}" for level in LEVELS]
+        rows = [
+            [
+                algo_label(key.algo),
+                NO_VALUE if key.reward == ENV_REWARD else key.experts,
+                row_label(key.reward, key.variant),
+                steps_label(key.total_steps),
+                *(_level_text(level_steps(finished[key], level, statistic)) for level in LEVELS),
+            ]
+            for key in keys
+        ]
+        lines += ["", f"## {env}", "", *markdown_table(header, rows)]
+        if scores := (zero_action or {}).get(env):
+            lines += ["", f"A zero-action policy scores {_scores_text(scores)} on {env}."]
+    path.write_text("\n".join(lines) + "\n")
+    return ""

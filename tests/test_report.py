@@ -15,7 +15,7 @@ from ail.demonstrations import write_metadata
 from ail.files import sha256_of
 from ail.metrics import COLUMNS, FINAL_WINDOW
 from ail.report import build_report, main, readme_markers
-from ail.report.figures import draw_fig2, draw_fig3
+from ail.report.figures import draw_fig2, draw_fig3, draw_fig3_curves
 from ail.report.references import read_paper_results
 from ail.report.runs import (
     FINALS,
@@ -952,6 +952,21 @@ def test_fig3_names_each_algorithms_budget_where_they_differ_and_shows_every_slo
     (ax,) = draw_fig3(one_budget, "bipedalwalker", "last5").axes
     assert "2000000 steps" in ax.get_title()
     assert [tick.get_text() for tick in ax.get_xticklabels()][:2] == ["GAIL-PPO", "WGAIL-PPO"]
+
+
+def test_fig3_curves_keep_the_bars_order_of_algorithms_two_by_two(tmp_path):
+    """Its panels in fig3.png's and fig3.md's order (the paper's: GAIL-PPO, WGAIL-PPO,
+    GAIL-TD3, WGAIL-TD3), not alphabetical; four panels in two rows of two."""
+    for algo in ("wgail_td3", "gail_td3", "wgail_ppo", "gail_ppo"):
+        for seed in (0, 1):
+            write_run(tmp_path / f"{algo}{seed}", "hopper", algo, "prob", 5, seed, 0.5)
+    runs, _ = load_runs(find_run_folders([tmp_path]))
+    figure = draw_fig3_curves(group_cells(runs), "hopper")
+    axes = [ax for ax in figure.axes if ax.get_visible() and ax.get_title()]
+    assert [ax.get_title().split(",")[0] for ax in axes] == [
+        "GAIL-PPO", "WGAIL-PPO", "GAIL-TD3", "WGAIL-TD3"
+    ]  # fmt: skip
+    assert {ax.get_subplotspec().get_geometry()[:2] for ax in axes} == {(2, 2)}
 
 
 # ------------------------------------------------------------------------------ summary.md

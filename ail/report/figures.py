@@ -82,11 +82,13 @@ TITLE_CHARS_PER_INCH = 8  # of a suptitle at matplotlib's default size (12 pt)
 
 
 def _panels(count: int, title: str) -> tuple[Figure, list]:
-    """A figure with one panel per task (and variant), three to a row."""
-    columns = min(count, 3)
-    rows = math.ceil(count / columns)
-    # At least 6.5 inches wide, so that a single panel still has room for the title.
-    width = max(4.3 * columns, 6.5)
+    """A figure with one panel per task (and variant), at most three to a row, the rows as
+    even as they go (four panels: two by two, not three and one)."""
+    rows = math.ceil(count / 3)
+    columns = math.ceil(count / rows)
+    # As wide as three panels from three on, so two to a row have room for long titles; at
+    # least 6.5 inches, so that a single panel still has room for the figure's title.
+    width = max(4.3 * min(count, 3), 6.5)
     fig = Figure(figsize=(width, 3.3 * rows + 1.2), layout="constrained")
     axes = fig.subplots(rows, columns, squeeze=False).ravel()
     for unused in axes[count:]:
@@ -343,8 +345,10 @@ def draw_fig3_curves(cells: dict[CellKey, list[Run]], env: str) -> Figure | str:
     aligned = _aligned(cells, lambda key: key.env == env and key.experts == PAPER_EXPERTS)
     if not aligned:
         return no_fig3_runs(cells, env)
+    # the bars' order (fig3.png, fig3.md's columns): the paper's four, then any other
     panels = sorted(
-        {(k.algo, k.variant) for k in aligned}, key=lambda p: (p[0], variant_order(p[1]))
+        {(k.algo, k.variant) for k in aligned},
+        key=lambda p: (algo_order(p[0]), variant_order(p[1])),
     )
     titles = {}
     for algo, variant in panels:

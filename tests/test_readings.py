@@ -23,6 +23,7 @@ from ail.metrics import normalized
 from ail.report.aggregate import interval_estimates, table1_scores
 from ail.report.references import ZERO_ACTION, read_paper_results
 from ail.report.runs import LAST, Run, group_cells, load_runs
+from ail.report.tables import level_steps
 from ail.statistics import difference_with_ci, mean_with_ci
 from tests.conftest import committed_jobs
 
@@ -90,9 +91,8 @@ def zero_action(env) -> float:
 
 def steps_to(level, env, reward, algo=PAPER_ALGO, **where) -> np.ndarray:
     """Each seed's first evaluation step with its mean of the last 5 evaluations at `level` or
-    more (as levels.md reads them), infinite for a seed that never gets there."""
-    steps = [run.steps_to(level, LAST) for run in runs_of(env, reward, algo, **where)]
-    return np.array([np.inf if step is None else step for step in steps], dtype=float)
+    more, as levels.md reads them: infinite for a seed that never gets there."""
+    return np.array(level_steps(runs_of(env, reward, algo, **where), level, LAST))
 
 
 def paper(env, reward) -> float:
@@ -189,7 +189,8 @@ def hopper_positive_shapes_reach_0_9_before_the_backend():
     backend = steps_to(0.9, "hopper", "env", "ppo")
     for reward in ("prob", "positive_log", "sqrt"):
         assert steps_to(0.9, "hopper", reward).max() < backend.min(), reward
-    assert steps_to(0.9, "hopper", "square").max() > backend.min()  # R7's one slow seed
+    square = steps_to(0.9, "hopper", "square")  # R7's one slow seed: later, but there
+    assert np.isfinite(square).all() and square.max() > backend.min()
 
 
 @claim

@@ -1265,30 +1265,44 @@ def test_steps_to_a_level_reads_the_number_a_run_would_have_ended_with(tmp_path)
 
 
 def test_levels_md_gives_each_cells_median_steps_how_many_got_there_and_each_seed(tmp_path):
+    experts = tmp_path / "experts"
+    write_metadata(experts / "hopper", {"zero_action_normalized_return": 0.123})
+    root = [f"demonstrations.root={experts}"]
     steps = [2000 * i for i in range(1, 11)]
-    starts = {0: 1, 1: 3, 2: 10}  # seed: its first evaluation at 1.0, the ones before at 0
-    for seed, start in starts.items():
-        values = [0.0] * start + [1.0] * (10 - start)
-        write_run(tmp_path / "runs" / f"prob{seed}", "hopper", "gail_ppo", "prob", 5, seed,
-                  steps=steps, values=values)  # fmt: skip
-        write_run(tmp_path / "runs" / f"sqrt{seed}", "hopper", "gail_ppo", "sqrt", 5, seed,
-                  steps=steps, values=values if seed == 0 else [0.0] * 10)  # fmt: skip
-    write_run(tmp_path / "runs" / "unfinished", "hopper", "gail_ppo", "prob", 5, 3, steps=steps)
+    starts = {0: 1, 1: 3, 2: 10, 3: 10}  # seed: its first evaluation at 1.0, the ones before at 0
+    ramps = {seed: [0.0] * start + [1.0] * (10 - start) for seed, start in starts.items()}
+    # folders named against the order of rewards and of seeds: the page sorts both
+    for seed in (0, 1, 2):
+        sqrt = ramps[0] if seed == 0 else [0.0] * 10
+        write_run(tmp_path / "runs" / f"a-sqrt{9 - seed}", "hopper", "gail_ppo", "sqrt", 5, seed,
+                  steps=steps, values=sqrt, overrides=root)  # fmt: skip
+        write_run(tmp_path / "runs" / f"b-prob{9 - seed}", "hopper", "gail_ppo", "prob", 5, seed,
+                  steps=steps, values=ramps[seed], overrides=root)  # fmt: skip
+    for seed in (0, 1, 2, 3):  # an even count: half never get there
+        write_run(tmp_path / "runs" / f"c-square{seed}", "hopper", "gail_ppo", "square", 5, seed,
+                  steps=steps, values=ramps[seed], overrides=root)  # fmt: skip
+    write_run(tmp_path / "runs" / "unfinished", "hopper", "gail_ppo", "prob", 5, 3, steps=steps,
+              overrides=root)  # fmt: skip
     report = build_report([tmp_path / "runs"], tmp_path / "out")
     assert "levels.md" in report["files"]
-    rows = {row[2]: row for row in markdown_rows((tmp_path / "out" / "levels.md").read_text())}
-    assert rows["R2 prob"][:4] == ["GAIL-PPO", "5", "R2 prob", "20k"]
+    text = (tmp_path / "out" / "levels.md").read_text()
+    rows = markdown_rows(text)
+    assert [row[2] for row in rows] == ["R2 prob", "R7 square", "R8 sqrt"]
+    prob, square, sqrt = rows
+    assert prob[:4] == ["GAIL-PPO", "5", "R2 prob", "20k"]
     # the mean of the last 5 (of fewer at first): seed 0's is 0.5 at its 2nd evaluation, 1 at
-    # its 6th; seed 1's 0.6 at its 6th, 1 at its 8th; seed 2 never gets there; seed 3,
-    # unfinished, is not counted
-    assert rows["R2 prob"][4:] == [
-        "12k (2 of 3): 4k / 12k / never",
-        "16k (2 of 3): 12k / 16k / never",
+    # its 6th; seed 1's 0.6 at its 6th, 1 at its 8th; seeds 2 and 3 never get there; R2's seed
+    # 3, unfinished, is not counted
+    assert prob[4:] == ["12k (2 of 3): 4k / 12k / never", "16k (2 of 3): 12k / 16k / never"]
+    assert sqrt[4:] == ["never (1 of 3): 4k / never / never", "never (1 of 3): 12k / never / never"]
+    assert square[4:] == [
+        "never (2 of 4): 4k / 12k / never / never",
+        "never (2 of 4): 12k / 16k / never / never",
     ]
-    assert rows["R8 sqrt"][4:] == [
-        "never (1 of 3): 4k / never / never",
-        "never (1 of 3): 12k / never / never",
-    ]
+    # the last row, then what doing nothing scores
+    assert text.endswith(
+        ": 12k / never / never |\n\nA zero-action policy scores 0.123 on hopper.\n"
+    )
 
 
 def markdown_rows(text: str) -> list[list[str]]:

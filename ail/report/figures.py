@@ -44,8 +44,8 @@ from ail.report.tables import (
     FIG3_ALGOS,
     HEADLINE,
     HEADLINE_COMMAND,
-    algo_order,
     budget_milestones,
+    column_order,
     fig2_panels,
     headline_cells,
     no_fig3_runs,
@@ -82,8 +82,8 @@ TITLE_CHARS_PER_INCH = 8  # of a suptitle at matplotlib's default size (12 pt)
 
 
 def _panels(count: int, title: str) -> tuple[Figure, list]:
-    """A figure with one panel per task (and variant), at most three to a row, the rows as
-    even as they go (four panels: two by two, not three and one)."""
+    """A figure with one panel per task (and variant), at most three to a row, as few to a
+    row as the rows' count allows (four panels: two by two, not three and one)."""
     rows = math.ceil(count / 3)
     columns = math.ceil(count / rows)
     # As wide as three panels from three on, so two to a row have room for long titles; at
@@ -213,7 +213,7 @@ def draw_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str) -> Fi
     finals = on_task
     drawn = {(k.algo, k.variant) for k in finals}
     found = drawn | {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in drawn)}
-    groups = sorted(found, key=lambda g: (algo_order(g[0]), variant_order(g[1])))
+    groups = sorted(found, key=column_order)
     by_bar = {(key.algo, key.variant, key.reward): key for key in finals}
     rewards = shapes_in_order(key.reward for key in finals)
     fig = Figure(figsize=(max(6.0, 2.4 * len(groups) + 1.5), 4.6), layout="constrained")
@@ -346,10 +346,7 @@ def draw_fig3_curves(cells: dict[CellKey, list[Run]], env: str) -> Figure | str:
     if not aligned:
         return no_fig3_runs(cells, env)
     # the bars' order (fig3.png, fig3.md's columns): the paper's four, then any other
-    panels = sorted(
-        {(k.algo, k.variant) for k in aligned},
-        key=lambda p: (algo_order(p[0]), variant_order(p[1])),
-    )
+    panels = sorted({(k.algo, k.variant) for k in aligned}, key=column_order)
     titles = {}
     for algo, variant in panels:
         keys = [k for k in aligned if (k.algo, k.variant) == (algo, variant)]

@@ -34,6 +34,7 @@ from ail.report.runs import (
     IGNORED_KEYS,
     LAST,
     NOTHING_FINISHED,
+    WINDOWS,
     CellKey,
     Run,
     algo_label,
@@ -152,6 +153,14 @@ def _runs_text(estimate: MeanCI) -> str:
 
 def _scores_text(scores: list[float]) -> str:
     return " / ".join(f"{score:.3f}" for score in scores) or NO_VALUE
+
+
+def zero_action_line(zero_action: dict[str, list[float]] | None, task: str) -> list[str]:
+    """The lines under a task's table saying what a zero-action policy scores on it (none
+    where `zero_action`, {task: scores}, has no score of it)."""
+    if scores := (zero_action or {}).get(task):
+        return ["", f"A zero-action policy scores {_scores_text(scores)} on {task}."]
+    return []
 
 
 def write_table1(
@@ -501,6 +510,12 @@ def algo_order(algo: str) -> tuple:
     return (FIG3_ALGOS.index(algo) if algo in FIG3_ALGOS else len(FIG3_ALGOS), algo)
 
 
+def column_order(column: tuple[str, tuple]) -> tuple:
+    """Fig. 3's order of (algorithm, variant) columns, panels and groups of bars."""
+    algo, variant = column
+    return algo_order(algo), variant_order(variant)
+
+
 def no_fig3_runs(keys, env: str) -> str:
     """Why Fig. 3 has nothing to show of `env`: no finished run of that task with 5 expert
     trajectories; and where such runs of its env.name are tasks named with their env settings,
@@ -525,7 +540,7 @@ def write_fig3(finals: dict[CellKey, np.ndarray], env: str, statistic: str, out_
         return no_fig3_runs(finals, env)
     found = {(k.algo, k.variant) for k in keys}
     found |= {(algo, ()) for algo in FIG3_ALGOS if all(a != algo for a, _ in found)}
-    columns = sorted(found, key=lambda c: (algo_order(c[0]), variant_order(c[1])))
+    columns = sorted(found, key=column_order)
     by_cell = {(k.reward, k.algo, k.variant): k for k in keys}
     header = ["reward"] + [
         algo_label(a) + (f" ({variant_label(v)})" if v else "") for a, v in columns
@@ -928,8 +943,7 @@ def write_fig2(
         title = f"{env}, {budget_label(panel)}" + (f", {variant_label(variant)}" if variant else "")
         lines += ["", f"## {title}", ""]
         lines += markdown_table(["reward", *(f"{n} trajectories" for n in counts)], rows)
-        if scores := (zero_action or {}).get(env):
-            lines += ["", f"A zero-action policy scores {_scores_text(scores)} on {env}."]
+        lines += zero_action_line(zero_action, env)
     path.write_text("\n".join(lines) + "\n")
     return ""
 
@@ -942,14 +956,14 @@ def _seeds_text(key: CellKey, values: np.ndarray) -> str:
 
 # ------------------------------------------------------------------------------ steps to a level
 
-# Fixed for every cell before any was read: halfway to the expert, and near it.
+# The same for every cell: halfway to the expert, and near it.
 LEVELS = (0.5, 0.9)
 NOT_REACHED = "never"
 
 
 def level_steps(runs: list[Run], level: float, statistic: str) -> list[float]:
-    """Each finished run's steps to `level` (`Run.steps_to`), infinite where it never got
-    there, in seed order."""
+    """Each run's steps to `level` (`Run.steps_to`), infinite where it never got there, in
+    seed order."""
     steps = [run.steps_to(level, statistic) for run in sorted(runs, key=lambda run: run.seed)]
     return [math.inf if step is None else float(step) for step in steps]
 
@@ -981,21 +995,30 @@ def write_levels(
     (`zero_action`: {task: scores}), as a level below it is reached by doing nothing. Returns
     the note of a skipped page ('' when written)."""
     path = out_dir / "levels.md"
-    finished = {key: [run for run in runs if run.finished] for key, runs in cells.items()}
+    # the runs every other table counts: finished, with a number (`finals_by_cell`)
+    finished = {
+        key: [run for run in runs if run.finished and math.isfinite(run.final(statistic))]
+        for key, runs in cells.items()
+    }
     finished = {key: runs for key, runs in finished.items() if runs}
     if not finished:
         path.unlink(missing_ok=True)
         return "no finished run"
     levels = " and ".join(f"{level:g}" for level in LEVELS)
+    window = WINDOWS.get(statistic)
+    early = f"before its {window}th evaluation, the mean of those it has; " if window else ""
     lines = [
         f"# Steps to a level: when each cell's runs first reach {levels}",
         "",
-        f"For each cell and each level ({levels} of the expert's normalized return, fixed for "
-        "every cell alike), the first evaluation step at which a run's "
-        f"{FINALS[statistic]}, had the run ended there, reached it: the median over seeds, "
-        f"where a run that never got there counts as later than any that did (`{NOT_REACHED}` "
-        "where half or more never did), how many of the seeds got there, then each seed's "
-        "steps in seed order. The budget says how long they had.",
+        f"For each cell and each level ({levels} of the expert's normalized return, the same "
+        "for every cell), the first evaluation step at which a run's "
+        f"{FINALS[statistic]}, had the run ended there, reached it ({early}it may fall "
+        "back below later): the median over seeds, where a run that never got there counts "
+        f"as later than any that did (`{NOT_REACHED}` where half or more never did), how many "
+        "of the seeds got there, then each seed's steps in seed order. Finished runs only, "
+        "as in every table; the budget says how long they had. Under each task, what a "
+        "policy that always outputs zeros scores: a level below that says nothing of "
+        "imitation.",
     ]
     for env in sorted({key.env for key in finished}):
         keys = sorted((key for key in finished if key.env == env), key=_level_row_order)
@@ -1012,7 +1035,6 @@ def write_levels(
             for key in keys
         ]
         lines += ["", f"## {env}", "", *markdown_table(header, rows)]
-        if scores := (zero_action or {}).get(env):
-            lines += ["", f"A zero-action policy scores {_scores_text(scores)} on {env}."]
+        lines += zero_action_line(zero_action, env)
     path.write_text("\n".join(lines) + "\n")
     return ""

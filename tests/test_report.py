@@ -1283,6 +1283,8 @@ def test_levels_md_gives_each_cells_median_steps_how_many_got_there_and_each_see
                   steps=steps, values=ramps[seed], overrides=root)  # fmt: skip
     write_run(tmp_path / "runs" / "unfinished", "hopper", "gail_ppo", "prob", 5, 3, steps=steps,
               overrides=root)  # fmt: skip
+    write_run(tmp_path / "runs" / "unnormalized", "hopper", "gail_ppo", "prob", 5, 4, steps=steps,
+              values=[math.nan] * 10, overrides=root)  # fmt: skip
     report = build_report([tmp_path / "runs"], tmp_path / "out")
     assert "levels.md" in report["files"]
     text = (tmp_path / "out" / "levels.md").read_text()
@@ -1292,7 +1294,7 @@ def test_levels_md_gives_each_cells_median_steps_how_many_got_there_and_each_see
     assert prob[:4] == ["GAIL-PPO", "5", "R2 prob", "20k"]
     # the mean of the last 5 (of fewer at first): seed 0's is 0.5 at its 2nd evaluation, 1 at
     # its 6th; seed 1's 0.6 at its 6th, 1 at its 8th; seeds 2 and 3 never get there; R2's seed
-    # 3, unfinished, is not counted
+    # 3, unfinished, and 4, without a normalized return, are not counted (as in every table)
     assert prob[4:] == ["12k (2 of 3): 4k / 12k / never", "16k (2 of 3): 12k / 16k / never"]
     assert sqrt[4:] == ["never (1 of 3): 4k / never / never", "never (1 of 3): 12k / never / never"]
     assert square[4:] == [

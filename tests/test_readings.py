@@ -652,6 +652,14 @@ def fig2_reacher_r5_stands_with_the_best():
 
 
 @claim
+def fig2_reacher_twenty_trajectories_reach_0_9_sooner():
+    """The median seed's steps to 0.9 (levels.md): infinite where most never get there."""
+    for reward in SHAPES:
+        median = {n: np.median(steps_to(0.9, "reacher", reward, experts=n)) for n in (1, 5, 20)}
+        assert median[20] < median[5] < np.inf == median[1], (reward, median)
+
+
+@claim
 def cells_of_three_seeds_have_wide_intervals():
     for env in ("ant_without_contact_forces", "bipedalwalker", "halfcheetah", "hopper",
                 "reacher", "walker2d"):  # fmt: skip

@@ -1,9 +1,10 @@
 """Where each job of a sweep stands, read from its folder; runs nothing, and writes nothing
-but the plot that `--plot` asks for.
+but the figures that `--plot` and `--signals` ask for.
 
 python -m ail.status +experiment=headline                     # the preset's 5 jobs
 python -m ail.status reward=sqrt algo=wgail_td3 seed=0,1,2    # an ad-hoc sweep (-m optional)
 python -m ail.status +experiment=headline --plot now.png      # and each job's curve so far
+python -m ail.status +experiment=headline --signals sig.png   # and its training signals
 python -m ail.status --unfinished [multirun]                  # every unfinished job below it
 python -m ail.status                                          # the same, below multirun/
 
@@ -19,7 +20,6 @@ writes it at every evaluation). Then the totals.
 outside Hydra's .hydra/) that is unfinished or failed, and shows them by sweep folder.
 """
 
-import csv
 import itertools
 import statistics
 import sys
@@ -38,7 +38,7 @@ from ail.cli import exit_with
 from ail.config import job_folder_name, one_line
 from ail.formats import FormatError
 from ail.metrics import FINAL_WINDOW
-from ail.report.runs import LAST, read_evaluations, summarized
+from ail.report.runs import LAST, read_metrics, summarized
 from ail.sweep import counted_jobs, jobs_of, named_sweep_dir, sweep_config, without_multirun_flags
 
 # The rate: the median of the rates between the last 11 evaluations (20k steps by default),
@@ -104,19 +104,17 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     metrics = folder / run_folder.METRICS
     if not metrics.exists():
         return status
-    with open(metrics, newline="") as f:
-        rows = [row for row in csv.DictReader(f) if row.get("step")]
+    columns = read_metrics(metrics)
     status.updated_s_ago = (time.time() if now is None else now) - metrics.stat().st_mtime
-    if not rows:
+    steps, normalized = columns["step"], columns["normalized_return"]
+    if not len(steps):
         return status
-    last = rows[-1]
-    status.step = int(last["step"])
-    status.normalized_return = float(last["normalized_return"])
-    if len(rows) >= FINAL_WINDOW:  # the report's final statistic, as the report computes it
-        normalized = np.array([float(row["normalized_return"]) for row in rows])
+    status.step, status.normalized_return = int(steps[-1]), float(normalized[-1])
+    if len(steps) >= FINAL_WINDOW:  # the report's final statistic, as the report computes it
         status.last5_normalized = summarized(normalized, LAST)
-    points = [(0, 0.0)] if len(rows) == 1 else []
-    points += [(int(r["step"]), float(r["time"])) for r in rows[-(RATE_ROWS + 1) :]]
+    points = [(0, 0.0)] if len(steps) == 1 else []
+    recent = slice(-(RATE_ROWS + 1), None)
+    points += list(zip(steps[recent].tolist(), columns["time"][recent].tolist(), strict=True))
     rates = [
         (step - before) / (seconds - earlier)
         for (before, earlier), (step, seconds) in itertools.pairwise(points)
@@ -147,8 +145,8 @@ def lines(jobs: list[JobStatus]) -> list[str]:
             job.shown_state,
             "-" if job.step is None else str(job.step),
             "-" if job.total_steps is None else str(job.total_steps),
-            "-" if job.normalized_return is None else f"{job.normalized_return:.3f}",
-            "-" if job.last5_normalized is None else f"{job.last5_normalized:.3f}",
+            normalized_text(job.normalized_return),
+            normalized_text(job.last5_normalized),
             "-" if job.steps_per_s is None else f"{job.steps_per_s:.1f}",
             duration(job.eta_s),
             resumes_from_text(job),
@@ -160,6 +158,11 @@ def lines(jobs: list[JobStatus]) -> list[str]:
     table = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
              for row in [header, *rows]]  # fmt: skip
     return [*table, totals(jobs)]
+
+
+def normalized_text(value: float | None) -> str:
+    """`-` where unknown: before an evaluation, or on a task without the expert's anchors."""
+    return "-" if value is None or not np.isfinite(value) else f"{value:.3f}"
 
 
 def resumes_from_text(job: JobStatus) -> str:
@@ -230,41 +233,59 @@ def print_unfinished(argv: list[str]) -> int:
     return 0
 
 
-def plot_progress(folder: Path, jobs: list[JobStatus], out: Path) -> str:
-    """Each started job's normalized return at its evaluations so far, drawn to `out`
-    (`ail.report.figures.draw_progress`): the line that says what was written; a ValueError
-    says why nothing was."""
-    from ail.report.figures import draw_progress  # matplotlib: only for a plot
-
-    curves = {}
+def started_jobs(jobs: list[JobStatus]) -> dict[str, dict[str, np.ndarray]]:
+    """{job's name and state: its metrics.csv's columns} of the jobs with an evaluation."""
+    started = {}
     for job in jobs:
         metrics = job.folder / run_folder.METRICS
         if metrics.exists():
-            steps, normalized = read_evaluations(metrics)
-            if len(steps):
-                curves[f"{job.folder.name}, {job.shown_state}"] = (steps, normalized)
-    if not curves:
+            columns = read_metrics(metrics)
+            if len(columns["step"]):
+                started[f"{job.folder.name}, {job.shown_state}"] = columns
+    return started
+
+
+def plot(flag: str, folder: Path, jobs: list[JobStatus], out: Path) -> str:
+    """The figure of `flag` (PLOTS) of the started jobs drawn to `out`: `--plot` each one's
+    normalized return (`ail.report.figures.draw_progress`), `--signals` its training signals
+    (`draw_signals`). The line that says what was written; a ValueError says why nothing was."""
+    from ail.report.figures import draw_progress, draw_signals  # matplotlib: only for a plot
+
+    started = started_jobs(jobs)
+    if not started:
         raise ValueError(f"nothing to plot: no job in {folder} has an evaluation yet")
     budget = max((job.total_steps for job in jobs if job.total_steps), default=None)
+    if flag == "--plot":
+        curves = {name: (job["step"], job["normalized_return"]) for name, job in started.items()}
+        figure = draw_progress(curves, budget, f"sweep {folder}")
+    else:
+        figure = draw_signals(started, budget, f"sweep {folder}: training signals")
     try:
-        draw_progress(curves, budget, f"sweep {folder}").savefig(out, dpi=120)
+        figure.savefig(out, dpi=120)
     except (OSError, ValueError) as err:  # a missing folder, an unknown image format
         raise ValueError(f"cannot write the plot {out}: {one_line(err)}") from None
-    return f"wrote {out}: {len(curves)} of {counted_jobs(len(jobs))}"
+    return f"wrote {out}: {len(started)} of {counted_jobs(len(jobs))}"
 
 
-def plot_option(argv: list[str]) -> tuple[list[str], Path | None]:
-    """`argv` without `--plot PATH` (or `--plot=PATH`), and that path."""
-    rest, out = [], None
+# The figures a sweep's status can also draw: each flag, and a file it could write.
+PLOTS = {"--plot": "progress.png", "--signals": "signals.png"}
+
+
+def plot_options(argv: list[str]) -> tuple[list[str], dict[str, Path]]:
+    """`argv` without the PLOTS flags and their paths (`--plot PATH` or `--plot=PATH`), and
+    {flag: path} of those given."""
+    rest, outs = [], {}
     items = iter(argv)
     for item in items:
-        if item == "--plot" or item.startswith("--plot="):
-            out = next(items, "") if item == "--plot" else item.split("=", 1)[1]
+        flag = item.split("=", 1)[0]
+        if flag in PLOTS:
+            out = next(items, "") if item == flag else item.split("=", 1)[1]
             if not out or out.startswith("-"):
-                raise ValueError("--plot needs a file to write, e.g. --plot progress.png")
+                raise ValueError(f"{flag} needs a file to write, e.g. {flag} {PLOTS[flag]}")
+            outs[flag] = Path(out)
         else:
             rest.append(item)
-    return rest, None if out is None else Path(out)
+    return rest, outs
 
 
 def main(argv: list[str]) -> int:
@@ -276,7 +297,7 @@ def main(argv: list[str]) -> int:
     if not without_multirun_flags(argv):  # no sweep named: where every open job stands
         return print_unfinished([UNFINISHED])
     try:
-        argv, plot = plot_option(argv)
+        argv, plots = plot_options(argv)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
@@ -293,9 +314,9 @@ def main(argv: list[str]) -> int:
     print(f"sweep {folder}:")
     for line in lines(statuses):
         print(line)
-    if plot is not None:
+    for flag, out in plots.items():
         try:
-            print(plot_progress(folder, statuses, plot))
+            print(plot(flag, folder, statuses, out))
         except ValueError as err:
             print(f"error: {err}", file=sys.stderr)
             return 1

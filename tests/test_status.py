@@ -9,8 +9,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from ail import formats, run_folder
 from ail.metrics import COLUMNS
-from ail.report.figures import draw_progress
-from ail.status import job_status, lines, main, plot_progress, unfinished_sweeps
+from ail.report.figures import SIGNAL_PANELS, draw_progress, draw_signals
+from ail.report.runs import read_metrics
+from ail.status import job_status, lines, main, plot, unfinished_sweeps
 from tests.commands import run_commands
 
 
@@ -53,6 +54,14 @@ def test_the_last_5_column_is_the_mean_of_the_last_five_evaluations(tmp_path):
     assert lines([status])[1].split()[4:6] == ["1.000", "0.400"]
 
 
+def test_a_job_without_a_normalized_return_reads_as_a_dash_and_its_rate(tmp_path):
+    """A task without the expert's anchors leaves normalized_return blank in metrics.csv."""
+    folder = make_run(tmp_path / "seed=0", 100_000, [(2000 * i, 20.0 * i, "") for i in range(1, 7)])
+    status = job_status(folder)
+    assert status.step == 12_000 and status.steps_per_s == pytest.approx(100.0)
+    assert lines([status])[1].split()[2:7] == ["12000", "100000", "-", "-", "100.0"]
+
+
 def test_a_pause_inside_one_interval_does_not_set_the_rate(tmp_path):
     # 2000 steps every 20 s, but a SIGSTOP held the process for 30 min within one interval:
     # the running time counts it, the median of the intervals' rates does not
@@ -84,7 +93,7 @@ def test_a_job_finished_after_a_resume_reads_as_finished_in_the_table_and_the_le
     drawn = {}
     monkeypatch.setattr("ail.report.figures.draw_progress",
                         lambda curves, *_: drawn.update(curves) or plt.figure())  # fmt: skip
-    plot_progress(tmp_path, [status], tmp_path / "now.png")
+    plot("--plot", tmp_path, [status], tmp_path / "now.png")
     assert list(drawn) == ["seed=0, finished (resumed)"]
 
 
@@ -208,6 +217,8 @@ def test_a_plot_of_many_long_named_jobs_keeps_its_legend_inside_and_each_colour_
         (["--plot="], "--plot needs a file to write"),
         (["--plot={tmp}/nowhere/now.png"], "cannot write the plot {tmp}/nowhere/now.png"),
         (["--plot", "{tmp}/now.xyz"], "cannot write the plot {tmp}/now.xyz: Format 'xyz'"),
+        (["--signals"], "--signals needs a file to write, e.g. --signals signals.png"),
+        (["--signals", "{tmp}/sig.xyz"], "cannot write the plot {tmp}/sig.xyz: Format 'xyz'"),
     ],
 )
 def test_a_plot_that_cannot_be_written_is_one_error_line(tmp_path, capsys, plot, message):
@@ -217,6 +228,46 @@ def test_a_plot_that_cannot_be_written_is_one_error_line(tmp_path, capsys, plot,
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith(f"error: {message.format(tmp=tmp_path)}"), err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["seed=0"]
+
+
+def test_signals_draw_a_panel_per_logged_signal_in_one_colour_per_job(tmp_path, capsys):
+    """A TD3 job logs no approx KL and, without absorbing states, no absorbing reward: those
+    panels are left out; a job that logs fewer signals is in the panels of those it logs."""
+    signals = {"eval_length": 900.0, "train_length": 800.0, "discriminator/d_expert": 0.7,
+               "discriminator/d_policy": 0.3, "rl/critic_loss": 2.0}  # fmt: skip
+    for seed, logged in ((0, signals), (1, {})):
+        folder = make_run(tmp_path / f"seed={seed}", 1_000_000, [(2000, 10.0, 0.1)])
+        with open(folder / run_folder.METRICS, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=COLUMNS, restval="")
+            writer.writeheader()
+            for step in (2000, 4000):
+                grown = {name: value * step / 2000 for name, value in logged.items()}
+                writer.writerow(
+                    {"step": step, "time": step / 100, "normalized_return": 0.1, **grown}
+                )
+    out = tmp_path / "sig.png"
+    assert main(["+experiment=headline", f"hydra.sweep.dir={tmp_path}", "--signals", str(out)]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == f"wrote {out}: 2 of 5 jobs"
+    assert out.read_bytes().startswith(b"\x89PNG")
+
+    jobs = {
+        name: read_metrics(tmp_path / name / run_folder.METRICS) for name in ("seed=0", "seed=1")
+    }
+    fig = draw_signals(jobs, 1_000_000, "sweep")
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    titles = {title: names for title, names, _ in SIGNAL_PANELS}
+    assert [titles[ax.get_title()] for ax in axes] == [
+        ("normalized_return",), ("eval_length", "train_length"),
+        ("discriminator/d_expert", "discriminator/d_policy"), ("rl/critic_loss",),
+    ]  # fmt: skip
+    returns, lengths, discriminator, critic = axes
+    assert len({line.get_color() for line in returns.get_lines()}) == 2  # both jobs
+    assert len(lengths.get_lines()) == 2 and lengths.get_lines()[1].get_linestyle() == "--"
+    assert np.array_equal(discriminator.get_lines()[1].get_ydata(), [0.3, 0.6])
+    assert critic.get_yscale() == "log" and critic.get_xlim() == (0, 1_000_000)
+    colour = returns.get_lines()[0].get_color()  # seed=0's, in every panel it is in
+    assert all(ax.get_lines()[0].get_color() == colour for ax in axes)
+    assert [text.get_text() for text in fig.legends[0].get_texts()] == ["seed=0", "seed=1"]
 
 
 def test_a_plot_of_a_sweep_without_evaluations_says_so(tmp_path, capsys):

@@ -524,3 +524,53 @@ def draw_progress(curves: dict[str, tuple[np.ndarray, np.ndarray]], budget: int 
     ax.grid(alpha=0.3)
     fig.legend(loc="outside lower center", ncols=columns, fontsize=8)
     return fig
+
+
+# What `ail.status --signals` draws: a panel per training signal of metrics.csv, its columns
+# (the first solid, the second dashed) and whether its scale is logarithmic. A panel none of the
+# jobs logs (approx KL for TD3, the absorbing state's reward without absorbing states) is left out.
+SIGNAL_PANELS = (
+    ("normalized return (evaluation)", ("normalized_return",), False),
+    ("episode length: evaluation, training --", ("eval_length", "train_length"), False),
+    ("D on expert, policy -- samples", ("discriminator/d_expert", "discriminator/d_policy"), False),
+    ("discriminator loss", ("discriminator/loss",), False),
+    ("gradient penalty", ("discriminator/gradient_penalty",), False),
+    ("shaped reward, mean", ("reward/shaped_mean",), False),
+    ("reward divisor: the return's running std", ("reward/return_std",), False),
+    ("absorbing state's shaped reward", ("reward/absorbing_shaped",), False),
+    ("critic loss", ("rl/critic_loss",), True),
+    ("actor loss", ("rl/actor_loss",), False),
+    ("approximate KL (PPO)", ("rl/approx_kl",), False),
+)
+
+
+def _logged(job: dict[str, np.ndarray], name: str) -> bool:
+    return name in job and bool(np.isfinite(job[name]).any())
+
+
+def draw_signals(jobs: dict[str, dict[str, np.ndarray]], budget: int | None, title: str) -> Figure:
+    """The training signals of some jobs (`ail.status --signals`): a panel per signal of
+    SIGNAL_PANELS that any job logs, a colour per job (as `draw_progress`), each its value at
+    every evaluation (`ail.report.runs.read_metrics`); the x axes span the budget."""
+    logged = [
+        panel
+        for panel in SIGNAL_PANELS
+        if any(_logged(job, name) for job in jobs.values() for name in panel[1])
+    ]
+    fig, axes = _panels(len(logged), f"{title}\na colour per job, its value at each evaluation")
+    colours = matplotlib.colormaps["tab10" if len(jobs) <= 10 else "tab20"].colors
+    colour_of = {label: colours[index % len(colours)] for index, label in enumerate(jobs)}
+    for ax, (panel_title, names, log_scale) in zip(axes, logged, strict=True):
+        for label, job in jobs.items():
+            for name, style in zip(names, ("-", "--"), strict=False):
+                if _logged(job, name):
+                    ax.plot(job["step"], job[name], style, color=colour_of[label], linewidth=0.8)
+        if log_scale:
+            ax.set_yscale("log")
+        if budget:
+            ax.set_xlim(0, budget)
+        ax.set(title=panel_title, xlabel="environment steps")
+        ax.grid(alpha=0.3)
+    handles = [Line2D([], [], color=colour, label=label) for label, colour in colour_of.items()]
+    fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=8)
+    return fig

@@ -216,16 +216,22 @@ def _as_float(value) -> float:
         return math.nan
 
 
+def read_metrics(metrics_csv: Path) -> dict[str, np.ndarray]:
+    """Every column of a metrics.csv, a row per evaluation with a step: `step` as integers,
+    every other column as floats, NaN where blank (a signal the run does not log)."""
+    with open(metrics_csv, newline="") as f:
+        reader = csv.DictReader(f)
+        rows = [row for row in reader if math.isfinite(_as_float(row.get("step")))]
+        names = reader.fieldnames or ["step"]
+    columns = {name: np.array([_as_float(row.get(name)) for row in rows]) for name in names}
+    columns["step"] = columns["step"].astype(np.int64)
+    return columns
+
+
 def read_evaluations(metrics_csv: Path) -> tuple[np.ndarray, np.ndarray]:
     """The evaluation steps and the normalized return at each."""
-    steps, normalized = [], []
-    with open(metrics_csv, newline="") as f:
-        for row in csv.DictReader(f):
-            step = _as_float(row.get("step"))
-            if math.isfinite(step):
-                steps.append(int(step))
-                normalized.append(_as_float(row.get("normalized_return")))
-    return np.array(steps, dtype=np.int64), np.array(normalized, dtype=float)
+    columns = read_metrics(metrics_csv)
+    return columns["step"], columns.get("normalized_return", np.full(len(columns["step"]), np.nan))
 
 
 def _flatten(tree: dict) -> dict[str, str]:

@@ -256,7 +256,8 @@ def plot(flag: str, folder: Path, jobs: list[JobStatus], out: Path) -> str:
         raise ValueError(f"nothing to plot: no job in {folder} has an evaluation yet")
     budget = max((job.total_steps for job in jobs if job.total_steps), default=None)
     if flag == "--plot":
-        curves = {name: (job["step"], job["normalized_return"]) for name, job in started.items()}
+        curves = {name: (columns["step"], columns["normalized_return"])
+                  for name, columns in started.items()}  # fmt: skip
         figure = draw_progress(curves, budget, f"sweep {folder}")
     else:
         figure = draw_signals(started, budget, f"sweep {folder}: training signals")
@@ -294,14 +295,19 @@ def main(argv: list[str]) -> int:
         return 0
     if UNFINISHED in argv:
         return print_unfinished(argv)
-    if not without_multirun_flags(argv):  # no sweep named: where every open job stands
-        return print_unfinished([UNFINISHED])
     try:
         argv, plots = plot_options(argv)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
     given = without_multirun_flags(argv)
+    if not given and plots:  # a figure is of one sweep, which the defaults' is not meant as
+        flag = next(iter(plots))
+        print(f"error: {flag} draws one sweep: name it, e.g. python -m ail.status "
+              f"+experiment=headline {flag} {PLOTS[flag]}", file=sys.stderr)  # fmt: skip
+        return 1
+    if not given:  # no sweep named: where every open job stands
+        return print_unfinished([UNFINISHED])
     try:
         named = [a for a in named_sweep_dir(["-m", *given]) if a != "-m"]
         cfg = sweep_config(named)

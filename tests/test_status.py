@@ -1,5 +1,6 @@
 import csv
 import json
+import math
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -10,21 +11,21 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from ail import formats, run_folder
 from ail.metrics import COLUMNS
 from ail.report.figures import SIGNAL_PANELS, draw_progress, draw_signals
-from ail.report.runs import read_metrics
 from ail.status import job_status, lines, main, plot, unfinished_sweeps
 from tests.commands import run_commands
 
 
-def make_run(folder, total_steps, rows, finished=False):
+def make_run(folder, total_steps, rows, finished=False, signals=None):
     """A run folder as training leaves it: `rows` of (step, cumulative running time in s,
-    normalized return)."""
+    normalized return); `signals`: {metrics.csv column: its value in each row}."""
     folder.mkdir(parents=True)
     (folder / run_folder.CONFIG).write_text(f"total_steps: {total_steps}\nseed: 0\n")
     with open(folder / run_folder.METRICS, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=COLUMNS, restval="")
         writer.writeheader()
-        for step, seconds, norm in rows:
-            writer.writerow({"step": step, "time": seconds, "normalized_return": norm})
+        for index, (step, seconds, norm) in enumerate(rows):
+            logged = {name: values[index] for name, values in (signals or {}).items()}
+            writer.writerow({"step": step, "time": seconds, "normalized_return": norm, **logged})
     if finished:
         (folder / run_folder.SUMMARY).write_text(json.dumps({"steps": total_steps}))
     return folder
@@ -55,11 +56,25 @@ def test_the_last_5_column_is_the_mean_of_the_last_five_evaluations(tmp_path):
 
 
 def test_a_job_without_a_normalized_return_reads_as_a_dash_and_its_rate(tmp_path):
-    """A task without the expert's anchors leaves normalized_return blank in metrics.csv."""
-    folder = make_run(tmp_path / "seed=0", 100_000, [(2000 * i, 20.0 * i, "") for i in range(1, 7)])
-    status = job_status(folder)
+    """A task without the expert's anchors writes nan as its normalized return (the table said
+    `nan`); a blank or a half-written last row reads as unknown too (they raised ValueError)."""
+    rows = [(2000 * i, 20.0 * i, math.nan) for i in range(1, 7)]
+    status = job_status(make_run(tmp_path / "seed=0", 100_000, rows))
     assert status.step == 12_000 and status.steps_per_s == pytest.approx(100.0)
     assert lines([status])[1].split()[2:7] == ["12000", "100000", "-", "-", "100.0"]
+    rows = [(2000 * i, 20.0 * i, 0.5) for i in range(1, 7)] + [(14_000, "", "")]
+    status = job_status(make_run(tmp_path / "seed=1", 100_000, rows))
+    assert status.step == 14_000 and status.steps_per_s == pytest.approx(100.0)
+    assert lines([status])[1].split()[2:7] == ["14000", "100000", "-", "-", "100.0"]
+
+
+@pytest.mark.parametrize("text", ["", "step\n", "step,time\n2000,20\n"])
+def test_an_empty_or_foreign_metrics_csv_reads_as_a_job_without_its_values(tmp_path, text):
+    folder = make_run(tmp_path / "seed=0", 100_000, [])
+    (folder / run_folder.METRICS).write_text(text)
+    status = job_status(folder)
+    assert status.normalized_return is None or math.isnan(status.normalized_return)
+    assert lines([status])[1].split()[4:6] == ["-", "-"]
 
 
 def test_a_pause_inside_one_interval_does_not_set_the_rate(tmp_path):
@@ -233,27 +248,26 @@ def test_a_plot_that_cannot_be_written_is_one_error_line(tmp_path, capsys, plot,
 def test_signals_draw_a_panel_per_logged_signal_in_one_colour_per_job(tmp_path, capsys):
     """A TD3 job logs no approx KL and, without absorbing states, no absorbing reward: those
     panels are left out; a job that logs fewer signals is in the panels of those it logs."""
-    signals = {"eval_length": 900.0, "train_length": 800.0, "discriminator/d_expert": 0.7,
-               "discriminator/d_policy": 0.3, "rl/critic_loss": 2.0}  # fmt: skip
-    for seed, logged in ((0, signals), (1, {})):
-        folder = make_run(tmp_path / f"seed={seed}", 1_000_000, [(2000, 10.0, 0.1)])
-        with open(folder / run_folder.METRICS, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=COLUMNS, restval="")
-            writer.writeheader()
-            for step in (2000, 4000):
-                grown = {name: value * step / 2000 for name, value in logged.items()}
-                writer.writerow(
-                    {"step": step, "time": step / 100, "normalized_return": 0.1, **grown}
-                )
-    out = tmp_path / "sig.png"
+    signals = {"eval_length": [900.0, 1000.0], "train_length": [800.0, 700.0],
+               "discriminator/d_expert": [0.7, 0.8], "discriminator/d_policy": [0.3, 0.6],
+               "rl/critic_loss": [2.0, 0.5]}  # fmt: skip
+    rows = [(2000, 20.0, 0.1), (4000, 40.0, 0.2)]
+    make_run(tmp_path / "seed=0", 1_000_000, rows, signals=signals)
+    make_run(tmp_path / "seed=1", 1_000_000, rows)
+    out, drawn = tmp_path / "sig.png", {}
     assert main(["+experiment=headline", f"hydra.sweep.dir={tmp_path}", "--signals", str(out)]) == 0
     assert capsys.readouterr().out.splitlines()[-1] == f"wrote {out}: 2 of 5 jobs"
     assert out.read_bytes().startswith(b"\x89PNG")
+    with pytest.MonkeyPatch.context() as patch:  # what main hands the signals figure
+        patch.setattr("ail.report.figures.draw_signals",
+                      lambda jobs, *_: drawn.update(jobs) or plt.figure())  # fmt: skip
+        assert (
+            main(["+experiment=headline", f"hydra.sweep.dir={tmp_path}", f"--signals={out}"]) == 0
+        )
+    assert list(drawn) == ["seed=0, unfinished", "seed=1, unfinished"]
+    assert np.array_equal(drawn["seed=0, unfinished"]["rl/critic_loss"], [2.0, 0.5])
 
-    jobs = {
-        name: read_metrics(tmp_path / name / run_folder.METRICS) for name in ("seed=0", "seed=1")
-    }
-    fig = draw_signals(jobs, 1_000_000, "sweep")
+    fig = draw_signals(drawn, 1_000_000, "sweep")
     axes = [ax for ax in fig.axes if ax.get_visible()]
     titles = {title: names for title, names, _ in SIGNAL_PANELS}
     assert [titles[ax.get_title()] for ax in axes] == [
@@ -261,13 +275,27 @@ def test_signals_draw_a_panel_per_logged_signal_in_one_colour_per_job(tmp_path, 
         ("discriminator/d_expert", "discriminator/d_policy"), ("rl/critic_loss",),
     ]  # fmt: skip
     returns, lengths, discriminator, critic = axes
-    assert len({line.get_color() for line in returns.get_lines()}) == 2  # both jobs
-    assert len(lengths.get_lines()) == 2 and lengths.get_lines()[1].get_linestyle() == "--"
+    legend = fig.legends[0]
+    assert [text.get_text() for text in legend.get_texts()] == list(drawn)
+    first, second = (handle.get_color() for handle in legend.legend_handles)
+    assert first != second
+    assert [line.get_color() for line in returns.get_lines()] == [first, second]  # both jobs
+    for ax in (lengths, discriminator, critic):  # seed=0's alone, solid then dashed
+        assert [line.get_color() for line in ax.get_lines()] == [first] * len(ax.get_lines())
+    assert [line.get_linestyle() for line in lengths.get_lines()] == ["-", "--"]
     assert np.array_equal(discriminator.get_lines()[1].get_ydata(), [0.3, 0.6])
     assert critic.get_yscale() == "log" and critic.get_xlim() == (0, 1_000_000)
-    colour = returns.get_lines()[0].get_color()  # seed=0's, in every panel it is in
-    assert all(ax.get_lines()[0].get_color() == colour for ax in axes)
-    assert [text.get_text() for text in fig.legends[0].get_texts()] == ["seed=0", "seed=1"]
+
+
+@pytest.mark.parametrize("flag", ["--plot", "--signals"])
+def test_a_plot_without_a_sweep_named_is_one_error_line(tmp_path, capsys, flag):
+    """Not the defaults' one-job sweep: `python -m ail.status` alone lists every open job."""
+    assert main([flag, str(tmp_path / "x.png")]) == 1
+    assert capsys.readouterr().err == (
+        f"error: {flag} draws one sweep: name it, e.g. python -m ail.status +experiment=headline "
+        f"{flag} {'progress.png' if flag == '--plot' else 'signals.png'}\n"
+    )
+    assert not (tmp_path / "x.png").exists()
 
 
 def test_a_plot_of_a_sweep_without_evaluations_says_so(tmp_path, capsys):

@@ -498,6 +498,11 @@ LEGEND_COLUMN = 45  # characters of a label that fit half the progress figure's 
 LEGEND_ROW = 0.17  # inches a legend row of 8 pt takes
 
 
+def job_colours(count: int) -> tuple:
+    """A colour per job, apart for up to 20 (`ail.status`'s figures)."""
+    return matplotlib.colormaps["tab10" if count <= 10 else "tab20"].colors
+
+
 def draw_progress(curves: dict[str, tuple[np.ndarray, np.ndarray]], budget: int | None,
                   title: str) -> Figure:  # fmt: skip
     """A sweep's jobs as they stand (`ail.status --plot`): each job's evaluations, faint, and
@@ -509,7 +514,7 @@ def draw_progress(curves: dict[str, tuple[np.ndarray, np.ndarray]], budget: int 
     rows = -(-len(labels) // columns)
     fig = Figure(figsize=(7.5, 4.4 + LEGEND_ROW * rows), layout="constrained")
     ax = fig.subplots()
-    colours = matplotlib.colormaps["tab10" if len(curves) <= 10 else "tab20"].colors
+    colours = job_colours(len(curves))
     for index, (label, (steps, normalized)) in enumerate(zip(labels, curves.values(), strict=True)):
         colour = colours[index % len(colours)]
         first = min(FINAL_WINDOW, len(normalized)) - 1  # the first full window's end
@@ -526,15 +531,22 @@ def draw_progress(curves: dict[str, tuple[np.ndarray, np.ndarray]], budget: int 
     return fig
 
 
-# What `ail.status --signals` draws: a panel per training signal of metrics.csv, its columns
-# (the first solid, the second dashed) and whether its scale is logarithmic. A panel none of the
-# jobs logs (approx KL for TD3, the absorbing state's reward without absorbing states) is left out.
+# What `ail.status --signals` draws: a panel per column group of metrics.csv, its columns (the
+# first solid, the second dashed) and whether its scale is logarithmic: for the non-negative
+# signals that span decades (a penalty, a squared error). A panel none of the jobs logs (approx
+# KL for TD3, the absorbing state's reward without absorbing states) is left out.
 SIGNAL_PANELS = (
     ("normalized return (evaluation)", ("normalized_return",), False),
-    ("episode length: evaluation, training --", ("eval_length", "train_length"), False),
-    ("D on expert, policy -- samples", ("discriminator/d_expert", "discriminator/d_policy"), False),
+    ("return (evaluation)", ("eval_return",), False),
+    ("episode length: evaluation, training (dashed)", ("eval_length", "train_length"), False),
+    # WGAN's critic output squashed the same way: a score, not a probability
+    (
+        "sigmoid(logit): expert, policy (dashed)",
+        ("discriminator/d_expert", "discriminator/d_policy"),
+        False,
+    ),
     ("discriminator loss", ("discriminator/loss",), False),
-    ("gradient penalty", ("discriminator/gradient_penalty",), False),
+    ("gradient penalty", ("discriminator/gradient_penalty",), True),
     ("shaped reward, mean", ("reward/shaped_mean",), False),
     ("reward divisor: the return's running std", ("reward/return_std",), False),
     ("absorbing state's shaped reward", ("reward/absorbing_shaped",), False),
@@ -549,27 +561,32 @@ def _logged(job: dict[str, np.ndarray], name: str) -> bool:
 
 
 def draw_signals(jobs: dict[str, dict[str, np.ndarray]], budget: int | None, title: str) -> Figure:
-    """The training signals of some jobs (`ail.status --signals`): a panel per signal of
-    SIGNAL_PANELS that any job logs, a colour per job (as `draw_progress`), each its value at
-    every evaluation (`ail.report.runs.read_metrics`); the x axes span the budget."""
+    """The signals of some jobs (`ail.status --signals`): a panel per group of SIGNAL_PANELS
+    that any job logs, a colour per job (as `draw_progress`), each a row of metrics.csv
+    (`ail.report.runs.read_metrics`): an evaluation's result, or a training signal's mean since
+    the row before; the x axes span the budget."""
     logged = [
         panel
         for panel in SIGNAL_PANELS
         if any(_logged(job, name) for job in jobs.values() for name in panel[1])
     ]
-    fig, axes = _panels(len(logged), f"{title}\na colour per job, its value at each evaluation")
-    colours = matplotlib.colormaps["tab10" if len(jobs) <= 10 else "tab20"].colors
+    fig, axes = _panels(
+        len(logged), f"{title}\na colour per job; training signals: their mean between evaluations"
+    )
+    colours = job_colours(len(jobs))
     colour_of = {label: colours[index % len(colours)] for index, label in enumerate(jobs)}
     for ax, (panel_title, names, log_scale) in zip(axes, logged, strict=True):
         for label, job in jobs.items():
             for name, style in zip(names, ("-", "--"), strict=False):
-                if _logged(job, name):
-                    ax.plot(job["step"], job[name], style, color=colour_of[label], linewidth=0.8)
+                if _logged(job, name):  # a dot too, for a lone evaluation
+                    ax.plot(job["step"], job[name], style, color=colour_of[label], linewidth=0.8,
+                            marker=".", markersize=1.5)  # fmt: skip
         if log_scale:
             ax.set_yscale("log")
         if budget:
             ax.set_xlim(0, budget)
-        ax.set(title=panel_title, xlabel="environment steps")
+        ax.set_title(panel_title, fontsize=9)
+        ax.set(xlabel="environment steps")
         ax.grid(alpha=0.3)
     handles = [Line2D([], [], color=colour, label=label) for label, colour in colour_of.items()]
     fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=8)

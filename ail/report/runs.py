@@ -27,7 +27,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ail import CONF_DIR, compat
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, env_kwargs, flatten
 from ail.files import sha256_of
-from ail.metrics import FINAL_WINDOW, algo_name
+from ail.metrics import COLUMNS, FINAL_WINDOW, algo_name
 from ail.rewards import PAPER_IDS
 from ail.run_folder import CONFIG, METRICS, SUMMARY, job_folders
 
@@ -217,12 +217,14 @@ def _as_float(value) -> float:
 
 
 def read_metrics(metrics_csv: Path) -> dict[str, np.ndarray]:
-    """Every column of a metrics.csv, a row per evaluation with a step: `step` as integers,
-    every other column as floats, NaN where blank (a signal the run does not log)."""
+    """Every column of a metrics.csv (those of `ail.metrics.COLUMNS` always, NaN-filled where
+    the file lacks one, as a damaged or foreign file may), a row per evaluation with a step:
+    `step` as integers, every other column as floats, NaN where blank or unparsable (a signal
+    the run does not log, a half-written last row)."""
     with open(metrics_csv, newline="") as f:
         reader = csv.DictReader(f)
         rows = [row for row in reader if math.isfinite(_as_float(row.get("step")))]
-        names = reader.fieldnames or ["step"]
+        names = dict.fromkeys([*COLUMNS, *(reader.fieldnames or [])])
     columns = {name: np.array([_as_float(row.get(name)) for row in rows]) for name in names}
     columns["step"] = columns["step"].astype(np.int64)
     return columns
@@ -231,7 +233,7 @@ def read_metrics(metrics_csv: Path) -> dict[str, np.ndarray]:
 def read_evaluations(metrics_csv: Path) -> tuple[np.ndarray, np.ndarray]:
     """The evaluation steps and the normalized return at each."""
     columns = read_metrics(metrics_csv)
-    return columns["step"], columns.get("normalized_return", np.full(len(columns["step"]), np.nan))
+    return columns["step"], columns["normalized_return"]
 
 
 def _flatten(tree: dict) -> dict[str, str]:

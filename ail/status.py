@@ -104,7 +104,7 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     metrics = folder / run_folder.METRICS
     if not metrics.exists():
         return status
-    columns = read_metrics(metrics)
+    columns = read_metrics(metrics, ("normalized_return", "time"))
     status.updated_s_ago = (time.time() if now is None else now) - metrics.stat().st_mtime
     steps, normalized = columns["step"], columns["normalized_return"]
     if not len(steps):

@@ -216,15 +216,18 @@ def _as_float(value) -> float:
         return math.nan
 
 
-def read_metrics(metrics_csv: Path) -> dict[str, np.ndarray]:
-    """Every column of a metrics.csv (those of `ail.metrics.COLUMNS` always, NaN-filled where
-    the file lacks one, as a damaged or foreign file may), a row per evaluation with a step:
-    `step` as integers, every other column as floats, NaN where blank or unparsable (a signal
-    the run does not log, a half-written last row)."""
+def read_metrics(metrics_csv: Path, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """The columns `names` of a metrics.csv and its `step` (every column by default: those of
+    `ail.metrics.COLUMNS` always, NaN-filled where the file lacks one, as a damaged or foreign
+    file may), a row per evaluation with a step: `step` as integers, every other column as
+    floats, NaN where blank or unparsable (a signal the run does not log, a half-written last
+    row). Naming the columns spares parsing the others (`ail.status` reads hundreds of files)."""
     with open(metrics_csv, newline="") as f:
         reader = csv.DictReader(f)
         rows = [row for row in reader if math.isfinite(_as_float(row.get("step")))]
-        names = dict.fromkeys([*COLUMNS, *(reader.fieldnames or [])])
+        if names is None:
+            names = (*COLUMNS, *(reader.fieldnames or []))
+    names = dict.fromkeys(("step", *names))
     columns = {name: np.array([_as_float(row.get(name)) for row in rows]) for name in names}
     columns["step"] = columns["step"].astype(np.int64)
     return columns
@@ -232,7 +235,7 @@ def read_metrics(metrics_csv: Path) -> dict[str, np.ndarray]:
 
 def read_evaluations(metrics_csv: Path) -> tuple[np.ndarray, np.ndarray]:
     """The evaluation steps and the normalized return at each."""
-    columns = read_metrics(metrics_csv)
+    columns = read_metrics(metrics_csv, ("normalized_return",))
     return columns["step"], columns["normalized_return"]
 
 

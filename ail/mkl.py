@@ -1,4 +1,4 @@
-"""MKL's fp32 matmuls on AMD CPUs with AVX-512.
+"""MKL's fp32 matmuls on AMD CPUs.
 
 torch's x86 wheels do their fp32 matmuls in Intel's MKL, which chooses its kernels by the CPU's
 vendor as well as its features: on an AMD CPU it runs its AVX2 kernels even where the CPU has
@@ -16,6 +16,10 @@ processes started afterwards from that shell load it, a population's workers too
 which kernels compute a matmul, not what they compute: their rounding differs as between two
 CPUs, so every run records whether its process loaded the library
 (`provenance.mkl_vendor_check_bypassed`). On an Intel CPU MKL runs those kernels already.
+On an AMD CPU without AVX-512 (family 25, Zen 3) the library changes the kernels too (other
+bits), for a smaller gain: the bmm peak 1.05x, a population of 5's TD3 update 1.20x
+and a whole gail_td3 run on hopper 1.18x (measured with the training jobs paused): `make bench`
+measures it and a run advises it on every non-Intel CPU.
 """
 
 import hashlib
@@ -104,23 +108,36 @@ def vendor_check_bypassed(maps: str = "/proc/self/maps") -> bool:
         return False
 
 
-def would_help(fields: dict[str, str], torch_uses_mkl: bool) -> bool:
-    """Whether MKL leaves AVX-512 kernels unused on this CPU (`fields`: /proc/cpuinfo's, as
-    `ail.provenance.cpuinfo_fields` reads them): a CPU with AVX-512 from a vendor other than
-    Intel (AMD, Hygon: MKL's dispatch asks for Intel's), where torch does its matmuls in MKL
+def vendor_check_applies(fields: dict[str, str], torch_uses_mkl: bool) -> bool:
+    """Whether the library changes MKL's kernels on this CPU (`fields`: /proc/cpuinfo's, as
+    `ail.provenance.cpuinfo_fields` reads them): a CPU from a vendor other than Intel (AMD,
+    Hygon: MKL's dispatch asks for Intel's), where torch does its matmuls in MKL
     (`torch.backends.mkl.is_available()`)."""
-    vendor, flags = fields.get("vendor_id"), fields.get("flags", "").split()
-    return torch_uses_mkl and vendor not in (None, "GenuineIntel") and "avx512f" in flags
+    vendor = fields.get("vendor_id")
+    return torch_uses_mkl and vendor not in (None, "GenuineIntel")
+
+
+def would_help(fields: dict[str, str], torch_uses_mkl: bool) -> bool:
+    """Whether MKL leaves AVX-512 kernels unused on this CPU: such a CPU with AVX-512 (without
+    it the library changes the kernels too, for a smaller gain: the module's docstring)."""
+    flags = fields.get("flags", "").split()
+    return vendor_check_applies(fields, torch_uses_mkl) and "avx512f" in flags
 
 
 def advice(fields: dict[str, str], torch_uses_mkl: bool) -> str | None:
-    """What to do where MKL leaves AVX-512 kernels unused in this process, else None."""
-    if not would_help(fields, torch_uses_mkl) or vendor_check_bypassed():
+    """What to do where the library would change MKL's kernels in this process, else None."""
+    if not vendor_check_applies(fields, torch_uses_mkl) or vendor_check_bypassed():
         return None
+    command = "`export LD_PRELOAD=$(python -m ail.mkl)` before starting lets it use them"
+    if would_help(fields, torch_uses_mkl):
+        return (
+            "MKL runs its AVX2 kernels on this non-Intel CPU with AVX-512, about half the fp32 "
+            f"matmul rate of its AVX-512 ones: {command} (docs/performance.md)"
+        )
     return (
-        "MKL runs its AVX2 kernels on this non-Intel CPU with AVX-512, about half the fp32 matmul "
-        "rate of its AVX-512 ones: `export LD_PRELOAD=$(python -m ail.mkl)` before starting "
-        "lets it use them (docs/performance.md)"
+        "MKL runs other kernels on this non-Intel CPU than on Intel's; its kernels for Intel's "
+        f"ran TD3 runs 1.1-1.2x as fast on an AMD CPU without AVX-512: {command} "
+        "(docs/performance.md)"
     )
 
 

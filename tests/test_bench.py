@@ -80,11 +80,12 @@ def test_quick_bench_writes_well_formed_json(tmp_path):
             assert shares["matmul"] > 0 and shares["activations"] > 0, (part, shares)
         assert members["update"]["shares"]["optimizer"] > 0
         assert members["relabel"]["shares"]["optimizer"] == 0  # no gradient step in relabelling
-    vendor = result["mkl_vendor"]  # measured only where MKL leaves AVX-512 kernels unused
-    assert (vendor is None) == (not mkl.would_help(cpuinfo_fields(), torch_uses_mkl()))
+    vendor = result["mkl_vendor"]  # measured only where the library changes MKL's kernels
+    assert (vendor is None) == (not mkl.vendor_check_applies(cpuinfo_fields(), torch_uses_mkl()))
     if vendor is not None and "error" not in vendor:
         peaks = vendor["fp32_bmm_peak_gflops"]
         assert vendor["bmm_peak_speedup"] == pytest.approx(peaks["bypassed"] / peaks["plain"])
+        assert vendor["avx512"] == mkl.would_help(cpuinfo_fields(), torch_uses_mkl())
     assert result["cpu"]["mkl_vendor_check_bypassed"] == mkl.vendor_check_bypassed()
     headline = result["headline"]
     assert sum(headline["populations"]) == 5 and len(headline["populations"]) <= headline["cores"]

@@ -10,7 +10,7 @@ from ail.bench.suite import mkl_vendor_lines
 from ail.provenance import cpuinfo_fields, torch_uses_mkl
 
 AMD_AVX512 = {"vendor_id": "AuthenticAMD", "flags": "fpu avx2 avx512f avx512_bf16"}
-HERE_IT_HELPS = mkl.would_help(cpuinfo_fields(), torch_uses_mkl())
+HERE_IT_CHANGES_KERNELS = mkl.vendor_check_applies(cpuinfo_fields(), torch_uses_mkl())
 needs_compiler = pytest.mark.skipif(mkl.compiler() is None, reason="no C compiler")
 needs_proc = pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="no /proc")
 
@@ -35,14 +35,27 @@ def test_only_a_non_intel_cpu_with_avx512_and_a_torch_on_mkl_has_kernels_left_un
     assert not mkl.would_help({}, True)  # the kernel does not say
 
 
+def test_the_library_changes_the_kernels_on_any_non_intel_cpu_with_a_torch_on_mkl():
+    avx2 = {**AMD_AVX512, "flags": "fpu avx2"}
+    assert mkl.vendor_check_applies(avx2, True) and mkl.vendor_check_applies(AMD_AVX512, True)
+    assert not mkl.vendor_check_applies(avx2, torch_uses_mkl=False)
+    assert not mkl.vendor_check_applies({**avx2, "vendor_id": "GenuineIntel"}, True)
+    assert not mkl.vendor_check_applies({}, True)
+
+
 def test_the_advice_names_the_command_only_where_the_library_would_change_the_kernels(
     monkeypatch,
 ):
     monkeypatch.setattr(mkl, "vendor_check_bypassed", lambda: False)
-    assert "export LD_PRELOAD=$(python -m ail.mkl)" in mkl.advice(AMD_AVX512, True)
+    avx2 = {**AMD_AVX512, "flags": "fpu avx2"}
+    for fields in (AMD_AVX512, avx2):
+        assert "export LD_PRELOAD=$(python -m ail.mkl)" in mkl.advice(fields, True)
+    assert "AVX-512" in mkl.advice(AMD_AVX512, True)
+    assert "without AVX-512" in mkl.advice(avx2, True)
     assert mkl.advice({**AMD_AVX512, "vendor_id": "GenuineIntel"}, True) is None
+    assert mkl.advice(avx2, torch_uses_mkl=False) is None
     monkeypatch.setattr(mkl, "vendor_check_bypassed", lambda: True)  # already loaded
-    assert mkl.advice(AMD_AVX512, True) is None
+    assert mkl.advice(AMD_AVX512, True) is None and mkl.advice(avx2, True) is None
 
 
 @needs_compiler
@@ -95,8 +108,8 @@ def test_a_library_mapped_and_then_replaced_on_disk_still_counts_as_loaded(tmp_p
 
 @needs_compiler
 def test_the_bypassed_kernels_compute_the_same_matmuls_with_another_rounding(tmp_path):
-    """Within fp32's rounding of the exact product; where MKL's kernels change (an AMD CPU
-    with AVX-512), not bit for bit the same."""
+    """Within fp32's rounding of the exact product; where MKL's kernels change (an AMD
+    or Hygon one, with AVX-512 or without), not bit for bit the same."""
     library = mkl.build(tmp_path)
     code = (
         "import hashlib, torch; g = torch.Generator().manual_seed(0); "
@@ -109,7 +122,7 @@ def test_the_bypassed_kernels_compute_the_same_matmuls_with_another_rounding(tmp
     )  # fmt: skip
     plain, bypassed = (last_line(run_python(code, p)).split() for p in ("", str(library)))
     assert float(plain[0]) < 1e-5 and float(bypassed[0]) < 1e-5
-    if HERE_IT_HELPS:
+    if HERE_IT_CHANGES_KERNELS:
         assert plain[1] != bypassed[1], "the same bits: MKL ran the same kernels"
 
 
@@ -152,14 +165,18 @@ def test_ld_preload_gains_the_library_once_and_keeps_the_others():
 
 
 def test_the_bench_reports_the_gain_only_where_it_was_measured():
-    assert mkl_vendor_lines(None) == []  # not an AMD CPU with AVX-512
+    assert mkl_vendor_lines(None) == []  # an Intel CPU, or a torch without MKL
     gain = {
         "fp32_bmm_peak_gflops": {"plain": 80.0, "bypassed": 170.0},
         "bmm_peak_speedup": 2.125,
         "td3_population_speedup": 1.5,
+        "avx512": True,
     }
     (line,) = mkl_vendor_lines(gain)
     assert "170.0 against 80.0 GFLOP/s (2.12x)" in line and "TD3 update 1.50x" in line
+    assert line.startswith("MKL's AVX-512 kernels on this non-Intel CPU")
+    (line,) = mkl_vendor_lines({**gain, "avx512": False})
+    assert line.startswith("MKL's kernels for Intel's CPUs on this non-Intel CPU")
     (line,) = mkl_vendor_lines({"error": "no C compiler (cc) to build it"})
     assert line.endswith("not measured: no C compiler (cc) to build it")
 

@@ -12,9 +12,9 @@ replay buffer on Ant takes, and (under "torchrl") the project's per-step paths
 against TorchRL's own pieces doing the same work: `ail.envs.Collector` against `GymEnv` +
 `Collector`, `PPO.update`'s minibatch step against `ClipPPOLoss`'s, `TD3.update` against
 `TD3Loss`'s, the README's reasons for writing those paths on plain arrays and tensors;
-(`ail.bench.population`) whole runs late in a run as populations of 1 and 5; and, on an AMD CPU
-with AVX-512, the fp32 matmul peak and a population's TD3 update with MKL's AVX-512 kernels
-(`ail.mkl`) against without.
+(`ail.bench.population`) whole runs late in a run as populations of 1 and 5; and, on an AMD CPU,
+the fp32 matmul peak and a population's TD3 update with MKL's kernels for Intel's CPUs
+(`ail.mkl`; its AVX-512 ones where the CPU has AVX-512) against without.
 
 Other tenants slow a shared machine in bursts, so the short measurements (raw steps, the PPO
 runs, the TD3 updates, the parallel pair, the TorchRL pairs) are repeated, alternating, and
@@ -362,11 +362,13 @@ MKL_PROBE = (
 
 
 def mkl_vendor_gain(updates: int, repeats: int) -> dict | None:
-    """Where MKL leaves AVX-512 kernels unused (`ail.mkl.would_help`): the fp32 bmm peak and a
-    population of 5's TD3 update rate with the vendor library loaded, against without, each in
-    a process of its own, alternating, best of `repeats`; None on other CPUs, {"error": ...}
-    where the library cannot be built or a side's process fails."""
-    if not mkl.would_help(cpuinfo_fields(), torch_uses_mkl()):
+    """Where the vendor library changes MKL's kernels (`ail.mkl.vendor_check_applies`): the
+    fp32 bmm peak and a population of 5's TD3 update rate with it loaded, against without, each
+    in a process of its own, alternating, best of `repeats`, and whether the CPU has AVX-512;
+    None on other CPUs, {"error": ...} where the library cannot be built or a side's process
+    fails."""
+    fields = cpuinfo_fields()
+    if not mkl.vendor_check_applies(fields, torch_uses_mkl()):
         return None
     try:
         library = mkl.build()
@@ -394,6 +396,7 @@ def mkl_vendor_gain(updates: int, repeats: int) -> dict | None:
         "td3_population_member_updates_per_s": {"plain": rate, "bypassed": rate_b},
         "bmm_peak_speedup": peak_b / peak,
         "td3_population_speedup": rate_b / rate,
+        "avx512": mkl.would_help(fields, True),
     }
 
 
@@ -716,11 +719,12 @@ def mkl_vendor_lines(vendor: dict | None) -> list[str]:
     if vendor is None:
         return []
     if "error" in vendor:
-        return [f"MKL's AVX-512 kernels on this AMD CPU (ail.mkl): not measured: {vendor['error']}"]
+        return [f"MKL's Intel kernels on this CPU (ail.mkl): not measured: {vendor['error']}"]
     peak = vendor["fp32_bmm_peak_gflops"]
+    kernels = "AVX-512 kernels" if vendor["avx512"] else "kernels for Intel's CPUs"
     return [
-        f"MKL's AVX-512 kernels on this AMD CPU (ail.mkl), against its AVX2 ones: fp32 bmm peak "
-        f"{peak['bypassed']:.1f} against {peak['plain']:.1f} GFLOP/s "
+        f"MKL's {kernels} on this non-Intel CPU (ail.mkl), against the ones it chooses here: "
+        f"fp32 bmm peak {peak['bypassed']:.1f} against {peak['plain']:.1f} GFLOP/s "
         f"({vendor['bmm_peak_speedup']:.2f}x), a population of 5's TD3 update "
         f"{vendor['td3_population_speedup']:.2f}x"
     ]

@@ -17,8 +17,8 @@ which kernels compute a matmul, not what they compute: their rounding differs as
 CPUs, so every run records whether its process loaded the library
 (`provenance.mkl_vendor_check_bypassed`). On an Intel CPU MKL runs those kernels already.
 On an AMD CPU without AVX-512 (family 25, Zen 3) the library changes the kernels too (other
-bits), for a smaller gain: the bmm peak 1.05x, a population of 5's TD3 update 1.20x
-and a whole gail_td3 run on hopper 1.18x (measured with the training jobs paused): `make bench`
+bits), for a smaller gain: the bmm peak 1.11x, a population of 5's TD3 update 1.24x and a
+whole gail_td3 run on hopper 1.36x (measured with the training jobs paused): `make bench`
 measures it and a run advises it on every non-Intel CPU.
 """
 
@@ -136,7 +136,7 @@ def advice(fields: dict[str, str], torch_uses_mkl: bool) -> str | None:
         )
     return (
         "MKL runs other kernels on this non-Intel CPU than on Intel's; its kernels for Intel's "
-        f"ran TD3 runs 1.1-1.2x as fast on an AMD CPU without AVX-512: {command} "
+        f"ran a TD3 run 1.36x as fast on an AMD CPU without AVX-512: {command} "
         "(docs/performance.md)"
     )
 

@@ -1126,8 +1126,8 @@ def test_report_of_a_real_multirun(tmp_path):
     # one expert count: no fig2; no 1M-step run: no headline.png
     assert sorted(report["files"]) == [
         "aggregate.md", "aggregate.png", "curves.png", "fig3.md", "fig3.pdf", "fig3.png",
-        "fig3_curves.png", "headline.md", "headline_brief.md", "inputs.json", "summary.md",
-        "table1.csv", "table1.md", "table1_brief.md", "table1_statistics.md",
+        "fig3_curves.png", "headline.md", "headline_brief.md", "inputs.json", "levels.md",
+        "summary.md", "table1.csv", "table1.md", "table1_brief.md", "table1_statistics.md",
     ]  # fmt: skip
     rows = read_table(tmp_path / "report" / "table1.csv")
     assert [(r["reward"], r["env"], r["n_seeds"], r["total_steps"]) for r in rows] == [

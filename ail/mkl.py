@@ -111,8 +111,8 @@ def vendor_check_bypassed(maps: str = "/proc/self/maps") -> bool:
 def vendor_check_applies(fields: dict[str, str], torch_uses_mkl: bool) -> bool:
     """Whether the library changes MKL's kernels on this CPU (`fields`: /proc/cpuinfo's, as
     `ail.provenance.cpuinfo_fields` reads them): a CPU from a vendor other than Intel (AMD,
-    Hygon: MKL's dispatch asks for Intel's), where torch does its matmuls in MKL
-    (`torch.backends.mkl.is_available()`)."""
+    Hygon: MKL's dispatch asks for Intel's; measured on AMD's), where torch does its matmuls in
+    MKL (`torch.backends.mkl.is_available()`)."""
     vendor = fields.get("vendor_id")
     return torch_uses_mkl and vendor not in (None, "GenuineIntel")
 
@@ -136,7 +136,7 @@ def advice(fields: dict[str, str], torch_uses_mkl: bool) -> str | None:
         )
     return (
         "MKL runs other kernels on this non-Intel CPU than on Intel's; its kernels for Intel's "
-        f"ran a TD3 run 1.36x as fast on an AMD CPU without AVX-512: {command} "
+        f"ran a gail_td3 run 1.36x as fast on an AMD CPU without AVX-512: {command} "
         "(docs/performance.md)"
     )
 

@@ -5,6 +5,7 @@ python -m ail.status +experiment=headline                     # the preset's 5 j
 python -m ail.status reward=sqrt algo=wgail_td3 seed=0,1,2    # an ad-hoc sweep (-m optional)
 python -m ail.status +experiment=headline --plot now.png      # and each job's curve so far
 python -m ail.status +experiment=headline --signals sig.png   # and its training signals
+python -m ail.status multirun/fig3                            # every job folder below it
 python -m ail.status --unfinished [multirun]                  # every unfinished job below it
 python -m ail.status                                          # the same, below multirun/
 
@@ -16,8 +17,9 @@ the time left at that rate, the step an unfinished job resumes from (its checkpo
 its `checkpoint.portable_dir` copy's; `none`: it starts again from step 0, as on a machine that
 does not hold its checkpoint), and how long ago its metrics.csv was last written (a running job
 writes it at every evaluation). Then the totals.
-`--unfinished` reads no config: it finds every job folder below the folder (a config.yaml
-outside Hydra's .hydra/) that is unfinished or failed, and shows them by sweep folder.
+A folder, or `--unfinished` with one, reads no sweep's config: it finds every job folder below
+the folder (a config.yaml outside Hydra's .hydra/), or with `--unfinished` every one unfinished
+or failed, and shows them by sweep folder.
 """
 
 import itertools
@@ -196,16 +198,38 @@ def totals(jobs: list[JobStatus]) -> str:
     return f"{counted_jobs(len(jobs))}: {states}; {left} steps left{of}{last}{again}"
 
 
-def unfinished_sweeps(root: Path, now: float | None = None) -> dict[Path, list[JobStatus]]:
-    """The job folders below `root` (each a config.yaml outside Hydra's .hydra/) whose run is
-    unfinished or failed, by the sweep folder above each; a ValueError for no such folder."""
+def sweeps_below(
+    root: Path, now: float | None = None, states: tuple[str, ...] | None = None
+) -> dict[Path, list[JobStatus]]:
+    """The job folders below `root` (each a config.yaml outside Hydra's .hydra/) whose run's
+    state is one of `states` (every state where None), by the sweep folder above each; a
+    ValueError for no such folder."""
     if not root.is_dir():
         raise ValueError(f"no such folder: {root}")
     sweeps = defaultdict(list)
     for folder in run_folder.job_folders(root):
-        if run_folder.job_status(folder) in OPEN_STATES:  # a finished job's files stay unread
+        if states is None or run_folder.job_status(folder) in states:  # the others stay unread
             sweeps[folder.parent].append(job_status(folder, now))
     return dict(sweeps)
+
+
+def print_below(root: Path, states: tuple[str, ...] | None, plots: dict[str, Path]) -> int:
+    """Each sweep folder's jobs below `root` in `states` (`sweeps_below`), then the totals
+    over all of them, and the figures `plots` asks for of those jobs."""
+    try:
+        sweeps = sweeps_below(root, time.time(), states)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    if not sweeps:
+        print(f"no {'unfinished or failed job' if states else 'job folder'} below {root}")
+        return 0
+    for folder, statuses in sweeps.items():
+        print(f"sweep {folder}:")
+        print("\n".join(lines(statuses)))
+    every = [status for statuses in sweeps.values() for status in statuses]
+    print(f"{len(sweeps)} sweep folder{'s' * (len(sweeps) > 1)}, {totals(every)}")
+    return print_plots(plots, root, every)
 
 
 def print_unfinished(argv: list[str]) -> int:
@@ -216,21 +240,13 @@ def print_unfinished(argv: list[str]) -> int:
         print(f"error: {UNFINISHED} takes one folder and nothing else, e.g. "
               f"python -m ail.status {UNFINISHED} multirun", file=sys.stderr)  # fmt: skip
         return 1
-    root = Path(rest[0] if rest else "multirun")
-    try:
-        sweeps = unfinished_sweeps(root, time.time())
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
-    if not sweeps:
-        print(f"no unfinished or failed job below {root}")
-        return 0
-    for folder, statuses in sweeps.items():
-        print(f"sweep {folder}:")
-        print("\n".join(lines(statuses)))
-    every = [status for statuses in sweeps.values() for status in statuses]
-    print(f"{len(sweeps)} sweep folder{'s' * (len(sweeps) > 1)}, {totals(every)}")
-    return 0
+    return print_below(Path(rest[0] if rest else "multirun"), OPEN_STATES, {})
+
+
+def is_folder(argument: str) -> bool:
+    """Whether a command-line argument names a folder: a Hydra override has a `=` (a key's
+    deletion starts with `~`)."""
+    return "=" not in argument and not argument.startswith(("~", "-"))
 
 
 def started_jobs(jobs: list[JobStatus]) -> dict[str, dict[str, np.ndarray]]:
@@ -308,6 +324,12 @@ def main(argv: list[str]) -> int:
         return 1
     if not given:  # no sweep named: where every open job stands
         return print_unfinished([UNFINISHED])
+    if folders := [a for a in given if is_folder(a)]:
+        if len(given) > 1:
+            print(f"error: a folder ({folders[0]}) stands alone, without overrides: e.g. "
+                  f"python -m ail.status {folders[0]}", file=sys.stderr)  # fmt: skip
+            return 1
+        return print_below(Path(folders[0]), None, plots)
     try:
         named = [a for a in named_sweep_dir(["-m", *given]) if a != "-m"]
         cfg = sweep_config(named)
@@ -320,9 +342,15 @@ def main(argv: list[str]) -> int:
     print(f"sweep {folder}:")
     for line in lines(statuses):
         print(line)
+    return print_plots(plots, folder, statuses)
+
+
+def print_plots(plots: dict[str, Path], folder: Path, jobs: list[JobStatus]) -> int:
+    """Each figure of `plots` ({flag: path}) of `jobs` drawn (`plot`), its line printed; 1 on
+    the first that cannot be, with its error line."""
     for flag, out in plots.items():
         try:
-            print(plot(flag, folder, statuses, out))
+            print(plot(flag, folder, jobs, out))
         except ValueError as err:
             print(f"error: {err}", file=sys.stderr)
             return 1

@@ -11,7 +11,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from ail import formats, run_folder
 from ail.metrics import COLUMNS
 from ail.report.figures import SIGNAL_PANELS, draw_progress, draw_signals
-from ail.status import job_status, lines, main, plot, unfinished_sweeps
+from ail.status import OPEN_STATES, job_status, lines, main, plot, sweeps_below
 from tests.commands import run_commands
 
 
@@ -119,7 +119,7 @@ def test_a_finished_runs_budget_comes_from_its_summary_and_unfinished_skips_it(t
     (done / run_folder.CONFIG).write_text("total_steps: [unclosed\n")  # would fail to parse
     assert (job_status(done).state, job_status(done).total_steps) == ("finished", 4000)
     make_run(tmp_path / "sweep" / "seed=1", 4000, [(2000, 10.0, 0.5)])
-    (unfinished,) = unfinished_sweeps(tmp_path)[tmp_path / "sweep"]
+    (unfinished,) = sweeps_below(tmp_path, states=OPEN_STATES)[tmp_path / "sweep"]
     assert (unfinished.folder.name, unfinished.total_steps) == ("seed=1", 4000)
 
 
@@ -356,3 +356,43 @@ def test_unfinished_says_so_where_every_job_has_finished(tmp_path, capsys):
     make_run(tmp_path / "table1" / "seed=0", 4000, [(4000, 20.0, 1.0)], finished=True)
     assert main(["--unfinished", str(tmp_path)]) == 0
     assert capsys.readouterr().out == f"no unfinished or failed job below {tmp_path}\n"
+
+
+def test_a_folder_lists_every_job_below_it_by_sweep_finished_ones_too(tmp_path, capsys):
+    make_run(tmp_path / "fig3" / "seed=0", 10_000, [(2000, 10.0, 0.2)])
+    make_run(tmp_path / "fig3" / "seed=1", 10_000, [(10_000, 50.0, 0.9)], finished=True)
+    make_run(tmp_path / "headline" / "seed=0", 4000, [(4000, 20.0, 1.0)], finished=True)
+    out_png = tmp_path / "now.png"
+    assert main([str(tmp_path), "--plot", str(out_png)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"sweep {tmp_path / 'fig3'}:"
+    assert [line.split()[:2] for line in out[2:4]] == [["seed=0", "unfinished"],
+                                                       ["seed=1", "finished"]]  # fmt: skip
+    assert out[5] == f"sweep {tmp_path / 'headline'}:"
+    assert out[7].split()[:2] == ["seed=0", "finished"]
+    assert out[9].startswith("2 sweep folders, 3 jobs: 2 finished, 1 unfinished; 8000 steps left")
+    assert out[10] == f"wrote {out_png}: 3 of 3 jobs" and out_png.stat().st_size > 0
+    assert main([str(tmp_path / "fig3")]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].startswith("1 sweep folder, 2 jobs")
+
+
+@pytest.mark.parametrize(
+    "argv, error",
+    [
+        (["nowhere"], "error: no such folder: nowhere"),
+        (["multirun/fig3", "seed=0"], "error: a folder (multirun/fig3) stands alone, without "
+                                      "overrides: e.g. python -m ail.status multirun/fig3"),
+    ],
+)  # fmt: skip
+def test_a_folder_that_is_not_there_or_with_overrides_is_one_error_line(
+    argv, error, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "multirun" / "fig3").mkdir(parents=True)
+    assert main(argv) == 1
+    assert capsys.readouterr().err == error + "\n"
+
+
+def test_a_folder_without_job_folders_says_so(tmp_path, capsys):
+    assert main([str(tmp_path)]) == 0
+    assert capsys.readouterr().out == f"no job folder below {tmp_path}\n"

@@ -148,5 +148,7 @@ def test_every_status_command_runs_as_written(line, capsys):
     last = capsys.readouterr().out.splitlines()[-1]
     if "--unfinished" in line:  # what this checkout has running, if anything
         assert re.match(r"(\d+ sweep folders?, \d+ jobs?: |no unfinished or failed job)", last)
+    elif "multirun/" in line:  # a folder's jobs: the record's
+        assert re.match(r"1 sweep folder, \d+ jobs: \d+ finished", last)
     else:
         assert re.match(r"\d+ jobs: ", last)

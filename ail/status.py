@@ -46,6 +46,11 @@ from ail.sweep import counted_jobs, jobs_of, named_sweep_dir, sweep_config, with
 # The rate: the median of the rates between the last 11 evaluations (20k steps by default),
 # so one interval a pause or a burst of other work stretched does not set it.
 RATE_ROWS = 10
+# The totals' summed rate counts only the jobs that look running: their metrics.csv written
+# within this many evaluation intervals at their rate, and at least this long ago at most (a
+# stopped job's last rate is no share of what the machine does now).
+RUNNING_WITHIN_INTERVALS = 5
+RUNNING_WITHIN_MIN_S = 300
 UNFINISHED = "--unfinished"
 OPEN_STATES = ("unfinished", "failed")  # what --unfinished lists
 FINISHED_STATES = ("finished", "resumed")  # a summary.json answers for them
@@ -62,6 +67,7 @@ class JobStatus:
     last5_normalized: float | None = None  # the mean of the last FINAL_WINDOW evaluations'
     steps_per_s: float | None = None  # the median rate between the last RATE_ROWS + 1 evaluations
     updated_s_ago: float | None = None  # since metrics.csv was last written
+    evaluation_interval_s: float | None = None  # its last evaluation interval at that rate
     # An open job's checkpoint.pt's step; None: it has none; UNREADABLE: it cannot be read.
     resumes_from: int | str | None = None
 
@@ -80,6 +86,15 @@ class JobStatus:
         if self.state in FINISHED_STATES or self.total_steps is None:
             return 0
         return self.total_steps - (self.step or 0)
+
+    @property
+    def looks_running(self) -> bool:
+        """Whether an open job's metrics.csv was written as recently as a running job's is
+        (RUNNING_WITHIN_INTERVALS)."""
+        if not self.open or self.updated_s_ago is None or self.evaluation_interval_s is None:
+            return False
+        within = RUNNING_WITHIN_INTERVALS * self.evaluation_interval_s
+        return self.updated_s_ago <= max(within, RUNNING_WITHIN_MIN_S)
 
     @property
     def eta_s(self) -> float | None:
@@ -124,6 +139,7 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     ]
     if rates:
         status.steps_per_s = statistics.median(rates)
+        status.evaluation_interval_s = (points[-1][0] - points[-2][0]) / status.steps_per_s
     return status
 
 
@@ -175,9 +191,9 @@ def resumes_from_text(job: JobStatus) -> str:
 
 def totals(jobs: list[JobStatus]) -> str:
     """The line of totals under a table of `jobs`: how many in each state, the steps left,
-    when the slowest ends, when all of them would at the jobs' summed rates (the machine's
-    throughput while they ran, if a finished job's share goes to the others), and how many open
-    jobs have no checkpoint to resume from."""
+    when the slowest ends, when all of them would at the summed rates of the jobs that look
+    running (`JobStatus.looks_running`: the machine's throughput now, if a finished job's share
+    goes to the others), and how many open jobs have no checkpoint to resume from."""
     count = Counter("finished" if j.state == "resumed" else j.state for j in jobs)
     states = ", ".join(
         f"{count[s]} {s}" for s in ("finished", "unfinished", "failed", "not started") if count[s]
@@ -186,12 +202,16 @@ def totals(jobs: list[JobStatus]) -> str:
     of = " of the started jobs" if count["not started"] else ""  # a budget is in config.yaml
     etas = [job.eta_s for job in jobs if job.eta_s is not None]
     last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
-    rates = [job.steps_per_s for job in jobs if job.steps_left]
-    if len(rates) > 1 and all(rates):
-        summed = sum(rates)
+    open_jobs = [job for job in jobs if job.steps_left]  # a job not started has no budget here
+    running = [job.steps_per_s for job in open_jobs if job.looks_running]
+    if len(open_jobs) > 1 and running:
+        summed = sum(running)
+        whose = "their summed rates"
+        if len(running) < len(open_jobs):
+            whose = f"the summed rates of the {len(running)} still writing evaluations"
         last += (
-            f", all of them in {duration(left / summed)} at their summed rates ({summed:.0f} "
-            "steps/s) if a finished job's share goes to the rest"
+            f", all of them in {duration(left / summed)} at {whose} ({summed:.0f} steps/s) if "
+            "a finished job's share goes to the rest"
         )
     restarting = sum(1 for job in jobs if job.open and job.resumes_from is None)
     again = f"; {restarting} without a checkpoint start again from step 0" if restarting else ""

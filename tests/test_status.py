@@ -1,6 +1,8 @@
 import csv
 import json
 import math
+import os
+import time
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -149,6 +151,30 @@ def test_the_totals_line_counts_the_states_and_the_steps_left(tmp_path):
         "rates (250 steps/s) if a finished job's share goes to the rest; 1 without a "
         "checkpoint start again from step 0"
     )
+
+
+def test_the_summed_rate_leaves_out_a_job_that_stopped_writing_evaluations(tmp_path):
+    """A stopped job's last rate is no share of what the machine does now: at 200 steps/s its
+    2000-step intervals are 10 s, so an hour without a row is a stop."""
+    runs = [
+        make_run(tmp_path / f"seed={seed}", 10_000, [(2000, 10.0, 0.2), (4000, 20.0, 0.4)])
+        for seed in range(3)
+    ]
+    now = time.time()
+    os.utime(runs[2] / run_folder.METRICS, (now - 3600, now - 3600))
+    statuses = [job_status(run, now) for run in runs]
+    assert [status.looks_running for status in statuses] == [True, True, False]
+    assert statuses[0].evaluation_interval_s == pytest.approx(10.0)
+    assert lines(statuses)[-1] == (
+        "3 jobs: 3 unfinished; 18000 steps left; the slowest ends in 30 s at its rate, all of "
+        "them in 45 s at the summed rates of the 2 still writing evaluations (400 steps/s) if "
+        "a finished job's share goes to the rest; 3 without a checkpoint start again from step 0"
+    )
+    os.utime(runs[1] / run_folder.METRICS, (now - 250, now - 250))  # within RUNNING_WITHIN_MIN_S
+    assert job_status(runs[1], now).looks_running
+    for run in runs[:2]:
+        os.utime(run / run_folder.METRICS, (now - 3600, now - 3600))
+    assert "summed" not in lines([job_status(run, now) for run in runs])[-1]  # none running
 
 
 def test_a_job_without_its_own_checkpoint_resumes_from_its_portable_copy(tmp_path):

@@ -247,9 +247,18 @@ def checkpoint_state(
     )
 
 
+def without_replay_buffer(state: dict) -> bool:
+    """Whether a TD3 checkpoint was saved without its replay buffer (a portable copy, or
+    `checkpoint.replay_buffer=false`): its resume refills the buffer from the current policy,
+    so the run goes on unlike an uninterrupted one. False for PPO, which keeps no data."""
+    learner = state["learner"]
+    return "buffer" in learner and learner["buffer"] is None
+
+
 def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters:
     """Load the members' checkpoints into freshly built parts; refuses one made with another
-    config, or a population whose members stopped at different steps."""
+    config, or a population whose members stopped at different steps or not all with their
+    replay buffers."""
     for state, member in zip(states, members, strict=True):
         current = OmegaConf.to_container(member.cfg, resolve=True)
         check_folder_config(state["config"], current, member.out_dir / run_folder.CHECKPOINT)
@@ -258,6 +267,11 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
         raise ConfigError(
             f"the members' checkpoints are at different steps {steps}: resume them as "
             "separate populations"
+        )
+    if len({without_replay_buffer(state) for state in states}) > 1:
+        raise ConfigError(
+            "some members' checkpoints hold their replay buffers and some do not (portable "
+            "copies): resume them as separate populations"
         )
 
     def stacked(*keys):

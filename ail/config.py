@@ -23,6 +23,10 @@ class FolderConflict(ConfigError):
     """The output folder holds a run of another config; nothing in it was changed."""
 
 
+class FolderBusy(FolderConflict):
+    """Another process is training into the output folder; nothing in it was changed."""
+
+
 @dataclass
 class EnvConfig:
     name: str = MISSING  # short name used in folders and tables, e.g. "hopper"

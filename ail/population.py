@@ -29,7 +29,13 @@ from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrid
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 from ail import formats, run_folder
-from ail.checkpoints import Terminated, install_stop_handlers, request_stop, stop_requested
+from ail.checkpoints import (
+    Terminated,
+    install_stop_handlers,
+    request_stop,
+    stop_requested,
+    without_replay_buffer,
+)
 from ail.config import FolderConflict, job_folder_name
 from ail.demonstrations import expert_samples
 from ail.schedule import discriminator_schedules
@@ -54,20 +60,23 @@ def identity(cfg: DictConfig) -> str:
 def job_key(cfg: DictConfig) -> tuple | None:
     """The population a job can join, after the checks a separate job makes first (None: it
     finished before, for this config). Members share their config but for seed, reward shape
-    and folder, the step their checkpoints stopped at, and their discriminator schedules
-    (which depend on the seed's expert sample count)."""
+    and folder, the step their checkpoints stopped at, whether those hold TD3's replay buffer
+    (a portable copy does not), and their discriminator schedules (which depend on the seed's
+    expert sample count)."""
     validate(cfg)
     out_dir, current = Path(cfg.output_dir), OmegaConf.to_container(cfg, resolve=True)
+    run_folder.check_not_busy(out_dir)  # a busy job stops alone, not its population
     if finished(cfg, out_dir):
         return None
-    checkpoint, step = run_folder.find_checkpoint(out_dir, cfg.checkpoint.portable_dir), None
+    checkpoint = run_folder.find_checkpoint(out_dir, cfg.checkpoint.portable_dir)
+    step, without_buffer = None, False
     if checkpoint is not None:
         state = formats.load(checkpoint, mmap=True)
         check_folder_config(state["config"], current, checkpoint)
-        step = state["counters"]["steps"]
+        step, without_buffer = state["counters"]["steps"], without_replay_buffer(state)
     samples = expert_samples(cfg)
     schedules = None if samples is None else discriminator_schedules(cfg.discriminator, samples)
-    return identity(cfg), step, schedules
+    return identity(cfg), step, without_buffer, schedules
 
 
 def available_cores() -> int:
@@ -224,7 +233,8 @@ def job_configs_of(
 
 def checked_keys(cfgs: list[DictConfig]) -> tuple[dict, dict]:
     """Each job's `job_key`, or the error that stops it alone (FolderConflict: someone else's
-    folder, left as it was; any other: written to the job's error.txt)."""
+    folder or one another process trains into, left as it was; any other: written to the
+    job's error.txt)."""
     keys, failures = {}, {}
     for index, cfg in enumerate(cfgs):
         try:

@@ -6,16 +6,25 @@ A run folder holds `config.yaml` (the resolved config, written at the start), `m
 `checkpoint.pt` and `best.pt`; `error.txt` where its last attempt failed, `policies/<step>.pt`
 with `eval.keep_policies`, and `videos/` once evaluated with `video=true`. A
 `checkpoint.portable_dir` holds a checkpoint.pt without the replay buffer, with copies of the
-run's best.pt and metrics.csv.
+run's best.pt and metrics.csv. A process training into a folder holds a lock on it
+(`training_lock`), which adds no file.
 
 Whether a finished run answers for a requested config is `ail.validation.finished`'s to say.
 """
 
+import contextlib
+import errno
+import fcntl
 import json
+import logging
+import os
 import traceback
 from pathlib import Path
 
 from ail import compat, formats
+from ail.config import FolderBusy
+
+log = logging.getLogger(__name__)
 
 CONFIG = "config.yaml"
 METRICS = "metrics.csv"
@@ -36,6 +45,47 @@ def job_folders(root: Path) -> list[Path]:
     Hydra's .hydra/, whose config.yaml is the unresolved config of the job folder above it."""
     configs = sorted(Path(root).rglob(CONFIG))
     return [config.parent for config in configs if ".hydra" not in config.parent.parts]
+
+
+@contextlib.contextmanager
+def training_lock(folders: list[Path]):
+    """Hold an exclusive lock on each folder (created where missing) while a process trains
+    into it: a second process started on one (a resume launched before the stopped run has
+    exited) raises FolderBusy, writing nothing, instead of interleaving its metrics rows and
+    checkpoints with the first's. The kernel drops the lock when its holder exits, however it
+    exits. The lock is on the folder itself, so nothing is added to it; where its filesystem
+    takes no such locks, training goes on unlocked, with a warning."""
+    with contextlib.ExitStack() as held:
+        for folder in folders:
+            Path(folder).mkdir(parents=True, exist_ok=True)
+            held.callback(os.close, _locked(folder))
+        yield
+
+
+def check_not_busy(folder: Path) -> None:
+    """FolderBusy where another process holds `folder`'s training lock (`training_lock`)."""
+    if Path(folder).is_dir():
+        os.close(_locked(folder))
+
+
+def _locked(folder: Path) -> int:
+    """A descriptor of `folder` holding its lock (released when it is closed)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise FolderBusy(
+            f"{folder}: another process is training into it; wait for it to exit (a stopped "
+            "run saves its checkpoint first), then run the same command again"
+        ) from None
+    except OSError as err:
+        if err.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EBADF, errno.ENOSYS):
+            os.close(fd)
+            raise
+        log.warning("cannot lock %s (%s): nothing keeps a second process out of it",
+                    folder, os.strerror(err.errno))  # fmt: skip
+    return fd
 
 
 def is_finished(folder: Path) -> bool:

@@ -43,6 +43,7 @@ from ail.checkpoints import (
     save_evaluated_policy,
     stop_requested,
     stopped_after_checkpoint,
+    without_replay_buffer,
 )
 from ail.config import (
     NEUTRAL_KEYS,
@@ -251,11 +252,16 @@ def train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list
 
     A member whose folder holds a finished run of the same config returns that summary and is
     not trained; members with checkpoints of the same config, or of a TD3 run this one
-    lengthens, resume from them. A folder holding a run of another config raises FolderConflict
-    and is left as it was."""
+    lengthens, resume from them. A folder holding a run of another config raises FolderConflict,
+    one another process is training into FolderBusy, and either is left as it was."""
     for cfg in cfgs:
         validate(cfg)
     check_members(cfgs)
+    with run_folder.training_lock([Path(cfg.output_dir) for cfg in cfgs]):
+        return _train_population(cfgs, overrides)
+
+
+def _train_population(cfgs: list[DictConfig], overrides: list[list[str]]) -> list[dict]:
     summaries: list[dict | None] = [None] * len(cfgs)
     members = []
     for index, (cfg, job_overrides) in enumerate(zip(cfgs, overrides, strict=True)):
@@ -319,6 +325,10 @@ def run_population(members: list[Member]) -> list[dict]:
         for member, checkpoint, state in zip(members, checkpoints, states, strict=True):
             label = _label(member.cfg)
             log.info("[%s] resuming from step %d (%s)", label, resumed_from, checkpoint)
+            if without_replay_buffer(state):
+                log.warning("[%s] %s holds no replay buffer: TD3 refills it from the current "
+                            "policy, so the run goes on unlike an uninterrupted one", label,
+                            checkpoint)  # fmt: skip
             warn_if_lengthened_apart(member.cfg, state["config"]["total_steps"], learner)
     for member, segments in zip(members, saved_segments, strict=True):
         # A lengthened run is unfinished until its new budget: its old summary would answer

@@ -2,6 +2,7 @@
 run; a finished run is not re-run; a checkpoint of another config is refused."""
 
 import csv
+import itertools
 import json
 import os
 import shlex
@@ -23,7 +24,7 @@ from ail.config import job_folder_name
 from ail.metrics import WALL_CLOCK_COLUMNS, run_segments, wandb_group, wandb_id
 from ail.preflight import check_job_folders
 from ail.provenance import provenance
-from ail.train import ConfigError, train
+from ail.train import ConfigError, train, train_population
 from tests.conftest import checkpointed_overrides, make_cfg, small_td3
 
 
@@ -527,3 +528,89 @@ def test_a_run_lengthened_from_a_budget_off_its_segments_says_how_it_differs(
         "checkpoint segment (1024 steps) and of eval.interval (768)"
     )
     assert not warned or expected in said[0]
+
+
+def test_a_folder_that_a_running_process_trains_into_is_left_as_it_was(tmp_path, expert_root):
+    """A second `ail.train` on a folder another process holds (a resume launched before the
+    stopped run has exited) stops with one error line and writes nothing into it; once the
+    holder is gone, the folder is free."""
+    from ail.config import FolderBusy
+
+    folder = tmp_path / "run"
+    args = checkpointed_overrides(expert_root, *PPO_ARGS)
+    with run_folder.training_lock([folder]):  # what a training process holds
+        second = subprocess.run(
+            [sys.executable, "-m", "ail.train", *args, f"hydra.run.dir={folder}"],
+            cwd=tmp_path, capture_output=True, text=True,
+        )  # fmt: skip
+        with pytest.raises(FolderBusy, match="another process is training into it"):
+            train(make_cfg(args, output_dir=folder))
+    assert second.returncode == 1
+    assert second.stderr.strip().splitlines()[-1] == (
+        f"error: {folder}: another process is training into it; wait for it to exit (a "
+        "stopped run saves its checkpoint first), then run the same command again"
+    )
+    # Hydra opens the job's log before the job starts: it stays as it was, here empty
+    assert {p.name: p.read_text() for p in folder.iterdir()} == {"train.log": ""}
+    with run_folder.training_lock([folder]):  # released by the refused run
+        pass
+
+
+def test_a_sweep_leaves_a_busy_job_alone_and_groups_the_others(tmp_path, expert_root):
+    from ail.config import FolderBusy
+    from ail.population import checked_keys, group
+
+    cfgs = [
+        make_cfg(
+            checkpointed_overrides(expert_root, *PPO_ARGS, f"seed={seed}"),
+            output_dir=tmp_path / f"seed={seed}",
+        )  # fmt: skip
+        for seed in range(3)
+    ]
+    with run_folder.training_lock([tmp_path / "seed=1"]):
+        keys, failures = checked_keys(cfgs)
+    assert list(failures) == [1] and isinstance(failures[1], FolderBusy)
+    assert group(keys, cfgs, size=5) == [[0, 2]]
+    assert list((tmp_path / "seed=1").iterdir()) == []  # no error.txt: it is not its failure
+
+
+def test_a_td3_run_resumes_from_its_portable_copy_saying_so_and_apart_from_exact_resumes(
+    tmp_path, expert_root, monkeypatch, caplog
+):
+    """A TD3 run whose folder lost its checkpoint.pt resumes from the portable copy (no replay
+    buffer), with a warning that it goes on unlike an uninterrupted run; it never joins a
+    population with runs that resume exactly from their own folders' checkpoints."""
+    from ail.population import checked_keys, group
+
+    def cfg(seed):
+        portable = f"checkpoint.portable_dir={tmp_path / f'portable{seed}'}"
+        args = checkpointed_overrides(expert_root, *small_td3(), "total_steps=1536", portable)
+        return make_cfg([*args, f"seed={seed}"], output_dir=tmp_path / f"seed={seed}")
+
+    calls = itertools.count(1)  # a SIGTERM at each run's 12th batch of 64 steps: step 768
+    monkeypatch.setattr(ail.train, "stop_requested", lambda: next(calls) % 12 == 0)
+    for seed in (0, 1):
+        with pytest.raises(KeyboardInterrupt):
+            train(cfg(seed))
+    monkeypatch.setattr(ail.train, "stop_requested", lambda: False)
+    (tmp_path / "seed=1" / "checkpoint.pt").unlink()  # its folder's copy lost; the portable kept
+
+    keys, failures = checked_keys([cfg(0), cfg(1)])
+    assert failures == {} and [key[1] for key in keys.values()] == [768, 768]
+    assert group(keys, [cfg(0), cfg(1)], size=5) == [[0], [1]]
+    with pytest.raises(ConfigError, match="hold their replay buffers and some do not"):
+        train_population([cfg(0), cfg(1)], [[], []])
+
+    def buffer_warnings():
+        return [r.getMessage() for r in caplog.records if "replay buffer" in r.getMessage()]
+
+    with caplog.at_level("WARNING", logger="ail.train"):
+        exact = train(cfg(0))
+        assert buffer_warnings() == []
+        portable = train(cfg(1))
+    (said,) = buffer_warnings()
+    assert said.endswith(
+        f"{tmp_path / 'portable1' / 'checkpoint.pt'} holds no replay buffer: TD3 refills it "
+        "from the current policy, so the run goes on unlike an uninterrupted one"
+    )
+    assert exact["steps"] == portable["steps"] == 1536 == last_logged_step(tmp_path / "seed=1")

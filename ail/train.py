@@ -329,7 +329,8 @@ def run_population(members: list[Member]) -> list[dict]:
                 log.warning("[%s] %s holds no replay buffer: TD3 refills it from the current "
                             "policy, so the run goes on unlike an uninterrupted one", label,
                             checkpoint)  # fmt: skip
-            warn_if_lengthened_apart(member.cfg, state["config"]["total_steps"], learner)
+            old_budget = state["config"]["total_steps"]
+            warn_if_lengthened_apart(member.cfg, old_budget, resumed_from, learner)
     for member, segments in zip(members, saved_segments, strict=True):
         # A lengthened run is unfinished until its new budget: its old summary would answer
         # for the new config if it stopped on the way.
@@ -409,11 +410,12 @@ def run_population(members: list[Member]) -> list[dict]:
     ]
 
 
-def warn_if_lengthened_apart(cfg: DictConfig, old_budget: int, learner) -> None:
-    """A run lengthened from `old_budget` equals a run of its new budget from the start only
-    where the old budget ended a checkpoint segment and fell on an evaluation; otherwise say
-    how it differs."""
-    if old_budget >= cfg.total_steps:
+def warn_if_lengthened_apart(cfg: DictConfig, old_budget: int, resumed_step: int, learner) -> None:
+    """A run lengthened from `old_budget` equals a run of its new budget from the start where
+    it stopped before reaching the old budget (nothing it computed read the budget), or where
+    the old budget ended a checkpoint segment and fell on an evaluation; otherwise say how it
+    differs."""
+    if old_budget >= cfg.total_steps or resumed_step < old_budget:
         return
     per_batch = learner.frames_per_batch
     segment = segment_batches(cfg, per_batch) * per_batch

@@ -505,22 +505,26 @@ def test_the_command_line_check_refuses_resuming_a_checkpoint_of_another_config(
 
 
 @pytest.mark.parametrize(
-    "old_budget, warned",
-    [(3072, False), (2048, True), (1536, True), (1000, True)],
-    ids=["both", "segment-only", "evaluation-only", "neither"],
-)
+    "old_budget, resumed_step, warned",
+    [(3072, 3072, False), (2048, 2048, True), (1536, 1536, True), (1000, 1024, True),
+     (1000, 960, False)],
+    ids=["both", "segment-only", "evaluation-only", "neither", "stopped-before-it"],
+)  # fmt: skip
 def test_a_run_lengthened_from_a_budget_off_its_segments_says_how_it_differs(
-    old_budget, warned, caplog
+    old_budget, resumed_step, warned, caplog
 ):
     """Lengthened from a budget that ends a checkpoint segment (64-step batches: 1000 steps
     round up to 1024-step segments) and falls on an evaluation (every 768), a TD3 run equals
-    a whole run; from any other, the log says it does not."""
+    a whole run; from any other, the log says it does not, unless the run stopped before it
+    reached that budget."""
     from types import SimpleNamespace
 
     cfg = make_cfg(["algo=gail_td3", "checkpoint.interval=1000", "eval.interval=768",
                     "total_steps=4096"], output_dir="run")  # fmt: skip
     with caplog.at_level("WARNING", logger="ail.train"):
-        ail.train.warn_if_lengthened_apart(cfg, old_budget, SimpleNamespace(frames_per_batch=64))
+        ail.train.warn_if_lengthened_apart(
+            cfg, old_budget, resumed_step, SimpleNamespace(frames_per_batch=64)
+        )
     said = [r.getMessage() for r in caplog.records]
     assert bool(said) == warned
     expected = (
@@ -614,3 +618,23 @@ def test_a_td3_run_resumes_from_its_portable_copy_saying_so_and_apart_from_exact
         "from the current policy, so the run goes on unlike an uninterrupted one"
     )
     assert exact["steps"] == portable["steps"] == 1536 == last_logged_step(tmp_path / "seed=1")
+
+
+def test_a_td3_run_stopped_before_its_budget_and_lengthened_equals_a_whole_run(
+    tmp_path, expert_root, monkeypatch
+):
+    """Stopped before its old budget (1000 steps: off its segments and evaluations), a TD3 run
+    resumed with a longer one computes what a run of the longer budget from the start does:
+    nothing before the stop read the budget."""
+    args = checkpointed_overrides(expert_root, *small_td3())
+    whole = train(make_cfg([*args, "total_steps=1536"], output_dir=tmp_path / "whole"))
+    calls = itertools.count(1)  # a SIGTERM at the 8th batch of 64 steps: step 512
+    monkeypatch.setattr(ail.train, "stop_requested", lambda: next(calls) == 8)
+    with pytest.raises(KeyboardInterrupt):
+        train(make_cfg([*args, "total_steps=1000"], output_dir=tmp_path / "lengthened"))
+    assert last_logged_step(tmp_path / "lengthened") == 512
+    lengthened = train(make_cfg([*args, "total_steps=1536"], output_dir=tmp_path / "lengthened"))
+    assert lengthened["steps"] == whole["steps"]
+    assert metrics_without_wall_clock(tmp_path / "lengthened") == metrics_without_wall_clock(
+        tmp_path / "whole"
+    )

@@ -255,10 +255,18 @@ def without_replay_buffer(state: dict) -> bool:
     return "buffer" in learner and learner["buffer"] is None
 
 
+def loop_position(state: dict) -> tuple:
+    """Where a checkpoint's run stands in the loop: its counters (`Counters`: step, segment,
+    schedules) and whether its envs were saved mid-episode. A population's members step in
+    lockstep, so they resume together only from one position."""
+    counters = sorted((k, v) for k, v in state["counters"].items() if k != "best_return")
+    return tuple(counters), state.get("envs") is not None
+
+
 def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters:
     """Load the members' checkpoints into freshly built parts; refuses one made with another
-    config, or a population whose members stopped at different steps or not all with their
-    replay buffers."""
+    config, or a population whose members stopped at different places in the loop or not all
+    with their replay buffers."""
     for state, member in zip(states, members, strict=True):
         current = OmegaConf.to_container(member.cfg, resolve=True)
         check_folder_config(state["config"], current, member.out_dir / run_folder.CHECKPOINT)
@@ -266,6 +274,12 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     if len(steps) > 1:
         raise ConfigError(
             f"the members' checkpoints are at different steps {steps}: resume them as "
+            "separate populations"
+        )
+    if len({loop_position(state) for state in states}) > 1:  # e.g. one of them lengthened
+        raise ConfigError(
+            f"the members' checkpoints of step {steps[0]} stand at different places in their "
+            "loops (checkpoint segments, schedules, or envs saved mid-episode): resume them as "
             "separate populations"
         )
     if len({without_replay_buffer(state) for state in states}) > 1:

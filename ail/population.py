@@ -32,6 +32,7 @@ from ail import formats, run_folder
 from ail.checkpoints import (
     Terminated,
     install_stop_handlers,
+    loop_position,
     request_stop,
     stop_requested,
     without_replay_buffer,
@@ -60,23 +61,23 @@ def identity(cfg: DictConfig) -> str:
 def job_key(cfg: DictConfig) -> tuple | None:
     """The population a job can join, after the checks a separate job makes first (None: it
     finished before, for this config). Members share their config but for seed, reward shape
-    and folder, the step their checkpoints stopped at, whether those hold TD3's replay buffer
-    (a portable copy does not), and their discriminator schedules (which depend on the seed's
-    expert sample count)."""
+    and folder, where in the loop their checkpoints stopped (`loop_position`: the step and
+    the counters beside it), whether those hold TD3's replay buffer (a portable copy does not),
+    and their discriminator schedules (which depend on the seed's expert sample count)."""
     validate(cfg)
     out_dir, current = Path(cfg.output_dir), OmegaConf.to_container(cfg, resolve=True)
     run_folder.check_not_busy(out_dir)  # a busy job stops alone, not its population
     if finished(cfg, out_dir):
         return None
     checkpoint = run_folder.find_checkpoint(out_dir, cfg.checkpoint.portable_dir)
-    step, without_buffer = None, False
+    position, without_buffer = None, False
     if checkpoint is not None:
         state = formats.load(checkpoint, mmap=True)
         check_folder_config(state["config"], current, checkpoint)
-        step, without_buffer = state["counters"]["steps"], without_replay_buffer(state)
+        position, without_buffer = loop_position(state), without_replay_buffer(state)
     samples = expert_samples(cfg)
     schedules = None if samples is None else discriminator_schedules(cfg.discriminator, samples)
-    return identity(cfg), step, without_buffer, schedules
+    return identity(cfg), position, without_buffer, schedules
 
 
 def available_cores() -> int:

@@ -578,6 +578,24 @@ def test_a_sweep_leaves_a_busy_job_alone_and_groups_the_others(tmp_path, expert_
     assert list((tmp_path / "seed=1").iterdir()) == []  # no error.txt: it is not its failure
 
 
+def stopped_td3_runs(tmp_path, expert_root, monkeypatch, *extra):
+    """The configs of two small TD3 runs (seeds 0, 1; 1536 steps) and their folders, both
+    stopped by a SIGTERM at step 768, mid-segment."""
+
+    def cfg(seed):
+        args = checkpointed_overrides(expert_root, *small_td3(), "total_steps=1536", *extra)
+        args = [a.replace("{seed}", str(seed)) for a in args]
+        return make_cfg([*args, f"seed={seed}"], output_dir=tmp_path / f"seed={seed}")
+
+    calls = itertools.count(1)  # a SIGTERM at each run's 12th batch of 64 steps
+    monkeypatch.setattr(ail.train, "stop_requested", lambda: next(calls) % 12 == 0)
+    for seed in (0, 1):
+        with pytest.raises(KeyboardInterrupt):
+            train(cfg(seed))
+    monkeypatch.setattr(ail.train, "stop_requested", lambda: False)
+    return cfg
+
+
 def test_a_td3_run_resumes_from_its_portable_copy_saying_so_and_apart_from_exact_resumes(
     tmp_path, expert_root, monkeypatch, caplog
 ):
@@ -586,21 +604,12 @@ def test_a_td3_run_resumes_from_its_portable_copy_saying_so_and_apart_from_exact
     population with runs that resume exactly from their own folders' checkpoints."""
     from ail.population import checked_keys, group
 
-    def cfg(seed):
-        portable = f"checkpoint.portable_dir={tmp_path / f'portable{seed}'}"
-        args = checkpointed_overrides(expert_root, *small_td3(), "total_steps=1536", portable)
-        return make_cfg([*args, f"seed={seed}"], output_dir=tmp_path / f"seed={seed}")
-
-    calls = itertools.count(1)  # a SIGTERM at each run's 12th batch of 64 steps: step 768
-    monkeypatch.setattr(ail.train, "stop_requested", lambda: next(calls) % 12 == 0)
-    for seed in (0, 1):
-        with pytest.raises(KeyboardInterrupt):
-            train(cfg(seed))
-    monkeypatch.setattr(ail.train, "stop_requested", lambda: False)
+    portable = f"checkpoint.portable_dir={tmp_path}/portable{{seed}}"
+    cfg = stopped_td3_runs(tmp_path, expert_root, monkeypatch, portable)
     (tmp_path / "seed=1" / "checkpoint.pt").unlink()  # its folder's copy lost; the portable kept
 
     keys, failures = checked_keys([cfg(0), cfg(1)])
-    assert failures == {} and [key[1] for key in keys.values()] == [768, 768]
+    assert failures == {} and [dict(key[1][0])["steps"] for key in keys.values()] == [768, 768]
     assert group(keys, [cfg(0), cfg(1)], size=5) == [[0], [1]]
     with pytest.raises(ConfigError, match="hold their replay buffers and some do not"):
         train_population([cfg(0), cfg(1)], [[], []])
@@ -638,3 +647,22 @@ def test_a_td3_run_stopped_before_its_budget_and_lengthened_equals_a_whole_run(
     assert metrics_without_wall_clock(tmp_path / "lengthened") == metrics_without_wall_clock(
         tmp_path / "whole"
     )
+
+
+def test_members_at_one_step_but_elsewhere_in_their_loops_never_resume_as_one_population(
+    tmp_path, expert_root, monkeypatch
+):
+    """Two runs stopped at one step whose other counters differ (as a lengthened run's
+    segments can differ from a whole run's) are grouped apart, and stacking them is refused
+    in one line rather than resuming one of them with the other's counters."""
+    from ail.population import checked_keys, group
+
+    cfg = stopped_td3_runs(tmp_path, expert_root, monkeypatch)
+    path = tmp_path / "seed=1" / "checkpoint.pt"
+    state = torch.load(path, weights_only=False)
+    state["counters"]["segment"] += 1
+    torch.save(state, path)
+    keys, failures = checked_keys([cfg(0), cfg(1)])
+    assert failures == {} and group(keys, [cfg(0), cfg(1)], size=5) == [[0], [1]]
+    with pytest.raises(ConfigError, match="of step 768 stand at different places in their loops"):
+        train_population([cfg(0), cfg(1)], [[], []])

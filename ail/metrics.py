@@ -121,13 +121,19 @@ def recorded(folder: Path) -> str:
         return str(folder)
 
 
-def run_segments(resume_step: int | None, saved: list[dict] | None) -> list[dict]:
+def run_segments(
+    resume_step: int | None, saved: list[dict] | None, refilled_replay_buffer: bool = False
+) -> list[dict]:
     """What made each part of a run: `{"from_step", "provenance"}` for each start of it (from
     step 0 or a checkpoint) whose steps it kept, this one's last. `saved`: the segments a
     resumed checkpoint holds (None for a checkpoint saved before they were kept, whose earlier
     steps' provenance is then `None`: not recorded); one that starts at the resumed step itself
-    computed none of them."""
+    computed none of them. A start that resumed TD3 without its replay buffer (a portable
+    copy), so that the run goes on unlike an uninterrupted one, also says
+    `"refilled_replay_buffer": true`."""
     current = {"from_step": resume_step or 0, "provenance": provenance()}
+    if refilled_replay_buffer:
+        current["refilled_replay_buffer"] = True
     if not resume_step:
         return [current]
     earlier = saved if saved is not None else [{"from_step": 0, "provenance": None}]
@@ -142,10 +148,12 @@ class RunRecorder:
         anchors: dict | None,
         resume_step: int | None = None,
         segments: list[dict] | None = None,
+        refilled_replay_buffer: bool = False,
     ):
         """A fresh metrics.csv, or with `resume_step` the rows up to that step of the old one
         (rows a killed run wrote after its last checkpoint are dropped); `segments`: those of
-        the checkpoint it resumes (`run_segments`)."""
+        the checkpoint it resumes, `refilled_replay_buffer`: whether it holds no replay buffer
+        (`run_segments`)."""
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
@@ -166,7 +174,7 @@ class RunRecorder:
         csv.DictWriter(text, fieldnames=COLUMNS, restval="").writerows(self.rows)
         atomic_write_bytes(path, lambda f: f.write(text.getvalue().encode()))
         self.path = path
-        self.segments = run_segments(resume_step, segments)
+        self.segments = run_segments(resume_step, segments, refilled_replay_buffer)
         self.provenance = self.segments[-1]["provenance"]  # the code and installs of this process
         self.wandb = self._start_wandb() if cfg.logger.name == "wandb" else None
 

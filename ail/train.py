@@ -312,6 +312,7 @@ def run_population(members: list[Member]) -> list[dict]:
                      "state", _label(member.cfg), absorbing, len(data))  # fmt: skip
     counters = Counters(next_eval=cfg.eval.interval)
     resumed_from, saved_segments = None, [None] * len(members)
+    refilled_buffer = False  # resumed without TD3's replay buffer
     checkpoints = [resume_checkpoint(m.cfg, m.out_dir) for m in members]
     if any(c is not None for c in checkpoints):
         if any(c is None for c in checkpoints):
@@ -322,10 +323,11 @@ def run_population(members: list[Member]) -> list[dict]:
         counters = restore(states, members, parts)
         resumed_from = counters.steps
         saved_segments = [state.get("segments") for state in states]  # None: saved before them
+        refilled_buffer = without_replay_buffer(states[0])  # all members' (restore refuses a mix)
         for member, checkpoint, state in zip(members, checkpoints, states, strict=True):
             label = _label(member.cfg)
             log.info("[%s] resuming from step %d (%s)", label, resumed_from, checkpoint)
-            if without_replay_buffer(state):
+            if refilled_buffer:  # its summary's segment says so too
                 log.warning("[%s] %s holds no replay buffer: TD3 refills it from the current "
                             "policy, so the run goes on unlike an uninterrupted one", label,
                             checkpoint)  # fmt: skip
@@ -336,8 +338,9 @@ def run_population(members: list[Member]) -> list[dict]:
         # for the new config if it stopped on the way.
         (member.out_dir / run_folder.SUMMARY).unlink(missing_ok=True)
         member.recorder = RunRecorder(
-            member.out_dir, member.cfg, parts.anchors, counters.steps or None, segments
-        )
+            member.out_dir, member.cfg, parts.anchors, counters.steps or None, segments,
+            refilled_buffer,
+        )  # fmt: skip
         member.progress = Progress(
             cfg.total_steps, member.cfg.logger.log_every, _label(member.cfg), parts.anchors,
             counters.steps,

@@ -90,6 +90,18 @@ def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(preset, job
     assert last_step == summary["steps"]
 
 
+def test_every_resume_of_a_committed_job_was_exact():
+    """No start of a committed job resumed TD3 without its replay buffer (from a portable
+    copy), which would make it unlike an uninterrupted run of its config."""
+    refilled = [
+        f"{preset}/{job.name}"
+        for preset, job in ALL_JOBS
+        for segment in json.loads((job / "summary.json").read_text()).get("segments", [])
+        if segment.get("refilled_replay_buffer")
+    ]
+    assert refilled == []
+
+
 README_SWEEP = "python -m ail.train reward=sqrt algo=wgail_td3 -m seed=0,1,2,3,4"
 
 

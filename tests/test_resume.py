@@ -627,6 +627,8 @@ def test_a_td3_run_resumes_from_its_portable_copy_saying_so_and_apart_from_exact
         "from the current policy, so the run goes on unlike an uninterrupted one"
     )
     assert exact["steps"] == portable["steps"] == 1536 == last_logged_step(tmp_path / "seed=1")
+    assert [s.get("refilled_replay_buffer") for s in portable["segments"]] == [None, True]
+    assert [s.get("refilled_replay_buffer") for s in exact["segments"]] == [None, None]
 
 
 def test_a_td3_run_stopped_before_its_budget_and_lengthened_equals_a_whole_run(

@@ -26,6 +26,11 @@ class Learner(Protocol):
     @property
     def gamma(self) -> float: ...
 
+    @property
+    def learning(self) -> bool:
+        """Whether `update` trains on what is added now (TD3 waits for `rl.start_steps` stored
+        transitions first; PPO trains on every rollout)."""
+
     def acting_policy(self, explore: bool) -> Policy: ...
 
     def add(self, batch: TensorDict) -> None:

@@ -266,28 +266,33 @@ def _mean(values: list[float]) -> float:
 
 class Progress:
     """Periodic progress lines through `logging` (so Hydra's <job>.log keeps them): steps, the
-    rate over the last interval (TD3's uniform warm-up is far faster than its learning), the
-    ETA at that rate, and the last evaluation's raw and normalized return."""
+    rate over the last interval, the ETA at that rate, and the last evaluation's raw and
+    normalized return. An interval that began before the learner was learning (TD3's uniform
+    warm-up, far faster than its learning) gives no ETA: its rate says nothing of the rest."""
 
-    def __init__(self, total: int, every: int, label: str, anchors: dict | None, initial: int = 0):
+    def __init__(
+        self, total: int, every: int, label: str, anchors: dict | None, initial: int = 0,
+        learning: bool = True,
+    ):  # fmt: skip
         self.total, self.every, self.label, self.anchors = total, every, label, anchors
         self.next_line = (initial // every + 1) * every
         self.last_return = math.nan
-        self.mark = (initial, time.time())  # (steps, time) at the previous line
+        self.mark = (initial, time.time(), learning)  # (steps, time, learning) at the last line
 
-    def update(self, steps: int, eval_return: float | None = None) -> None:
+    def update(self, steps: int, eval_return: float | None = None, learning: bool = True) -> None:
         if eval_return is not None:
             self.last_return = eval_return
         if steps < self.next_line and steps < self.total:
             return
         now = time.time()
         rate = (steps - self.mark[0]) / max(now - self.mark[1], 1e-9)
-        self.mark = (steps, now)
         eta = max(self.total - steps, 0) / max(rate, 1e-9)
+        eta_text = f"eta {eta / 60:.1f} min" if self.mark[2] else "eta after the warm-up"
+        self.mark = (steps, now, learning)
         log.info(
-            "[%s] step %d/%d | %.0f steps/s | eval_return %.1f (normalized %.3f) | eta %.1f min",
+            "[%s] step %d/%d | %.0f steps/s | eval_return %.1f (normalized %.3f) | %s",
             self.label, steps, self.total, rate, self.last_return,
-            normalized(self.last_return, self.anchors), eta / 60,
+            normalized(self.last_return, self.anchors), eta_text,
         )  # fmt: skip
         while self.next_line <= steps:
             self.next_line += self.every

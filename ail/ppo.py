@@ -159,6 +159,10 @@ class PPO:
     def gamma(self) -> float:
         return self.cfg.gamma
 
+    @property
+    def learning(self) -> bool:
+        return True  # every rollout trains
+
     @torch.no_grad()
     def add(self, batch: TensorDict) -> None:
         """Keep the rollout just collected (PPO learns from it alone), with the behaviour

@@ -144,6 +144,10 @@ class TD3:
     def gamma(self) -> float:
         return self.cfg.gamma
 
+    @property
+    def learning(self) -> bool:
+        return len(self.buffer) >= self.cfg.start_steps  # as `add` owes updates
+
     def add(self, batch: TensorDict) -> None:
         """Store a batch [members, frames] of transitions, one row per time step."""
         frames = batch.shape[1]

@@ -343,7 +343,7 @@ def run_population(members: list[Member]) -> list[dict]:
         )  # fmt: skip
         member.progress = Progress(
             cfg.total_steps, member.cfg.logger.log_every, _label(member.cfg), parts.anchors,
-            counters.steps,
+            counters.steps, learner.learning,
         )  # fmt: skip
     d_cfg = cfg.discriminator
     updates_precision = functools.partial(matmul_precision, cfg.precision)
@@ -401,7 +401,7 @@ def run_population(members: list[Member]) -> list[dict]:
             last_checkpoint = time.monotonic()
         for index, member in enumerate(members):
             eval_return = None if eval_stats is None else eval_stats[index]["eval_return"]
-            member.progress.update(counters.steps, eval_return)
+            member.progress.update(counters.steps, eval_return, learner.learning)
         if stop_requested():  # SIGTERM, or SLURM's signal before preemption
             stop_here(members, parts, counters, ends_segment)
 

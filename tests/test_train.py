@@ -359,3 +359,27 @@ def test_a_td3_runs_redirected_output_holds_no_terminal_colours(tmp_path, expert
     assert "step 512/512" in result.stdout
     for text in (result.stdout, result.stderr, (tmp_path / "run" / "train.log").read_text()):
         assert "\x1b[" not in text
+
+
+def test_a_progress_line_gives_no_eta_from_an_interval_of_the_warm_up(monkeypatch, caplog):
+    """TD3's uniform warm-up runs far faster than its learning: a progress line whose interval
+    began before the learner learned gives no ETA; the next one's is at the learning rate."""
+    from ail import metrics
+
+    now = [0.0]
+    monkeypatch.setattr(metrics.time, "time", lambda: now[0])
+    progress = metrics.Progress(100_000, 10_000, "x", None, learning=False)
+    with caplog.at_level("INFO", logger="ail.train"):
+        for seconds, steps, learning in ((10, 10_000, False), (20, 20_000, True),
+                                         (120, 30_000, True)):  # fmt: skip
+            now[0] = seconds
+            progress.update(steps, learning=learning)
+    lines = [r.getMessage() for r in caplog.records]
+    assert [line.split(" | ")[1] for line in lines] == [
+        "1000 steps/s",
+        "1000 steps/s",
+        "100 steps/s",
+    ]
+    assert [line.split(" | ")[-1] for line in lines] == [
+        "eta after the warm-up", "eta after the warm-up", "eta 11.7 min",  # 70k steps at 100/s
+    ]  # fmt: skip

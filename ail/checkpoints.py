@@ -243,8 +243,34 @@ def checkpoint_state(
             "interval": member.interval.state_dict(),
             "rng": {"member": parts.generators[index].get_state()},
             "segments": member.recorder.segments,
+            "demonstrations_sha256": demonstrations_sha256(parts.anchors),
         }
     )
+
+
+def demonstrations_sha256(anchors: dict | None) -> str | None:
+    """The sha256 of the expert data a run imitates and normalizes by (its task's
+    `demonstrations.anchors`); None without any."""
+    return None if anchors is None else anchors.get("sha256")
+
+
+def check_demonstrations(state: dict, current: str | None, checkpoint: Path) -> None:
+    """Refuses a checkpoint made with other expert data than the task's folder holds now (a
+    re-recorded expert): its run would go on imitating, and normalizing by, other data.
+    Checkpoints saved before they recorded it pass."""
+    if "demonstrations_sha256" not in state:
+        return
+    saved = state["demonstrations_sha256"]
+    if saved != current:
+        raise ConfigError(
+            f"{checkpoint} was made with expert data of {_sha(saved)}, but the task's expert "
+            f"folder now holds {_sha(current)}: resume with the data it was made with, or "
+            "start the run again in another folder"
+        )
+
+
+def _sha(sha256: str | None) -> str:
+    return "none" if sha256 is None else f"sha256 {sha256[:12]}…"
 
 
 def without_replay_buffer(state: dict) -> bool:
@@ -269,7 +295,9 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
     with their replay buffers."""
     for state, member in zip(states, members, strict=True):
         current = OmegaConf.to_container(member.cfg, resolve=True)
-        check_folder_config(state["config"], current, member.out_dir / run_folder.CHECKPOINT)
+        checkpoint = member.out_dir / run_folder.CHECKPOINT
+        check_folder_config(state["config"], current, checkpoint)
+        check_demonstrations(state, demonstrations_sha256(parts.anchors), checkpoint)
     steps = sorted({state["counters"]["steps"] for state in states})
     if len(steps) > 1:
         raise ConfigError(

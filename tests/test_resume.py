@@ -25,7 +25,7 @@ from ail.metrics import WALL_CLOCK_COLUMNS, run_segments, wandb_group, wandb_id
 from ail.preflight import check_job_folders
 from ail.provenance import provenance
 from ail.train import ConfigError, train, train_population
-from tests.conftest import checkpointed_overrides, make_cfg, small_td3
+from tests.conftest import checkpointed_overrides, fake_demonstrations, make_cfg, small_td3
 
 
 def metrics_without_wall_clock(run_dir):
@@ -199,6 +199,38 @@ def test_checkpoint_of_another_config_is_refused(tmp_path, expert_root):
         ConfigError, match=r"differs in reward.formula, reward.name, .*: use a new output folder"
     ):
         train(make_cfg([*args, "reward=sqrt"], output_dir=tmp_path))
+
+
+def test_a_checkpoint_of_other_expert_data_is_refused_in_one_line(tmp_path):
+    """A run resumed after its task's expert was re-recorded would imitate other data from its
+    checkpoint on: refused, by the resume and by the sweep's check before it (which stops that
+    job alone); a checkpoint saved before it recorded its data resumes as before."""
+    from ail.population import job_key
+
+    root = tmp_path / "experts"
+    fake_demonstrations(root)
+    args = checkpointed_overrides(root, *small_td3())
+    run_dir = tmp_path / "run"
+    train(make_cfg([*args, "total_steps=512"], output_dir=run_dir))
+    (run_dir / run_folder.SUMMARY).unlink()  # as if it had been killed after its last checkpoint
+    state = torch.load(run_dir / run_folder.CHECKPOINT, weights_only=False)
+    recorded = json.loads((root / "hopper" / "metadata.json").read_text())["sha256"]
+    assert state["demonstrations_sha256"] == recorded
+    fake_demonstrations(root, seed=1)  # re-recorded: other trajectories, another sha256
+    now = json.loads((root / "hopper" / "metadata.json").read_text())["sha256"]
+    said = (
+        rf"checkpoint.pt was made with expert data of sha256 {recorded[:12]}…, but the task's "
+        rf"expert folder now holds sha256 {now[:12]}…: resume with the data it was made with"
+    )
+    cfg = make_cfg([*args, "total_steps=1024"], output_dir=run_dir)  # lengthened
+    with pytest.raises(ConfigError, match=said):
+        job_key(cfg)
+    with pytest.raises(ConfigError, match=said):
+        train(cfg)
+    assert last_logged_step(run_dir) == 512  # the folder as the stop left it
+    del state["demonstrations_sha256"]  # as the checkpoints saved before this check
+    torch.save(state, run_dir / run_folder.CHECKPOINT)
+    assert train(cfg)["steps"] == 1024
 
 
 @pytest.mark.parametrize(

@@ -12,11 +12,12 @@ python -m ail.status                                          # the same, below 
 One line a job: its state, the step of its last evaluation and its budget, that evaluation's
 normalized return and the mean of the last 5 (the run's final value had it ended there), its
 rate over the last evaluations (steps per second while it ran: the time a run was stopped does
-not count, and the median of the intervals' rates leaves out one that a pause stretched) and
-the time left at that rate, the step an unfinished job resumes from (its checkpoint.pt's, or
-its `checkpoint.portable_dir` copy's; `none`: it starts again from step 0, as on a machine that
-does not hold its checkpoint), and how long ago its metrics.csv was last written (a running job
-writes it at every evaluation). Then the totals.
+not count, and the median of the intervals' rates leaves out one that a pause stretched; TD3's
+uniform warm-up counts only until an interval of learning is there) and the time left at that
+rate (`after warm-up` while no interval learned), the step an unfinished job resumes from (its
+checkpoint.pt's, or its `checkpoint.portable_dir` copy's; `none`: it starts again from step 0,
+as on a machine that does not hold its checkpoint), and how long ago its metrics.csv was last
+written (a running job writes it at every evaluation). Then the totals.
 A folder, or `--unfinished` with one, reads no sweep's config: it finds every job folder below
 the folder (a config.yaml outside Hydra's .hydra/), or with `--unfinished` every one unfinished
 or failed, and shows them by sweep folder.
@@ -70,6 +71,9 @@ class JobStatus:
     evaluation_interval_s: float | None = None  # its last evaluation interval at that rate
     # An open job's checkpoint.pt's step; None: it has none; UNREADABLE: it cannot be read.
     resumes_from: int | str | None = None
+    # No evaluation interval yet began after TD3's uniform warm-up (`rl.start_steps`), whose
+    # rate, ~20x the learning's, is then the only one: it gives no time left.
+    warming_up: bool = False
 
     @property
     def open(self) -> bool:
@@ -98,7 +102,7 @@ class JobStatus:
 
     @property
     def eta_s(self) -> float | None:
-        if not self.steps_left or not self.steps_per_s:
+        if not self.steps_left or not self.steps_per_s or self.warming_up:
             return None
         return self.steps_left / self.steps_per_s
 
@@ -132,14 +136,18 @@ def job_status(folder: Path, now: float | None = None) -> JobStatus:
     points = [(0, 0.0)] if len(steps) == 1 else []
     recent = slice(-(RATE_ROWS + 1), None)
     points += list(zip(steps[recent].tolist(), columns["time"][recent].tolist(), strict=True))
-    rates = [
-        (step - before) / (seconds - earlier)
+    intervals = [
+        (before, (step - before) / (seconds - earlier))
         for (before, earlier), (step, seconds) in itertools.pairwise(points)
         if seconds > earlier
     ]
+    learning_from = ((config or {}).get("rl") or {}).get("start_steps") or 0
+    learning = [rate for before, rate in intervals if before >= learning_from]
+    rates = learning or [rate for _, rate in intervals]
     if rates:
         status.steps_per_s = statistics.median(rates)
         status.evaluation_interval_s = (points[-1][0] - points[-2][0]) / status.steps_per_s
+        status.warming_up = status.open and not learning
     return status
 
 
@@ -166,7 +174,7 @@ def lines(jobs: list[JobStatus]) -> list[str]:
             normalized_text(job.normalized_return),
             normalized_text(job.last5_normalized),
             "-" if job.steps_per_s is None else f"{job.steps_per_s:.1f}",
-            duration(job.eta_s),
+            "after warm-up" if job.warming_up else duration(job.eta_s),
             resumes_from_text(job),
             "-" if job.updated_s_ago is None else duration(job.updated_s_ago) + " ago",
         )
@@ -204,7 +212,9 @@ def totals(jobs: list[JobStatus]) -> str:
     last = f"; the slowest ends in {duration(max(etas))} at its rate" if etas else ""
     open_jobs = [job for job in jobs if job.steps_left]  # a job not started has no budget here
     running = [job.steps_per_s for job in open_jobs if job.looks_running]
-    if len(open_jobs) > 1 and running:
+    if warming := sum(1 for job in open_jobs if job.warming_up):
+        last = f"; time left once the {warming} in TD3's uniform warm-up learn"
+    elif len(open_jobs) > 1 and running:
         summed = sum(running)
         whose = "their summed rates"
         if len(running) < len(open_jobs):

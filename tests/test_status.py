@@ -48,6 +48,31 @@ def test_an_unfinished_run_reads_as_its_step_its_recent_rate_and_the_time_left(t
     assert 0 <= status.updated_s_ago < 60
 
 
+def test_td3s_warm_up_gives_a_rate_but_no_time_left_until_an_interval_learned(tmp_path):
+    """TD3's uniform warm-up (its first rl.start_steps) runs ~20x as fast as its learning: an
+    interval that began in it counts for the rate only while no other is there, and then no
+    time left is given, in the job's row or the totals."""
+
+    def td3_run(name, rows):
+        folder = make_run(tmp_path / name, 100_000, rows)
+        config = folder / run_folder.CONFIG
+        config.write_text(config.read_text() + "rl:\n  start_steps: 6000\n")
+        return job_status(folder)
+
+    warm_up = [(2000 * i, 1.0 * i, 0.0) for i in range(1, 4)]  # 2000 steps/s to step 6000
+    status = td3_run("seed=0", warm_up)
+    assert status.warming_up and status.steps_per_s == pytest.approx(2000.0)
+    assert status.eta_s is None
+    assert "after warm-up" in lines([status])[1]
+    assert "steps left; time left once the 1 in TD3's uniform warm-up learn;" in lines([status])[-1]
+    # the intervals from step 6000 on learn: 2000 steps in 20 s, the warm-up's left out
+    learned = td3_run("seed=1", [*warm_up, (8000, 23.0, 0.1), (10_000, 43.0, 0.2)])
+    assert not learned.warming_up and learned.steps_per_s == pytest.approx(100.0)
+    assert learned.eta_s == pytest.approx(900.0)  # 90k steps left
+    both = lines([status, learned])[-1]
+    assert "time left once the 1 in TD3's uniform warm-up learn" in both
+
+
 def test_the_last_5_column_is_the_mean_of_the_last_five_evaluations(tmp_path):
     rows = [
         (2000 * i, 10.0 * i, value) for i, value in enumerate([0.9, 0.1, 0.2, 0.3, 0.4, 1.0], 1)

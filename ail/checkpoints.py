@@ -243,15 +243,9 @@ def checkpoint_state(
             "interval": member.interval.state_dict(),
             "rng": {"member": parts.generators[index].get_state()},
             "segments": member.recorder.segments,
-            "demonstrations_sha256": demonstrations_sha256(parts.anchors),
+            "demonstrations_sha256": demonstrations.data_sha256(parts.anchors),
         }
     )
-
-
-def demonstrations_sha256(anchors: dict | None) -> str | None:
-    """The sha256 of the expert data a run imitates and normalizes by (its task's
-    `demonstrations.anchors`); None without any."""
-    return None if anchors is None else anchors.get("sha256")
 
 
 def check_demonstrations(state: dict, current: str | None, checkpoint: Path) -> None:
@@ -297,7 +291,7 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
         current = OmegaConf.to_container(member.cfg, resolve=True)
         checkpoint = member.out_dir / run_folder.CHECKPOINT
         check_folder_config(state["config"], current, checkpoint)
-        check_demonstrations(state, demonstrations_sha256(parts.anchors), checkpoint)
+        check_demonstrations(state, demonstrations.data_sha256(parts.anchors), checkpoint)
     steps = sorted({state["counters"]["steps"] for state in states})
     if len(steps) > 1:
         raise ConfigError(

@@ -134,6 +134,12 @@ def read_metadata(folder: Path) -> dict:
         raise DemonstrationError(f"{path} is not valid JSON ({err})") from None
 
 
+def data_sha256(metadata: dict | None) -> str | None:
+    """The sha256 of the expert data a task folder's metadata describes (what a run imitates
+    and normalizes by); None without metadata."""
+    return None if metadata is None else metadata.get("sha256")
+
+
 def anchors(env_name: str, root: str | Path | None) -> dict | None:
     """The metadata of a task's expert folder, whose returns normalize a run's (see
     `ail.metrics.normalized`); None where the folder has none (a run on the true reward needs

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ail import PROJECT_ROOT, run_folder
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
+from ail.demonstrations import data_sha256
 from ail.files import atomic_write_bytes
 from ail.provenance import provenance
 
@@ -241,6 +242,8 @@ class RunRecorder:
             "resumed_from_step": resumed_from,
             "overrides": overrides,
             "provenance": self.provenance,  # the process that finished it
+            # the expert data it imitated and normalized by (a checkpoint resumes only with it)
+            "demonstrations_sha256": data_sha256(self.anchors),
             # a start at the last step (killed between its last checkpoint and its summary)
             # computed nothing
             "segments": [s for s in self.segments if s["from_step"] < steps],
@@ -248,7 +251,7 @@ class RunRecorder:
         text = json.dumps(summary, indent=2, allow_nan=True).encode()
         atomic_write_bytes(self.out_dir / run_folder.SUMMARY, lambda f: f.write(text))
         if self.wandb is not None:
-            unlogged = ("overrides", "provenance", "segments")
+            unlogged = ("overrides", "provenance", "segments", "demonstrations_sha256")
             kept = {k: v for k, v in summary.items() if k not in unlogged}
             self.wandb.summary.update(kept)
             self.wandb.finish()

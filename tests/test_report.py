@@ -469,6 +469,25 @@ def test_a_run_resumed_on_other_libraries_is_warned_of(tmp_path):
     ]
 
 
+def test_a_cell_pooling_runs_of_other_expert_data_is_warned_of(tmp_path):
+    """Seeds that imitated differently recorded data (the task re-recorded between them) are
+    not seeds of one result; runs that recorded none (made before summaries held it) add
+    nothing."""
+    for seed, data in enumerate(["a" * 64, "b" * 64, "a" * 64, None]):
+        folder = tmp_path / "runs" / f"p{seed}"
+        write_run(folder, "hopper", "gail_ppo", "prob", 5, seed, 0.5)
+        write_run(tmp_path / "runs" / f"s{seed}", "hopper", "gail_ppo", "sqrt", 5, seed, 0.5)
+        summary = json.loads((folder / "summary.json").read_text())
+        summary["demonstrations_sha256"] = data
+        (folder / "summary.json").write_text(json.dumps(summary))
+    warnings = build_report([tmp_path / "runs"], tmp_path / "out")["warnings"]
+    assert warnings == [
+        "hopper gail_ppo R2 prob experts=5: its runs imitated different expert data (sha256 "
+        "aaaaaaaaaaaa… / bbbbbbbbbbbb…): its task was re-recorded between them, so they are not "
+        "seeds of one result"
+    ]
+
+
 def test_short_runs_single_expert_counts_and_many_folders_are_said_not_hidden(tmp_path):
     """A run with fewer than 5 evaluations is warned of; Fig. 2 is skipped with a line when
     the runs hold one expert count; summary.md summarizes a long list of folders."""

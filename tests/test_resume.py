@@ -230,7 +230,8 @@ def test_a_checkpoint_of_other_expert_data_is_refused_in_one_line(tmp_path):
     assert last_logged_step(run_dir) == 512  # the folder as the stop left it
     del state["demonstrations_sha256"]  # as the checkpoints saved before this check
     torch.save(state, run_dir / run_folder.CHECKPOINT)
-    assert train(cfg)["steps"] == 1024
+    summary = train(cfg)
+    assert summary["steps"] == 1024 and summary["demonstrations_sha256"] == now
 
 
 @pytest.mark.parametrize(

@@ -78,6 +78,8 @@ class Run:
     # the libraries it ran with: each recorded segment's (summary.json's `segments`, or its
     # `provenance` alone where it has none); empty where none was recorded
     versions: tuple[dict, ...] = ()
+    # summary.json's sha256 of the expert data it imitated; None where not recorded
+    demonstrations_sha256: str | None = None
 
     @property
     def absorbing(self) -> bool:
@@ -266,13 +268,14 @@ def load_run(folder: Path) -> Run:
     settings = _flatten(OmegaConf.to_container(cfg, resolve=True))
     steps, normalized = read_evaluations(folder / METRICS)
     summary = folder / SUMMARY
-    recorded, versions = None, ()
+    recorded, versions, data = None, (), None
     if summary.is_file():
         written = json.loads(summary.read_text())
         recorded = _as_float(written["final_normalized_return"])
         segments = written.get("segments") or [{"provenance": written.get("provenance")}]
         provenances = [segment["provenance"] or {} for segment in segments]  # None: unrecorded
         versions = tuple(p["versions"] for p in provenances if p.get("versions"))
+        data = written.get("demonstrations_sha256")
     return Run(
         folder=folder,
         env=cfg.env.name,
@@ -289,6 +292,7 @@ def load_run(folder: Path) -> Run:
         normalized=normalized,
         recorded_final=recorded,
         versions=versions,
+        demonstrations_sha256=data,
     )
 
 
@@ -374,8 +378,9 @@ def finals_by_cell(cells: dict[CellKey, list[Run]], statistic: str) -> dict[Cell
 
 def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
     """What a reader of the tables must know: runs of one task, algorithm, reward and expert
-    count kept apart because their configs differ; one seed counted twice; a summary.json whose
-    final normalized return is not its metrics.csv's."""
+    count kept apart because their configs differ; one seed counted twice; runs of other
+    libraries or other expert data pooled in one cell; a summary.json whose final normalized
+    return is not its metrics.csv's."""
     warnings = []
     split = defaultdict(list)
     for key in cells:
@@ -409,6 +414,14 @@ def warnings_about(cells: dict[CellKey, list[Run]]) -> list[str]:
                 f"{key.label}: its runs (or a resumed run's segments) ran with different "
                 f"libraries ({mixed}); seeds of different installs agree statistically, not "
                 "bitwise"
+            )
+    for key, runs in cells.items():
+        data = sorted({r.demonstrations_sha256 for r in runs if r.finished} - {None})
+        if len(data) > 1:
+            warnings.append(
+                f"{key.label}: its runs imitated different expert data (sha256 "
+                f"{' / '.join(sha[:12] + '…' for sha in data)}): its task was re-recorded "
+                "between them, so they are not seeds of one result"
             )
     for runs in cells.values():
         for run in runs:

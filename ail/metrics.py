@@ -129,14 +129,14 @@ def run_segments(
     step 0 or a checkpoint) whose steps it kept, this one's last. `saved`: the segments a
     resumed checkpoint holds (None for a checkpoint saved before they were kept, whose earlier
     steps' provenance is then `None`: not recorded); one that starts at the resumed step itself
-    computed none of them. A start that resumed TD3 without its replay buffer (a portable
-    copy), so that the run goes on unlike an uninterrupted one, also says
-    `"refilled_replay_buffer": true`."""
+    computed none of them. A resumed start also says whether it resumed TD3 without its replay
+    buffer (a portable copy), so that the run goes on unlike an uninterrupted one:
+    `"refilled_replay_buffer"` (false for an exact resume; absent from starts recorded before
+    it was kept, which wrote it only when true)."""
     current = {"from_step": resume_step or 0, "provenance": provenance()}
-    if refilled_replay_buffer:
-        current["refilled_replay_buffer"] = True
     if not resume_step:
         return [current]
+    current["refilled_replay_buffer"] = refilled_replay_buffer
     earlier = saved if saved is not None else [{"from_step": 0, "provenance": None}]
     return [*(s for s in earlier if s["from_step"] < resume_step), current]
 

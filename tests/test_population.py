@@ -80,13 +80,17 @@ def test_a_member_learns_what_a_separate_run_of_its_seed_and_shape_learns(
     (first,) = member_cfgs(expert_root, tmp_path / "pop", [0], *args, "reward=prob", algo=algo)
     (second,) = member_cfgs(expert_root, tmp_path / "pop", [1], *args, "reward=sqrt", algo=algo)
     train_population([first, second], [[], []])
-    (alone,) = member_cfgs(expert_root, tmp_path / "alone", [1], *args, "reward=sqrt", algo=algo)
-    train(alone)
-    member, separate = rows(tmp_path / "pop" / "seed=1"), rows(tmp_path / "alone" / "seed=1")
-    assert [r["step"] for r in member] == [r["step"] for r in separate]
-    for a, b in zip(member, separate, strict=True):
-        for key in ("eval_return", "discriminator/loss", "rl/critic_loss"):
-            assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-3, abs=1e-4), key
+    for seed, reward in ((0, "prob"), (1, "sqrt")):  # each member, not only the last
+        (alone,) = member_cfgs(
+            expert_root, tmp_path / "alone", [seed], *args, f"reward={reward}", algo=algo
+        )
+        train(alone)
+        member = rows(tmp_path / "pop" / f"seed={seed}")
+        separate = rows(tmp_path / "alone" / f"seed={seed}")
+        assert [r["step"] for r in member] == [r["step"] for r in separate]
+        for a, b in zip(member, separate, strict=True):
+            for key in ("eval_return", "discriminator/loss", "rl/critic_loss"):
+                assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-3, abs=1e-4), key
 
 
 def test_each_member_gradient_is_clipped_by_its_own_norm():

@@ -187,6 +187,7 @@ def hopper_r5_fails_less_often_than_the_paper_says():
 @claim
 def hopper_positive_shapes_reach_0_9_before_the_backend():
     backend = steps_to(0.9, "hopper", "env", "ppo")
+    assert np.isfinite(backend).all(), backend  # else `< backend.min()` could hold of inf
     for reward in ("prob", "positive_log", "sqrt"):
         assert steps_to(0.9, "hopper", reward).max() < backend.min(), reward
     square = steps_to(0.9, "hopper", "square")  # R7's one slow seed: later, but there

@@ -90,16 +90,53 @@ def test_committed_job_is_what_the_preset_runs_and_ran_to_its_budget(preset, job
     assert last_step == summary["steps"]
 
 
-def test_every_resume_of_a_committed_job_was_exact():
-    """No start of a committed job resumed TD3 without its replay buffer (from a portable
-    copy), which would make it unlike an uninterrupted run of its config."""
-    refilled = [
-        f"{preset}/{job.name}"
-        for preset, job in ALL_JOBS
-        for segment in json.loads((job / "summary.json").read_text()).get("segments", [])
-        if segment.get("refilled_replay_buffer")
-    ]
+# The commits whose summaries said of a resume that it refilled TD3's replay buffer only when
+# it did (72866a9 on, before every resume said so either way): from them, a resume without
+# the key was exact.
+REFILLS_SAID_ONLY_WHEN_TRUE = {
+    "72866a94896925d0b275a737885794ffb867662a", "94d2061ffbcbabd90e08d0404fa5795d14c10f58",
+    "d69f4c0d4d3867249e83ca4670a067340acaff99", "85a5adcadc84b9dabe06f359173bd9625441e408",
+    "060ab07c677b7f2de018314bffefb0ac1f399fc9", "521697a5ada754f5aa51d280c663ea42a6f5a45e",
+    "d40f1e27bd0f461bcf5a6cf7469a84eb828a1f19",
+}  # fmt: skip
+# TD3 jobs resumed before 72866a9, whose summaries cannot say how: each resumed on the machine
+# that ran it from its own checkpoint.pt (the notes of those sessions), and its config holds
+# the replay buffer with no portable copy to resume from (checked below).
+RESUMED_BEFORE_SUMMARIES_SAID_HOW = {
+    *(f"headline/seed={seed}" for seed in range(5)),
+    *(f"reference/algo=gail_td3,env=hopper,seed={seed}" for seed in range(3)),
+    "bf16_check/precision=fp32,seed=0",
+}
+
+
+def test_every_resume_of_a_committed_td3_job_was_exact():
+    """No start of a committed TD3 job resumed without its replay buffer (from a portable
+    copy), which would make it unlike an uninterrupted run of its config: every resume says
+    so, or was made where a summary said only the opposite, or is one of the few listed jobs
+    resumed before, whose configs could not resume from a portable copy."""
+    refilled, unsaid = [], set()
+    for preset, job in ALL_JOBS:
+        config = OmegaConf.load(job / "config.yaml")
+        if config.rl.name != "td3":  # PPO keeps no data between its updates
+            continue
+        name, summary = f"{preset}/{job.name}", json.loads((job / "summary.json").read_text())
+        resumes = [s for s in summary.get("segments", []) if s["from_step"] > 0]
+        if summary["resumed_from_step"] is not None and not resumes:  # before segments
+            unsaid.add(name)
+        for segment in resumes:
+            if segment.get("refilled_replay_buffer"):
+                refilled.append(name)
+            commit = (segment["provenance"] or {}).get("commit")
+            if (
+                "refilled_replay_buffer" not in segment
+                and commit not in REFILLS_SAID_ONLY_WHEN_TRUE
+            ):
+                unsaid.add(name)
     assert refilled == []
+    assert unsaid == RESUMED_BEFORE_SUMMARIES_SAID_HOW
+    for name in sorted(unsaid):
+        checkpoint = OmegaConf.load(PROJECT_ROOT / "multirun" / name / "config.yaml").checkpoint
+        assert checkpoint.replay_buffer and checkpoint.portable_dir is None, name
 
 
 README_SWEEP = "python -m ail.train reward=sqrt algo=wgail_td3 -m seed=0,1,2,3,4"
@@ -199,8 +236,7 @@ def test_the_record_holds_only_finished_jobs_files(preset):
         ["git", "ls-files", f"multirun/{preset}"], cwd=PROJECT_ROOT, capture_output=True,
         text=True,
     ).stdout.split()  # fmt: skip
-    if not listed:
-        pytest.skip(f"no {preset} job on record yet")
+    assert listed, f"no {preset} job on record"  # every checked preset has some
     folders = {(PROJECT_ROOT / path).parent for path in listed}
     assert folders == set(JOBS[preset])
     assert {(PROJECT_ROOT / path).name for path in listed} <= {

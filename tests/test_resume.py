@@ -132,7 +132,7 @@ def test_a_resumed_run_records_what_computed_each_stretch_of_its_steps(
         first = None if saved_before_segments else provenance()
         assert summary["segments"] == [
             {"from_step": 0, "provenance": first},
-            {"from_step": step, "provenance": provenance()},
+            {"from_step": step, "provenance": provenance(), "refilled_replay_buffer": False},
         ]
         assert json.loads((folder / "summary.json").read_text())["segments"] == summary["segments"]
     # killed between its last checkpoint and its summary: the start that writes the summary
@@ -147,7 +147,7 @@ def test_a_start_that_computed_no_step_leaves_no_segment():
     earlier, idle = {"from_step": 0, "provenance": {"commit": "a"}}, {"from_step": 512}
     assert run_segments(512, [earlier, idle | {"provenance": {"commit": "b"}}]) == [
         earlier,
-        {"from_step": 512, "provenance": provenance()},
+        {"from_step": 512, "provenance": provenance(), "refilled_replay_buffer": False},
     ]
     assert run_segments(None, [earlier]) == [{"from_step": 0, "provenance": provenance()}]
 
@@ -223,11 +223,12 @@ def test_a_checkpoint_of_other_expert_data_is_refused_in_one_line(tmp_path):
         rf"expert folder now holds sha256 {now[:12]}…: resume with the data it was made with"
     )
     cfg = make_cfg([*args, "total_steps=1024"], output_dir=run_dir)  # lengthened
-    with pytest.raises(ConfigError, match=said):
-        job_key(cfg)
-    with pytest.raises(ConfigError, match=said):
-        train(cfg)
-    assert last_logged_step(run_dir) == 512  # the folder as the stop left it
+    files = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    for check in (job_key, train):
+        with pytest.raises(ConfigError, match=said) as refused:
+            check(cfg)
+        assert "\n" not in str(refused.value)
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == files  # untouched
     del state["demonstrations_sha256"]  # as the checkpoints saved before this check
     torch.save(state, run_dir / run_folder.CHECKPOINT)
     summary = train(cfg)
@@ -661,7 +662,7 @@ def test_a_td3_run_resumes_from_its_portable_copy_saying_so_and_apart_from_exact
     )
     assert exact["steps"] == portable["steps"] == 1536 == last_logged_step(tmp_path / "seed=1")
     assert [s.get("refilled_replay_buffer") for s in portable["segments"]] == [None, True]
-    assert [s.get("refilled_replay_buffer") for s in exact["segments"]] == [None, None]
+    assert [s.get("refilled_replay_buffer") for s in exact["segments"]] == [None, False]
 
 
 def test_a_td3_run_stopped_before_its_budget_and_lengthened_equals_a_whole_run(

@@ -69,8 +69,12 @@ def test_td3s_warm_up_gives_a_rate_but_no_time_left_until_an_interval_learned(tm
     learned = td3_run("seed=1", [*warm_up, (8000, 23.0, 0.1), (10_000, 43.0, 0.2)])
     assert not learned.warming_up and learned.steps_per_s == pytest.approx(100.0)
     assert learned.eta_s == pytest.approx(900.0)  # 90k steps left
-    both = lines([status, learned])[-1]
-    assert "time left once the 1 in TD3's uniform warm-up learn" in both
+    assert "the slowest ends in 15 min at its rate" in lines([learned])[-1]
+    both = lines([status, learned])[-1]  # the learning job's time left is no one's for both
+    assert both == (
+        "2 jobs: 2 unfinished; 184000 steps left; time left once the 1 in TD3's uniform "
+        "warm-up learn; 2 without a checkpoint start again from step 0"
+    )
 
 
 def test_the_last_5_column_is_the_mean_of_the_last_five_evaluations(tmp_path):

@@ -422,13 +422,16 @@ def warn_if_lengthened_apart(cfg: DictConfig, old_budget: int, resumed_step: int
         return
     per_batch = learner.frames_per_batch
     segment = segment_batches(cfg, per_batch) * per_batch
-    if old_budget % segment or old_budget % cfg.eval.interval:
+    apart = []
+    if old_budget % segment:
+        apart.append(f"its checkpoint segment ({segment} steps): it starts a new episode there")
+    if old_budget % cfg.eval.interval:
+        apart.append(f"eval.interval ({cfg.eval.interval}): it keeps that step's final evaluation")
+    if apart:
         log.warning(
-            "[%s] runs on from its old budget of %d steps, which is not a multiple of its "
-            "checkpoint segment (%d steps) and of eval.interval (%d): it starts a new episode "
-            "there and keeps that step's final evaluation, so its metrics are not those of a "
-            "%d-step run from the start",
-            _label(cfg), old_budget, segment, cfg.eval.interval, cfg.total_steps,
+            "[%s] runs on from its old budget of %d steps, which is not a multiple of %s; so "
+            "its metrics are not those of a %d-step run from the start",
+            _label(cfg), old_budget, "; nor of ".join(apart), cfg.total_steps,
         )  # fmt: skip
 
 

@@ -545,7 +545,7 @@ def test_the_command_line_check_refuses_resuming_a_checkpoint_of_another_config(
     ids=["both", "segment-only", "evaluation-only", "neither", "stopped-before-it"],
 )  # fmt: skip
 def test_a_run_lengthened_from_a_budget_off_its_segments_says_how_it_differs(
-    old_budget, resumed_step, warned, caplog
+    old_budget, resumed_step, warned, caplog, request
 ):
     """Lengthened from a budget that ends a checkpoint segment (64-step batches: 1000 steps
     round up to 1024-step segments) and falls on an evaluation (every 768), a TD3 run equals
@@ -561,11 +561,17 @@ def test_a_run_lengthened_from_a_budget_off_its_segments_says_how_it_differs(
         )
     said = [r.getMessage() for r in caplog.records]
     assert bool(said) == warned
-    expected = (
-        f"runs on from its old budget of {old_budget} steps, which is not a multiple of its "
-        "checkpoint segment (1024 steps) and of eval.interval (768)"
-    )
-    assert not warned or expected in said[0]
+    off_segment = "its checkpoint segment (1024 steps): it starts a new episode there"
+    off_evaluation = "eval.interval (768): it keeps that step's final evaluation"
+    apart = {"segment-only": off_evaluation, "evaluation-only": off_segment,
+             "neither": f"{off_segment}; nor of {off_evaluation}"}  # fmt: skip
+    if warned:
+        (line,) = said
+        assert line.endswith(
+            f"runs on from its old budget of {old_budget} steps, which is not a multiple of "
+            f"{apart[request.node.callspec.id]}; so its metrics are not those of a 4096-step "
+            "run from the start"
+        )
 
 
 def test_a_folder_that_a_running_process_trains_into_is_left_as_it_was(tmp_path, expert_root):

@@ -329,7 +329,9 @@ def test_members_learn_hopper_as_the_recorded_separate_runs_of_their_config_did(
     cfgs = [
         make_cfg([*job, *short, f"seed={s}"], output_dir=tmp_path / f"seed={s}") for s in (0, 1, 2)
     ]
-    for cfg, folder in zip(cfgs, recorded, strict=False):
+    for seed, folder in enumerate(recorded):  # every recorded run is of this config
+        assert folder.name.endswith(f"seed={seed}")
+        cfg = make_cfg([*job, *short, f"seed={seed}"], output_dir=tmp_path / "composed")
         current = OmegaConf.to_container(cfg, resolve=True)
         assert differing_keys(run_folder.saved_config(folder), current) == [
             "eval.interval",

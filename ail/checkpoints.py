@@ -28,7 +28,7 @@ from ail.learners import Learner
 from ail.metrics import IntervalMeans, Progress, RunRecorder
 from ail.normalization import ObservationNormalizer
 from ail.rewards import DiscriminatorReward, EnvironmentReward
-from ail.validation import check_folder_config
+from ail.validation import check_demonstrations, check_folder_config
 
 # Stopping on a signal: SIGTERM sets the flag (`request_stop`), and the loop ends its
 # iteration with a checkpoint of that step. Handlers a stop signal found installed (submitit's
@@ -243,28 +243,9 @@ def checkpoint_state(
             "interval": member.interval.state_dict(),
             "rng": {"member": parts.generators[index].get_state()},
             "segments": member.recorder.segments,
-            "demonstrations_sha256": demonstrations.data_sha256(parts.anchors),
+            "demonstrations_sha256": demonstrations.imitated_sha256(cfg, parts.anchors),
         }
     )
-
-
-def check_demonstrations(state: dict, current: str | None, checkpoint: Path) -> None:
-    """Refuses a checkpoint made with other expert data than the task's folder holds now (a
-    re-recorded expert): its run would go on imitating, and normalizing by, other data.
-    Checkpoints saved before they recorded it pass."""
-    if "demonstrations_sha256" not in state:
-        return
-    saved = state["demonstrations_sha256"]
-    if saved != current:
-        raise ConfigError(
-            f"{checkpoint} was made with expert data of {_sha(saved)}, but the task's expert "
-            f"folder now holds {_sha(current)}: resume with the data it was made with, or "
-            "start the run again in another folder"
-        )
-
-
-def _sha(sha256: str | None) -> str:
-    return "none" if sha256 is None else f"sha256 {sha256[:12]}…"
 
 
 def without_replay_buffer(state: dict) -> bool:
@@ -291,7 +272,8 @@ def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters
         current = OmegaConf.to_container(member.cfg, resolve=True)
         checkpoint = member.out_dir / run_folder.CHECKPOINT
         check_folder_config(state["config"], current, checkpoint)
-        check_demonstrations(state, demonstrations.data_sha256(parts.anchors), checkpoint)
+        imitated = demonstrations.imitated_sha256(member.cfg, parts.anchors)
+        check_demonstrations(state, imitated, checkpoint)
     steps = sorted({state["counters"]["steps"] for state in states})
     if len(steps) > 1:
         raise ConfigError(

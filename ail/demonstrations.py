@@ -134,10 +134,15 @@ def read_metadata(folder: Path) -> dict:
         raise DemonstrationError(f"{path} is not valid JSON ({err})") from None
 
 
-def data_sha256(metadata: dict | None) -> str | None:
-    """The sha256 of the expert data a task folder's metadata describes (what a run imitates
-    and normalizes by); None without metadata."""
-    return None if metadata is None else metadata.get("sha256")
+def imitated_sha256(cfg, metadata: dict | None = None) -> str | None:
+    """The sha256 of the expert data a run of `cfg` imitates: its task folder's, from
+    `metadata` (what the run read) or read now. None on the environment's reward, which reads
+    only the folder's anchors: an expert's own training records into that folder as it goes."""
+    if cfg.reward.shape is None:
+        return None
+    if metadata is None:
+        metadata = read_metadata(folder_for(cfg.env.name, cfg.demonstrations.root))
+    return metadata.get("sha256")
 
 
 def anchors(env_name: str, root: str | Path | None) -> dict | None:

@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ail import PROJECT_ROOT, run_folder
 from ail.config import ADDED_KEYS, SEED_NEUTRAL_KEYS, flatten
-from ail.demonstrations import data_sha256
+from ail.demonstrations import imitated_sha256
 from ail.files import atomic_write_bytes
 from ail.provenance import provenance
 
@@ -242,8 +242,9 @@ class RunRecorder:
             "resumed_from_step": resumed_from,
             "overrides": overrides,
             "provenance": self.provenance,  # the process that finished it
-            # the expert data it imitated and normalized by (a checkpoint resumes only with it)
-            "demonstrations_sha256": data_sha256(self.anchors),
+            # the expert data it imitated (a checkpoint resumes only with it); None on the
+            # environment's reward
+            "demonstrations_sha256": imitated_sha256(self.cfg, self.anchors),
             # a start at the last step (killed between its last checkpoint and its summary)
             # computed nothing
             "segments": [s for s in self.segments if s["from_step"] < steps],

@@ -31,7 +31,6 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from ail import formats, run_folder
 from ail.checkpoints import (
     Terminated,
-    check_demonstrations,
     install_stop_handlers,
     loop_position,
     request_stop,
@@ -39,11 +38,12 @@ from ail.checkpoints import (
     without_replay_buffer,
 )
 from ail.config import FolderConflict, job_folder_name
-from ail.demonstrations import anchors, data_sha256, expert_samples
+from ail.demonstrations import expert_samples, imitated_sha256
 from ail.schedule import discriminator_schedules
 from ail.sweep import job_configs
 from ail.train import NumericalError, _label, shared_config, train_population
 from ail.validation import (
+    check_demonstrations,
     check_folder_config,
     check_launcher,
     finished,
@@ -75,8 +75,7 @@ def job_key(cfg: DictConfig) -> tuple | None:
     if checkpoint is not None:
         state = formats.load(checkpoint, mmap=True)
         check_folder_config(state["config"], current, checkpoint)
-        task_data = anchors(cfg.env.name, cfg.demonstrations.root)
-        check_demonstrations(state, data_sha256(task_data), checkpoint)
+        check_demonstrations(state, imitated_sha256(cfg), checkpoint)
         position, without_buffer = loop_position(state), without_replay_buffer(state)
     samples = expert_samples(cfg)
     schedules = None if samples is None else discriminator_schedules(cfg.discriminator, samples)

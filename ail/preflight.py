@@ -25,6 +25,7 @@ from ail.sweep import (
     without_multirun_flags,
 )
 from ail.validation import (
+    check_demonstrations,
     check_folder_config,
     check_launcher,
     finished,
@@ -162,7 +163,8 @@ def data_combinations(
 def check_job_folders(folder: Path, jobs: list[list[str]], multirun: bool) -> None:
     """Each job folder that holds a run must hold it for the job's config: a finished run
     (`finished`: the same config, or one the job runs on to a larger budget), or a
-    checkpoint.pt to resume, whose config is checked as `ail.checkpoints.restore` checks it.
+    checkpoint.pt to resume, whose config and expert data are checked as
+    `ail.checkpoints.restore` checks them.
     So a command refused there writes nothing into the folder, not even Hydra's log."""
     dirs = [folder / job_folder_name(o) if multirun else folder for o in jobs]
     held = [
@@ -177,6 +179,7 @@ def check_job_folders(folder: Path, jobs: list[list[str]], multirun: bool) -> No
             cfg.output_dir = str(job_dir)  # a path full of `=` and `,`: not an override
             checkpoint = job_dir / run_folder.CHECKPOINT
             if not finished(cfg, job_dir) and checkpoint.exists():
-                saved = formats.load(checkpoint, mmap=True)["config"]  # the buffer stays on disk
+                state = formats.load(checkpoint, mmap=True)  # the buffer stays on disk
                 requested = OmegaConf.to_container(cfg, resolve=True)
-                check_folder_config(saved, requested, checkpoint)
+                check_folder_config(state["config"], requested, checkpoint)
+                check_demonstrations(state, demonstrations.imitated_sha256(cfg), checkpoint)

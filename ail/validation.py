@@ -148,6 +148,26 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
+def check_demonstrations(state: dict, current: str | None, checkpoint: Path) -> None:
+    """Refuses a checkpoint made with other expert data than the task's folder holds now (a
+    re-recorded expert): its run would go on imitating other data. Checkpoints saved before
+    they recorded it pass; a run on the environment's reward records none
+    (`demonstrations.imitated_sha256`)."""
+    if "demonstrations_sha256" not in state:
+        return
+    saved = state["demonstrations_sha256"]
+    if saved != current:
+        raise ConfigError(
+            f"{checkpoint} was made with expert data of {_sha(saved)}, but the task's expert "
+            f"folder now holds {_sha(current)}: resume with the data it was made with, or "
+            "start the run again in another folder"
+        )
+
+
+def _sha(sha256: str | None) -> str:
+    return "none" if sha256 is None else f"sha256 {sha256[:12]}…"
+
+
 def check_folder_config(saved: dict, requested: dict, what: Path) -> None:
     """Raise FolderConflict naming the keys where `saved` (the config that made `what`)
     differs from the `requested` config in anything that changes results, unless `requested`

@@ -2,6 +2,7 @@
 run; a finished run is not re-run; a checkpoint of another config is refused."""
 
 import csv
+import functools
 import itertools
 import json
 import os
@@ -224,15 +225,34 @@ def test_a_checkpoint_of_other_expert_data_is_refused_in_one_line(tmp_path):
     )
     cfg = make_cfg([*args, "total_steps=1024"], output_dir=run_dir)  # lengthened
     files = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
-    for check in (job_key, train):
+    command_line = functools.partial(  # the check before Hydra writes into the folder
+        check_job_folders, run_dir, [[*args, "total_steps=1024"]], multirun=False
+    )
+    for check in (command_line, lambda: job_key(cfg), lambda: train(cfg)):
         with pytest.raises(ConfigError, match=said) as refused:
-            check(cfg)
+            check()
         assert "\n" not in str(refused.value)
     assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == files  # untouched
     del state["demonstrations_sha256"]  # as the checkpoints saved before this check
     torch.save(state, run_dir / run_folder.CHECKPOINT)
     summary = train(cfg)
     assert summary["steps"] == 1024 and summary["demonstrations_sha256"] == now
+
+
+def test_a_run_on_the_environments_reward_resumes_after_its_task_is_re_recorded(tmp_path):
+    """An expert's own training (the environment's reward) imitates nothing: it records into
+    its task's folder as it goes, and runs on after each recording."""
+    root = tmp_path / "experts"
+    fake_demonstrations(root)
+    args = checkpointed_overrides(root, *small_td3(), "reward=env")
+    run_dir = tmp_path / "run"
+    assert train(make_cfg([*args, "total_steps=512"], output_dir=run_dir))[
+        "demonstrations_sha256"
+    ] is None  # fmt: skip
+    (run_dir / run_folder.SUMMARY).unlink()
+    fake_demonstrations(root, seed=1)  # recorded from it
+    check_job_folders(run_dir, [[*args, "total_steps=1024"]], multirun=False)
+    assert train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))["steps"] == 1024
 
 
 @pytest.mark.parametrize(

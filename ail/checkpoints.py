@@ -264,13 +264,14 @@ def loop_position(state: dict) -> tuple:
     return tuple(counters), state.get("envs") is not None
 
 
-def restore(states: list[dict], members: list[Member], parts: Parts) -> Counters:
-    """Load the members' checkpoints into freshly built parts; refuses one made with another
-    config, or a population whose members stopped at different places in the loop or not all
-    with their replay buffers."""
-    for state, member in zip(states, members, strict=True):
+def restore(
+    states: list[dict], checkpoints: list[Path], members: list[Member], parts: Parts
+) -> Counters:
+    """Load the members' checkpoints (`states`, read from `checkpoints`) into freshly built
+    parts; refuses one made with another config or expert data, or a population whose members
+    stopped at different places in the loop or not all with their replay buffers."""
+    for state, checkpoint, member in zip(states, checkpoints, members, strict=True):
         current = OmegaConf.to_container(member.cfg, resolve=True)
-        checkpoint = member.out_dir / run_folder.CHECKPOINT
         check_folder_config(state["config"], current, checkpoint)
         imitated = demonstrations.imitated_sha256(member.cfg, parts.anchors)
         check_demonstrations(state, imitated, checkpoint)

@@ -320,7 +320,7 @@ def run_population(members: list[Member]) -> list[dict]:
                 "some members have checkpoints and some do not: resume them as separate populations"
             )
         states = [formats.load(c) for c in checkpoints]
-        counters = restore(states, members, parts)
+        counters = restore(states, checkpoints, members, parts)
         resumed_from = counters.steps
         saved_segments = [state.get("segments") for state in states]  # None: saved before them
         refilled_buffer = without_replay_buffer(states[0])  # all members' (restore refuses a mix)

@@ -214,8 +214,9 @@ def test_training_continues_from_the_committed_state_without_the_buffer(tmp_path
     cfg = experts.expert_config(args)
     out_dir = Path(cfg.output_dir)
     parts = build([cfg], torch.device("cpu"))
-    state = torch.load(resume_checkpoint(cfg, out_dir), weights_only=False)
-    counters = restore([state], [Member(cfg, [], out_dir)], parts)
+    checkpoint = resume_checkpoint(cfg, out_dir)
+    state = torch.load(checkpoint, weights_only=False)
+    counters = restore([state], [checkpoint], [Member(cfg, [], out_dir)], parts)
     assert counters.steps == saved["counters"]["steps"] >= 1024
     resumed = parts.learner.state_dict(with_data=False)
     for key in ("actor", "critic", "target_actor", "target_critic"):

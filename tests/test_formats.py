@@ -62,7 +62,7 @@ def test_every_committed_training_state_restores_into_freshly_built_parts(path):
     # the training's config: the expert's, as `ail.experts train` composes it, and its own
     cfg = OmegaConf.merge(expert_config([f"env={path.parts[-3]}"]), state["config"])
     parts = build([cfg], torch.device("cpu"))
-    counters = restore([state], [Member(cfg, [], path.parent)], parts)
+    counters = restore([state], [path], [Member(cfg, [], path.parent)], parts)
     assert counters.steps == state["counters"]["steps"] > 0
     assert torch.equal(parts.generators[0].get_state(), state["rng"]["member"])
 

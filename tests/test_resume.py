@@ -673,6 +673,14 @@ def test_a_td3_run_resumes_from_its_portable_copy_saying_so_and_apart_from_exact
     assert group(keys, [cfg(0), cfg(1)], size=5) == [[0], [1]]
     with pytest.raises(ConfigError, match="hold their replay buffers and some do not"):
         train_population([cfg(0), cfg(1)], [[], []])
+    other = cfg(1)
+    other.rl.tau = 0.01
+    with pytest.raises(ConfigError) as refused:  # the refusal names the file it read
+        train(other)
+    assert str(refused.value).startswith(
+        f"{tmp_path / 'portable1' / 'checkpoint.pt'} was made with another config (differs in "
+        "rl.tau)"
+    )
 
     def buffer_warnings():
         return [r.getMessage() for r in caplog.records if "replay buffer" in r.getMessage()]

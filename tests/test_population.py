@@ -18,14 +18,14 @@ import yaml
 from omegaconf import OmegaConf
 from scipy import stats
 
-from ail import PROJECT_ROOT, checkpoints, ppo, run_folder
+from ail import checkpoints, ppo, run_folder
 from ail.config import differing_keys
 from ail.members import clip_grad_norm_per_member_
 from ail.metrics import WALL_CLOCK_COLUMNS
 from ail.population import checked_keys, describe, group, identity, train_members
 from ail.report.runs import read_evaluations
 from ail.train import ConfigError, FolderConflict, check_members, train, train_population
-from tests.conftest import checkpointed_overrides, make_cfg, small_td3
+from tests.conftest import checkpointed_overrides, committed_jobs, make_cfg, small_td3
 
 SMALL_PPO = ["rl.rollout_steps=256", "rl.minibatches=4", "rl.epochs=2"]
 # TD3 learning from step 256, its discriminator from the start
@@ -322,9 +322,11 @@ def test_members_learn_hopper_as_the_recorded_separate_runs_of_their_config_did(
     late = range(180_000, budget + 2048)  # to the end of the last 2048-step rollout
     job = ["+experiment=table1", "env=hopper", "reward=positive_log"]
     short = [f"total_steps={budget}", "rl.lr_horizon=1000000", "eval.interval=10000"]
-    recorded = sorted(
-        (PROJECT_ROOT / "multirun" / "table1").glob("env=hopper,reward=positive_log,seed=*")
-    )
+    recorded = [  # on record, not whatever else a local multirun/ holds
+        job
+        for job in committed_jobs("table1")
+        if job.name.startswith("env=hopper,reward=positive_log,seed=")
+    ]
     assert len(recorded) == 5
     cfgs = [
         make_cfg([*job, *short, f"seed={s}"], output_dir=tmp_path / f"seed={s}") for s in (0, 1, 2)

@@ -141,6 +141,24 @@ def run_segments(
     return [*(s for s in earlier if s["from_step"] < resume_step), current]
 
 
+def normalized_again(rows: list[dict], anchors: dict | None) -> bool:
+    """Whether a resumed run's kept `rows` were normalized by other anchors than `anchors` (its
+    task's expert returns re-evaluated since its last start); then every row's
+    normalized_return is computed again from its eval_return, in place, so that one run's rows
+    never mix two normalizations."""
+    evaluated = [row for row in rows if "eval_return" in row]
+
+    def stale(row):
+        now, was = normalized(row["eval_return"], anchors), row.get("normalized_return", math.nan)
+        return not (math.isclose(now, was, rel_tol=1e-12) or (math.isnan(now) and math.isnan(was)))
+
+    if not any(stale(row) for row in evaluated):
+        return False
+    for row in evaluated:
+        row["normalized_return"] = normalized(row["eval_return"], anchors)
+    return True
+
+
 class RunRecorder:
     def __init__(
         self,
@@ -164,6 +182,13 @@ class RunRecorder:
         if resume_step is not None and path.exists():
             with open(path, newline="") as f:
                 self.rows = [_parse(r) for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
+            if normalized_again(self.rows, anchors):
+                log.warning(
+                    "%s: the rows it kept were normalized by other anchors than its task's "
+                    "expert folder holds now (expert return %s, random return %s; re-evaluated "
+                    "since): all its rows are normalized by these", self.out_dir,
+                    *((anchors or {}).get(k) for k in ("expert_return_mean", "random_return_mean")),
+                )  # fmt: skip
         self.start = time.time() - (self.rows[-1]["time"] if self.rows else 0.0)
         saved = OmegaConf.to_container(cfg, resolve=True) | {"output_dir": recorded(self.out_dir)}
         config = OmegaConf.to_yaml(saved).encode()

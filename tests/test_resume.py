@@ -239,6 +239,43 @@ def test_a_checkpoint_of_other_expert_data_is_refused_in_one_line(tmp_path):
     assert summary["steps"] == 1024 and summary["demonstrations_sha256"] == now
 
 
+def test_a_run_resumed_after_its_anchors_were_re_evaluated_normalizes_every_row_by_the_new(
+    tmp_path, caplog
+):
+    """`ail.experts anchors` rewrites a task's expert and random returns, not its data: a run
+    resumed after that normalizes the rows it kept again, so that its metrics.csv (which the
+    report reads) never mixes two normalizations; with unchanged anchors its rows stay as
+    they were, byte for byte."""
+    from ail import demonstrations
+    from ail.metrics import normalized
+
+    root = tmp_path / "experts"
+    fake_demonstrations(root)
+    args = checkpointed_overrides(root, *small_td3())
+    run_dir = tmp_path / "run"
+    train(make_cfg([*args, "total_steps=512"], output_dir=run_dir))
+    kept = (run_dir / "metrics.csv").read_text()
+    (run_dir / run_folder.SUMMARY).unlink()
+    metadata = demonstrations.read_metadata(root / "hopper")
+    anchors = {**metadata, "expert_return_mean": 2000.0, "random_return_mean": -10.0}
+    demonstrations.write_metadata(root / "hopper", anchors)
+    with caplog.at_level("WARNING", logger="ail.train"):
+        train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))
+    (said,) = [r.getMessage() for r in caplog.records if "anchors" in r.getMessage()]
+    assert said.endswith("(expert return 2000.0, random return -10.0; re-evaluated since): "
+                         "all its rows are normalized by these")  # fmt: skip
+    with open(run_dir / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 and int(rows[0]["step"]) <= 512 < int(rows[-1]["step"])
+    for row in rows:
+        assert float(row["normalized_return"]) == normalized(float(row["eval_return"]), anchors)
+    assert kept != (run_dir / "metrics.csv").read_text()[: len(kept)]
+    (run_dir / run_folder.SUMMARY).unlink()  # the same anchors again: nothing is rewritten
+    now = (run_dir / "metrics.csv").read_text()
+    train(make_cfg([*args, "total_steps=1024"], output_dir=run_dir))
+    assert (run_dir / "metrics.csv").read_text() == now
+
+
 def test_a_run_on_the_environments_reward_resumes_after_its_task_is_re_recorded(tmp_path):
     """An expert's own training (the environment's reward) imitates nothing: it records into
     its task's folder as it goes, and runs on after each recording."""

@@ -28,7 +28,7 @@ from ail.learners import Learner
 from ail.metrics import IntervalMeans, Progress, RunRecorder
 from ail.normalization import ObservationNormalizer
 from ail.rewards import DiscriminatorReward, EnvironmentReward
-from ail.validation import check_demonstrations, check_folder_config
+from ail.validation import check_checkpoint
 
 # Stopping on a signal: SIGTERM sets the flag (`request_stop`), and the loop ends its
 # iteration with a checkpoint of that step. Handlers a stop signal found installed (submitit's
@@ -271,10 +271,7 @@ def restore(
     parts; refuses one made with another config or expert data, or a population whose members
     stopped at different places in the loop or not all with their replay buffers."""
     for state, checkpoint, member in zip(states, checkpoints, members, strict=True):
-        current = OmegaConf.to_container(member.cfg, resolve=True)
-        check_folder_config(state["config"], current, checkpoint)
-        imitated = demonstrations.imitated_sha256(member.cfg, parts.anchors)
-        check_demonstrations(state, imitated, checkpoint)
+        check_checkpoint(state, member.cfg, checkpoint, parts.anchors)
     steps = sorted({state["counters"]["steps"] for state in states})
     if len(steps) > 1:
         raise ConfigError(

@@ -147,15 +147,13 @@ def normalized_again(rows: list[dict], anchors: dict | None) -> bool:
     normalized_return is computed again from its eval_return, in place, so that one run's rows
     never mix two normalizations."""
     evaluated = [row for row in rows if "eval_return" in row]
-
-    def stale(row):
-        now, was = normalized(row["eval_return"], anchors), row.get("normalized_return", math.nan)
-        return not (math.isclose(now, was, rel_tol=1e-12) or (math.isnan(now) and math.isnan(was)))
-
-    if not any(stale(row) for row in evaluated):
+    now = [normalized(row["eval_return"], anchors) for row in evaluated]
+    was = [row.get("normalized_return", math.nan) for row in evaluated]
+    if all(math.isclose(a, b, rel_tol=1e-12) or math.isnan(a) and math.isnan(b)
+           for a, b in zip(now, was, strict=True)):  # fmt: skip
         return False
-    for row in evaluated:
-        row["normalized_return"] = normalized(row["eval_return"], anchors)
+    for row, value in zip(evaluated, now, strict=True):
+        row["normalized_return"] = value
     return True
 
 

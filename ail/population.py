@@ -38,13 +38,12 @@ from ail.checkpoints import (
     without_replay_buffer,
 )
 from ail.config import FolderConflict, job_folder_name
-from ail.demonstrations import expert_samples, imitated_sha256
+from ail.demonstrations import expert_samples
 from ail.schedule import discriminator_schedules
 from ail.sweep import job_configs
 from ail.train import NumericalError, _label, shared_config, train_population
 from ail.validation import (
-    check_demonstrations,
-    check_folder_config,
+    check_checkpoint,
     check_launcher,
     finished,
     validate,
@@ -66,7 +65,7 @@ def job_key(cfg: DictConfig) -> tuple | None:
     the counters beside it), whether those hold TD3's replay buffer (a portable copy does not),
     and their discriminator schedules (which depend on the seed's expert sample count)."""
     validate(cfg)
-    out_dir, current = Path(cfg.output_dir), OmegaConf.to_container(cfg, resolve=True)
+    out_dir = Path(cfg.output_dir)
     run_folder.check_not_busy(out_dir)  # a busy job stops alone, not its population
     if finished(cfg, out_dir):
         return None
@@ -74,8 +73,7 @@ def job_key(cfg: DictConfig) -> tuple | None:
     position, without_buffer = None, False
     if checkpoint is not None:
         state = formats.load(checkpoint, mmap=True)
-        check_folder_config(state["config"], current, checkpoint)
-        check_demonstrations(state, imitated_sha256(cfg), checkpoint)
+        check_checkpoint(state, cfg, checkpoint)
         position, without_buffer = loop_position(state), without_replay_buffer(state)
     samples = expert_samples(cfg)
     schedules = None if samples is None else discriminator_schedules(cfg.discriminator, samples)

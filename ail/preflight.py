@@ -25,8 +25,7 @@ from ail.sweep import (
     without_multirun_flags,
 )
 from ail.validation import (
-    check_demonstrations,
-    check_folder_config,
+    check_checkpoint,
     check_launcher,
     finished,
     validate,
@@ -180,6 +179,4 @@ def check_job_folders(folder: Path, jobs: list[list[str]], multirun: bool) -> No
             checkpoint = job_dir / run_folder.CHECKPOINT
             if not finished(cfg, job_dir) and checkpoint.exists():
                 state = formats.load(checkpoint, mmap=True)  # the buffer stays on disk
-                requested = OmegaConf.to_container(cfg, resolve=True)
-                check_folder_config(state["config"], requested, checkpoint)
-                check_demonstrations(state, demonstrations.imitated_sha256(cfg), checkpoint)
+                check_checkpoint(state, cfg, checkpoint)

@@ -148,14 +148,19 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def check_demonstrations(state: dict, current: str | None, checkpoint: Path) -> None:
-    """Refuses a checkpoint made with other expert data than the task's folder holds now (a
-    re-recorded expert): its run would go on imitating other data. Checkpoints saved before
-    they recorded it pass; a run on the environment's reward records none
-    (`demonstrations.imitated_sha256`)."""
+def check_checkpoint(
+    state: dict, cfg: DictConfig, checkpoint: Path, metadata: dict | None = None
+) -> None:
+    """A checkpoint (`state`, read from `checkpoint`) resumes only as a run of `cfg`: made by
+    its config (`check_folder_config`), and with the expert data the task's folder holds now
+    (`metadata`, as the run read it; else read now): one of a re-recorded expert would go on
+    imitating other data. Checkpoints saved before they recorded their data pass; a run on the
+    environment's reward records none (`demonstrations.imitated_sha256`)."""
+    check_folder_config(state["config"], OmegaConf.to_container(cfg, resolve=True), checkpoint)
     if "demonstrations_sha256" not in state:
         return
     saved = state["demonstrations_sha256"]
+    current = demonstrations.imitated_sha256(cfg, metadata)
     if saved != current:
         raise ConfigError(
             f"{checkpoint} was made with expert data of {_sha(saved)}, but the task's expert "

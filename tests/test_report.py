@@ -447,6 +447,12 @@ def test_a_cell_pooling_runs_of_different_library_versions_is_warned_of(tmp_path
     ]
 
 
+def rewrite_summary(folder, **fields):
+    """A run's summary.json with `fields` set, as another version of ail.train writes it."""
+    summary = json.loads((folder / "summary.json").read_text())
+    (folder / "summary.json").write_text(json.dumps(summary | fields))
+
+
 def test_a_run_resumed_on_other_libraries_is_warned_of(tmp_path):
     """Each of a run's segments counts: one resumed on another torch mixes installs as two
     runs would; a segment whose provenance was not recorded adds nothing."""
@@ -454,13 +460,12 @@ def test_a_run_resumed_on_other_libraries_is_warned_of(tmp_path):
     folder = tmp_path / "runs" / "p0"
     write_run(folder, "hopper", "gail_ppo", "prob", 5, 0, 0.5, versions=same)
     write_run(tmp_path / "runs" / "p1", "hopper", "gail_ppo", "prob", 5, 1, 0.5, versions=same)
-    summary = json.loads((folder / "summary.json").read_text())
-    summary["segments"] = [
+    provenance = json.loads((folder / "summary.json").read_text())["provenance"]
+    rewrite_summary(folder, segments=[
         {"from_step": 0, "provenance": None},
         {"from_step": 1000, "provenance": {"versions": {**same, "torch": "2.14.0"}}},
-        {"from_step": 2000, "provenance": summary["provenance"]},
-    ]
-    (folder / "summary.json").write_text(json.dumps(summary))
+        {"from_step": 2000, "provenance": provenance},
+    ])  # fmt: skip
     warnings = build_report([tmp_path / "runs"], tmp_path / "out")["warnings"]
     assert warnings == [
         "hopper gail_ppo R2 prob experts=5: its runs (or a resumed run's segments) ran with "
@@ -477,9 +482,7 @@ def test_a_cell_pooling_runs_of_other_expert_data_is_warned_of(tmp_path):
         folder = tmp_path / "runs" / f"p{seed}"
         write_run(folder, "hopper", "gail_ppo", "prob", 5, seed, 0.5)
         write_run(tmp_path / "runs" / f"s{seed}", "hopper", "gail_ppo", "sqrt", 5, seed, 0.5)
-        summary = json.loads((folder / "summary.json").read_text())
-        summary["demonstrations_sha256"] = data
-        (folder / "summary.json").write_text(json.dumps(summary))
+        rewrite_summary(folder, demonstrations_sha256=data)
     warnings = build_report([tmp_path / "runs"], tmp_path / "out")["warnings"]
     assert warnings == [
         "hopper gail_ppo R2 prob experts=5: its runs imitated different expert data (sha256 "
